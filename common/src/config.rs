@@ -1,0 +1,57 @@
+//! Configuration schema: the robot description, control parameters, gain
+//! profiles and dither presets, with strict parsing and validation.
+//!
+//! Every file is TOML with `deny_unknown_fields`; keys carry their units in
+//! their names (`origin_m`, `limits_deg`). Validation runs after parsing and
+//! reports the offending key as a dotted path; the loader turns that path
+//! into `file:line` so an operator can go straight to the broken line.
+//!
+//! # Layout
+//! - [`robot`]: the arm's joint chain, limits, sensor mount, tool offset, payload.
+//! - [`control`]: filter, staleness, safety and resolved-rate parameters.
+
+pub mod control;
+pub mod robot;
+
+/// A value that parsed but is not acceptable; `key` is a dotted path from the
+/// file's root (`joints[2].limits_deg`).
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("{key}: {message}")]
+pub struct Invalid {
+    /// Dotted key path.
+    pub key: String,
+    /// What is wrong.
+    pub message: String,
+}
+
+impl Invalid {
+    /// Builds an error for `key`.
+    pub fn new(key: impl Into<String>, message: impl Into<String>) -> Self {
+        Self {
+            key: key.into(),
+            message: message.into(),
+        }
+    }
+}
+
+/// Checks `v` is finite and within `[lo, hi]`.
+pub fn check_range(key: &str, v: f64, lo: f64, hi: f64) -> Result<(), Invalid> {
+    if !v.is_finite() {
+        return Err(Invalid::new(key, format!("must be finite, got {v}")));
+    }
+    if v < lo || v > hi {
+        return Err(Invalid::new(key, format!("{v} is outside [{lo}, {hi}]")));
+    }
+    Ok(())
+}
+
+/// Checks every element of `v` is finite.
+pub fn check_finite(key: &str, v: &[f64]) -> Result<(), Invalid> {
+    match v.iter().position(|x| !x.is_finite()) {
+        Some(i) => Err(Invalid::new(
+            format!("{key}[{i}]"),
+            format!("must be finite, got {}", v[i]),
+        )),
+        None => Ok(()),
+    }
+}

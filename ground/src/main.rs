@@ -1,0 +1,2 @@
+//! Ground console (placeholder until the console issue lands).
+fn main() {}

@@ -1,0 +1,1 @@
+//! Helpers for cross-process end-to-end tests.
