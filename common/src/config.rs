@@ -13,6 +13,12 @@
 pub mod control;
 pub mod robot;
 
+/// A configuration value that can check itself after parsing.
+pub trait Validate {
+    /// Returns the first unacceptable value as a dotted key path.
+    fn validate(&self) -> Result<(), Invalid>;
+}
+
 /// A value that parsed but is not acceptable; `key` is a dotted path from the
 /// file's root (`joints[2].limits_deg`).
 #[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]

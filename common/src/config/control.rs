@@ -90,6 +90,12 @@ impl ControlConfig {
     }
 }
 
+impl super::Validate for ControlConfig {
+    fn validate(&self) -> Result<(), Invalid> {
+        ControlConfig::validate(self)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -227,6 +227,12 @@ impl RobotDescription {
     }
 }
 
+impl super::Validate for RobotDescription {
+    fn validate(&self) -> Result<(), Invalid> {
+        RobotDescription::validate(self)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

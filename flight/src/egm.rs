@@ -1,0 +1,1 @@
+//! ABB Externally Guided Motion (EGM) wire codec.

@@ -1,0 +1,1 @@
+//! IRB120 kinematics.
