@@ -379,6 +379,9 @@ impl BehaviourCommand {
 }
 
 /// Everything the flight side can be asked to do.
+// Commands arrive a few per second at most: their size is irrelevant, and a
+// boxed variant would make every construction and match noisier.
+#[allow(clippy::large_enum_variant)]
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case", tag = "command")]
 pub enum Command {
@@ -540,10 +543,10 @@ fn validate_gains(field: &str, g: &Option<GainSpec>) -> Result<(), CommandError>
 }
 
 fn validate_task_frame(field: &str, f: &TaskFrameSpec) -> Result<(), CommandError> {
-    if let TaskFrameSpec::Fixed { pose } = f {
-        if !pose.is_finite() {
-            return Err(CommandError::new(field, "fixed task frame pose must be finite"));
-        }
+    if let TaskFrameSpec::Fixed { pose } = f
+        && !pose.is_finite()
+    {
+        return Err(CommandError::new(field, "fixed task frame pose must be finite"));
     }
     Ok(())
 }
@@ -626,7 +629,7 @@ pub enum SafetyCause {
     HardWrenchLimit {
         /// Axis over the limit.
         axis: Axis6,
-        /// Value measured (task frame), N or N·m.
+        /// Value measured (port axes), N or N·m.
         value: f64,
         /// The hard limit.
         limit: f64,

@@ -9,9 +9,29 @@
 //! # Layout
 //! - [`robot`]: the arm's joint chain, limits, sensor mount, tool offset, payload.
 //! - [`control`]: filter, staleness, safety and resolved-rate parameters.
+//! - [`load`]: the strict loader; errors as `file:line: key: message`.
+//! - [`profiles`]: named stiffness/damping/threshold sets (`profiles.toml`).
+//! - [`dither`]: named dither presets (`dither.toml`).
+//! - [`flight`]: `flight.toml`, which names the other files and holds
+//!   `[control]`; loads and cross-checks them all.
+//!
+//! # Defaults
+//! The only defaults are [`control::ControlConfig::default`]'s (and an
+//! absent `[aliases]` table meaning no aliases). Every key of the robot
+//! description, the profiles and the dither presets is required, so what is
+//! on the page is what runs.
 
 pub mod control;
+pub mod dither;
+pub mod flight;
+pub mod load;
+pub mod profiles;
 pub mod robot;
+
+pub use dither::{DitherPreset, DitherPresets};
+pub use flight::{FlightConfig, LoadedFlightConfig};
+pub use load::{ConfigError, SourceMap, load_toml, parse_toml};
+pub use profiles::{GainProfile, ProfileSet};
 
 /// A configuration value that can check itself after parsing.
 pub trait Validate {

@@ -9,7 +9,10 @@
 //! - [`command`]: behaviour commands, their validation, exit conditions.
 //! - [`config`]: robot description, control parameters, gain profiles and
 //!   dither presets, parsed strictly with file/line/key errors.
+//! - [`link`]: the sans-IO command link: envelopes, authentication, COP-1-style
+//!   commanding, authority, events, link status and link emulation.
 
 pub mod command;
 pub mod config;
+pub mod link;
 pub mod spatial;
