@@ -9,10 +9,13 @@
 //! - [`command`]: behaviour commands, their validation, exit conditions.
 //! - [`config`]: robot description, control parameters, gain profiles and
 //!   dither presets, parsed strictly with file/line/key errors.
+//! - [`language`]: the operator command language of the console and of
+//!   script files: parsing with unit checks, and canonical formatting.
 //! - [`link`]: the sans-IO command link: envelopes, authentication, COP-1-style
 //!   commanding, authority, events, link status and link emulation.
 
 pub mod command;
 pub mod config;
+pub mod language;
 pub mod link;
 pub mod spatial;

@@ -176,8 +176,10 @@ impl<In: Frame, Of: Frame> Pose<In, Of> {
 /// Angle of the rotation taking `a` to `b`, radians in `[0, π]`; sign-safe
 /// for the quaternion double cover.
 pub fn rotation_angle(a: &UnitQuaternion<f64>, b: &UnitQuaternion<f64>) -> f64 {
-    let d = a.coords.dot(&b.coords).abs().min(1.0);
-    2.0 * d.acos()
+    // 2·atan2(|v|, |w|) of the relative rotation keeps full precision near
+    // zero, where 2·acos(|a·b|) cannot resolve angles below ~3e-8 rad.
+    let rel = a.inverse() * b;
+    2.0 * rel.imag().norm().atan2(rel.w.abs())
 }
 
 /// Wire form of a pose: position in metres, quaternion `[w, x, y, z]`.

@@ -46,7 +46,7 @@ fn bench_step(c: &mut Criterion) {
     let mut ctl = controller();
     let q = Joints::from_degrees([5.0, 15.0, 20.0, 10.0, 55.0, -20.0]);
     let mut t = 0.0;
-    let mut input = |t: f64| StepInput {
+    let input = |t: f64| StepInput {
         now: FlightTime(t),
         joints: q,
         wrench: Some(WrenchSample {

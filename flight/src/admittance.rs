@@ -184,7 +184,7 @@ mod tests {
         let g2 = gains([100.0, 100.0, 1000.0, 10.0, 10.0, 40.0], [4000.0; 6]);
         let t1 = TaskFrame::base();
         let t2 = TaskFrame {
-            pose: Pose::new(Vector3::zeros(), UnitQuaternion::from_euler_angles(0.0, 0.0, 1.5707963)),
+            pose: Pose::new(Vector3::zeros(), UnitQuaternion::from_euler_angles(0.0, 0.0, std::f64::consts::FRAC_PI_2)),
         };
         let a = place(&port(), &Vector6::new(0.001, 0.002, -0.003, 0.01, 0.0, 0.02), &t1);
         let a2 = rebase_attractor(&port(), &a, (&g1, &t1), (&g2, &t2));

@@ -362,11 +362,11 @@ impl Controller {
             self.task = TaskFrame::at_port(&port);
         }
 
-        if let Some(cause) = self.safety.joint_range(&q) {
-            if self.mode == Mode::Compliant || self.latched.is_none() {
-                out.exit = self.trip_hold(now, cause.clone());
-                out.tripped = Some(cause);
-            }
+        if let Some(cause) = self.safety.joint_range(&q)
+            && (self.mode == Mode::Compliant || self.latched.is_none())
+        {
+            out.exit = self.trip_hold(now, cause.clone());
+            out.tripped = Some(cause);
         }
 
         let wrench = self.wrench.update(input.wrench.as_ref(), &arm.sensor, now);
@@ -395,17 +395,17 @@ impl Controller {
         }
 
         // Compliant from here on.
-        if !matches!(self.latched, Some(SafetyCause::HardWrenchLimit { .. })) {
-            if let Some(cause) = self.safety.hard_wrench(&w_port) {
-                out.exit = self.end_behaviour(
-                    now,
-                    ExitReason::SafetyStop {
-                        cause: cause.clone(),
-                    },
-                );
-                self.latched = Some(cause.clone());
-                out.tripped = Some(cause);
-            }
+        if !matches!(self.latched, Some(SafetyCause::HardWrenchLimit { .. }))
+            && let Some(cause) = self.safety.hard_wrench(&w_port)
+        {
+            out.exit = self.end_behaviour(
+                now,
+                ExitReason::SafetyStop {
+                    cause: cause.clone(),
+                },
+            );
+            self.latched = Some(cause.clone());
+            out.tripped = Some(cause);
         }
         if matches!(self.latched, Some(SafetyCause::HardWrenchLimit { .. })) {
             // Relieve: the attractor rides on the port so only the contact
@@ -583,10 +583,10 @@ impl Controller {
         if let Some(still) = self.safety.joint_range(&s.joints) {
             return Err(Refusal::CauseStillPresent(still));
         }
-        if !matches!(cause, SafetyCause::HardWrenchLimit { .. }) {
-            if let Some(f) = &s.wrench_fault {
-                return Err(Refusal::Wrench(f.clone()));
-            }
+        if !matches!(cause, SafetyCause::HardWrenchLimit { .. })
+            && let Some(f) = &s.wrench_fault
+        {
+            return Err(Refusal::Wrench(f.clone()));
         }
         self.latched = None;
         Ok(())
@@ -604,15 +604,15 @@ impl Controller {
     }
 
     fn switch_gains(&mut self, new: Profile, task: TaskFrame) {
-        if self.mode == Mode::Compliant {
-            if let Some(s) = &self.snapshot {
-                self.attractor = admittance::rebase_attractor(
-                    &s.port,
-                    &self.attractor,
-                    (&self.active.gains, &self.task),
-                    (&new.gains, &task),
-                );
-            }
+        if self.mode == Mode::Compliant
+            && let Some(s) = &self.snapshot
+        {
+            self.attractor = admittance::rebase_attractor(
+                &s.port,
+                &self.attractor,
+                (&self.active.gains, &self.task),
+                (&new.gains, &task),
+            );
         }
         self.active = new;
         self.task = task;

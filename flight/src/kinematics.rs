@@ -25,7 +25,7 @@ use nalgebra::{
     Isometry3, Matrix3, Matrix6, Quaternion, Translation3, UnitQuaternion, Vector3, Vector6,
 };
 use ptwl_common::config::robot::{FixedTransform, JointAxis, RobotDescription};
-use ptwl_common::spatial::{Base, Joints, Port, Pose, Sensor, Tool0};
+use ptwl_common::spatial::{Base, Frame, Joints, Port, Pose, Sensor, Tool0};
 
 mod ik;
 #[cfg(test)]

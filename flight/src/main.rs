@@ -10,6 +10,9 @@
 //!   `{"position_mm":[x,y,z],"quaternion_wxyz":[w,x,y,z]}`.
 //! - `ik X Y Z QW QX QY QZ [--near J1,…,J6]` (mm, unit quaternion, degrees):
 //!   prints `{"solutions":[[j1,…,j6],…]}` in degrees, nearest to `--near` first.
+//! - `check-config FILE`: loads a `flight.toml` and every file it names,
+//!   cross-checks them, builds the control core from them and prints a
+//!   summary; a broken file is reported as `file:line: key: message`.
 
 use std::fmt;
 use std::io::Write;
@@ -46,6 +49,13 @@ enum Command {
     /// Inverse kinematics: every joint solution (degrees) placing tool0 at a pose.
     #[command(allow_negative_numbers = true)]
     Ik(IkArgs),
+    /// Load, validate and cross-check a flight configuration, and build the
+    /// control core from it.
+    CheckConfig {
+        /// The flight configuration file (e.g. config/flight.toml).
+        #[arg(value_name = "FILE")]
+        file: std::path::PathBuf,
+    },
 }
 
 #[derive(Debug, Args)]
@@ -178,6 +188,7 @@ fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Some(Command::Fk(args)) => fk(&args),
         Some(Command::Ik(args)) => ik(&args),
+        Some(Command::CheckConfig { file }) => check_config(&file),
         None => Err(InvalidInput(
             "no subcommand given; use `fk` or `ik` (see `ptwl-flight --help`)".into(),
         )
@@ -224,6 +235,54 @@ fn ik(args: &IkArgs) -> Result<()> {
         .map(Joints::to_degrees)
         .collect();
     print_json(&IkOutput { solutions })
+}
+
+fn check_config(file: &std::path::Path) -> Result<()> {
+    use ptwl_common::config::FlightConfig;
+    use ptwl_flight::controller::{Controller, GainTable};
+    let loaded = FlightConfig::load(file).map_err(|e| InvalidInput(e.to_string()))?;
+    Controller::new(
+        &loaded.robot,
+        loaded.control(),
+        GainTable::from(&loaded.profiles),
+    )
+    .map_err(|e| InvalidInput(format!("{}: {e}", file.display())))?;
+    let mut out = std::io::stdout().lock();
+    let f = &loaded.files;
+    writeln!(out, "flight config  {}", f.flight.display())?;
+    writeln!(
+        out,
+        "robot          {} ({}), {} joints, payload {} kg",
+        loaded.robot.model,
+        f.robot.display(),
+        loaded.robot.joints.len(),
+        loaded.robot.payload.mass_kg
+    )?;
+    writeln!(
+        out,
+        "gain profiles  {} ({}); initial: {}",
+        loaded.profiles.names().join(", "),
+        f.profiles.display(),
+        loaded.control().initial_profile
+    )?;
+    writeln!(
+        out,
+        "dither presets {} ({})",
+        loaded.dither.names().collect::<Vec<_>>().join(", "),
+        f.dither.display()
+    )?;
+    let c = loaded.control();
+    writeln!(
+        out,
+        "safety         hard limits {} N / {} N·m; wrench stale after {} ms; workspace {:?}..{:?} m",
+        c.hard_force_limit_n,
+        c.hard_torque_limit_nm,
+        c.wrench_stale_s * 1e3,
+        c.workspace_min_m,
+        c.workspace_max_m
+    )?;
+    writeln!(out, "ok: configuration valid, control core built")?;
+    Ok(())
 }
 
 fn print_json<T: Serialize>(value: &T) -> Result<()> {

@@ -399,7 +399,10 @@ mod tests {
         let nan = Wrench::<Sensor>::new(Vector3::zeros(), Vector3::new(0.0, 0.0, f64::NAN));
         assert!(matches!(
             cpu.to_counts(&nan),
-            Err(NetFtError::CountOutOfRange { axis: Axis6::Tz, .. })
+            Err(NetFtError::CountOutOfRange {
+                axis: Axis6::Tz,
+                ..
+            })
         ));
     }
 

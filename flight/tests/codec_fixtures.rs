@@ -99,9 +99,23 @@ fn mtype_of(s: &str) -> MessageType {
 
 /// Deg ↔ rad and mm ↔ m conversions are not exact inverses; a few ulps.
 const CONVERSION_TOL: f64 = 1e-12;
-/// The fixture quaternion is printed to nine digits, so its norm is 1 only
-/// to about 3e-10; decoding normalises it.
-const QUAT_TOL: f64 = 1e-9;
+
+fn assert_within(what: &str, got: &[f64], want: &[f64], abs: f64) {
+    assert_eq!(got.len(), want.len(), "{what}: length");
+    for (i, (g, w)) in got.iter().zip(want).enumerate() {
+        assert!(
+            (g - w).abs() <= abs,
+            "{what}[{i}]: got {g}, want {w} ± {abs}"
+        );
+    }
+}
+
+/// expected.json prints the feedback position to six decimals (mm), so the
+/// wire value is within half a unit of the last digit.
+const PRINTED_MM: f64 = 5e-7;
+/// It prints the feedback quaternion to nine decimals; decoding also
+/// normalises it (its printed norm is 1 − 3e-10).
+const PRINTED_QUAT: f64 = 1e-9;
 
 /// Compares a decoded EgmRobot with its expected.json entry; every key the
 /// entry lacks must decode as absent.
@@ -111,7 +125,11 @@ fn check_robot(name: &str) -> RobotMessage {
 
     assert_eq!(m.seqno, u32_of(&e["seqno"]), "{name}: seqno");
     assert_eq!(m.tm_ms, u32_of(&e["tm"]), "{name}: tm");
-    assert_eq!(m.mtype, mtype_of(e["mtype"].as_str().unwrap()), "{name}: mtype");
+    assert_eq!(
+        m.mtype,
+        mtype_of(e["mtype"].as_str().unwrap()),
+        "{name}: mtype"
+    );
 
     match (&m.feedback, e.get("feedback_joints_deg")) {
         (Some(fb), Some(j)) => {
@@ -123,12 +141,17 @@ fn check_robot(name: &str) -> RobotMessage {
             );
             match (&fb.pose, e.get("feedback_pos_mm")) {
                 (Some(p), Some(pos)) => {
-                    assert_close(&format!("{name}: pos"), &pos_mm(p), &floats(pos), CONVERSION_TOL);
-                    assert_close(
+                    assert_within(
+                        &format!("{name}: pos"),
+                        &pos_mm(p),
+                        &floats(pos),
+                        PRINTED_MM,
+                    );
+                    assert_within(
                         &format!("{name}: quat"),
                         &quat_wxyz(p),
                         &floats(&e["feedback_quat_wxyz"]),
-                        QUAT_TOL,
+                        PRINTED_QUAT,
                     );
                 }
                 (None, None) => {}
@@ -157,7 +180,11 @@ fn check_robot(name: &str) -> RobotMessage {
         "OFF" => MotorState::Off,
         other => panic!("motor {other}"),
     });
-    assert_eq!(m.motor, motor.unwrap_or(MotorState::Undefined), "{name}: motor");
+    assert_eq!(
+        m.motor,
+        motor.unwrap_or(MotorState::Undefined),
+        "{name}: motor"
+    );
     let mci = e.get("mci").map(|v| match v.as_str().unwrap() {
         "RUNNING" => MciState::Running,
         "STOPPED" => MciState::Stopped,
@@ -170,7 +197,11 @@ fn check_robot(name: &str) -> RobotMessage {
         "STOPPED" => RapidState::Stopped,
         other => panic!("rapid {other}"),
     });
-    assert_eq!(m.rapid, rapid.unwrap_or(RapidState::Undefined), "{name}: rapid");
+    assert_eq!(
+        m.rapid,
+        rapid.unwrap_or(RapidState::Undefined),
+        "{name}: rapid"
+    );
     assert_eq!(
         m.mci_convergence_met,
         e.get("mci_convergence_met").map(|v| v.as_bool().unwrap()),
@@ -212,7 +243,12 @@ fn assert_robot_close(a: &RobotMessage, b: &RobotMessage) {
     let feedback_close = |x: &Option<Feedback>, y: &Option<Feedback>| match (x, y) {
         (None, None) => {}
         (Some(x), Some(y)) => {
-            assert_close("joints", x.joints.0.as_slice(), y.joints.0.as_slice(), CONVERSION_TOL);
+            assert_close(
+                "joints",
+                x.joints.0.as_slice(),
+                y.joints.0.as_slice(),
+                CONVERSION_TOL,
+            );
             match (&x.pose, &y.pose) {
                 (None, None) => {}
                 (Some(p), Some(q)) => assert_pose_close(p, q),
@@ -289,7 +325,10 @@ fn expected_json_covers_every_fixture_file() {
     let mut on_disk = BTreeSet::new();
     for dir in ["egm", "netft"] {
         for f in std::fs::read_dir(fixture_dir().join(dir)).unwrap() {
-            on_disk.insert(format!("{dir}/{}", f.unwrap().file_name().to_string_lossy()));
+            on_disk.insert(format!(
+                "{dir}/{}",
+                f.unwrap().file_name().to_string_lossy()
+            ));
         }
     }
     assert_eq!(listed, on_disk);
@@ -334,7 +373,10 @@ fn robot_v2_reads_force_through_the_newer_schema() {
 fn robot_header_only_is_a_new_session_with_nothing_else() {
     let m = check_robot("egm/robot_header_only.bin");
     assert_eq!(m.seqno, 0);
-    assert_eq!((m.feedback, m.planned, m.measured_force), (None, None, None));
+    assert_eq!(
+        (m.feedback, m.planned, m.measured_force),
+        (None, None, None)
+    );
 }
 
 #[test]
@@ -372,7 +414,11 @@ fn only_cuts_between_top_level_fields_go_unnoticed() {
     let boundaries: BTreeSet<usize> = [10, 150, 290, 294, 298, 300, 304, 360, 369].into();
     for len in 0..=full.len() {
         let r = egm::decode_robot(&full[..len]);
-        assert_eq!(r.is_ok(), boundaries.contains(&len), "prefix of {len} bytes: {r:?}");
+        assert_eq!(
+            r.is_ok(),
+            boundaries.contains(&len),
+            "prefix of {len} bytes: {r:?}"
+        );
     }
 }
 
@@ -383,7 +429,10 @@ fn sensor_joints_speed_decodes_to_its_values() {
     let m = egm::decode_sensor(&fixture(name)).unwrap();
     assert_eq!(m.seqno, u32_of(&e["seqno"]));
     assert_eq!(m.tm_ms, u32_of(&e["tm"]));
-    assert_eq!(mtype_of(e["mtype"].as_str().unwrap()), MessageType::Correction);
+    assert_eq!(
+        mtype_of(e["mtype"].as_str().unwrap()),
+        MessageType::Correction
+    );
     let SensorTarget::Joints {
         position,
         speed: Some(speed),
@@ -412,11 +461,19 @@ fn sensor_pose_decodes_to_its_values() {
     let e = entry(name);
     let m = egm::decode_sensor(&fixture(name)).unwrap();
     assert_eq!(m.seqno, u32_of(&e["seqno"]));
-    assert_eq!(mtype_of(e["mtype"].as_str().unwrap()), MessageType::Correction);
+    assert_eq!(
+        mtype_of(e["mtype"].as_str().unwrap()),
+        MessageType::Correction
+    );
     let SensorTarget::Pose { pose } = m.target else {
         panic!("{:?}", m.target)
     };
-    assert_close("pos", &pos_mm(&pose), &floats(&e["planned_pos_mm"]), CONVERSION_TOL);
+    assert_close(
+        "pos",
+        &pos_mm(&pose),
+        &floats(&e["planned_pos_mm"]),
+        CONVERSION_TOL,
+    );
     assert_close(
         "quat",
         &quat_wxyz(&pose),
@@ -481,7 +538,10 @@ fn netft_requests_decode_to_their_values_and_re_encode_to_the_same_bytes() {
         let e = entry(name);
         let bytes = fixture(name);
         assert_eq!(e["header"].as_str(), Some("0x1234"));
-        assert_eq!(u16::from_be_bytes([bytes[0], bytes[1]]), netft::REQUEST_HEADER);
+        assert_eq!(
+            u16::from_be_bytes([bytes[0], bytes[1]]),
+            netft::REQUEST_HEADER
+        );
         let r = netft::decode_request(&bytes).unwrap();
         assert_eq!(u64::from(r.command.code()), e["command"].as_u64().unwrap());
         assert_eq!(r.command, command);

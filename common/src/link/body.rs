@@ -193,7 +193,7 @@ pub(crate) mod opt_safety {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::command::{BehaviourCommand, DitherMode};
     use crate::spatial::Axis6;

@@ -312,3 +312,37 @@ mod tests {
         assert!((p.mean_loss() - (0.9 * 0.01 + 0.1)).abs() < 1e-12);
     }
 }
+
+#[cfg(test)]
+mod shipped {
+    use super::*;
+
+    fn shipped_path() -> std::path::PathBuf {
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join(LinkPresets::DEFAULT_PATH)
+    }
+
+    #[test]
+    fn every_shipped_preset_parses_and_validates() {
+        let presets = LinkPresets::load(&shipped_path()).unwrap_or_else(|e| panic!("{e}"));
+        for name in ["lan", "lab-2s", "leo", "geo", "lunar"] {
+            let p = presets.get(name).unwrap_or_else(|| panic!("preset {name} missing"));
+            p.validate().unwrap();
+            assert!(!p.description.is_empty(), "{name} has no description");
+        }
+        assert_eq!(presets.get("lab-2s").unwrap().delay_s, 2.0);
+        let lunar = presets.get("lunar").unwrap();
+        assert!(lunar.delay_s > 1.28, "the Moon is at least 1.28 light-seconds away");
+    }
+
+    #[test]
+    fn a_broken_value_in_the_shipped_file_names_its_key_and_line() {
+        let text = std::fs::read_to_string(shipped_path()).unwrap();
+        let broken = text.replacen("loss = 0.2\n", "loss = 1.2\n", 1);
+        assert_ne!(broken, text);
+        let e = LinkPresets::parse(&broken, Path::new("config/links.toml")).unwrap_err();
+        assert_eq!(e.key.as_deref(), Some("stress.loss"), "{e}");
+        let line = broken.lines().position(|l| l == "loss = 1.2").unwrap() + 1;
+        assert_eq!(e.line, Some(line), "{e}");
+        assert!(e.to_string().starts_with("config/links.toml:"), "{e}");
+    }
+}

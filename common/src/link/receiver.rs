@@ -332,18 +332,16 @@ impl CommandReceiver {
             return;
         }
         let key = (console.clone(), env.id);
-        self.records.insert(
-            key,
-            Record {
-                name: env.command.name(),
-                stage: Stage::Received,
-                at: now,
-                confirmed: None,
-                expires_at: env.expires_at,
-                delivered: false,
-            },
-        );
+        let record = Record {
+            name: env.command.name(),
+            stage: Stage::Received,
+            at: now,
+            confirmed: None,
+            expires_at: env.expires_at,
+            delivered: false,
+        };
         ch.ahead.insert(seq, env);
+        self.records.insert(key, record);
         self.mark_due(&console);
         self.advance(now, &console);
     }
@@ -768,6 +766,10 @@ impl CommandReceiver {
                 })
                 .collect();
             let unconfirmed = !pending.is_empty();
+            if !state.status_due && !unconfirmed {
+                self.console_mut(&console).retry_at = None;
+                continue;
+            }
             if pending.is_empty() {
                 out.push(ReceiverOutput::Status(self.status_for(now, &console, Vec::new())));
             }

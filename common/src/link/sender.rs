@@ -591,7 +591,8 @@ impl CommandSender {
         self.next_seq = self.next_seq.max(r.next_expected);
         self.mark_received_below(now, r.next_expected);
         let mut inherited = 0;
-        for q in r.queue.iter().filter(|q| q.console == self.console) {
+        let me = self.console.clone();
+        for q in r.queue.iter().filter(|q| q.console == me) {
             match self.by_id.get(&q.id) {
                 Some(_) => self.apply_report(
                     now,

@@ -28,9 +28,9 @@ pub fn decode_robot(datagram: &[u8]) -> Result<RobotMessage> {
     const WITHIN: &str = "EgmRobot";
     let m: wire::EgmRobot = decode_checked(datagram, WITHIN)?;
 
-    let header = m
-        .header
-        .ok_or(EgmDecodeError::MissingField(FieldPath::new(WITHIN, "header")))?;
+    let header = m.header.ok_or(EgmDecodeError::MissingField(FieldPath::new(
+        WITHIN, "header",
+    )))?;
     let (seqno, tm_ms, mtype) = header_fields(&header, "EgmRobot.header")?;
     let mtype = mtype.unwrap_or_default();
 
@@ -61,7 +61,10 @@ pub fn decode_robot(datagram: &[u8]) -> Result<RobotMessage> {
 
     let motor = match m.motor_state {
         None => MotorState::Undefined,
-        Some(s) => motor_state(required(s.state, FieldPath::new(WITHIN, "motorState.state"))?)?,
+        Some(s) => motor_state(required(
+            s.state,
+            FieldPath::new(WITHIN, "motorState.state"),
+        )?)?,
     };
     let mci = match m.mci_state {
         None => MciState::Undefined,
@@ -107,9 +110,9 @@ pub fn decode_sensor(datagram: &[u8]) -> Result<SensorMessage> {
     const WITHIN: &str = "EgmSensor";
     let m: wire::EgmSensor = decode_checked(datagram, WITHIN)?;
 
-    let header = m
-        .header
-        .ok_or(EgmDecodeError::MissingField(FieldPath::new(WITHIN, "header")))?;
+    let header = m.header.ok_or(EgmDecodeError::MissingField(FieldPath::new(
+        WITHIN, "header",
+    )))?;
     let (seqno, tm_ms, mtype) = header_fields(&header, "EgmSensor.header")?;
     let mtype = mtype.ok_or(EgmDecodeError::MissingField(FieldPath::new(
         "EgmSensor.header",
@@ -126,7 +129,9 @@ pub fn decode_sensor(datagram: &[u8]) -> Result<SensorMessage> {
     let planned = m
         .planned
         .as_ref()
-        .ok_or(EgmDecodeError::MissingField(FieldPath::new(WITHIN, "planned")))?;
+        .ok_or(EgmDecodeError::MissingField(FieldPath::new(
+            WITHIN, "planned",
+        )))?;
     let target = match (planned.joints.as_ref(), planned.cartesian.as_ref()) {
         (Some(_), Some(_)) => return Err(EgmDecodeError::AmbiguousTarget),
         (None, None) => {
@@ -141,7 +146,9 @@ pub fn decode_sensor(datagram: &[u8]) -> Result<SensorMessage> {
                 .speed_ref
                 .as_ref()
                 .and_then(|s| s.joints.as_ref())
-                .map(|s| degrees6(s, FieldPath::new("EgmSensor.speedRef", "joints")).map(JointRates))
+                .map(|s| {
+                    degrees6(s, FieldPath::new("EgmSensor.speedRef", "joints")).map(JointRates)
+                })
                 .transpose()?;
             SensorTarget::Joints { position, speed }
         }
@@ -221,7 +228,9 @@ fn read_feedback(
     cartesian: Option<&wire::EgmPose>,
     time: Option<&wire::EgmClock>,
 ) -> Result<Feedback> {
-    let joints = joints.ok_or(EgmDecodeError::MissingField(FieldPath::new(within, "joints")))?;
+    let joints = joints.ok_or(EgmDecodeError::MissingField(FieldPath::new(
+        within, "joints",
+    )))?;
     let joints = Joints(degrees6(joints, FieldPath::new(within, "joints"))?);
     let pose = cartesian.map(|c| pose(c, within)).transpose()?;
     let clock = time

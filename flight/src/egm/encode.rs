@@ -125,8 +125,12 @@ pub fn encode_robot(msg: &RobotMessage, out: &mut Vec<u8>) -> Result<()> {
     let rapid = u64::from(rapid_state(msg.rapid));
 
     let total = len_field_len(1, header.body_len())
-        + feedback.as_ref().map_or(0, |f| len_field_len(2, f.body_len()))
-        + planned.as_ref().map_or(0, |f| len_field_len(3, f.body_len()))
+        + feedback
+            .as_ref()
+            .map_or(0, |f| len_field_len(2, f.body_len()))
+        + planned
+            .as_ref()
+            .map_or(0, |f| len_field_len(3, f.body_len()))
         + len_field_len(4, varint_field_len(1, motor))
         + len_field_len(5, varint_field_len(1, mci))
         + msg
@@ -263,7 +267,10 @@ impl WireFeedback {
 
     fn body_len(&self) -> usize {
         len_field_len(1, JOINTS_BODY)
-            + self.pose.as_ref().map_or(0, |_| len_field_len(2, POSE_BODY))
+            + self
+                .pose
+                .as_ref()
+                .map_or(0, |_| len_field_len(2, POSE_BODY))
             + self
                 .clock
                 .as_ref()

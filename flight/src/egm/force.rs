@@ -54,16 +54,21 @@ impl Values {
     }
 
     /// Adds the doubles of one occurrence of a repeated double field.
-    fn read(&mut self, r: &mut Reader<'_>, wire: WireType) -> Result<(), EgmDecodeError> {
+    /// `start` is the offset of the field's key, for errors.
+    fn read(
+        &mut self,
+        r: &mut Reader<'_>,
+        start: usize,
+        wire: WireType,
+    ) -> Result<(), EgmDecodeError> {
+        let cut = |e: raw::RawError| e.at_field(start).within(WITHIN);
         match wire {
             WireType::Fixed64 => {
-                let x = r.double().map_err(|e| e.within(WITHIN))?;
-                self.push(x);
+                self.push(r.double().map_err(cut)?);
                 Ok(())
             }
             WireType::Len => {
-                let start = r.offset();
-                let packed = r.len_delimited().map_err(|e| e.within(WITHIN))?;
+                let packed = r.len_delimited().map_err(cut)?;
                 if packed.len() % 8 != 0 {
                     return Err(EgmDecodeError::Malformed {
                         within: WITHIN,
@@ -80,7 +85,7 @@ impl Values {
             }
             _ => Err(EgmDecodeError::Malformed {
                 within: WITHIN,
-                offset: r.offset(),
+                offset: start,
                 reason: "force values with a wire type other than fixed64 or packed",
             }),
         }
@@ -94,14 +99,18 @@ pub(crate) fn decode(contents: &[u8]) -> Result<MeasuredForce, EgmDecodeError> {
     let mut old = Values::default();
     let mut newer = Values::default();
     while !r.at_end() {
+        let start = r.offset();
         let (field, wire) = r.key().map_err(|e| e.within(WITHIN))?;
         match (field, wire) {
             (FIELD_1, WireType::Varint) => {
-                fc_active = Some(r.varint().map_err(|e| e.within(WITHIN))? != 0);
+                let v = r.varint().map_err(|e| e.at_field(start).within(WITHIN))?;
+                fc_active = Some(v != 0);
             }
-            (FIELD_1, _) => old.read(&mut r, wire)?,
-            (FIELD_FORCE_NEWER, _) => newer.read(&mut r, wire)?,
-            _ => r.skip(field, wire).map_err(|e| e.within(WITHIN))?,
+            (FIELD_1, _) => old.read(&mut r, start, wire)?,
+            (FIELD_FORCE_NEWER, _) => newer.read(&mut r, start, wire)?,
+            _ => r
+                .skip(field, wire)
+                .map_err(|e| e.at_field(start).within(WITHIN))?,
         }
     }
     if old.count > 0 && (newer.count > 0 || fc_active.is_some()) {
@@ -256,7 +265,10 @@ mod tests {
 
         let mut nan = F;
         nan[4] = f64::NAN;
-        let bytes = wire::EgmMeasuredForceV1 { force: nan.to_vec() }.encode_to_vec();
+        let bytes = wire::EgmMeasuredForceV1 {
+            force: nan.to_vec(),
+        }
+        .encode_to_vec();
         assert!(matches!(decode(&bytes), Err(EgmDecodeError::NonFinite(_))));
 
         // Packed bytes that are not whole doubles; a cut double.

@@ -61,6 +61,22 @@ pub(crate) enum RawError {
 }
 
 impl RawError {
+    /// Reports a truncation at `field_start` (the field's key), which is
+    /// where a reader of a hex dump looks, rather than at its length prefix
+    /// or value.
+    pub(crate) fn at_field(self, field_start: usize) -> Self {
+        match self {
+            RawError::Truncated {
+                needed, available, ..
+            } => RawError::Truncated {
+                offset: field_start,
+                needed,
+                available,
+            },
+            malformed => malformed,
+        }
+    }
+
     /// Names the message being walked.
     pub(crate) fn within(self, within: &'static str) -> EgmDecodeError {
         match self {
@@ -254,8 +270,9 @@ impl<'a> Reader<'a> {
 pub(crate) fn check_framing(msg: &[u8]) -> Result<(), RawError> {
     let mut r = Reader::new(msg);
     while !r.at_end() {
+        let start = r.offset();
         let (field, wire) = r.key()?;
-        r.skip(field, wire)?;
+        r.skip(field, wire).map_err(|e| e.at_field(start))?;
     }
     Ok(())
 }
@@ -326,7 +343,17 @@ mod tests {
 
     #[test]
     fn varint_length_matches_encoding() {
-        for v in [0u64, 1, 127, 128, 300, 16_383, 16_384, u32::MAX as u64, u64::MAX] {
+        for v in [
+            0u64,
+            1,
+            127,
+            128,
+            300,
+            16_383,
+            16_384,
+            u32::MAX as u64,
+            u64::MAX,
+        ] {
             let mut out = Vec::new();
             put_varint(&mut out, v);
             assert_eq!(out.len(), varint_len(v), "{v}");
@@ -364,7 +391,7 @@ mod tests {
         assert_eq!(
             check_framing(&bytes),
             Err(RawError::Truncated {
-                offset: 3,
+                offset: 2,
                 needed: 5,
                 available: 2
             })
@@ -372,7 +399,11 @@ mod tests {
         // A double cut short.
         assert!(matches!(
             check_framing(&[0x09, 0, 0, 0]),
-            Err(RawError::Truncated { offset: 1, needed: 8, .. })
+            Err(RawError::Truncated {
+                offset: 0,
+                needed: 8,
+                ..
+            })
         ));
         assert!(matches!(
             check_framing(&[0x0f]),

@@ -4,7 +4,7 @@
 
 use nalgebra::{UnitQuaternion, Vector3, Vector6};
 use prost::Message;
-use ptwl_common::spatial::{JointRates, Joints, Pose, Wrench};
+use ptwl_common::spatial::{Base, JointRates, Joints, Pose, Tool0, Wrench};
 
 use super::*;
 
@@ -516,7 +516,10 @@ fn sensor_err(m: &wire::EgmSensor) -> EgmDecodeError {
 #[test]
 fn sensor_decode_errors_name_the_field() {
     let ok = decode_sensor(&sensor_joints().encode_to_vec()).unwrap();
-    assert!(matches!(ok.target, SensorTarget::Joints { speed: None, .. }));
+    assert!(matches!(
+        ok.target,
+        SensorTarget::Joints { speed: None, .. }
+    ));
 
     let mut m = sensor_joints();
     m.planned.as_mut().unwrap().cartesian = Some(wire_pose([0.0; 3], [1.0, 0.0, 0.0, 0.0]));

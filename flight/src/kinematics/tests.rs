@@ -551,6 +551,14 @@ fn limits_and_elbow_singularity_are_reported() {
     assert!((lim.lower_rad[2] - (-110f64).to_radians()).abs() < 1e-15);
     assert!((lim.upper_rad[5] - 400f64.to_radians()).abs() < 1e-15);
     assert!((lim.max_speed_rad_s[3] - 320f64.to_radians()).abs() < 1e-15);
+    let wild = Joints(Vector6::new(10.0, -10.0, 0.5, f64::NAN, 0.0, 0.0));
+    let clamped = lim.clamp(&wild);
+    assert_eq!(clamped.0[0], lim.upper_rad[0]);
+    assert_eq!(clamped.0[1], lim.lower_rad[1]);
+    assert_eq!(clamped.0[2], 0.5);
+    assert!(clamped.0[3].is_nan(), "NaN must survive clamping");
+    assert!(!lim.contains(&wild) && !lim.contains(&clamped));
+    assert!(lim.contains(&Joints::default()));
     let expected = -(0.302f64.atan2(0.070));
     assert!((k.elbow_singularity_q3() - expected).abs() < 1e-12);
     assert!((k.elbow_singularity_q3().to_degrees() + 76.95).abs() < 0.01);
