@@ -222,3 +222,5 @@ fn parse_numbered(
     })
 }
 
+#[cfg(test)]
+mod tests;

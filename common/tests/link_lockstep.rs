@@ -19,7 +19,7 @@ use ptwl_common::link::profile::Blackout;
 use ptwl_common::link::receiver::Delivered;
 use ptwl_common::link::sender::{Origin, SenderNotice, Ticket};
 use ptwl_common::link::{
-    CommandId, ConsoleId, ExecutorReport, FlightEpoch, FlightLink, GroundLink, LinkEmulator,
+    CommandId, CopConfig, ConsoleId, ExecutorReport, FlightEpoch, FlightLink, GroundLink, LinkEmulator,
     LinkPresets, LinkProfile, LinkTime, Message, RejectReason, SessionId, Stage,
 };
 use ptwl_common::spatial::{Pose, Wrench};
@@ -62,6 +62,7 @@ fn exit(now: LinkTime, reason: ExitReason) -> ExitCondition {
 struct FakeExecutor {
     run_s: f64,
     stalled: bool,
+    paused: bool,
     running: Option<(Delivered, LinkTime)>,
     executed: Vec<(ConsoleId, CommandId, Command)>,
     urgent: Vec<(ConsoleId, CommandId, Command, LinkTime)>,
@@ -80,6 +81,9 @@ impl FakeExecutor {
             self.urgent.push((d.console.clone(), d.id, d.command.clone(), now));
             flight.report(now, &d.console, d.id, ExecutorReport::Executing).unwrap();
             if d.command == Command::Abort {
+                // Like the real executor: end the behaviour, freeze, and
+                // start nothing more until told.
+                self.paused = true;
                 if let Some((r, _)) = self.running.take() {
                     flight
                         .report(now, &r.console, r.id, ExecutorReport::Aborted("operator abort".into()))
@@ -105,7 +109,7 @@ impl FakeExecutor {
                 self.running = None;
             }
         }
-        if self.running.is_none() {
+        if self.running.is_none() && !self.paused {
             if let Some(d) = flight.take_next(now) {
                 self.executed.push((d.console.clone(), d.id, d.command.clone()));
                 flight.report(now, &d.console, d.id, ExecutorReport::Executing).unwrap();
@@ -144,8 +148,20 @@ struct World {
 
 impl World {
     fn new(profile: &LinkProfile, consoles: &[&str], holder: Option<&str>, run_s: f64, seed: u64) -> Self {
+        Self::tuned(profile, consoles, holder, run_s, seed, |_| {})
+    }
+
+    fn tuned(
+        profile: &LinkProfile,
+        consoles: &[&str],
+        holder: Option<&str>,
+        run_s: f64,
+        seed: u64,
+        tune: impl FnOnce(&mut CopConfig),
+    ) -> Self {
         let mut flight_cfg = FlightLinkConfig::default();
         flight_cfg.cop.initial_rtt_s = profile.nominal_rtt_s().max(0.01);
+        tune(&mut flight_cfg.cop);
         flight_cfg.authority.initial_holder = holder.map(console);
         let ground_cfg = GroundLinkConfig {
             cop: flight_cfg.cop.clone(),
@@ -482,9 +498,9 @@ fn a_restarted_ground_resyncs_and_sees_flights_true_queue() {
 #[test]
 fn a_restarted_flight_is_detected_resynced_and_nothing_runs_twice() {
     let profile = preset("lab-2s");
-    let mut w = World::new(&profile, &["ops-1"], Some("ops-1"), 1.0, 4);
+    let mut w = World::tuned(&profile, &["ops-1"], Some("ops-1"), 1.0, 4, |c| c.max_flight_queue = 8);
     let now = w.now;
-    let tickets: Vec<Ticket> = (0..40)
+    let tickets: Vec<Ticket> = (0..60)
         .map(|i| w.rigs[0].ground.enqueue(now, rwe(i)).unwrap())
         .collect();
     w.run_for(15.0);
@@ -609,14 +625,10 @@ fn a_console_without_authority_is_refused_and_told_why_and_hand_over_works() {
 #[test]
 fn an_urgent_abort_bypasses_a_full_queue_and_is_acknowledged() {
     let profile = preset("lab-2s");
-    let mut w = World::new(&profile, &["ops-1"], Some("ops-1"), 1.0, 6);
-    w.flight_cfg.cop.max_flight_queue = 4;
-    w.flight_cfg.cop.window = 8;
-    w.ground_cfg.cop.window = 8;
-    w.restart_flight(1);
-    let now = w.now;
-    let cfg = w.ground_cfg.clone();
-    w.rigs[0].ground = GroundLink::new(now, console("ops-1"), SessionId(1), auth(), cfg);
+    let mut w = World::tuned(&profile, &["ops-1"], Some("ops-1"), 1.0, 6, |c| {
+        c.max_flight_queue = 4;
+        c.window = 8;
+    });
     w.exec.stalled = true;
 
     let now = w.now;

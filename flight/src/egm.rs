@@ -67,9 +67,9 @@ pub use types::{
 /// Largest datagram either decoder accepts, in bytes.
 ///
 /// A full `EgmRobot` from newer RobotWare (feedback and planned with pose and
-/// clock, force, collision info, RAPID data) is under 500 bytes; 4096 leaves
-/// room for test signals and future fields while refusing anything that
-/// cannot be EGM before parsing starts.
+/// clock, force, collision info, a little RAPID data) takes about 450 bytes;
+/// 4096 leaves room for test signals, longer RAPID data and future fields
+/// while refusing anything that cannot be EGM before parsing starts.
 pub const MAX_DATAGRAM: usize = 4096;
 
 /// How far from 1 a quaternion's norm may be and still count as a rotation.

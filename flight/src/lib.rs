@@ -15,6 +15,7 @@
 //! - [`controller`]: one control cycle end to end; modes and commands.
 //! - [`egm`]: ABB Externally Guided Motion wire codec.
 //! - [`netft`]: ATI Net F/T RDT wire codec.
+//! - [`sim`]: the simulated IRB120 cell (servo, F/T sensor, task scenes).
 
 pub mod admittance;
 pub mod behaviour;
@@ -24,4 +25,5 @@ pub mod kinematics;
 pub mod netft;
 pub mod rrmc;
 pub mod safety;
+pub mod sim;
 pub mod wrench;

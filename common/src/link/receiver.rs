@@ -118,13 +118,26 @@ type Key = (ConsoleId, CommandId);
 struct Record {
     name: &'static str,
     stage: Stage,
-    at: LinkTime,
+    /// Transitions not yet confirmed, oldest first, each with its time, so
+    /// ground sees every stage (with when) even if a status was lost.
+    trail: Vec<(Stage, LinkTime)>,
     confirmed: Option<u8>,
     expires_at: LinkTime,
     delivered: bool,
 }
 
 impl Record {
+    fn new(name: &'static str, now: LinkTime, expires_at: LinkTime) -> Self {
+        Self {
+            name,
+            stage: Stage::Received,
+            trail: vec![(Stage::Received, now)],
+            confirmed: None,
+            expires_at,
+            delivered: false,
+        }
+    }
+
     fn unconfirmed(&self) -> bool {
         self.confirmed.is_none_or(|c| c < self.stage.ordinal())
     }
@@ -249,8 +262,8 @@ impl CommandReceiver {
 
     fn set_stage(&mut self, now: LinkTime, key: &Key, stage: Stage) {
         if let Some(r) = self.records.get_mut(key) {
+            r.trail.push((stage.clone(), now));
             r.stage = stage;
-            r.at = now;
         }
         self.mark_due(&key.0);
     }
@@ -332,14 +345,7 @@ impl CommandReceiver {
             return;
         }
         let key = (console.clone(), env.id);
-        let record = Record {
-            name: env.command.name(),
-            stage: Stage::Received,
-            at: now,
-            confirmed: None,
-            expires_at: env.expires_at,
-            delivered: false,
-        };
+        let record = Record::new(env.command.name(), now, env.expires_at);
         ch.ahead.insert(seq, env);
         self.records.insert(key, record);
         self.mark_due(&console);
@@ -465,17 +471,8 @@ impl CommandReceiver {
             },
         );
         let key = (console.clone(), env.id);
-        self.records.insert(
-            key.clone(),
-            Record {
-                name: env.command.name(),
-                stage: Stage::Received,
-                at: now,
-                confirmed: None,
-                expires_at: env.expires_at,
-                delivered: false,
-            },
-        );
+        self.records
+            .insert(key.clone(), Record::new(env.command.name(), now, env.expires_at));
         match self.verdict(now, &console, &env) {
             Some(stage) => self.refuse(now, &key, stage),
             None => {
@@ -498,7 +495,9 @@ impl CommandReceiver {
             };
             // Only a confirmation of the stage as it is now, or later, counts.
             if c.ordinal <= r.stage.ordinal() {
-                r.confirmed = Some(r.confirmed.map_or(c.ordinal, |o| o.max(c.ordinal)));
+                let confirmed = r.confirmed.map_or(c.ordinal, |o| o.max(c.ordinal));
+                r.confirmed = Some(confirmed);
+                r.trail.retain(|(s, _)| s.ordinal() > confirmed);
             }
             if r.stage.is_final() && r.confirmed == Some(Stage::FINAL) {
                 self.records.remove(&key);
@@ -759,10 +758,12 @@ impl CommandReceiver {
                 .records
                 .iter()
                 .filter(|((c, _), r)| *c == console && r.unconfirmed())
-                .map(|((_, id), r)| StageReport {
-                    id: *id,
-                    stage: r.stage.clone(),
-                    at: r.at,
+                .flat_map(|((_, id), r)| {
+                    r.trail.iter().map(|(stage, at)| StageReport {
+                        id: *id,
+                        stage: stage.clone(),
+                        at: *at,
+                    })
                 })
                 .collect();
             let unconfirmed = !pending.is_empty();
@@ -996,7 +997,8 @@ mod tests {
             panic!("{first:?}")
         };
         assert_eq!(s.next_expected, 2);
-        assert_eq!(s.reports[0].stage, Stage::Executing);
+        let stages: Vec<&Stage> = s.reports.iter().map(|r| &r.stage).collect();
+        assert_eq!(stages, vec![&Stage::Received, &Stage::Accepted, &Stage::Executing]);
         assert!(r.poll(t.plus(0.1)).is_empty(), "waits a timeout");
         let again = r.poll(t.plus(10.0));
         assert_eq!(again.len(), 1, "repeated while unconfirmed");

@@ -594,14 +594,21 @@ impl CommandSender {
         let me = self.console.clone();
         for q in r.queue.iter().filter(|q| q.console == me) {
             match self.by_id.get(&q.id) {
-                Some(_) => self.apply_report(
+                Some(t) => {
+                    let t = *t;
+                    if let Some(e) = self.entries.get_mut(&t) {
+                        if e.origin == Origin::Inherited && e.name == "?" {
+                            e.name = q.name.clone();
+                        }
+                    }
+                    self.apply_report(
                     now,
                     &StageReport {
                         id: q.id,
                         stage: q.stage.clone(),
                         at: r.sent_at,
                     },
-                ),
+                )},
                 None => {
                     self.inherit(q.id, &q.name, &q.stage, r.sent_at);
                     inherited += 1;

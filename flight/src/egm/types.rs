@@ -180,8 +180,9 @@ pub enum SensorTarget {
 /// always CORRECTION on the wire.
 ///
 /// Decoding reads what [`encode_sensor`](super::encode_sensor) writes; parts
-/// of `EgmSensor` PTWL never sends (Cartesian speed references, external
-/// joints, planned time, Euler angles) are ignored.
+/// of `EgmSensor` PTWL never sends (Cartesian speed references, joint speeds
+/// alongside a pose target, external joints, planned time, Euler angles) are
+/// ignored.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SensorMessage {
     /// Our sequence number: 0, 1, 2… per session.
