@@ -126,6 +126,17 @@ pub enum Refusal {
     /// Explicit gains are not a valid SPD pair.
     #[error("bad gains: {0}")]
     Gains(GainError),
+    /// Explicit damping below the configured floor (risk of oscillation in
+    /// stiff contact).
+    #[error("damping entry {index} is {value}, below the floor {floor} that prevents oscillation in stiff contact")]
+    DampingBelowFloor {
+        /// Diagonal index, 0-based.
+        index: usize,
+        /// The value asked for.
+        value: f64,
+        /// The floor.
+        floor: f64,
+    },
     /// The cause of the latched stop is still present.
     #[error("cannot clear: {0}")]
     CauseStillPresent(SafetyCause),
@@ -223,6 +234,7 @@ pub struct Controller {
     latched: Option<SafetyCause>,
     snapshot: Option<Snapshot>,
     last_step: Option<FlightTime>,
+    damping_floor: [f64; 2],
 }
 
 impl Controller {
@@ -269,7 +281,13 @@ impl Controller {
             latched: None,
             snapshot: None,
             last_step: None,
+            damping_floor: control.damping_floor,
         })
+    }
+
+    /// Builds the core from a loaded, cross-checked flight configuration.
+    pub fn from_config(cfg: &ptwl_common::config::LoadedFlightConfig) -> Result<Self, SetupError> {
+        Self::new(&cfg.robot, cfg.control(), GainTable::from(&cfg.profiles))
     }
 
     /// The kinematics in use.
@@ -627,6 +645,13 @@ impl Controller {
                 .map(|p| (*p, name.clone()))
                 .ok_or_else(|| Refusal::UnknownProfile(name.clone())),
             Some(GainSpec::Diagonal { stiffness, damping }) => {
+                if let Some((index, value)) = damping.iter().copied().enumerate().find(|(i, v)| *v < self.damping_floor[i / 3]) {
+                    return Err(Refusal::DampingBelowFloor {
+                        index,
+                        value,
+                        floor: self.damping_floor[index / 3],
+                    });
+                }
                 let gains = Gains {
                     stiffness: SpdMatrix6::diagonal(GainKind::Stiffness, *stiffness).map_err(Refusal::Gains)?,
                     damping: SpdMatrix6::diagonal(GainKind::Damping, *damping).map_err(Refusal::Gains)?,

@@ -239,14 +239,9 @@ fn ik(args: &IkArgs) -> Result<()> {
 
 fn check_config(file: &std::path::Path) -> Result<()> {
     use ptwl_common::config::FlightConfig;
-    use ptwl_flight::controller::{Controller, GainTable};
+    use ptwl_flight::controller::Controller;
     let loaded = FlightConfig::load(file).map_err(|e| InvalidInput(e.to_string()))?;
-    Controller::new(
-        &loaded.robot,
-        loaded.control(),
-        GainTable::from(&loaded.profiles),
-    )
-    .map_err(|e| InvalidInput(format!("{}: {e}", file.display())))?;
+    Controller::from_config(&loaded).map_err(|e| InvalidInput(format!("{}: {e}", file.display())))?;
     let mut out = std::io::stdout().lock();
     let f = &loaded.files;
     writeln!(out, "flight config  {}", f.flight.display())?;

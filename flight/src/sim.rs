@@ -6,6 +6,9 @@
 //! # Layout
 //! - [`scene`]: the scene seam (trait, shared scene-file header, loading).
 //! - [`scenes`]: the task models, one module per scene kind.
+//! - [`contact`]: contact primitives for scenes (Hunt–Crossley normal
+//!   force, stick–slip Coulomb friction with a stick anchor).
 
+pub mod contact;
 pub mod scene;
 pub mod scenes;

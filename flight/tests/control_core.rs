@@ -528,3 +528,19 @@ fn enabling_in_contact_and_switching_profiles_are_bumpless() {
     assert!((load(&rig).force - loaded.force).norm() < 0.3, "{:?} vs {:?}", load(&rig), loaded);
     assert!(matches!(rig.ctl.select_profile("nope"), Err(ptwl_flight::controller::Refusal::UnknownProfile(_))));
 }
+
+#[test]
+fn explicit_damping_below_the_floor_is_refused() {
+    let mut rig = Rig::free(start_q());
+    let mut cmd = ptwl([0.0, 0.01, 0.0], [0.0; 3], None);
+    cmd.gains = Some(GainSpec::Diagonal {
+        stiffness: [1500.0, 1500.0, 1500.0, 40.0, 40.0, 40.0],
+        damping: [4000.0, 50.0, 4000.0, 200.0, 200.0, 200.0],
+    });
+    let err = rig.ctl.start_behaviour(FlightTime(rig.t), &BehaviourCommand::Ptwl(cmd)).unwrap_err();
+    assert!(
+        matches!(err, ptwl_flight::controller::Refusal::DampingBelowFloor { index: 1, .. }),
+        "{err}"
+    );
+    assert!(!rig.ctl.is_busy());
+}

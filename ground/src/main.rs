@@ -1,2 +1,19 @@
-//! Ground console (placeholder until the console issue lands).
-fn main() {}
+//! `ptwl-ground`: the PTWL ground console. The work is done in the library
+//! (`ptwl_ground`); this only reads the command line and sets the exit code.
+
+use std::io::Write;
+use std::process::ExitCode;
+
+use clap::Parser;
+use ptwl_ground::cli::{Cli, Command};
+
+fn main() -> anyhow::Result<ExitCode> {
+    let cli = Cli::parse();
+    let (stdout, stderr) = (std::io::stdout(), std::io::stderr());
+    let (mut out, mut err) = (stdout.lock(), stderr.lock());
+    let status = match &cli.command {
+        Command::Check(args) => ptwl_ground::check::run(args, &mut out, &mut err)?,
+    };
+    out.flush()?;
+    Ok(ExitCode::from(status.code()))
+}

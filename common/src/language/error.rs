@@ -121,7 +121,10 @@ mod tests {
             kind: ErrorKind::UnknownKey,
             message: "unknown key `zz`".into(),
         };
-        assert_eq!(e.to_string(), "config/scripts/x.ptwl:12:6: unknown key `zz`");
+        assert_eq!(
+            e.to_string(),
+            "config/scripts/x.ptwl:12:6: unknown key `zz`"
+        );
         let console = ParseError { file: None, ..e };
         assert_eq!(console.to_string(), "12:6: unknown key `zz`");
     }

@@ -11,12 +11,10 @@
 
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 
-use super::{KEYWORDS, LanguageContext, RESERVED, RWE_DEFAULT_DURATION_S};
 use super::error::{ErrorKind, Issue};
 use super::lex::{Word, split_items, split_pair};
-use super::units::{
-    Dimension, QuantityError, is_unit_symbol, parse_plain_number, parse_quantity,
-};
+use super::units::{Dimension, QuantityError, is_unit_symbol, parse_plain_number, parse_quantity};
+use super::{KEYWORDS, LanguageContext, RESERVED, RWE_DEFAULT_DURATION_S};
 use crate::command::{
     BehaviourCommand, Command, DitherMode, DitherParams, GainSpec, PoseTolerance, PtwlParams,
     RweParams, TaskAxis, TaskFrameSpec, WrenchThresholds,
@@ -122,7 +120,7 @@ pub(crate) fn parse_words(
     match command.validate() {
         Ok(()) => Ok(Some(command)),
         Err(e) => {
-            let at = line.locate(&e.field);
+            let at = line.locate(&e.field, &command);
             Err(vec![Issue::new(
                 ErrorKind::OutOfRange,
                 &at,
@@ -167,22 +165,31 @@ fn closest<'k>(word: &str, candidates: &[&'k str]) -> Option<&'k str> {
         .map(|(_, c)| c)
 }
 
-/// Levenshtein distance, by characters.
+/// Edit distance by characters, counting a swap of two neighbours as one
+/// edit (optimal string alignment), since `ptlw` is the commonest slip.
 fn edit_distance(a: &str, b: &str) -> usize {
+    let a: Vec<char> = a.chars().collect();
     let b: Vec<char> = b.chars().collect();
-    let mut row: Vec<usize> = (0..=b.len()).collect();
-    for (i, ca) in a.chars().enumerate() {
-        let mut diagonal = row[0];
-        row[0] = i + 1;
-        for (j, cb) in b.iter().enumerate() {
-            let above = row[j + 1];
-            row[j + 1] = (diagonal + usize::from(ca != *cb))
-                .min(row[j] + 1)
-                .min(above + 1);
-            diagonal = above;
+    let mut d = vec![vec![0usize; b.len() + 1]; a.len() + 1];
+    for (i, row) in d.iter_mut().enumerate() {
+        row[0] = i;
+    }
+    for j in 0..=b.len() {
+        d[0][j] = j;
+    }
+    for i in 1..=a.len() {
+        for j in 1..=b.len() {
+            let cost = usize::from(a[i - 1] != b[j - 1]);
+            let mut best = (d[i - 1][j] + 1)
+                .min(d[i][j - 1] + 1)
+                .min(d[i - 1][j - 1] + cost);
+            if i > 1 && j > 1 && a[i - 1] == b[j - 2] && a[i - 2] == b[j - 1] {
+                best = best.min(d[i - 2][j - 2] + 1);
+            }
+            d[i][j] = best;
         }
     }
-    row[b.len()]
+    d[a.len()][b.len()]
 }
 
 /// A hint for a key another command spells differently.
@@ -266,7 +273,9 @@ impl<'a, 'c> Line<'a, 'c> {
             if !allowed.contains(&key.text) {
                 let hint = key_hint(command, key.text)
                     .map(|h| format!(" (use {h})"))
-                    .or_else(|| closest(key.text, allowed).map(|k| format!(" (did you mean `{k}`?)")))
+                    .or_else(|| {
+                        closest(key.text, allowed).map(|k| format!(" (did you mean `{k}`?)"))
+                    })
                     .unwrap_or_default();
                 line.push(
                     ErrorKind::UnknownKey,
@@ -316,7 +325,10 @@ impl<'a, 'c> Line<'a, 'c> {
 
     /// The first of `keys` given on the line.
     fn first_of(&self, keys: &[&str]) -> Option<Arg<'a>> {
-        self.args.iter().find(|a| keys.contains(&a.key.text)).copied()
+        self.args
+            .iter()
+            .find(|a| keys.contains(&a.key.text))
+            .copied()
     }
 
     /// The command, or every mistake found.
@@ -328,10 +340,22 @@ impl<'a, 'c> Line<'a, 'c> {
         }
     }
 
-    /// Where a validation error about `field` (`ptwl.translation_m.z`)
-    /// belongs: the parameter that set it, else the anchor.
-    fn locate(&self, field: &str) -> Word<'a> {
+    /// Where a validation error about `field` (`ptwl.translation_m.z`) of
+    /// `command` belongs: the parameter that set it, else the anchor. A
+    /// vector too long is placed at its largest component.
+    fn locate(&self, field: &str, command: &Command) -> Word<'a> {
         let sub = field.split_once('.').map_or("", |(_, rest)| rest);
+        if let Command::Behaviour(BehaviourCommand::Ptwl(p)) = command {
+            let largest = |v: &Vector3<f64>| v.iamax();
+            let key = match sub {
+                "translation_m" => Some(["x", "y", "z"][largest(&p.translation_m)]),
+                "rotation_rad" => Some(["rx", "ry", "rz"][largest(&p.rotation_rad)]),
+                _ => None,
+            };
+            if let Some(arg) = key.and_then(|k| self.get(k)) {
+                return arg.whole;
+            }
+        }
         let keys: Vec<&str> = match sub {
             "translation_m.x" => vec!["x"],
             "translation_m.y" => vec!["y"],
@@ -354,7 +378,11 @@ impl<'a, 'c> Line<'a, 'c> {
             "gains.damping" => vec!["damping"],
             s if s.starts_with("thresholds.") => {
                 let axis = &s["thresholds.".len()..];
-                let all = if FORCE_AXES.contains(&axis) { "force" } else { "torque" };
+                let all = if FORCE_AXES.contains(&axis) {
+                    "force"
+                } else {
+                    "torque"
+                };
                 vec![axis, all]
             }
             s if s.starts_with("early_exit") => vec!["until"],
@@ -429,7 +457,9 @@ impl<'a, 'c> Line<'a, 'c> {
             ),
             Err(QuantityError::MissingUnit) => (
                 ErrorKind::MissingUnit,
-                format!("`{t}` has no unit: `{key}` takes {wants}; write the unit, as in `{example}`"),
+                format!(
+                    "`{t}` has no unit: `{key}` takes {wants}; write the unit, as in `{example}`"
+                ),
             ),
             Err(QuantityError::NotANumber) => (
                 ErrorKind::BadNumber,
@@ -460,7 +490,8 @@ impl<'a, 'c> Line<'a, 'c> {
     fn single_quantity(&mut self, arg: Arg<'a>, dim: Dimension) -> Result<f64, Reported> {
         let what = format!("one value, {}", dim.noun());
         let items = self.n_items(arg, 1, &what)?;
-        self.quantity_item(arg.key.text, items[0], &[dim]).map(|(v, _)| v)
+        self.quantity_item(arg.key.text, items[0], &[dim])
+            .map(|(v, _)| v)
     }
 
     /// The quantity `key` holds, or `default` when it is not given (or
@@ -529,7 +560,11 @@ impl<'a, 'c> Line<'a, 'c> {
                 Err(Reported) => ok = false,
             }
         }
-        if ok { Ok(Vector3::from(v)) } else { Err(Reported) }
+        if ok {
+            Ok(Vector3::from(v))
+        } else {
+            Err(Reported)
+        }
     }
 
     /// One half of a threshold set: `all` sets three axes, the per-axis
@@ -589,8 +624,12 @@ impl<'a, 'c> Line<'a, 'c> {
         base: Option<WrenchThresholds>,
         leave_out: &str,
     ) -> Option<WrenchThresholds> {
-        let force =
-            self.threshold_part("force", FORCE_AXES, Dimension::Force, base.map(|b| b.force_n));
+        let force = self.threshold_part(
+            "force",
+            FORCE_AXES,
+            Dimension::Force,
+            base.map(|b| b.force_n),
+        );
         let torque = self.threshold_part(
             "torque",
             TORQUE_AXES,
@@ -675,7 +714,10 @@ impl<'a, 'c> Line<'a, 'c> {
                 Ok((_, d)) => self.push(
                     ErrorKind::BadValue,
                     &item,
-                    format!("`tol` has {} already; give one length and one angle", d.noun()),
+                    format!(
+                        "`tol` has {} already; give one length and one angle",
+                        d.noun()
+                    ),
                 ),
                 Err(Reported) => {}
             }
@@ -739,7 +781,11 @@ impl<'a, 'c> Line<'a, 'c> {
                 })
             }
             (Some(given), None) | (None, Some(given)) => {
-                let other = if given.key.text == "stiffness" { "damping" } else { "stiffness" };
+                let other = if given.key.text == "stiffness" {
+                    "damping"
+                } else {
+                    "stiffness"
+                };
                 self.push(
                     ErrorKind::Missing,
                     &given.key,
@@ -875,9 +921,10 @@ impl<'a, 'c> Line<'a, 'c> {
                 Err(e) => {
                     ok = false;
                     let (kind, message) = match e {
-                        QuantityError::NotFinite => {
-                            (ErrorKind::NotFinite, format!("`{}` is not a finite number", item.text))
-                        }
+                        QuantityError::NotFinite => (
+                            ErrorKind::NotFinite,
+                            format!("`{}` is not a finite number", item.text),
+                        ),
                         QuantityError::UnexpectedUnit { .. } => (
                             ErrorKind::WrongUnit,
                             format!(
@@ -885,7 +932,10 @@ impl<'a, 'c> Line<'a, 'c> {
                                 item.text
                             ),
                         ),
-                        _ => (ErrorKind::BadNumber, format!("`{}` is not a number", item.text)),
+                        _ => (
+                            ErrorKind::BadNumber,
+                            format!("`{}` is not a number", item.text),
+                        ),
                     };
                     self.push(kind, item, message);
                 }
@@ -968,13 +1018,17 @@ impl<'a, 'c> Line<'a, 'c> {
                 let mut force = None;
                 let mut torque = None;
                 for item in items {
-                    match self.quantity_item("until", item, &[Dimension::Force, Dimension::Torque]) {
+                    match self.quantity_item("until", item, &[Dimension::Force, Dimension::Torque])
+                    {
                         Ok((v, Dimension::Force)) if force.is_none() => force = Some(v),
                         Ok((v, Dimension::Torque)) if torque.is_none() => torque = Some(v),
                         Ok((_, d)) => self.push(
                             ErrorKind::BadValue,
                             &item,
-                            format!("`until` has {} already; give one force and one torque", d.noun()),
+                            format!(
+                                "`until` has {} already; give one force and one torque",
+                                d.noun()
+                            ),
                         ),
                         Err(Reported) => {}
                     }
@@ -985,7 +1039,11 @@ impl<'a, 'c> Line<'a, 'c> {
                 let mut v = [0.0; 6];
                 let mut ok = true;
                 for (i, item) in items.into_iter().enumerate() {
-                    let dim = if i < 3 { Dimension::Force } else { Dimension::Torque };
+                    let dim = if i < 3 {
+                        Dimension::Force
+                    } else {
+                        Dimension::Torque
+                    };
                     match self.quantity_item("until", item, &[dim]) {
                         Ok((x, _)) => v[i] = x,
                         Err(Reported) => ok = false,
@@ -1116,9 +1174,24 @@ fn dither<'a, 'c>(keyword: Word<'a>, rest: &[Word<'a>], ctx: &'c LanguageContext
     };
     let radius_m = l.required("r", Length, radius_fallback, &mut missing);
     let angle_rad = l.required("angle", Angle, angle_fallback, &mut missing);
-    let frequency_hz = l.required("f", Frequency, base.as_ref().map(|b| b.frequency_hz), &mut missing);
-    let depth_m = l.required("depth", Length, base.as_ref().map(|b| b.depth_m), &mut missing);
-    let duration_s = l.required("for", Time, base.as_ref().map(|b| b.duration_s), &mut missing);
+    let frequency_hz = l.required(
+        "f",
+        Frequency,
+        base.as_ref().map(|b| b.frequency_hz),
+        &mut missing,
+    );
+    let depth_m = l.required(
+        "depth",
+        Length,
+        base.as_ref().map(|b| b.depth_m),
+        &mut missing,
+    );
+    let duration_s = l.required(
+        "for",
+        Time,
+        base.as_ref().map(|b| b.duration_s),
+        &mut missing,
+    );
     let threshold_keys = ["force", "fx", "fy", "fz", "torque", "tx", "ty", "tz"];
     let thresholds = match l.get("limits") {
         Some(limits) => {
@@ -1153,7 +1226,9 @@ fn dither<'a, 'c>(keyword: Word<'a>, rest: &[Word<'a>], ctx: &'c LanguageContext
         Some(arg) => l.single_quantity(arg, Length).ok(),
         None => base.as_ref().and_then(|b| b.progress_m),
     };
-    let gains = l.gains().or_else(|| base.as_ref().and_then(|b| b.gains.clone()));
+    let gains = l
+        .gains()
+        .or_else(|| base.as_ref().and_then(|b| b.gains.clone()));
     let task_frame = l
         .task_frame()
         .or_else(|| base.as_ref().map(|b| b.task_frame))
@@ -1235,7 +1310,10 @@ fn bare<'a, 'c>(
         l.push(
             ErrorKind::UnexpectedWord,
             word,
-            format!("`{}` takes no parameters, got `{}`", keyword.text, word.text),
+            format!(
+                "`{}` takes no parameters, got `{}`",
+                keyword.text, word.text
+            ),
         );
     }
     l.finish(command)

@@ -35,7 +35,13 @@ fn ok_in(text: &str, ctx: &LanguageContext) -> Command {
     match parse_line(text, ctx) {
         Ok(Some(c)) => c,
         Ok(None) => panic!("{text}: no command"),
-        Err(e) => panic!("{text}: {}", e.iter().map(|e| e.to_string()).collect::<Vec<_>>().join("; ")),
+        Err(e) => panic!(
+            "{text}: {}",
+            e.iter()
+                .map(|e| e.to_string())
+                .collect::<Vec<_>>()
+                .join("; ")
+        ),
     }
 }
 
@@ -59,7 +65,11 @@ fn err(text: &str, kind: ErrorKind, column: usize, token: &str) -> ParseError {
     let e = errs(text);
     assert_eq!(e.len(), 1, "{text}: {e:?}");
     let e = e.into_iter().next().unwrap();
-    assert_eq!((e.kind, e.column, e.token.as_str()), (kind, column, token), "{text}: {e}");
+    assert_eq!(
+        (e.kind, e.column, e.token.as_str()),
+        (kind, column, token),
+        "{text}: {e}"
+    );
     assert_eq!(e.line, 1);
     e
 }
@@ -97,7 +107,10 @@ fn ptwl_leaves_what_is_omitted_to_ptwl_params_new() {
         ptwl("ptwl z=30mm"),
         PtwlParams::new(Vector3::new(0.0, 0.0, 0.03), Vector3::zeros())
     );
-    assert_eq!(ptwl("ptwl"), PtwlParams::new(Vector3::zeros(), Vector3::zeros()));
+    assert_eq!(
+        ptwl("ptwl"),
+        PtwlParams::new(Vector3::zeros(), Vector3::zeros())
+    );
 }
 
 #[test]
@@ -131,7 +144,9 @@ fn ptwl_thresholds_per_axis_override_the_uniform_value() {
     let t = p.thresholds.unwrap();
     assert_eq!(t.force_n, Vector3::new(20.0, 20.0, 30.0));
     assert_eq!(t.torque_nm, Vector3::new(2.0, 2.0, 1.5));
-    let t = ptwl("ptwl fx=1N fy=2N fz=3N tx=4N·m ty=5Nm tz=6Nm").thresholds.unwrap();
+    let t = ptwl("ptwl fx=1N fy=2N fz=3N tx=4N·m ty=5Nm tz=6Nm")
+        .thresholds
+        .unwrap();
     assert_eq!(t.force_n, Vector3::new(1.0, 2.0, 3.0));
     assert_eq!(t.torque_nm, Vector3::new(4.0, 5.0, 6.0));
 
@@ -166,7 +181,12 @@ fn tolerance_takes_a_length_an_angle_or_both() {
         }
     );
     err("ptwl tol=1mm,2mm", ErrorKind::BadValue, 14, "2mm");
-    err("ptwl tol=1mm,2deg,3s", ErrorKind::BadValue, 10, "1mm,2deg,3s");
+    err(
+        "ptwl tol=1mm,2deg,3s",
+        ErrorKind::BadValue,
+        10,
+        "1mm,2deg,3s",
+    );
     err("ptwl tol=1mm,2s", ErrorKind::WrongUnit, 14, "2s");
 }
 
@@ -188,12 +208,18 @@ fn explicit_gains_take_two_or_six_values_with_their_units() {
         p.gains,
         Some(GainSpec::Diagonal { stiffness, .. }) if stiffness == [1500.0, 1500.0, 1000.0, 40.0, 40.0, 30.0]
     ));
-    // Rotational stiffness where translational belongs.
-    err(
-        "ptwl stiffness=40Nm/rad,1000N/m damping=4000Ns/m,200Nms/rad",
-        ErrorKind::WrongUnit,
-        16,
-        "40Nm/rad",
+    // Rotational stiffness where translational belongs, and the reverse.
+    let e = errs("ptwl stiffness=40Nm/rad,1000N/m damping=4000Ns/m,200Nms/rad");
+    let got: Vec<_> = e
+        .iter()
+        .map(|e| (e.kind, e.column, e.token.as_str()))
+        .collect();
+    assert_eq!(
+        got,
+        [
+            (ErrorKind::WrongUnit, 16, "40Nm/rad"),
+            (ErrorKind::WrongUnit, 25, "1000N/m")
+        ]
     );
     err(
         "ptwl stiffness=1000N/m damping=4000Ns/m,200Nms/rad",
@@ -201,7 +227,12 @@ fn explicit_gains_take_two_or_six_values_with_their_units() {
         16,
         "1000N/m",
     );
-    err("ptwl stiffness=1000N/m,40Nm/rad", ErrorKind::Missing, 6, "stiffness");
+    err(
+        "ptwl stiffness=1000N/m,40Nm/rad",
+        ErrorKind::Missing,
+        6,
+        "stiffness",
+    );
     err(
         "ptwl profile=peg damping=4000Ns/m,200Nms/rad",
         ErrorKind::Conflict,
@@ -222,7 +253,9 @@ fn explicit_gains_take_two_or_six_values_with_their_units() {
 fn task_frames_port_base_and_fixed() {
     assert_eq!(ptwl("ptwl frame=port").task_frame, TaskFrameSpec::Port);
     assert_eq!(ptwl("ptwl frame=base").task_frame, TaskFrameSpec::Base);
-    let p = ptwl("ptwl rz=30deg frame=fixed frame-origin=400mm,0mm,300mm frame-rotation=0deg,90deg,0deg");
+    let p = ptwl(
+        "ptwl rz=30deg frame=fixed frame-origin=400mm,0mm,300mm frame-rotation=0deg,90deg,0deg",
+    );
     let expected: Pose<Base, Task> = Pose::new(
         Vector3::new(0.4, 0.0, 0.3),
         UnitQuaternion::from_scaled_axis(Vector3::new(0.0, FRAC_PI_2, 0.0)),
@@ -236,12 +269,20 @@ fn task_frames_port_base_and_fixed() {
     assert_eq!(
         ptwl("ptwl frame=fixed frame-origin=1mm,2mm,3mm").task_frame,
         TaskFrameSpec::Fixed {
-            pose: Pose::new(Vector3::new(0.001, 0.002, 0.003), UnitQuaternion::identity())
+            pose: Pose::new(
+                Vector3::new(0.001, 0.002, 0.003),
+                UnitQuaternion::identity()
+            )
         }
     );
 
     err("ptwl frame=fixed", ErrorKind::Missing, 6, "frame=fixed");
-    err("ptwl frame-origin=1mm,2mm,3mm", ErrorKind::Missing, 6, "frame-origin");
+    err(
+        "ptwl frame-origin=1mm,2mm,3mm",
+        ErrorKind::Missing,
+        6,
+        "frame-origin",
+    );
     err(
         "ptwl frame=base frame-origin=1mm,2mm,3mm",
         ErrorKind::Conflict,
@@ -281,7 +322,9 @@ fn rwe_defaults_to_the_lab_three_seconds_relieving_everything() {
         rwe("rwe until=0.2Nm,1N").early_exit,
         Some(WrenchThresholds::uniform(1.0, 0.2))
     );
-    let six = rwe("rwe until=1N,2N,3N,0.1Nm,0.2Nm,0.3Nm").early_exit.unwrap();
+    let six = rwe("rwe until=1N,2N,3N,0.1Nm,0.2Nm,0.3Nm")
+        .early_exit
+        .unwrap();
     assert_eq!(six.force_n, Vector3::new(1.0, 2.0, 3.0));
     assert_eq!(six.torque_nm, Vector3::new(0.1, 0.2, 0.3));
     assert_eq!(rwe("rwe keep=none").keep, AxisMask::NONE);
@@ -304,22 +347,41 @@ fn dither_starts_from_its_preset() {
     let presets = shipped_presets();
     for mode in DitherMode::ALL {
         let p = dither(&format!("dither {}", mode.name()));
-        assert_eq!(p, presets.for_mode(mode).unwrap().to_params(), "{}", mode.name());
+        assert_eq!(
+            p,
+            presets.for_mode(mode).unwrap().to_params(),
+            "{}",
+            mode.name()
+        );
     }
-    let p = dither("dither translational-push r=3mm f=0.25Hz depth=8mm for=10s progress=3mm axis=x");
+    let p =
+        dither("dither translational-push r=3mm f=0.25Hz depth=8mm for=10s progress=3mm axis=x");
     assert_eq!(p.mode, DitherMode::TranslationalPush);
     assert_eq!(
-        (p.radius_m, p.frequency_hz, p.depth_m, p.duration_s, p.progress_m, p.axis),
+        (
+            p.radius_m,
+            p.frequency_hz,
+            p.depth_m,
+            p.duration_s,
+            p.progress_m,
+            p.axis
+        ),
         (0.003, 0.25, 0.008, 10.0, Some(0.003), TaskAxis::X)
     );
     // Untouched values stay the preset's.
     assert_eq!(p.thresholds, Some(WrenchThresholds::uniform(20.0, 2.0)));
     // One threshold axis overrides only that axis of the preset's limits.
     let p = dither("dither torsional-pull fz=15N angle=0.3rad");
-    assert_eq!(p.thresholds.unwrap().force_n, Vector3::new(20.0, 20.0, 15.0));
+    assert_eq!(
+        p.thresholds.unwrap().force_n,
+        Vector3::new(20.0, 20.0, 15.0)
+    );
     assert_eq!(p.thresholds.unwrap().torque_nm, Vector3::repeat(2.0));
     assert_eq!(p.angle_rad, 0.3);
-    assert_eq!(dither("dither torsional-push limits=default").thresholds, None);
+    assert_eq!(
+        dither("dither torsional-push limits=default").thresholds,
+        None
+    );
     let p = dither("dither torsional-push progress=off profile=peg frame=base");
     assert_eq!(p.progress_m, None);
     assert_eq!(p.gains, Some(GainSpec::Profile { name: "peg".into() }));
@@ -336,12 +398,34 @@ fn dither_accepts_any_preset_name_and_names_unknown_ones() {
     let p = dither_in("dither gentle", &c);
     assert_eq!((p.mode, p.angle_rad), (DitherMode::TorsionalPush, 0.2));
 
-    let e = err("dither torsional-psuh", ErrorKind::UnknownName, 8, "torsional-psuh");
+    let e = err(
+        "dither torsional-psuh",
+        ErrorKind::UnknownName,
+        8,
+        "torsional-psuh",
+    );
     assert!(e.message.contains("did you mean `torsional-push`"), "{e}");
     let e = err("dither for=5s", ErrorKind::Missing, 1, "dither");
     assert!(e.message.contains("translational-pull"), "{e}");
-    let e = err("dither mode=torsional-push", ErrorKind::Missing, 1, "dither");
-    assert!(e.message.contains("needs a preset first"), "{e}");
+    let e = errs("dither mode=torsional-push");
+    assert_eq!(
+        (e[0].kind, e[0].column),
+        (ErrorKind::Missing, 1),
+        "{}",
+        e[0]
+    );
+    assert!(e[0].message.contains("needs a preset first"), "{}", e[0]);
+    assert_eq!(
+        (e[1].kind, e[1].column),
+        (ErrorKind::UnknownKey, 8),
+        "{}",
+        e[1]
+    );
+    assert!(
+        e[1].message.contains("the preset name right after"),
+        "{}",
+        e[1]
+    );
 }
 
 #[test]
@@ -351,7 +435,8 @@ fn dither_without_a_loaded_preset_needs_every_value() {
     assert_eq!(e.len(), 1, "{e:?}");
     assert_eq!((e[0].kind, e[0].column), (ErrorKind::Missing, 8));
     assert!(
-        e[0].message.contains("missing: axis, f, depth, for, force, torque"),
+        e[0].message
+            .contains("missing: axis, f, depth, for, force, torque"),
         "{}",
         e[0]
     );
@@ -359,13 +444,16 @@ fn dither_without_a_loaded_preset_needs_every_value() {
         "dither torsional-push axis=z angle=0.5rad f=1Hz depth=12mm for=5s limits=default",
         &c,
     );
-    assert_eq!(p.radius_m, 0.0, "the radius a torsional dither does not use");
+    assert_eq!(
+        p.radius_m, 0.0,
+        "the radius a torsional dither does not use"
+    );
     assert_eq!((p.angle_rad, p.thresholds, p.progress_m), (0.5, None, None));
     err_in_ctx(
         "dither torsional-push axis=z angle=0.5rad f=1Hz depth=12mm for=5s force=20N",
         &c,
         ErrorKind::Missing,
-        68,
+        67,
     );
 }
 
@@ -383,15 +471,28 @@ fn dither_limits_default_conflicts_with_explicit_limits() {
         38,
         "force",
     );
-    err("dither torsional-push limits=lab", ErrorKind::BadValue, 30, "lab");
+    err(
+        "dither torsional-push limits=lab",
+        ErrorKind::BadValue,
+        30,
+        "lab",
+    );
     err("dither torsional-push axis=w", ErrorKind::BadValue, 28, "w");
-    let e = err("dither torsional-push f=50Hz", ErrorKind::OutOfRange, 23, "f=50Hz");
+    let e = err(
+        "dither torsional-push f=50Hz",
+        ErrorKind::OutOfRange,
+        23,
+        "f=50Hz",
+    );
     assert!(e.message.contains("dither.frequency_hz"), "{e}");
 }
 
 #[test]
 fn profile_selects_by_name_checked_against_known_profiles() {
-    assert_eq!(ok("profile peg"), Command::SelectProfile { name: "peg".into() });
+    assert_eq!(
+        ok("profile peg"),
+        Command::SelectProfile { name: "peg".into() }
+    );
     err("profile", ErrorKind::Missing, 1, "profile");
     err("profile peg tool", ErrorKind::UnexpectedWord, 13, "tool");
     err("profile name=peg", ErrorKind::UnexpectedWord, 9, "name=peg");
@@ -399,12 +500,20 @@ fn profile_selects_by_name_checked_against_known_profiles() {
     assert!(e.message.contains("not a valid name"), "{e}");
 
     let c = ctx().with_profiles(["default", "peg", "task"]);
-    assert_eq!(ok_in("profile task", &c), Command::SelectProfile { name: "task".into() });
+    assert_eq!(
+        ok_in("profile task", &c),
+        Command::SelectProfile {
+            name: "task".into()
+        }
+    );
     let e = errs_in("profile pge", &c);
     assert_eq!((e[0].kind, e[0].column), (ErrorKind::UnknownName, 9));
     assert!(e[0].message.contains("did you mean `peg`"), "{}", e[0]);
     let e = errs_in("ptwl z=1mm profile=stiff", &c);
-    assert_eq!((e[0].kind, e[0].column, e[0].token.as_str()), (ErrorKind::UnknownName, 20, "stiff"));
+    assert_eq!(
+        (e[0].kind, e[0].column, e[0].token.as_str()),
+        (ErrorKind::UnknownName, 20, "stiff")
+    );
 }
 
 #[test]
@@ -420,7 +529,12 @@ fn simple_commands_take_no_parameters() {
     for (text, command) in cases {
         assert_eq!(ok(text), command);
         assert_eq!(ok(&format!("  {text}   # why")), command);
-        err(&format!("{text} now"), ErrorKind::UnexpectedWord, text.len() + 2, "now");
+        err(
+            &format!("{text} now"),
+            ErrorKind::UnexpectedWord,
+            text.len() + 2,
+            "now",
+        );
     }
 }
 
@@ -432,7 +546,12 @@ fn unknown_and_reserved_first_words() {
     assert!(e.message.contains("did you mean `ptwl`"), "{e}");
     let e = err("PTWL z=1mm", ErrorKind::UnknownCommand, 1, "PTWL");
     assert!(e.message.contains("lower-case"), "{e}");
-    err("  clear_safety", ErrorKind::UnknownCommand, 3, "clear_safety");
+    err(
+        "  clear_safety",
+        ErrorKind::UnknownCommand,
+        3,
+        "clear_safety",
+    );
     err("wait fz>5N", ErrorKind::Reserved, 1, "wait");
 }
 
@@ -441,7 +560,7 @@ fn key_mistakes() {
     let e = err("ptwl zz=3mm", ErrorKind::UnknownKey, 6, "zz");
     assert!(e.message.contains("did you mean `z`"), "{e}");
     err("ptwl Z=3mm", ErrorKind::UnknownKey, 6, "Z");
-    let e = err("ptwl z=3mm z=4mm", ErrorKind::DuplicateKey, 13, "z");
+    let e = err("ptwl z=3mm z=4mm", ErrorKind::DuplicateKey, 12, "z");
     assert!(e.message.contains("column 6"), "{e}");
     err("ptwl z=", ErrorKind::MissingValue, 6, "z=");
     err("ptwl =3mm", ErrorKind::UnexpectedWord, 6, "=3mm");
@@ -466,8 +585,18 @@ fn quantity_mistakes() {
     err("ptwl force=20 torque=2Nm", ErrorKind::MissingUnit, 12, "20");
     err("ptwl force=20N torque=2N", ErrorKind::WrongUnit, 23, "2N");
     err("ptwl z=1mm,2mm", ErrorKind::BadValue, 8, "1mm,2mm");
-    err("dither translational-push f=2", ErrorKind::MissingUnit, 29, "2");
-    err("dither translational-push progress=3", ErrorKind::MissingUnit, 36, "3");
+    err(
+        "dither translational-push f=2",
+        ErrorKind::MissingUnit,
+        29,
+        "2",
+    );
+    err(
+        "dither translational-push progress=3",
+        ErrorKind::MissingUnit,
+        36,
+        "3",
+    );
 }
 
 #[test]
@@ -476,25 +605,56 @@ fn a_unit_written_apart_is_explained() {
     assert_eq!(e.len(), 2, "{e:?}");
     assert_eq!((e[0].kind, e[0].column), (ErrorKind::MissingUnit, 8));
     assert_eq!((e[1].kind, e[1].column), (ErrorKind::UnexpectedWord, 11));
-    assert!(e[1].message.contains("write the unit against it"), "{}", e[1]);
+    assert!(
+        e[1].message.contains("write the unit against it"),
+        "{}",
+        e[1]
+    );
 }
 
 #[test]
 fn validation_errors_point_at_the_key_that_set_the_field() {
     let e = err("ptwl x=1mm z=3m", ErrorKind::OutOfRange, 12, "z=3m");
     assert!(e.message.contains("ptwl.translation_m"), "{e}");
-    let e = err("ptwl force=-1N torque=2Nm", ErrorKind::OutOfRange, 6, "force=-1N");
+    let e = err(
+        "ptwl force=-1N torque=2Nm",
+        ErrorKind::OutOfRange,
+        6,
+        "force=-1N",
+    );
     assert!(e.message.contains("ptwl.thresholds.fx"), "{e}");
-    let e = err("ptwl force=10N ty=0N torque=2Nm", ErrorKind::OutOfRange, 16, "ty=0N");
+    let e = err(
+        "ptwl force=10N ty=0Nm torque=2Nm",
+        ErrorKind::OutOfRange,
+        16,
+        "ty=0Nm",
+    );
     assert!(e.message.contains("ptwl.thresholds.ty"), "{e}");
     err("ptwl tol=0.2m", ErrorKind::OutOfRange, 6, "tol=0.2m");
-    err("ptwl watchdog=-1s", ErrorKind::OutOfRange, 6, "watchdog=-1s");
-    err("ptwl z=1mm duration=601s", ErrorKind::OutOfRange, 12, "duration=601s");
+    err(
+        "ptwl watchdog=-1s",
+        ErrorKind::OutOfRange,
+        6,
+        "watchdog=-1s",
+    );
+    err(
+        "ptwl z=1mm duration=601s",
+        ErrorKind::OutOfRange,
+        12,
+        "duration=601s",
+    );
     // A value from the preset is reported at the preset's name.
     let mut presets = shipped_presets();
-    presets.presets.get_mut("torsional-push").unwrap().frequency_hz = 50.0;
+    presets
+        .presets
+        .get_mut("torsional-push")
+        .unwrap()
+        .frequency_hz = 50.0;
     let e = errs_in("dither torsional-push", &LanguageContext::new(presets));
-    assert_eq!((e[0].kind, e[0].column, e[0].token.as_str()), (ErrorKind::OutOfRange, 8, "torsional-push"));
+    assert_eq!(
+        (e[0].kind, e[0].column, e[0].token.as_str()),
+        (ErrorKind::OutOfRange, 8, "torsional-push")
+    );
 }
 
 #[test]
@@ -547,10 +707,20 @@ fn a_good_script_gives_every_command_with_its_line() {
     let lines = parse_script(&text, Path::new("t.ptwl"), &ctx()).unwrap();
     let numbers: Vec<usize> = lines.iter().map(|l| l.line).collect();
     assert_eq!(numbers, [2, 4, 5, 6]);
-    assert_eq!(lines[1].text, "ptwl z=40mm force=12N torque=2Nm   # approach");
-    assert_eq!(lines[0].command, Command::SelectProfile { name: "peg".into() });
+    assert_eq!(
+        lines[1].text,
+        "ptwl z=40mm force=12N torque=2Nm   # approach"
+    );
+    assert_eq!(
+        lines[0].command,
+        Command::SelectProfile { name: "peg".into() }
+    );
     assert_eq!(lines[3].command, Command::Abort);
-    assert!(parse_script("", Path::new("empty.ptwl"), &ctx()).unwrap().is_empty());
+    assert!(
+        parse_script("", Path::new("empty.ptwl"), &ctx())
+            .unwrap()
+            .is_empty()
+    );
 }
 
 #[test]
@@ -562,10 +732,25 @@ fn a_bad_script_gives_every_error_and_no_command() {
     let e = parse_script(&text, Path::new("scripts/t.ptwl"), &ctx()).unwrap_err();
     let shown: Vec<String> = e.iter().map(ToString::to_string).collect();
     assert_eq!(shown.len(), 3, "{shown:#?}");
-    assert!(shown[0].starts_with("scripts/t.ptwl:4:19: `12` has no unit"), "{}", shown[0]);
-    assert!(shown[1].starts_with("scripts/t.ptwl:5:20: axis `fz` is listed twice"), "{}", shown[1]);
-    assert!(shown[2].starts_with("scripts/t.ptwl:6:7: `abort` takes no parameters"), "{}", shown[2]);
-    assert!(e.iter().all(|e| e.file.as_deref() == Some(Path::new("scripts/t.ptwl"))));
+    assert!(
+        shown[0].starts_with("scripts/t.ptwl:4:19: `12` has no unit"),
+        "{}",
+        shown[0]
+    );
+    assert!(
+        shown[1].starts_with("scripts/t.ptwl:5:20: axis `fz` is listed twice"),
+        "{}",
+        shown[1]
+    );
+    assert!(
+        shown[2].starts_with("scripts/t.ptwl:6:7: `abort` takes no parameters"),
+        "{}",
+        shown[2]
+    );
+    assert!(
+        e.iter()
+            .all(|e| e.file.as_deref() == Some(Path::new("scripts/t.ptwl")))
+    );
 }
 
 // ---- formatting -----------------------------------------------------------
@@ -583,7 +768,10 @@ fn canonical_text_is_short_and_reads_as_typed() {
             "ptwl fx=20N fy=20N fz=30N torque=2Nm watchdog=2s frame=base",
         ),
         ("rwe", "rwe for=3s"),
-        ("rwe keep=tz,fz until=0.2Nm,1N", "rwe for=3s keep=fz,tz until=1N,0.2Nm"),
+        (
+            "rwe keep=tz,fz until=0.2Nm,1N",
+            "rwe for=3s keep=fz,tz until=1N,0.2Nm",
+        ),
         (
             "dither torsional-push",
             "dither torsional-push axis=z r=0mm angle=0.5rad f=1Hz depth=12mm for=5s force=20N torque=2Nm progress=off",
@@ -636,10 +824,19 @@ fn angle(max_deg: i32) -> BoxedStrategy<f64> {
 
 fn thresholds() -> BoxedStrategy<WrenchThresholds> {
     prop_oneof![
-        (positive(0.1, 60.0), positive(0.01, 8.0)).prop_map(|(f, m)| WrenchThresholds::uniform(f, m)),
+        (positive(0.1, 60.0), positive(0.01, 8.0))
+            .prop_map(|(f, m)| WrenchThresholds::uniform(f, m)),
         (
-            [positive(0.1, 60.0), positive(0.1, 60.0), positive(0.1, 60.0)],
-            [positive(0.01, 8.0), positive(0.01, 8.0), positive(0.01, 8.0)]
+            [
+                positive(0.1, 60.0),
+                positive(0.1, 60.0),
+                positive(0.1, 60.0)
+            ],
+            [
+                positive(0.01, 8.0),
+                positive(0.01, 8.0),
+                positive(0.01, 8.0)
+            ]
         )
             .prop_map(|(f, m)| WrenchThresholds {
                 force_n: Vector3::from(f),
@@ -653,8 +850,16 @@ fn six(lin: (f64, f64), ang: (f64, f64)) -> BoxedStrategy<[f64; 6]> {
     prop_oneof![
         (positive(lin.0, lin.1), positive(ang.0, ang.1)).prop_map(|(t, r)| [t, t, t, r, r, r]),
         (
-            [positive(lin.0, lin.1), positive(lin.0, lin.1), positive(lin.0, lin.1)],
-            [positive(ang.0, ang.1), positive(ang.0, ang.1), positive(ang.0, ang.1)]
+            [
+                positive(lin.0, lin.1),
+                positive(lin.0, lin.1),
+                positive(lin.0, lin.1)
+            ],
+            [
+                positive(ang.0, ang.1),
+                positive(ang.0, ang.1),
+                positive(ang.0, ang.1)
+            ]
         )
             .prop_map(|(t, r)| [t[0], t[1], t[2], r[0], r[1], r[2]]),
     ]
@@ -665,7 +870,10 @@ fn gains() -> BoxedStrategy<Option<GainSpec>> {
     prop_oneof![
         Just(None),
         "[a-z][a-z0-9_-]{0,15}".prop_map(|name| Some(GainSpec::Profile { name })),
-        (six((1.0, 5000.0), (0.1, 100.0)), six((10.0, 8000.0), (1.0, 400.0)))
+        (
+            six((1.0, 5000.0), (0.1, 100.0)),
+            six((10.0, 8000.0), (1.0, 400.0))
+        )
             .prop_map(|(stiffness, damping)| Some(GainSpec::Diagonal { stiffness, damping })),
     ]
     .boxed()
@@ -682,8 +890,10 @@ fn frame() -> BoxedStrategy<TaskFrameSpec> {
     prop_oneof![
         Just(TaskFrameSpec::Port),
         Just(TaskFrameSpec::Base),
-        ([signed(0.6), signed(0.6), signed(0.6)], rotation).prop_map(|(p, q)| TaskFrameSpec::Fixed {
-            pose: Pose::new(Vector3::from(p), q)
+        ([signed(0.6), signed(0.6), signed(0.6)], rotation).prop_map(|(p, q)| {
+            TaskFrameSpec::Fixed {
+                pose: Pose::new(Vector3::from(p), q),
+            }
         }),
     ]
     .boxed()
@@ -691,7 +901,10 @@ fn frame() -> BoxedStrategy<TaskFrameSpec> {
 
 fn ptwl_command() -> impl Strategy<Value = Command> {
     (
-        ([signed(0.3), signed(0.3), signed(0.3)], [angle(57), angle(57), angle(57)]),
+        (
+            [signed(0.3), signed(0.3), signed(0.3)],
+            [angle(57), angle(57), angle(57)],
+        ),
         prop::option::of(positive(0.0, 600.0)),
         prop::option::of(thresholds()),
         prop_oneof![
@@ -705,18 +918,20 @@ fn ptwl_command() -> impl Strategy<Value = Command> {
         gains(),
         frame(),
     )
-        .prop_map(|((t, r), duration_s, thresholds, tolerance, watchdog_s, gains, task_frame)| {
-            Command::Behaviour(BehaviourCommand::Ptwl(PtwlParams {
-                translation_m: Vector3::from(t),
-                rotation_rad: Vector3::from(r),
-                duration_s,
-                thresholds,
-                tolerance,
-                gains,
-                watchdog_s,
-                task_frame,
-            }))
-        })
+        .prop_map(
+            |((t, r), duration_s, thresholds, tolerance, watchdog_s, gains, task_frame)| {
+                Command::Behaviour(BehaviourCommand::Ptwl(PtwlParams {
+                    translation_m: Vector3::from(t),
+                    rotation_rad: Vector3::from(r),
+                    duration_s,
+                    thresholds,
+                    tolerance,
+                    gains,
+                    watchdog_s,
+                    task_frame,
+                }))
+            },
+        )
 }
 
 fn rwe_command() -> impl Strategy<Value = Command> {
@@ -759,7 +974,14 @@ fn dither_command() -> impl Strategy<Value = Command> {
         any::<bool>(),
     )
         .prop_map(
-            |((mode, axis, r, a, f, depth_m, duration_s), thresholds, progress_m, gains, task_frame, unused_zero)| {
+            |(
+                (mode, axis, r, a, f, depth_m, duration_s),
+                thresholds,
+                progress_m,
+                gains,
+                task_frame,
+                unused_zero,
+            )| {
                 // The parameter a mode does not use is zero in presets, but
                 // any value must survive the round trip.
                 let (radius_m, angle_rad) = match (mode.is_torsional(), unused_zero) {

@@ -125,20 +125,76 @@ struct UnitDef {
 }
 
 const UNITS: &[UnitDef] = &[
-    UnitDef { symbol: "m", dimension: Dimension::Length, scale: Scale::Decimal(0) },
-    UnitDef { symbol: "mm", dimension: Dimension::Length, scale: Scale::Decimal(-3) },
-    UnitDef { symbol: "rad", dimension: Dimension::Angle, scale: Scale::Decimal(0) },
-    UnitDef { symbol: "deg", dimension: Dimension::Angle, scale: Scale::Degrees },
-    UnitDef { symbol: "°", dimension: Dimension::Angle, scale: Scale::Degrees },
-    UnitDef { symbol: "s", dimension: Dimension::Time, scale: Scale::Decimal(0) },
-    UnitDef { symbol: "ms", dimension: Dimension::Time, scale: Scale::Decimal(-3) },
-    UnitDef { symbol: "N", dimension: Dimension::Force, scale: Scale::Decimal(0) },
-    UnitDef { symbol: "Nm", dimension: Dimension::Torque, scale: Scale::Decimal(0) },
-    UnitDef { symbol: "Hz", dimension: Dimension::Frequency, scale: Scale::Decimal(0) },
-    UnitDef { symbol: "N/m", dimension: Dimension::LinearStiffness, scale: Scale::Decimal(0) },
-    UnitDef { symbol: "Nm/rad", dimension: Dimension::AngularStiffness, scale: Scale::Decimal(0) },
-    UnitDef { symbol: "Ns/m", dimension: Dimension::LinearDamping, scale: Scale::Decimal(0) },
-    UnitDef { symbol: "Nms/rad", dimension: Dimension::AngularDamping, scale: Scale::Decimal(0) },
+    UnitDef {
+        symbol: "m",
+        dimension: Dimension::Length,
+        scale: Scale::Decimal(0),
+    },
+    UnitDef {
+        symbol: "mm",
+        dimension: Dimension::Length,
+        scale: Scale::Decimal(-3),
+    },
+    UnitDef {
+        symbol: "rad",
+        dimension: Dimension::Angle,
+        scale: Scale::Decimal(0),
+    },
+    UnitDef {
+        symbol: "deg",
+        dimension: Dimension::Angle,
+        scale: Scale::Degrees,
+    },
+    UnitDef {
+        symbol: "°",
+        dimension: Dimension::Angle,
+        scale: Scale::Degrees,
+    },
+    UnitDef {
+        symbol: "s",
+        dimension: Dimension::Time,
+        scale: Scale::Decimal(0),
+    },
+    UnitDef {
+        symbol: "ms",
+        dimension: Dimension::Time,
+        scale: Scale::Decimal(-3),
+    },
+    UnitDef {
+        symbol: "N",
+        dimension: Dimension::Force,
+        scale: Scale::Decimal(0),
+    },
+    UnitDef {
+        symbol: "Nm",
+        dimension: Dimension::Torque,
+        scale: Scale::Decimal(0),
+    },
+    UnitDef {
+        symbol: "Hz",
+        dimension: Dimension::Frequency,
+        scale: Scale::Decimal(0),
+    },
+    UnitDef {
+        symbol: "N/m",
+        dimension: Dimension::LinearStiffness,
+        scale: Scale::Decimal(0),
+    },
+    UnitDef {
+        symbol: "Nm/rad",
+        dimension: Dimension::AngularStiffness,
+        scale: Scale::Decimal(0),
+    },
+    UnitDef {
+        symbol: "Ns/m",
+        dimension: Dimension::LinearDamping,
+        scale: Scale::Decimal(0),
+    },
+    UnitDef {
+        symbol: "Nms/rad",
+        dimension: Dimension::AngularDamping,
+        scale: Scale::Decimal(0),
+    },
 ];
 
 /// Why an item is not a quantity. The parser turns these into messages
@@ -213,7 +269,11 @@ impl NumberText<'_> {
 fn split_number(text: &str) -> Option<(NumberText<'_>, &str)> {
     let b = text.as_bytes();
     let mut i = 0;
-    let sign_end = if matches!(b.first(), Some(b'+' | b'-')) { 1 } else { 0 };
+    let sign_end = if matches!(b.first(), Some(b'+' | b'-')) {
+        1
+    } else {
+        0
+    };
     i += sign_end;
     let digits = |from: usize| from + b[from..].iter().take_while(|c| c.is_ascii_digit()).count();
     let int_end = digits(i);
@@ -245,7 +305,10 @@ fn split_number(text: &str) -> Option<(NumberText<'_>, &str)> {
         let exp_end = digits(j);
         if exp_end > j {
             // Any exponent past ±10⁶ gives 0 or infinity; clamp so it fits.
-            let magnitude = text[j..exp_end].parse::<i64>().unwrap_or(i64::MAX).min(1_000_000);
+            let magnitude = text[j..exp_end]
+                .parse::<i64>()
+                .unwrap_or(i64::MAX)
+                .min(1_000_000);
             exp = if negative { -magnitude } else { magnitude };
             i = exp_end;
         }
@@ -298,7 +361,10 @@ fn lookup_unit(unit: &str) -> Option<&'static UnitDef> {
 /// another case (`MM`, `hz`, `nm`), or a common spelled-out name.
 fn suggest_unit(unit: &str) -> Option<&'static str> {
     let normalized = normalize_unit(unit).unwrap_or_else(|| unit.replace(['*', '·', '.'], ""));
-    if let Some(u) = UNITS.iter().find(|u| u.symbol.eq_ignore_ascii_case(&normalized)) {
+    if let Some(u) = UNITS
+        .iter()
+        .find(|u| u.symbol.eq_ignore_ascii_case(&normalized))
+    {
         return Some(u.symbol);
     }
     let spelled = match normalized.to_ascii_lowercase().as_str() {
@@ -460,7 +526,11 @@ pub(crate) fn format_quantity(v: f64, dim: Dimension) -> String {
     match dim {
         Dimension::Length => format!("{}mm", Decimal::shortest(v).render(3)),
         Dimension::Angle => format_angle(v),
-        other => format!("{}{}", Decimal::shortest(v).render(0), other.canonical_unit()),
+        other => format!(
+            "{}{}",
+            Decimal::shortest(v).render(0),
+            other.canonical_unit()
+        ),
     }
 }
 
@@ -576,7 +646,10 @@ mod tests {
         ));
         assert!(matches!(
             parse_quantity("5cm"),
-            Err(QuantityError::UnknownUnit { suggestion: None, .. })
+            Err(QuantityError::UnknownUnit {
+                suggestion: None,
+                ..
+            })
         ));
         assert_eq!(parse_plain_number("0.5"), Ok(0.5));
         assert_eq!(
@@ -600,7 +673,8 @@ mod tests {
         assert_eq!(format_quantity(0.03, Angle), "0.03rad");
         assert_eq!(format_quantity(1.5, Time), "1.5s");
         assert_eq!(format_quantity(2.0, Torque), "2Nm");
-        assert_eq!(format_quantity(1e7, LinearStiffness), "10000000N/m");
+        assert_eq!(format_quantity(1e6, LinearStiffness), "1000000N/m");
+        assert_eq!(format_quantity(1e7, LinearStiffness), "1e7N/m");
         assert_eq!(format_quantity(1e8, Force), "1e8N");
         assert_eq!(format_quantity(f64::NAN, Force), "NaNN");
         assert!(parse_quantity(&format_quantity(f64::INFINITY, Length)).is_err());

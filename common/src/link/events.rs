@@ -145,6 +145,8 @@ pub struct EventLog {
 impl EventLog {
     /// Events per batch message.
     pub const BATCH: usize = 32;
+    /// Batches sent in answer to one recovery request.
+    pub const BATCHES_PER_REQUEST: usize = 4;
 
     /// A log holding at most `capacity` events.
     pub fn new(capacity: usize) -> Self {
@@ -259,12 +261,15 @@ impl EventInbox {
     }
 
     fn after_news(&mut self, now: LinkTime) {
+        let before = self.next_expected;
         while let Some(e) = self.ahead.remove(&self.next_expected) {
             self.next_expected += 1;
             self.ready.push_back(e);
         }
         if self.missing() {
-            if self.next_request_at.is_none() {
+            // A new gap, or progress on an old one (a recovery batch came
+            // in but more is missing): ask now, with a fresh backoff.
+            if self.next_request_at.is_none() || self.next_expected > before {
                 self.next_request_at = Some(now);
                 self.interval_s = self.rtt.rto();
             }
@@ -307,7 +312,9 @@ impl EventInbox {
             return None;
         }
         self.next_request_at = Some(now.plus(self.interval_s));
-        self.interval_s = (self.interval_s * 2.0).min(self.rtt.max_rto());
+        // Requests are small and idempotent, and a long backoff would leave
+        // the operator without events on a lossy link: cap it at 2 RTO.
+        self.interval_s = (self.interval_s * 2.0).min(2.0 * self.rtt.rto());
         Some(EventRequest {
             console: self.console.clone(),
             flight_epoch: self.epoch?,

@@ -220,8 +220,18 @@ impl FlightLink {
             }
             Message::EventRequest(r) => {
                 if r.flight_epoch == self.epoch {
-                    let batch = self.event_batch(Some(console.clone()), self.events.range_from(r.from_seq, EventLog::BATCH));
-                    self.outbox.push((Destination::Console(console), Message::Events(batch)));
+                    let max = EventLog::BATCH * EventLog::BATCHES_PER_REQUEST;
+                    let events = self.events.range_from(r.from_seq, max);
+                    if events.is_empty() {
+                        // Evicted, or not logged yet: the batch still says
+                        // what is available.
+                        let batch = self.event_batch(Some(console.clone()), Vec::new());
+                        self.outbox.push((Destination::Console(console.clone()), Message::Events(batch)));
+                    }
+                    for chunk in events.chunks(EventLog::BATCH) {
+                        let batch = self.event_batch(Some(console.clone()), chunk.to_vec());
+                        self.outbox.push((Destination::Console(console.clone()), Message::Events(batch)));
+                    }
                 }
             }
             _ => {}

@@ -754,28 +754,41 @@ impl CommandReceiver {
             if !state.status_due && !retry {
                 continue;
             }
-            let pending: Vec<StageReport> = self
+            // One command's transitions always travel in the same status, so
+            // a confirmation (which covers every lower stage) never covers a
+            // transition that was lost in another message.
+            let per_command: Vec<Vec<StageReport>> = self
                 .records
                 .iter()
                 .filter(|((c, _), r)| *c == console && r.unconfirmed())
-                .flat_map(|((_, id), r)| {
-                    r.trail.iter().map(|(stage, at)| StageReport {
-                        id: *id,
-                        stage: stage.clone(),
-                        at: *at,
-                    })
+                .map(|((_, id), r)| {
+                    r.trail
+                        .iter()
+                        .map(|(stage, at)| StageReport {
+                            id: *id,
+                            stage: stage.clone(),
+                            at: *at,
+                        })
+                        .collect()
                 })
                 .collect();
-            let unconfirmed = !pending.is_empty();
+            let unconfirmed = !per_command.is_empty();
             if !state.status_due && !unconfirmed {
                 self.console_mut(&console).retry_at = None;
                 continue;
             }
-            if pending.is_empty() {
-                out.push(ReceiverOutput::Status(self.status_for(now, &console, Vec::new())));
+            let mut chunks: Vec<Vec<StageReport>> = vec![Vec::new()];
+            for reports in per_command {
+                let last = chunks.len() - 1;
+                let full = chunks[last].len() + reports.len() > self.cfg.max_reports_per_status;
+                if full && !chunks[last].is_empty() {
+                    chunks.push(Vec::new());
+                }
+                let last = chunks.len() - 1;
+                chunks[last].extend(reports);
             }
-            for chunk in pending.chunks(self.cfg.max_reports_per_status) {
-                out.push(ReceiverOutput::Status(self.status_for(now, &console, chunk.to_vec())));
+            for chunk in chunks {
+                out.push(ReceiverOutput::Status(self.status_for(now, &console, chunk)));
             }
             let max = self.cfg.max_rto_s;
             let state = self.console_mut(&console);

@@ -1,0 +1,119 @@
+//! `ptwl-ground check FILE`: parse and validate a script as the runner
+//! would, send nothing, and say what it would send.
+//!
+//! It exists so a procedure can be checked before a session (or in CI)
+//! without a link or a robot. Output, on stdout, is one line per command:
+//! `LINE: canonical text`, or with `--json` one object per line,
+//! `{"line": LINE, "command": COMMAND}` with the command as the link's
+//! serde model. Mistakes go to stderr as `FILE:LINE:COL: message`, all of
+//! them, and the exit status is then [`Status::Invalid`] (2).
+
+use std::io::{self, Write};
+use std::path::{Path, PathBuf};
+
+use ptwl_common::config::profiles::ProfileSet;
+use ptwl_common::config::{DitherPresets, load_toml};
+use ptwl_common::language::{LanguageContext, ScriptLine, format_command, parse_script};
+
+use crate::cli::CheckArgs;
+
+/// The dither presets read when `--dither` is not given, relative to the
+/// current directory (the repository root in the README's commands).
+pub const DEFAULT_DITHER_PATH: &str = "config/dither.toml";
+
+/// How a check ended, as the process exit status reports it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Status {
+    /// The script is valid: every command was printed.
+    Valid,
+    /// The script, or a file it needs, could not be used: every reason was
+    /// printed to stderr.
+    Invalid,
+}
+
+impl Status {
+    /// The process exit code: 0 valid, 2 invalid (1 is left to failures of
+    /// the tool itself, such as a closed stdout).
+    pub fn code(self) -> u8 {
+        match self {
+            Status::Valid => 0,
+            Status::Invalid => 2,
+        }
+    }
+}
+
+/// Runs the check, writing results to `out` and mistakes to `err`. Only an
+/// I/O error on `out` or `err` themselves is an `Err`.
+pub fn run(args: &CheckArgs, out: &mut dyn Write, err: &mut dyn Write) -> io::Result<Status> {
+    let ctx = match context(args) {
+        Ok(ctx) => ctx,
+        Err(message) => {
+            writeln!(err, "ptwl-ground check: {message}")?;
+            return Ok(Status::Invalid);
+        }
+    };
+    let text = match std::fs::read_to_string(&args.file) {
+        Ok(text) => text,
+        Err(e) => {
+            writeln!(
+                err,
+                "ptwl-ground check: cannot read script {}: {e}",
+                args.file.display()
+            )?;
+            return Ok(Status::Invalid);
+        }
+    };
+    match parse_script(&text, &args.file, &ctx) {
+        Ok(lines) => {
+            for line in &lines {
+                print_line(out, line, args.json)?;
+            }
+            Ok(Status::Valid)
+        }
+        Err(errors) => {
+            for e in &errors {
+                writeln!(err, "{e}")?;
+            }
+            writeln!(
+                err,
+                "ptwl-ground check: {} error{} in {}; nothing in it would be sent",
+                errors.len(),
+                if errors.len() == 1 { "" } else { "s" },
+                args.file.display()
+            )?;
+            Ok(Status::Invalid)
+        }
+    }
+}
+
+fn print_line(out: &mut dyn Write, line: &ScriptLine, json: bool) -> io::Result<()> {
+    if json {
+        let value = serde_json::json!({ "line": line.line, "command": line.command });
+        writeln!(out, "{value}")
+    } else {
+        writeln!(out, "{}: {}", line.line, format_command(&line.command))
+    }
+}
+
+/// The language context from `--dither` (or its default) and `--profiles`;
+/// the error says which file and why, and how to fix a missing default.
+fn context(args: &CheckArgs) -> Result<LanguageContext, String> {
+    let (dither_path, defaulted) = match &args.dither {
+        Some(p) => (p.clone(), false),
+        None => (PathBuf::from(DEFAULT_DITHER_PATH), true),
+    };
+    let dither = load_toml::<DitherPresets>(&dither_path).map_err(|e| {
+        let hint = if defaulted && !Path::new(&dither_path).exists() {
+            " (run from the repository root, or give --dither FILE)"
+        } else {
+            ""
+        };
+        format!("dither presets: {e}{hint}")
+    })?;
+    let mut ctx = LanguageContext::new(dither);
+    if let Some(path) = &args.profiles {
+        let set = ProfileSet::load(path).map_err(|e| format!("gain profiles: {e}"))?;
+        ctx = ctx.with_profiles(set.names());
+    }
+    Ok(ctx)
+}

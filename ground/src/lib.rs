@@ -1,0 +1,15 @@
+//! The PTWL ground side: the operator's console and its script tools.
+//!
+//! Operators command the arm across a link with seconds of delay, so the
+//! ground side checks everything it can before anything is sent: scripts
+//! are parsed and validated in full (see `ptwl_common::language`) and a
+//! script with a single mistake sends nothing.
+//!
+//! # Layout
+//! - [`cli`]: the command line (`ptwl-ground check FILE`; later subcommands
+//!   such as the console and `run` hang off the same enum).
+//! - [`check`]: `ptwl-ground check`: parse a script, print its commands in
+//!   canonical form or every error as `FILE:LINE:COL: message`.
+
+pub mod check;
+pub mod cli;
