@@ -6,6 +6,11 @@
 //! of delay, so they are validated twice: on ground before they are queued
 //! (so the operator hears of a typo at once) and on flight before they run
 //! (so a forged or corrupted command can never execute by accident).
+//!
+//! Enums use serde's default external tagging (`{"ptwl": {…}}`), not
+//! internal tags: the link's compact binary encoding is not self-describing
+//! and cannot read internally tagged enums, and one representation must
+//! serve both the wire and JSON.
 
 use std::fmt;
 
@@ -122,7 +127,7 @@ impl Default for PoseTolerance {
 
 /// Where a behaviour's gains, thresholds and displacements are expressed.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case", tag = "kind")]
+#[serde(rename_all = "kebab-case")]
 pub enum TaskFrameSpec {
     /// The port pose captured when the behaviour starts (the paper's usage).
     #[default]
@@ -139,7 +144,7 @@ pub enum TaskFrameSpec {
 /// Stiffness and damping for one behaviour: a named profile or explicit
 /// diagonal gains.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case", tag = "kind")]
+#[serde(rename_all = "kebab-case")]
 pub enum GainSpec {
     /// A profile from `profiles.toml` by name.
     Profile {
@@ -357,7 +362,7 @@ impl DitherParams {
 
 /// One behaviour primitive with its parameters.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case", tag = "behaviour")]
+#[serde(rename_all = "kebab-case")]
 pub enum BehaviourCommand {
     /// Pose Target Wrench Limiting.
     Ptwl(PtwlParams),
@@ -383,7 +388,7 @@ impl BehaviourCommand {
 // boxed variant would make every construction and match noisier.
 #[allow(clippy::large_enum_variant)]
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case", tag = "command")]
+#[serde(rename_all = "kebab-case")]
 pub enum Command {
     /// Run a behaviour (queued behind the running one).
     Behaviour(BehaviourCommand),
@@ -622,7 +627,7 @@ fn validate_dither(p: &DitherParams) -> Result<(), CommandError> {
 /// Why a safety stop happened. The supervisor is independent of behaviours:
 /// any of these ends the running behaviour and holds or relieves the robot.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case", tag = "cause")]
+#[serde(rename_all = "kebab-case")]
 pub enum SafetyCause {
     /// The contact wrench exceeded the hard limit (above every behaviour
     /// threshold); the attractor is frozen onto the port to relieve it.
@@ -682,7 +687,7 @@ impl fmt::Display for SafetyCause {
 
 /// Why a behaviour ended.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case", tag = "reason")]
+#[serde(rename_all = "kebab-case")]
 pub enum ExitReason {
     /// PTWL: the port reached the target within tolerance.
     Reached,

@@ -79,7 +79,8 @@
 //!        axis=x|y|z  r=  (length)  angle=  f=  (frequency)  depth=  (length)
 //!        for=  (time)  thresholds | limits=default  (the flight side's dither limits)
 //!        progress=  (length) | progress=off   gains  frame
-//!        A mode name with no preset loaded needs every value given.
+//!        A mode name with no preset loaded needs every value but progress
+//!        (off) and the r or angle its mode does not use (0).
 //! profile NAME            switch the active gain profile
 //! enable | hold | freeze | abort | tare | clear-safety
 //! ```

@@ -27,7 +27,6 @@
 
 pub mod auth;
 pub mod authority;
-mod body;
 pub mod clock;
 pub mod cop;
 pub mod emulator;

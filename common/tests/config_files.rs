@@ -17,8 +17,12 @@ use ptwl_common::config::{ConfigError, load_toml};
 const OWNED_ELSEWHERE: &[&str] = &[
     // Link emulation presets (delay, dropout, blackouts).
     "links.toml",
-    // Simulator scenes.
+    // Simulator scenes: loaded by the flight crate's scene tests.
     "scenes",
+    // Simulator servo and sensor model: loaded by the flight crate's sim tests.
+    "sim.toml",
+    // Operator scripts: parsed by common/tests/language_scripts.rs.
+    "scripts",
 ];
 
 fn config_dir() -> PathBuf {

@@ -19,8 +19,8 @@ use ptwl_common::link::profile::Blackout;
 use ptwl_common::link::receiver::Delivered;
 use ptwl_common::link::sender::{Origin, SenderNotice, Ticket};
 use ptwl_common::link::{
-    CommandId, CopConfig, ConsoleId, ExecutorReport, FlightEpoch, FlightLink, GroundLink, LinkEmulator,
-    LinkPresets, LinkProfile, LinkTime, Message, RejectReason, SessionId, Stage,
+    CommandId, ConsoleId, CopConfig, ExecutorReport, FlightEpoch, FlightLink, GroundLink,
+    LinkEmulator, LinkPresets, LinkProfile, LinkTime, Message, RejectReason, SessionId, Stage,
 };
 use ptwl_common::spatial::{Pose, Wrench};
 
@@ -37,13 +37,18 @@ fn console(name: &str) -> ConsoleId {
 
 /// Distinct, valid command bodies, so a body run twice is noticed.
 fn rwe(i: usize) -> Command {
-    Command::Behaviour(BehaviourCommand::Rwe(RweParams::all(1.0 + i as f64 * 0.001)))
+    Command::Behaviour(BehaviourCommand::Rwe(RweParams::all(
+        1.0 + i as f64 * 0.001,
+    )))
 }
 
 fn preset(name: &str) -> LinkProfile {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/links.toml");
     let presets = LinkPresets::load(&path).unwrap_or_else(|e| panic!("{e}"));
-    presets.get(name).unwrap_or_else(|| panic!("no preset {name}")).clone()
+    presets
+        .get(name)
+        .unwrap_or_else(|| panic!("no preset {name}"))
+        .clone()
 }
 
 fn exit(now: LinkTime, reason: ExitReason) -> ExitCondition {
@@ -78,50 +83,63 @@ impl FakeExecutor {
 
     fn step(&mut self, now: LinkTime, flight: &mut FlightLink) {
         while let Some(d) = flight.take_urgent(now) {
-            self.urgent.push((d.console.clone(), d.id, d.command.clone(), now));
-            flight.report(now, &d.console, d.id, ExecutorReport::Executing).unwrap();
+            self.urgent
+                .push((d.console.clone(), d.id, d.command.clone(), now));
+            flight
+                .report(now, &d.console, d.id, ExecutorReport::Executing)
+                .unwrap();
             if d.command == Command::Abort {
                 // Like the real executor: end the behaviour, freeze, and
                 // start nothing more until told.
                 self.paused = true;
                 if let Some((r, _)) = self.running.take() {
                     flight
-                        .report(now, &r.console, r.id, ExecutorReport::Aborted("operator abort".into()))
+                        .report(
+                            now,
+                            &r.console,
+                            r.id,
+                            ExecutorReport::Aborted("operator abort".into()),
+                        )
                         .unwrap();
                 }
             }
             let done = ExecutorReport::Completed(exit(now, ExitReason::Aborted));
             flight.report(now, &d.console, d.id, done).unwrap();
         }
-        if let Some((d, end)) = &self.running {
-            if !self.stalled && now >= *end {
-                let e = exit(now, ExitReason::DurationElapsed);
-                flight
-                    .report(now, &d.console, d.id, ExecutorReport::Completed(e.clone()))
-                    .unwrap();
-                flight.log_event(
-                    now,
-                    EventKind::BehaviourExited {
-                        command: Some(d.id),
-                        exit: e,
-                    },
-                );
-                self.running = None;
-            }
+        if let Some((d, end)) = &self.running
+            && !self.stalled
+            && now >= *end
+        {
+            let e = exit(now, ExitReason::DurationElapsed);
+            flight
+                .report(now, &d.console, d.id, ExecutorReport::Completed(e.clone()))
+                .unwrap();
+            flight.log_event(
+                now,
+                EventKind::BehaviourExited {
+                    command: Some(d.id),
+                    exit: e,
+                },
+            );
+            self.running = None;
         }
-        if self.running.is_none() && !self.paused {
-            if let Some(d) = flight.take_next(now) {
-                self.executed.push((d.console.clone(), d.id, d.command.clone()));
-                flight.report(now, &d.console, d.id, ExecutorReport::Executing).unwrap();
-                flight.log_event(
-                    now,
-                    EventKind::BehaviourStarted {
-                        command: Some(d.id),
-                        name: d.command.name().into(),
-                    },
-                );
-                self.running = Some((d, now.plus(self.run_s)));
-            }
+        if self.running.is_none()
+            && !self.paused
+            && let Some(d) = flight.take_next(now)
+        {
+            self.executed
+                .push((d.console.clone(), d.id, d.command.clone()));
+            flight
+                .report(now, &d.console, d.id, ExecutorReport::Executing)
+                .unwrap();
+            flight.log_event(
+                now,
+                EventKind::BehaviourStarted {
+                    command: Some(d.id),
+                    name: d.command.name().into(),
+                },
+            );
+            self.running = Some((d, now.plus(self.run_s)));
         }
     }
 }
@@ -147,7 +165,13 @@ struct World {
 }
 
 impl World {
-    fn new(profile: &LinkProfile, consoles: &[&str], holder: Option<&str>, run_s: f64, seed: u64) -> Self {
+    fn new(
+        profile: &LinkProfile,
+        consoles: &[&str],
+        holder: Option<&str>,
+        run_s: f64,
+        seed: u64,
+    ) -> Self {
         Self::tuned(profile, consoles, holder, run_s, seed, |_| {})
     }
 
@@ -194,21 +218,41 @@ impl World {
 
     fn rig(&mut self, name: &str) -> &mut Rig {
         let c = console(name);
-        self.rigs.iter_mut().find(|r| *r.ground.console() == c).unwrap()
+        self.rigs
+            .iter_mut()
+            .find(|r| *r.ground.console() == c)
+            .unwrap()
     }
 
     fn step(&mut self) {
-        self.now = self.now.plus(DT);
+        self.step_at(self.now.plus(DT));
+    }
+
+    /// The earliest time anything has work: what a real driver sleeps until.
+    fn next_deadline(&self) -> Option<LinkTime> {
         let now = self.now;
+        let mut times: Vec<LinkTime> = Vec::new();
+        times.extend(self.flight.next_deadline(now));
+        times.extend(self.exec.running.as_ref().map(|(_, end)| *end));
+        for rig in &self.rigs {
+            times.extend(rig.ground.next_deadline(now));
+            times.extend(rig.up.next_due());
+            times.extend(rig.down.next_due());
+        }
+        times.into_iter().reduce(LinkTime::min)
+    }
+
+    fn step_at(&mut self, now: LinkTime) {
+        self.now = now;
         for rig in &mut self.rigs {
             for b in rig.up.deliver(now) {
                 self.flight.handle(now, &b);
             }
         }
         if let (Some(s), None) = (self.watch_resync, &self.resync_snapshot) {
-            let resynced = self.flight.events().iter().any(|e| {
-                matches!(e.kind, EventKind::ConsoleResynced { session, .. } if session == s)
-            });
+            let resynced = self.flight.events().iter().any(
+                |e| matches!(e.kind, EventKind::ConsoleResynced { session, .. } if session == s),
+            );
             if resynced {
                 let c = self.rigs[0].ground.console().clone();
                 let next = self.flight.receiver().next_expected(&c).unwrap();
@@ -224,19 +268,16 @@ impl World {
                     Destination::Flight => panic!("flight addressed itself"),
                 };
                 if to_me {
-                    let fate = rig.down.submit(now, o.bytes.clone());
-                    if std::env::var("DBG").is_ok() { if let Ok(Message::Events(e)) = auth().open(&o.bytes) { if e.to.is_some() { eprintln!("SUBMIT at {} {:?} {:?} len {}", now, e.events.first().map(|x| x.seq), fate, o.bytes.len()); } } }
+                    rig.down.submit(now, o.bytes.clone());
                 }
             }
         }
         for rig in &mut self.rigs {
             for b in rig.down.deliver(now) {
-                if std::env::var("DBG").is_ok() { if let Ok(Message::Events(e)) = auth().open(&b) { if e.to.is_some() { eprintln!("RESP at {} {:?}", now, e.events.first().map(|x| x.seq)); } } }
                 rig.ground.handle(now, &b);
             }
             for o in rig.ground.poll(now) {
                 assert_eq!(o.to, Destination::Flight);
-                if std::env::var("DBG").is_ok() { if let Ok(Message::EventRequest(r)) = auth().open(&o.bytes) { eprintln!("REQ at {} from {} fate {:?}", now, r.from_seq, rig.up.in_blackout(now)); } }
                 rig.sent.push(o.bytes.clone());
                 rig.up.submit(now, o.bytes);
             }
@@ -265,7 +306,12 @@ impl World {
     }
 
     fn restart_flight(&mut self, epoch: u64) {
-        self.flight = FlightLink::new(self.now, FlightEpoch(epoch), auth(), self.flight_cfg.clone());
+        self.flight = FlightLink::new(
+            self.now,
+            FlightEpoch(epoch),
+            auth(),
+            self.flight_cfg.clone(),
+        );
         self.exec.running = None;
     }
 
@@ -279,7 +325,13 @@ impl World {
     }
 
     fn stage(&self, rig: usize, t: Ticket) -> Stage {
-        self.rigs[rig].ground.sender().entry(t).unwrap().stage.clone()
+        self.rigs[rig]
+            .ground
+            .sender()
+            .entry(t)
+            .unwrap()
+            .stage
+            .clone()
     }
 
     fn flight_idle(&self) -> bool {
@@ -292,7 +344,10 @@ fn assert_no_body_twice(exec: &FakeExecutor) {
     let mut bodies = Vec::new();
     for (c, id, cmd) in &exec.executed {
         assert!(ids.insert((c.clone(), *id)), "{c} {id} executed twice");
-        assert!(!bodies.contains(cmd), "the same command body ran twice: {cmd:?}");
+        assert!(
+            !bodies.contains(cmd),
+            "the same command body ran twice: {cmd:?}"
+        );
         bodies.push(cmd.clone());
     }
 }
@@ -310,10 +365,15 @@ fn two_hundred_commands_through_2s_delay_20pc_loss_and_a_10s_blackout() {
         length_s: 10.0,
         period_s: None,
     }];
-    let mut w = World::new(&profile, &["ops-1"], Some("ops-1"), 0.3, seed());
+    let mut w = World::new(&profile, &["ops-1"], Some("ops-1"), 0.3, seed(1));
     let now = w.now;
     let tickets: Vec<Ticket> = (0..200)
-        .map(|i| w.rigs[0].ground.enqueue_with_expiry(now, rwe(i), 3600.0).unwrap())
+        .map(|i| {
+            w.rigs[0]
+                .ground
+                .enqueue_with_expiry(now, rwe(i), 3600.0)
+                .unwrap()
+        })
         .collect();
     let done = w.run_until(3000.0, |w| {
         w.rigs[0].ground.sender().unfinished() == 0 && w.flight_idle()
@@ -321,10 +381,15 @@ fn two_hundred_commands_through_2s_delay_20pc_loss_and_a_10s_blackout() {
     assert!(done, "not finished by {}", w.now);
     let logged_by_then = w.flight.events().last_seq();
     // Let the last events and confirmations settle.
-    w.run_for(30.0);
+    let caught_up = w.run_until(300.0, |w| w.rigs[0].events.len() as u64 >= logged_by_then);
+    assert!(caught_up, "events not recovered by {}", w.now);
 
     let seqs: Vec<u64> = w.exec.executed.iter().map(|e| e.1.seq).collect();
-    assert_eq!(seqs, (1..=200).collect::<Vec<u64>>(), "exactly once, in order");
+    assert_eq!(
+        seqs,
+        (1..=200).collect::<Vec<u64>>(),
+        "exactly once, in order"
+    );
     for (i, (_, _, cmd)) in w.exec.executed.iter().enumerate() {
         assert_eq!(*cmd, rwe(i), "command {i} body");
     }
@@ -333,33 +398,49 @@ fn two_hundred_commands_through_2s_delay_20pc_loss_and_a_10s_blackout() {
         assert!(matches!(stage, Stage::Completed(_)), "command {i}: {stage}");
         let history = &w.rigs[0].ground.sender().entry(*t).unwrap().history;
         assert!(history.iter().any(|(_, s)| *s == Stage::Sent));
-        assert!(history.iter().any(|(_, s)| *s == Stage::Executing), "executing was reported reliably");
+        assert!(
+            history.iter().any(|(_, s)| *s == Stage::Executing),
+            "executing was reported reliably"
+        );
     }
 
     // The link really was that bad, both ways.
     for st in [w.rigs[0].up.stats(), w.rigs[0].down.stats()] {
         assert!(st.dropped_blackout > 0, "{st:?}");
-        let rate = st.dropped_random as f64 / st.submitted as f64;
-        assert!((0.15..0.25).contains(&rate), "{st:?}");
+        let exposed = (st.submitted - st.dropped_blackout) as f64;
+        let rate = st.dropped_random as f64 / exposed;
+        let four_sigma = 4.0 * (0.2 * 0.8 / exposed).sqrt();
+        assert!((rate - 0.2).abs() < four_sigma, "{rate} {st:?}");
     }
     let notices = &w.rigs[0].notices;
-    assert!(notices.contains(&GroundNotice::LinkLost) && notices.contains(&GroundNotice::LinkRestored));
+    assert!(
+        notices.contains(&GroundNotice::LinkLost) && notices.contains(&GroundNotice::LinkRestored)
+    );
     let fe = flight_events(&w);
-    assert!(fe.iter().any(|e| matches!(e, EventKind::ConsoleLinkLost { .. })));
-    assert!(fe.iter().any(|e| matches!(e, EventKind::ConsoleLinkRestored { .. })));
+    assert!(
+        fe.iter()
+            .any(|e| matches!(e, EventKind::ConsoleLinkLost { .. }))
+    );
+    assert!(
+        fe.iter()
+            .any(|e| matches!(e, EventKind::ConsoleLinkRestored { .. }))
+    );
 
     // Every flight event reached ground, in order, once, despite the loss
     // (later ones, such as link events of the last seconds, may still be
     // on their way).
     let got: Vec<u64> = w.rigs[0].events.iter().map(|e| e.seq).collect();
-    { let d = format!("{:?}", w.rigs[0].ground); let i = d.find("inbox").unwrap(); let j = d[i..].find("ahead").unwrap(); let k = d[i..].find("ready").unwrap(); eprintln!("INBOX {} ... {}", &d[i..i+j], &d[i+k..(i+k+300).min(d.len())]);
-      for n in &w.rigs[0].notices { if let GroundNotice::FrameRejected(t) = n { eprintln!("REJ {t}"); } }
-      for e in w.flight.events().iter().skip(330).take(12) { eprintln!("EV {} {:?}", e.seq, e.kind); }
-      for b in &w.rigs[0].sent { if let Ok(Message::EventRequest(r)) = auth().open(b) { eprintln!("REQ from {}", r.from_seq); } } }
     assert_eq!(got, (1..=got.len() as u64).collect::<Vec<u64>>());
-    assert!(got.len() as u64 >= logged_by_then, "{} of {logged_by_then}", got.len());
+    assert!(
+        got.len() as u64 >= logged_by_then,
+        "{} of {logged_by_then}",
+        got.len()
+    );
     assert!(w.rigs[0].ground.lost_event_ranges().is_empty());
-    assert!(logged_by_then >= 400, "start and exit of every command: {logged_by_then}");
+    assert!(
+        logged_by_then >= 400,
+        "start and exit of every command: {logged_by_then}"
+    );
 
     let status = w.rigs[0].ground.link_status(w.now);
     let rtt = status.round_trip_s.unwrap();
@@ -379,7 +460,7 @@ fn command_frames(rig: &Rig) -> Vec<(CommandId, u32, Vec<u8>)> {
 #[test]
 fn forged_and_replayed_commands_are_refused_and_reported_and_expired_ones_never_run() {
     let profile = preset("lab-2s");
-    let mut w = World::new(&profile, &["ops-1"], Some("ops-1"), 3.0, seed());
+    let mut w = World::new(&profile, &["ops-1"], Some("ops-1"), 3.0, seed(2));
     w.run_until(30.0, |w| w.rigs[0].ground.sender().is_synced());
     let now = w.now;
     let g = &mut w.rigs[0].ground;
@@ -390,7 +471,10 @@ fn forged_and_replayed_commands_are_refused_and_reported_and_expired_ones_never_
     // Arrives after its expiry: refused on arrival.
     let late = g.enqueue_with_expiry(now, rwe(3), 1.5).unwrap();
     let t4 = g.enqueue(now, rwe(4)).unwrap();
-    assert!(w.run_until(120.0, |w| w.rigs[0].ground.sender().unfinished() == 0 && w.flight_idle()));
+    assert!(
+        w.run_until(120.0, |w| w.rigs[0].ground.sender().unfinished() == 0
+            && w.flight_idle())
+    );
 
     let ran: Vec<Command> = w.exec.executed.iter().map(|e| e.2.clone()).collect();
     assert_eq!(ran, vec![rwe(0), rwe(1), rwe(4)]);
@@ -401,7 +485,11 @@ fn forged_and_replayed_commands_are_refused_and_reported_and_expired_ones_never_
         assert_eq!(w.stage(0, t), Stage::Expired);
         let history = &w.rigs[0].ground.sender().entry(t).unwrap().history;
         // Flight itself decided it (it held the command): not just ground's guess.
-        assert!(history.iter().any(|(_, s)| *s == Stage::Accepted || *s == Stage::Sent));
+        assert!(
+            history
+                .iter()
+                .any(|(_, s)| *s == Stage::Accepted || *s == Stage::Sent)
+        );
     }
     let expired = flight_events(&w)
         .iter()
@@ -411,7 +499,11 @@ fn forged_and_replayed_commands_are_refused_and_reported_and_expired_ones_never_
 
     // A replay of a genuine frame, an exact copy of attempt 1 of command 1.
     let frames = command_frames(&w.rigs[0]);
-    let (_, _, original) = frames.iter().find(|(id, a, _)| id.seq == 1 && *a == 1).unwrap().clone();
+    let (_, _, original) = frames
+        .iter()
+        .find(|(id, a, _)| id.seq == 1 && *a == 1)
+        .unwrap()
+        .clone();
     // A forgery: the same command re-tagged with another key.
     let Ok(Message::Command(mut env)) = auth().open(&original) else {
         panic!()
@@ -431,7 +523,10 @@ fn forged_and_replayed_commands_are_refused_and_reported_and_expired_ones_never_
     w.run_for(10.0);
     assert_eq!(w.exec.executed.len(), 3, "nothing more ran");
     let fe = flight_events(&w);
-    let rejected = fe.iter().filter(|e| matches!(e, EventKind::FrameRejected { .. })).count();
+    let rejected = fe
+        .iter()
+        .filter(|e| matches!(e, EventKind::FrameRejected { .. }))
+        .count();
     let replays = fe
         .iter()
         .filter(|e| matches!(e, EventKind::ReplayRejected { command: Some(id), .. } if id.seq == 1))
@@ -440,30 +535,43 @@ fn forged_and_replayed_commands_are_refused_and_reported_and_expired_ones_never_
     // The operator hears of them through the reliable event stream.
     let heard: Vec<&EventKind> = w.rigs[0].events.iter().map(|e| &e.kind).collect();
     assert_eq!(
-        heard.iter().filter(|e| matches!(e, EventKind::FrameRejected { .. })).count(),
+        heard
+            .iter()
+            .filter(|e| matches!(e, EventKind::FrameRejected { .. }))
+            .count(),
         2
     );
-    assert!(heard.iter().any(|e| matches!(e, EventKind::ReplayRejected { .. })));
+    assert!(
+        heard
+            .iter()
+            .any(|e| matches!(e, EventKind::ReplayRejected { .. }))
+    );
 }
 
 #[test]
 fn a_restarted_ground_resyncs_and_sees_flights_true_queue() {
     let profile = preset("lab-2s");
-    let mut w = World::new(&profile, &["ops-1"], Some("ops-1"), 2.0, seed());
+    let mut w = World::new(&profile, &["ops-1"], Some("ops-1"), 2.0, seed(3));
     let now = w.now;
     for i in 0..30 {
         w.rigs[0].ground.enqueue(now, rwe(i)).unwrap();
     }
     w.run_for(20.0);
     assert!(w.exec.executed.len() >= 3, "some ran before the restart");
-    assert!(w.flight.receiver().queued_len() >= 3, "some are still queued on flight");
+    assert!(
+        w.flight.receiver().queued_len() >= 3,
+        "some are still queued on flight"
+    );
 
     w.watch_resync = Some(SessionId(2));
     w.restart_ground("ops-1", 2);
     assert!(w.run_until(30.0, |w| w.rigs[0].ground.sender().is_synced()));
     let (next, queue) = w.resync_snapshot.clone().expect("flight saw the resync");
     let view = w.rigs[0].ground.sender().flight_view().unwrap().clone();
-    assert_eq!(view.next_expected, next, "ground learns flight's next expected number");
+    assert_eq!(
+        view.next_expected, next,
+        "ground learns flight's next expected number"
+    );
     assert_eq!(view.queue, queue, "ground learns flight's true queue");
     assert!(!queue.is_empty());
     assert_eq!(w.rigs[0].ground.sender().next_seq(), next);
@@ -480,7 +588,12 @@ fn a_restarted_ground_resyncs_and_sees_flights_true_queue() {
         .map(|i| w.rigs[0].ground.enqueue(now, rwe(i)).unwrap())
         .collect();
     assert!(w.run_until(600.0, |w| {
-        w.rigs[0].ground.sender().entries().all(|e| e.stage.is_final()) && w.flight_idle()
+        w.rigs[0]
+            .ground
+            .sender()
+            .entries()
+            .all(|e| e.stage.is_final())
+            && w.flight_idle()
     }));
     assert_no_body_twice(&w.exec);
     let new_seqs: Vec<u64> = w
@@ -508,7 +621,9 @@ fn a_restarted_ground_resyncs_and_sees_flights_true_queue() {
 #[test]
 fn a_restarted_flight_is_detected_resynced_and_nothing_runs_twice() {
     let profile = preset("lab-2s");
-    let mut w = World::tuned(&profile, &["ops-1"], Some("ops-1"), 1.0, seed(), |c| c.max_flight_queue = 8);
+    let mut w = World::tuned(&profile, &["ops-1"], Some("ops-1"), 1.0, seed(4), |c| {
+        c.max_flight_queue = 8
+    });
     let now = w.now;
     let tickets: Vec<Ticket> = (0..60)
         .map(|i| w.rigs[0].ground.enqueue(now, rwe(i)).unwrap())
@@ -524,24 +639,34 @@ fn a_restarted_flight_is_detected_resynced_and_nothing_runs_twice() {
         s.is_synced() && s.flight_epoch() == Some(FlightEpoch(2))
     }));
     let restarted = w.rigs[0].notices.iter().find_map(|n| match n {
-        GroundNotice::Sender(SenderNotice::FlightRestarted { from, to, failed }) => Some((*from, *to, *failed)),
+        GroundNotice::Sender(SenderNotice::FlightRestarted { from, to, failed }) => {
+            Some((*from, *to, *failed))
+        }
         _ => None,
     });
     let (from, to, failed) = restarted.expect("ground noticed the restart");
     assert_eq!((from, to), (FlightEpoch(1), FlightEpoch(2)));
     assert!(failed > 0);
-    assert!(w.rigs[0].ground.sender().held().is_some(), "the queue waits for the operator");
+    assert!(
+        w.rigs[0].ground.sender().held().is_some(),
+        "the queue waits for the operator"
+    );
 
     // A frame recorded before the restart is refused by the new flight.
     let now = w.now;
     w.rigs[0].up.submit(now, old_frames[0].2.clone());
     w.rigs[0].ground.sender_mut().release();
-    assert!(w.run_until(600.0, |w| w.rigs[0].ground.sender().unfinished() == 0 && w.flight_idle()));
+    assert!(
+        w.run_until(600.0, |w| w.rigs[0].ground.sender().unfinished() == 0
+            && w.flight_idle())
+    );
     w.run_for(10.0);
 
     assert_no_body_twice(&w.exec);
     let fe = flight_events(&w);
-    assert!(fe.iter().any(|e| matches!(e, EventKind::ReplayRejected { reason, .. } if reason.contains("epoch"))));
+    assert!(fe.iter().any(
+        |e| matches!(e, EventKind::ReplayRejected { reason, .. } if reason.contains("epoch"))
+    ));
     let mut completed = 0;
     for t in &tickets {
         match w.stage(0, *t) {
@@ -551,25 +676,31 @@ fn a_restarted_flight_is_detected_resynced_and_nothing_runs_twice() {
         }
     }
     assert_eq!(completed + failed, tickets.len());
-    assert!(w.exec.executed.len() > before, "the rest ran on the new flight");
+    assert!(
+        w.exec.executed.len() > before,
+        "the rest ran on the new flight"
+    );
 }
 
 #[test]
 fn a_console_without_authority_is_refused_and_told_why_and_hand_over_works() {
     let profile = preset("lab-2s");
-    let mut w = World::new(&profile, &["ops-1", "ops-2"], None, 0.5, seed());
+    let mut w = World::new(&profile, &["ops-1", "ops-2"], None, 0.5, seed(5));
     let now = w.now;
     w.rig("ops-1").ground.take_authority(now, false);
     assert!(w.run_until(30.0, |w| w.rigs[0].ground.authority().has_offer(w.now)));
     let now = w.now;
     assert!(w.rig("ops-1").ground.confirm_authority(now));
     assert!(w.run_until(30.0, |w| w.rigs[0].ground.authority().holds_authority()));
-    assert!(w.run_until(30.0, |w| w.rigs.iter().all(|r| r.ground.sender().is_synced())));
+    assert!(w.run_until(30.0, |w| {
+        w.rigs.iter().all(|r| r.ground.sender().is_synced())
+    }));
 
     let now = w.now;
     let refused = w.rig("ops-2").ground.enqueue(now, rwe(0)).unwrap();
     let accepted = w.rig("ops-1").ground.enqueue(now, rwe(1)).unwrap();
-    assert!(w.run_until(60.0, |w| w.stage(1, refused).is_final() && w.stage(0, accepted).is_final()));
+    assert!(w.run_until(60.0, |w| w.stage(1, refused).is_final()
+        && w.stage(0, accepted).is_final()));
     let stage = w.stage(1, refused);
     assert_eq!(
         stage,
@@ -577,16 +708,25 @@ fn a_console_without_authority_is_refused_and_told_why_and_hand_over_works() {
             holder: Some(console("ops-1"))
         })
     );
-    assert!(stage.to_string().contains("console ops-1 holds command authority"), "{stage}");
+    assert!(
+        stage
+            .to_string()
+            .contains("console ops-1 holds command authority"),
+        "{stage}"
+    );
     assert!(matches!(w.stage(0, accepted), Stage::Completed(_)));
 
     // Asking politely is refused while ops-1 holds it.
     let now = w.now;
     w.rig("ops-2").ground.take_authority(now, false);
     assert!(w.run_until(30.0, |w| !w.rigs[1].ground.authority().is_waiting()));
-    assert!(w.rigs[1].notices.contains(&GroundNotice::Authority(AuthorityNotice::Refused(
-        AuthorityRefusal::HeldBy(console("ops-1"))
-    ))));
+    assert!(
+        w.rigs[1]
+            .notices
+            .contains(&GroundNotice::Authority(AuthorityNotice::Refused(
+                AuthorityRefusal::HeldBy(console("ops-1"))
+            )))
+    );
 
     // Forcing it, with confirmation, hands it over; ops-1 is told.
     let now = w.now;
@@ -594,7 +734,9 @@ fn a_console_without_authority_is_refused_and_told_why_and_hand_over_works() {
     assert!(w.run_until(30.0, |w| w.rigs[1].ground.authority().has_offer(w.now)));
     let now = w.now;
     assert!(w.rig("ops-2").ground.confirm_authority(now));
-    let revoked = GroundNotice::Authority(AuthorityNotice::Revoked { by: console("ops-2") });
+    let revoked = GroundNotice::Authority(AuthorityNotice::Revoked {
+        by: console("ops-2"),
+    });
     assert!(w.run_until(30.0, |w| {
         w.rigs[1].ground.authority().holds_authority()
             && !w.rigs[0].ground.authority().holds_authority()
@@ -604,7 +746,8 @@ fn a_console_without_authority_is_refused_and_told_why_and_hand_over_works() {
     let now = w.now;
     let old_holder = w.rig("ops-1").ground.enqueue(now, rwe(2)).unwrap();
     let new_holder = w.rig("ops-2").ground.enqueue(now, rwe(3)).unwrap();
-    assert!(w.run_until(60.0, |w| w.stage(0, old_holder).is_final() && w.stage(1, new_holder).is_final()));
+    assert!(w.run_until(60.0, |w| w.stage(0, old_holder).is_final()
+        && w.stage(1, new_holder).is_final()));
     assert_eq!(
         w.stage(0, old_holder),
         Stage::Rejected(RejectReason::NotAuthority {
@@ -635,7 +778,7 @@ fn a_console_without_authority_is_refused_and_told_why_and_hand_over_works() {
 #[test]
 fn an_urgent_abort_bypasses_a_full_queue_and_is_acknowledged() {
     let profile = preset("lab-2s");
-    let mut w = World::tuned(&profile, &["ops-1"], Some("ops-1"), 1.0, seed(), |c| {
+    let mut w = World::tuned(&profile, &["ops-1"], Some("ops-1"), 1.0, seed(6), |c| {
         c.max_flight_queue = 4;
         c.window = 8;
     });
@@ -646,7 +789,12 @@ fn an_urgent_abort_bypasses_a_full_queue_and_is_acknowledged() {
         .map(|i| w.rigs[0].ground.enqueue(now, rwe(i)).unwrap())
         .collect();
     assert!(w.run_until(60.0, |w| {
-        let waiting_on_ground = w.rigs[0].ground.sender().entries().filter(|e| e.stage == Stage::Queued).count();
+        let waiting_on_ground = w.rigs[0]
+            .ground
+            .sender()
+            .entries()
+            .filter(|e| e.stage == Stage::Queued)
+            .count();
         w.flight.receiver().queued_len() == 4 && waiting_on_ground > 0
     }));
     w.run_for(10.0);
@@ -663,14 +811,64 @@ fn an_urgent_abort_bypasses_a_full_queue_and_is_acknowledged() {
     let abort = w.rigs[0].ground.enqueue(sent_at, Command::Abort).unwrap();
     assert!(w.run_until(20.0, |w| matches!(w.stage(0, abort), Stage::Completed(_))));
     let acked_after = w.now.since(sent_at);
-    assert!(acked_after < 4.0 + 0.5, "abort acknowledged after {acked_after} s, one round trip expected");
+    assert!(
+        acked_after < 4.0 + 0.5,
+        "abort acknowledged after {acked_after} s, one round trip expected"
+    );
     let (_, _, cmd, at) = w.exec.urgent[0].clone();
     assert_eq!(cmd, Command::Abort);
-    assert!(at.since(sent_at) < 2.0 + 0.2, "reached the executor in one one-way delay");
+    assert!(
+        at.since(sent_at) < 2.0 + 0.2,
+        "reached the executor in one one-way delay"
+    );
     assert_eq!(w.exec.executed.len(), 1, "the queue did not move for it");
     assert_eq!(w.flight.receiver().queued_len(), 4);
     w.run_for(6.0);
-    assert!(matches!(w.stage(0, queued[0]), Stage::Aborted(_)), "{}", w.stage(0, queued[0]));
+    assert!(
+        matches!(w.stage(0, queued[0]), Stage::Aborted(_)),
+        "{}",
+        w.stage(0, queued[0])
+    );
 }
 
-fn seed() -> u64 { std::env::var("SEED").unwrap().parse().unwrap() }
+/// The emulators' seed for one test: fixed, so every run is identical, but
+/// `PTWL_LINK_SEED=n` explores other link traces (any failure reproduces
+/// with the same n).
+fn seed(test: u64) -> u64 {
+    let base: u64 = std::env::var("PTWL_LINK_SEED")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(0);
+    base * 10 + test
+}
+
+#[test]
+fn deadlines_alone_can_drive_the_loop_as_a_driver_would() {
+    // No fixed step: jump straight to the earliest deadline any part
+    // reports. If a deadline were missing or late, work would stall and this
+    // would not finish; if one were stuck at "now", it would spin.
+    let mut profile = preset("lab-2s");
+    profile.loss = 0.1;
+    let mut w = World::new(&profile, &["ops-1"], Some("ops-1"), 0.7, seed(7));
+    let now = w.now;
+    for i in 0..50 {
+        w.rigs[0].ground.enqueue(now, rwe(i)).unwrap();
+    }
+    let mut wakeups = 0;
+    while !(w.rigs[0].ground.sender().unfinished() == 0 && w.flight_idle()) {
+        let next = w.next_deadline().expect("something always has a deadline");
+        assert!(next.secs() < 1000.0, "stalled");
+        // A deadline in the past means "now"; a driver would still yield.
+        let t = next.max(w.now.plus(1e-3));
+        w.step_at(t);
+        wakeups += 1;
+        assert!(wakeups < 20_000, "spinning at {}", w.now);
+    }
+    let seqs: Vec<u64> = w.exec.executed.iter().map(|e| e.1.seq).collect();
+    assert_eq!(seqs, (1..=50).collect::<Vec<u64>>());
+    let fixed_steps = w.now.secs() / DT;
+    assert!(
+        (wakeups as f64) < fixed_steps / 3.0,
+        "{wakeups} wake-ups against {fixed_steps:.0} fixed steps"
+    );
+}

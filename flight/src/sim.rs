@@ -8,7 +8,19 @@
 //! - [`scenes`]: the task models, one module per scene kind.
 //! - [`contact`]: contact primitives for scenes (Hunt–Crossley normal
 //!   force, stick–slip Coulomb friction with a stick anchor).
+//! - [`clock`]: virtual time (ticks and substeps) and seeded random streams.
+//! - [`servo`]: the IRC5 joint servo under EGM (delay, hold, filter, speed
+//!   law, limits, MCI/motor/RAPID states).
+//! - [`sensor`]: the wrist F/T sensor (payload gravity, bias, drift, noise,
+//!   quantised counts, saturation).
+//! - [`cell`]: arm + servo + sensor + scene, one EGM tick at a time.
+//! - [`lockstep`]: the control core and the cell in one loop, no sockets.
 
+pub mod cell;
+pub mod clock;
 pub mod contact;
+pub mod lockstep;
 pub mod scene;
 pub mod scenes;
+pub mod sensor;
+pub mod servo;

@@ -9,7 +9,7 @@
 //! them, and the exit status is then [`Status::Invalid`] (2).
 
 use std::io::{self, Write};
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use ptwl_common::config::profiles::ProfileSet;
 use ptwl_common::config::{DitherPresets, load_toml};
@@ -103,7 +103,7 @@ fn context(args: &CheckArgs) -> Result<LanguageContext, String> {
         None => (PathBuf::from(DEFAULT_DITHER_PATH), true),
     };
     let dither = load_toml::<DitherPresets>(&dither_path).map_err(|e| {
-        let hint = if defaulted && !Path::new(&dither_path).exists() {
+        let hint = if defaulted && !dither_path.exists() {
             " (run from the repository root, or give --dither FILE)"
         } else {
             ""
@@ -116,4 +116,45 @@ fn context(args: &CheckArgs) -> Result<LanguageContext, String> {
         ctx = ctx.with_profiles(set.names());
     }
     Ok(ctx)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn args(file: &str) -> CheckArgs {
+        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+        CheckArgs {
+            file: root.join(file),
+            dither: Some(root.join(DEFAULT_DITHER_PATH)),
+            profiles: Some(root.join("config/profiles.toml")),
+            json: false,
+        }
+    }
+
+    #[test]
+    fn a_shipped_script_checks_into_numbered_canonical_lines() {
+        let (mut out, mut err) = (Vec::new(), Vec::new());
+        let status = run(&args("config/scripts/plug.ptwl"), &mut out, &mut err).unwrap();
+        assert_eq!((status, status.code()), (Status::Valid, 0));
+        assert!(err.is_empty(), "{}", String::from_utf8_lossy(&err));
+        let out = String::from_utf8(out).unwrap();
+        let first = out.lines().next().unwrap();
+        let (number, text) = first.split_once(": ").unwrap();
+        assert!(number.parse::<usize>().unwrap() > 1, "{first}");
+        assert_eq!(text, "tare");
+        assert!(out.lines().any(|l| l.ends_with("profile default")), "{out}");
+    }
+
+    #[test]
+    fn a_missing_profiles_file_is_invalid_and_named() {
+        let mut a = args("config/scripts/plug.ptwl");
+        a.profiles = Some("no/profiles.toml".into());
+        let (mut out, mut err) = (Vec::new(), Vec::new());
+        let status = run(&a, &mut out, &mut err).unwrap();
+        assert_eq!((status, status.code()), (Status::Invalid, 2));
+        assert!(out.is_empty());
+        let err = String::from_utf8(err).unwrap();
+        assert!(err.contains("gain profiles: no/profiles.toml"), "{err}");
+    }
 }

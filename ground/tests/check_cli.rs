@@ -4,7 +4,7 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
-use ptwl_common::command::Command as RobotCommand;
+use ptwl_common::command::{BehaviourCommand, Command as RobotCommand};
 
 fn repo_root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
@@ -103,8 +103,14 @@ fn json_output_is_one_object_per_command_in_the_link_model() {
         RobotCommand::SelectProfile { name: "peg".into() }
     );
     assert_eq!(commands[4], RobotCommand::Abort);
-    assert_eq!(objects[1]["command"]["behaviour"], "ptwl");
-    assert_eq!(objects[1]["command"]["translation_m"][2], 0.04);
+    // The command is the model's own serde form, exact to the bit.
+    match &commands[1] {
+        RobotCommand::Behaviour(BehaviourCommand::Ptwl(p)) => {
+            assert_eq!(p.translation_m.z, 0.04);
+            assert_eq!(p.rotation_rad.z, 5f64.to_radians());
+        }
+        other => panic!("line 3 is {other:?}"),
+    }
 }
 
 #[test]

@@ -1,6 +1,8 @@
 //! The flight program's configuration: `flight.toml` names the robot
 //! description, gain profile and dither preset files (paths relative to
-//! `flight.toml`'s own directory) and holds the `[control]` table.
+//! `flight.toml`'s own directory) and holds the `[control]` table, the
+//! `[egm]` server settings, the choice of wrench source
+//! (`wrench_source`) and the `[netft]` sensor settings.
 //!
 //! [`FlightConfig::load`] loads every referenced file, validates each, and
 //! cross-checks them: the initial profile exists, every profile and dither
@@ -8,6 +10,7 @@
 //! before the safety supervisor has to step in), and every profile's damping
 //! respects the damping floor. Each error names the file to edit.
 
+use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
@@ -17,7 +20,7 @@ use super::dither::DitherPresets;
 use super::load::{ConfigError, SourceMap, join_key, parse_toml_spanned, read_config_file};
 use super::profiles::{GainProfile, ProfileSet};
 use super::robot::RobotDescription;
-use super::{Invalid, Validate};
+use super::{Invalid, Validate, check_range};
 use crate::command::WrenchThresholds;
 
 /// `flight.toml` as written.
@@ -34,6 +37,112 @@ pub struct FlightConfig {
     /// [`ControlConfig::default`].
     #[serde(default)]
     pub control: ControlConfig,
+    /// Where the contact wrench comes from; default [`WrenchSource::NetFt`].
+    #[serde(default)]
+    pub wrench_source: WrenchSource,
+    /// The EGM server; a key left out takes its default from
+    /// [`EgmConfig::default`].
+    #[serde(default)]
+    pub egm: EgmConfig,
+    /// The ATI Net F/T sensor (used when `wrench_source = "netft"`, checked
+    /// either way); a key left out takes its default from
+    /// [`NetFtConfig::default`].
+    #[serde(default)]
+    pub netft: NetFtConfig,
+}
+
+/// Which F/T measurement the control loop uses.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub enum WrenchSource {
+    /// The wrist sensor's own UDP stream (ATI Net F/T RDT), configured in
+    /// `[netft]`: the lab's set-up.
+    #[default]
+    #[serde(rename = "netft")]
+    NetFt,
+    /// The robot controller's `measuredForce` in every `EgmRobot`, for a
+    /// controller with integrated force control and the sensor wired to it.
+    #[serde(rename = "egm")]
+    Egm,
+}
+
+/// `[egm]`: the UDP server the robot controller talks to.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EgmConfig {
+    /// Address the EGM server binds. The controller's UDP unit device
+    /// (`UCdevice`) sends to this computer at this port; 6511 is the
+    /// convention for ROB_1, and `0.0.0.0` listens on every interface.
+    pub listen: SocketAddr,
+    /// On shutdown, keep answering the controller with holds at zero speed
+    /// for this long, seconds, so its last reference is a standstill.
+    pub shutdown_hold_s: f64,
+}
+
+impl Default for EgmConfig {
+    fn default() -> Self {
+        Self {
+            listen: SocketAddr::from(([0, 0, 0, 0], 6511)),
+            shutdown_hold_s: 0.1,
+        }
+    }
+}
+
+impl Validate for EgmConfig {
+    fn validate(&self) -> Result<(), Invalid> {
+        if self.listen.port() == 0 {
+            return Err(Invalid::new(
+                "listen",
+                "port 0 would bind a random port the robot controller cannot know; give the port its UCdevice sends to (6511 for ROB_1)",
+            ));
+        }
+        check_range("shutdown_hold_s", self.shutdown_hold_s, 0.0, 5.0)
+    }
+}
+
+/// `[netft]`: the ATI Net F/T sensor's RDT stream.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct NetFtConfig {
+    /// The sensor's address; RDT listens on UDP port 49152. A factory-fresh
+    /// Net F/T answers at 192.168.1.1.
+    pub sensor: SocketAddr,
+    /// Counts per newton, from the sensor's configuration page (1 000 000
+    /// is the common factory value).
+    pub counts_per_n: f64,
+    /// Counts per newton-metre, from the same page.
+    pub counts_per_nm: f64,
+    /// With no record for this long, the start request is sent again (the
+    /// sensor rebooted or the request was lost), seconds. At least
+    /// `control.wrench_stale_s`: the stream is first stale, then restarted.
+    pub restart_after_s: f64,
+}
+
+impl Default for NetFtConfig {
+    fn default() -> Self {
+        Self {
+            sensor: SocketAddr::from(([192, 168, 1, 1], 49152)),
+            counts_per_n: 1_000_000.0,
+            counts_per_nm: 1_000_000.0,
+            restart_after_s: 0.5,
+        }
+    }
+}
+
+impl Validate for NetFtConfig {
+    fn validate(&self) -> Result<(), Invalid> {
+        if self.sensor.port() == 0 || self.sensor.ip().is_unspecified() {
+            return Err(Invalid::new(
+                "sensor",
+                format!(
+                    "{} is not a sensor address; give the sensor's IP and RDT port (49152)",
+                    self.sensor
+                ),
+            ));
+        }
+        check_range("counts_per_n", self.counts_per_n, 1.0, 1e12)?;
+        check_range("counts_per_nm", self.counts_per_nm, 1.0, 1e12)?;
+        check_range("restart_after_s", self.restart_after_s, 0.01, 60.0)
+    }
 }
 
 impl Validate for FlightConfig {
@@ -49,7 +158,22 @@ impl Validate for FlightConfig {
         }
         self.control
             .validate()
-            .map_err(|e| Invalid::new(format!("control.{}", e.key), e.message))
+            .map_err(|e| Invalid::new(format!("control.{}", e.key), e.message))?;
+        Validate::validate(&self.egm)
+            .map_err(|e| Invalid::new(format!("egm.{}", e.key), e.message))?;
+        self.netft
+            .validate()
+            .map_err(|e| Invalid::new(format!("netft.{}", e.key), e.message))?;
+        if self.netft.restart_after_s < self.control.wrench_stale_s {
+            return Err(Invalid::new(
+                "netft.restart_after_s",
+                format!(
+                    "{} s is shorter than control.wrench_stale_s = {} s; the stream must be stale before it is restarted",
+                    self.netft.restart_after_s, self.control.wrench_stale_s
+                ),
+            ));
+        }
+        Ok(())
     }
 }
 
@@ -468,5 +592,65 @@ initial_profile = "task"
             (Some(5), Some("egm_typo")),
             "{e}"
         );
+    }
+
+    #[test]
+    fn io_sections_default_when_left_out() {
+        let d = Dir::new("io-defaults");
+        let c = d.load().unwrap();
+        assert_eq!(c.flight.egm, EgmConfig::default());
+        assert_eq!(c.flight.egm.listen, "0.0.0.0:6511".parse().unwrap());
+        assert_eq!(c.flight.wrench_source, WrenchSource::NetFt);
+        assert_eq!(c.flight.netft, NetFtConfig::default());
+        assert_eq!(c.flight.netft.sensor.port(), 49152);
+        EgmConfig::default().validate().unwrap();
+        NetFtConfig::default().validate().unwrap();
+    }
+
+    #[test]
+    fn io_sections_are_read_and_checked() {
+        let d = Dir::new("io-read");
+        d.edit(
+            "flight.toml",
+            "[control]\n",
+            "wrench_source = \"egm\"\n\n[egm]\nlisten = \"127.0.0.1:6600\"\n\n[netft]\nsensor = \"10.0.0.5:49152\"\ncounts_per_n = 1000.0\ncounts_per_nm = 2000.0\n\n[control]\n",
+        );
+        let c = d.load().unwrap();
+        assert_eq!(c.flight.wrench_source, WrenchSource::Egm);
+        assert_eq!(c.flight.egm.listen, "127.0.0.1:6600".parse().unwrap());
+        assert_eq!(c.flight.egm.shutdown_hold_s, EgmConfig::default().shutdown_hold_s);
+        assert_eq!(c.flight.netft.sensor, "10.0.0.5:49152".parse().unwrap());
+        assert_eq!((c.flight.netft.counts_per_n, c.flight.netft.counts_per_nm), (1000.0, 2000.0));
+
+        // (replace, with, expected key, expected line)
+        let cases = [
+            ("listen = \"127.0.0.1:6600\"", "listen = \"127.0.0.1:0\"", "egm.listen", 8),
+            ("listen = \"127.0.0.1:6600\"", "listen = \"localhost\"", "egm.listen", 8),
+            ("sensor = \"10.0.0.5:49152\"", "sensor = \"0.0.0.0:49152\"", "netft.sensor", 11),
+            ("counts_per_nm = 2000.0", "counts_per_nm = 0.0", "netft.counts_per_nm", 13),
+            ("wrench_source = \"egm\"", "wrench_source = \"atift\"", "wrench_source", 5),
+            ("counts_per_n = 1000.0", "counts_per_n = 1000.0\nrestart_after_s = 0.01", "netft.restart_after_s", 13),
+        ];
+        for (i, (from, to, key, line)) in cases.into_iter().enumerate() {
+            let d = Dir::new(&format!("io-bad-{i}"));
+            d.edit(
+                "flight.toml",
+                "[control]\n",
+                "wrench_source = \"egm\"\n\n[egm]\nlisten = \"127.0.0.1:6600\"\n\n[netft]\nsensor = \"10.0.0.5:49152\"\ncounts_per_n = 1000.0\ncounts_per_nm = 2000.0\n\n[control]\n",
+            );
+            d.edit("flight.toml", from, to);
+            let e = d.load().unwrap_err();
+            assert_eq!(e.file, d.path("flight.toml"), "case {i}: {e}");
+            assert_eq!((e.key.as_deref(), e.line), (Some(key), Some(line)), "case {i}: {e}");
+        }
+    }
+
+    #[test]
+    fn the_shipped_flight_toml_spells_out_the_io_defaults() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/flight.toml");
+        let c = FlightConfig::load(&path).unwrap();
+        assert_eq!(c.flight.egm, EgmConfig::default());
+        assert_eq!(c.flight.netft, NetFtConfig::default());
+        assert_eq!(c.flight.wrench_source, WrenchSource::NetFt);
     }
 }

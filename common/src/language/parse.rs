@@ -174,8 +174,8 @@ fn edit_distance(a: &str, b: &str) -> usize {
     for (i, row) in d.iter_mut().enumerate() {
         row[0] = i;
     }
-    for j in 0..=b.len() {
-        d[0][j] = j;
+    for (j, cell) in d[0].iter_mut().enumerate() {
+        *cell = j;
     }
     for i in 1..=a.len() {
         for j in 1..=b.len() {
@@ -1059,7 +1059,8 @@ impl<'a, 'c> Line<'a, 'c> {
                     ErrorKind::BadValue,
                     &arg.value,
                     format!(
-                        "`until` takes a force and a torque (as in `until=1N,0.2Nm`) or six limits (fx, fy, fz, tx, ty, tz), got {n} values"
+                        "`until` takes a force and a torque (as in `until=1N,0.2Nm`) or six limits (fx, fy, fz, tx, ty, tz), got {n} value{}",
+                        if n == 1 { "" } else { "s" }
                     ),
                 );
                 None

@@ -552,7 +552,18 @@ fn unknown_and_reserved_first_words() {
         3,
         "clear_safety",
     );
-    err("wait fz>5N", ErrorKind::Reserved, 1, "wait");
+    for word in RESERVED {
+        err(&format!("{word} fz>5N"), ErrorKind::Reserved, 1, word);
+    }
+    // Every keyword is known to the parser (whatever it says of no parameters).
+    for keyword in KEYWORDS {
+        if let Err(e) = parse_line(keyword, &ctx()) {
+            assert!(
+                e.iter().all(|e| e.kind != ErrorKind::UnknownCommand),
+                "{keyword}: {e:?}"
+            );
+        }
+    }
 }
 
 #[test]

@@ -360,7 +360,7 @@ fn lookup_unit(unit: &str) -> Option<&'static UnitDef> {
 /// A known unit `unit` was probably meant to be: the same letters in
 /// another case (`MM`, `hz`, `nm`), or a common spelled-out name.
 fn suggest_unit(unit: &str) -> Option<&'static str> {
-    let normalized = normalize_unit(unit).unwrap_or_else(|| unit.replace(['*', '·', '.'], ""));
+    let normalized = unit.replace(['*', '·', '.'], "");
     if let Some(u) = UNITS
         .iter()
         .find(|u| u.symbol.eq_ignore_ascii_case(&normalized))
@@ -499,7 +499,7 @@ impl Decimal {
         let exp = self.exp + shift;
         let n = self.digits.len() as i32;
         let point = n + exp;
-        let body = if exp >= 0 && exp <= MAX_PADDING {
+        let body = if (0..=MAX_PADDING).contains(&exp) {
             format!("{}{}", self.digits, "0".repeat(exp as usize))
         } else if exp < 0 && point > 0 {
             let (a, b) = self.digits.split_at(point as usize);
@@ -644,6 +644,13 @@ mod tests {
             parse_quantity("2N**m"),
             Err(QuantityError::UnknownUnit { .. })
         ));
+        assert_eq!(
+            parse_quantity("2N.m"),
+            Err(QuantityError::UnknownUnit {
+                unit: "N.m".into(),
+                suggestion: Some("Nm")
+            })
+        );
         assert!(matches!(
             parse_quantity("5cm"),
             Err(QuantityError::UnknownUnit {

@@ -187,7 +187,9 @@ impl DevelopmentMode {
 #[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
 pub enum AuthError {
     /// The frame has no tag and this endpoint runs with a key.
-    #[error("untagged frame refused: the peer runs unauthenticated (development mode) or is not ours")]
+    #[error(
+        "untagged frame refused: the peer runs unauthenticated (development mode) or is not ours"
+    )]
     MissingTag,
     /// The tag does not match: wrong key, corruption or forgery.
     #[error("authentication tag does not match (wrong key, corruption or forgery)")]
@@ -309,7 +311,10 @@ mod tests {
             panic!("keyed authenticator must tag");
         };
         let hex: String = t.iter().map(|b| format!("{b:02x}")).collect();
-        assert_eq!(hex, "cc383c5428d264e3e62bbd8b027e01081afc008ff9c3c89418db80709056416f");
+        assert_eq!(
+            hex,
+            "cc383c5428d264e3e62bbd8b027e01081afc008ff9c3c89418db80709056416f"
+        );
         let mut reference = HmacSha256::new_from_slice(&key().0).unwrap();
         reference.update(b"ptwl");
         assert_eq!(&reference.finalize().into_bytes()[..], &t[..]);
@@ -326,7 +331,10 @@ mod tests {
             assert!(a.open(&f).is_err(), "flip at byte {i} accepted");
         }
         let other = Authenticator::keyed(LinkKey::from_bytes([7; 32]));
-        assert_eq!(other.open(&frame).unwrap_err(), OpenError::Auth(AuthError::BadTag));
+        assert_eq!(
+            other.open(&frame).unwrap_err(),
+            OpenError::Auth(AuthError::BadTag)
+        );
     }
 
     #[test]
@@ -351,7 +359,10 @@ mod tests {
         let _ = std::fs::remove_file(&path);
         let k = LinkKey::write_new(&path).unwrap();
         assert_eq!(LinkKey::load(&path).unwrap(), k);
-        assert!(matches!(LinkKey::write_new(&path), Err(KeyError::Io { .. })));
+        assert!(matches!(
+            LinkKey::write_new(&path),
+            Err(KeyError::Io { .. })
+        ));
         #[cfg(unix)]
         {
             use std::os::unix::fs::PermissionsExt;

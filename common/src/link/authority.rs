@@ -75,11 +75,16 @@ impl fmt::Display for AuthorityRefusal {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
             AuthorityRefusal::HeldBy(c) => {
-                write!(f, "console {c} holds command authority; take it with force to override")
+                write!(
+                    f,
+                    "console {c} holds command authority; take it with force to override"
+                )
             }
             AuthorityRefusal::NotHolder => f.write_str("this console does not hold authority"),
             AuthorityRefusal::NoOffer => f.write_str("no open offer matches that confirmation"),
-            AuthorityRefusal::OfferExpired => f.write_str("the offer expired before it was confirmed"),
+            AuthorityRefusal::OfferExpired => {
+                f.write_str("the offer expired before it was confirmed")
+            }
             AuthorityRefusal::Stale => f.write_str("request expired or from an older session"),
         }
     }
@@ -218,7 +223,12 @@ impl AuthorityArbiter {
         let me = req.console.clone();
         let rid = Some(req.request_id);
         if now >= req.expires_at {
-            return vec![self.reply(now, Some(me), rid, AuthorityOutcome::Refused(AuthorityRefusal::Stale))];
+            return vec![self.reply(
+                now,
+                Some(me),
+                rid,
+                AuthorityOutcome::Refused(AuthorityRefusal::Stale),
+            )];
         }
         if let Some(last) = self.last.get(&me) {
             if req.session < last.session {
@@ -480,7 +490,10 @@ impl AuthorityClient {
         if reply.request_id.is_some() && !answers_pending {
             // An answer to an older request (or another console's), except
             // broadcasts that concern us are still news.
-            if !matches!(reply.outcome, AuthorityOutcome::Granted { .. } | AuthorityOutcome::Released { .. }) {
+            if !matches!(
+                reply.outcome,
+                AuthorityOutcome::Granted { .. } | AuthorityOutcome::Released { .. }
+            ) {
                 return;
             }
         }
@@ -501,7 +514,9 @@ impl AuthorityClient {
             AuthorityOutcome::Granted { holder } if mine(holder) => Some(AuthorityNotice::Granted),
             AuthorityOutcome::Released { by } if mine(by) => Some(AuthorityNotice::Released),
             AuthorityOutcome::Revoked { by } => Some(AuthorityNotice::Revoked { by: by.clone() }),
-            AuthorityOutcome::Refused(r) if answers_pending => Some(AuthorityNotice::Refused(r.clone())),
+            AuthorityOutcome::Refused(r) if answers_pending => {
+                Some(AuthorityNotice::Refused(r.clone()))
+            }
             _ => None,
         };
         self.notices.extend(notice);
@@ -561,36 +576,86 @@ mod tests {
     fn take_needs_a_confirmation_and_hand_over_needs_force() {
         let mut a = AuthorityArbiter::new(FlightEpoch(1), AuthorityConfig::default());
         let t0 = LinkTime(0.0);
-        let r = a.handle(t0, &req("ops-1", 1, 1, 0.0, AuthorityAction::Take { force: false }));
+        let r = a.handle(
+            t0,
+            &req("ops-1", 1, 1, 0.0, AuthorityAction::Take { force: false }),
+        );
         let AuthorityOutcome::Offer { token, .. } = outcome(&r).clone() else {
             panic!("{r:?}");
         };
         assert_eq!(a.holder(), None, "an offer alone grants nothing");
-        let r = a.handle(t0, &req("ops-1", 1, 2, 0.0, AuthorityAction::Confirm { token: token + 1 }));
-        assert_eq!(outcome(&r), &AuthorityOutcome::Refused(AuthorityRefusal::NoOffer));
-        let r = a.handle(t0, &req("ops-1", 1, 3, 0.0, AuthorityAction::Confirm { token }));
-        assert_eq!(outcome(&r), &AuthorityOutcome::Granted { holder: console("ops-1") });
+        let r = a.handle(
+            t0,
+            &req(
+                "ops-1",
+                1,
+                2,
+                0.0,
+                AuthorityAction::Confirm { token: token + 1 },
+            ),
+        );
+        assert_eq!(
+            outcome(&r),
+            &AuthorityOutcome::Refused(AuthorityRefusal::NoOffer)
+        );
+        let r = a.handle(
+            t0,
+            &req("ops-1", 1, 3, 0.0, AuthorityAction::Confirm { token }),
+        );
+        assert_eq!(
+            outcome(&r),
+            &AuthorityOutcome::Granted {
+                holder: console("ops-1")
+            }
+        );
         assert_eq!(r[0].to, None, "grants are broadcast");
         assert_eq!(a.state().generation, 1);
 
-        let r = a.handle(t0, &req("ops-2", 9, 1, 0.0, AuthorityAction::Take { force: false }));
+        let r = a.handle(
+            t0,
+            &req("ops-2", 9, 1, 0.0, AuthorityAction::Take { force: false }),
+        );
         assert_eq!(
             outcome(&r),
             &AuthorityOutcome::Refused(AuthorityRefusal::HeldBy(console("ops-1")))
         );
-        let r = a.handle(t0, &req("ops-2", 9, 2, 0.0, AuthorityAction::Take { force: true }));
+        let r = a.handle(
+            t0,
+            &req("ops-2", 9, 2, 0.0, AuthorityAction::Take { force: true }),
+        );
         let AuthorityOutcome::Offer { token, .. } = outcome(&r).clone() else {
             panic!("{r:?}");
         };
-        let r = a.handle(t0, &req("ops-2", 9, 3, 0.0, AuthorityAction::Confirm { token }));
-        assert_eq!(outcome(&r), &AuthorityOutcome::Granted { holder: console("ops-2") });
+        let r = a.handle(
+            t0,
+            &req("ops-2", 9, 3, 0.0, AuthorityAction::Confirm { token }),
+        );
+        assert_eq!(
+            outcome(&r),
+            &AuthorityOutcome::Granted {
+                holder: console("ops-2")
+            }
+        );
         assert_eq!(r[1].to, Some(console("ops-1")));
-        assert_eq!(r[1].outcome, AuthorityOutcome::Revoked { by: console("ops-2") });
+        assert_eq!(
+            r[1].outcome,
+            AuthorityOutcome::Revoked {
+                by: console("ops-2")
+            }
+        );
 
         let r = a.handle(t0, &req("ops-1", 1, 4, 0.0, AuthorityAction::Release));
-        assert_eq!(outcome(&r), &AuthorityOutcome::Refused(AuthorityRefusal::NotHolder));
+        assert_eq!(
+            outcome(&r),
+            &AuthorityOutcome::Refused(AuthorityRefusal::NotHolder)
+        );
         let r = a.handle(t0, &req("ops-2", 9, 4, 0.0, AuthorityAction::Release));
-        assert_eq!(outcome(&r), &AuthorityOutcome::Released { by: console("ops-2") });
+        assert_eq!(
+            outcome(&r),
+            &AuthorityOutcome::Released {
+                by: console("ops-2")
+            }
+        );
         assert_eq!(a.holder(), None);
     }
 
@@ -602,7 +667,10 @@ mod tests {
         let again = a.handle(LinkTime(1.0), &take);
         assert_eq!(outcome(&first), outcome(&again), "same offer, same token");
         let late = a.handle(LinkTime(61.0), &take);
-        assert_eq!(outcome(&late), &AuthorityOutcome::Refused(AuthorityRefusal::Stale));
+        assert_eq!(
+            outcome(&late),
+            &AuthorityOutcome::Refused(AuthorityRefusal::Stale)
+        );
         let old_session = req("ops-1", 0, 5, 0.0, AuthorityAction::Release);
         assert_eq!(
             outcome(&a.handle(LinkTime(0.0), &old_session)),
@@ -627,14 +695,19 @@ mod tests {
         let r1 = c.poll(LinkTime(0.0)).unwrap();
         assert!(c.poll(LinkTime(0.1)).is_none(), "waits one timeout");
         let r2 = c.poll(LinkTime(2.0)).unwrap();
-        assert_eq!(r1.request_id, r2.request_id, "a retransmission is the same request");
+        assert_eq!(
+            r1.request_id, r2.request_id,
+            "a retransmission is the same request"
+        );
         for reply in arb.handle(LinkTime(2.0), &r2) {
             c.handle(&reply);
         }
         assert!(!c.is_waiting());
         assert_eq!(
             c.drain_notices(),
-            vec![AuthorityNotice::Offered { current_holder: None }]
+            vec![AuthorityNotice::Offered {
+                current_holder: None
+            }]
         );
         assert!(c.confirm(LinkTime(3.0)));
         let r = c.poll(LinkTime(3.0)).unwrap();

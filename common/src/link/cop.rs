@@ -47,7 +47,6 @@ use std::fmt;
 
 use serde::{Deserialize, Serialize};
 
-use super::body::ExitConditionDef;
 use super::envelope::{ConsoleId, SessionId};
 use crate::command::{CommandError, ExitCondition};
 use crate::config::{Invalid, Validate, check_range};
@@ -68,7 +67,7 @@ pub enum Stage {
     /// The executor started it.
     Executing,
     /// It ran to its exit condition.
-    Completed(#[serde(with = "ExitConditionDef")] ExitCondition),
+    Completed(ExitCondition),
     /// It could not run or its outcome is unknown.
     Failed(String),
     /// It was stopped before or while running (operator abort, link policy).
@@ -165,7 +164,10 @@ impl fmt::Display for RejectReason {
                 f.write_str("only abort, hold and freeze may use the urgent lane")
             }
             RejectReason::SessionSuperseded { by } => {
-                write!(f, "its ground session was replaced by {by} before it could run")
+                write!(
+                    f,
+                    "its ground session was replaced by {by} before it could run"
+                )
             }
         }
     }
@@ -245,7 +247,10 @@ impl Default for CopConfig {
 impl Validate for CopConfig {
     fn validate(&self) -> Result<(), Invalid> {
         if !(1..=1024).contains(&self.window) {
-            return Err(Invalid::new("window", format!("{} is outside [1, 1024]", self.window)));
+            return Err(Invalid::new(
+                "window",
+                format!("{} is outside [1, 1024]", self.window),
+            ));
         }
         if !(1..=10_000).contains(&self.max_flight_queue) {
             return Err(Invalid::new(
@@ -256,7 +261,12 @@ impl Validate for CopConfig {
         check_range("initial_rtt_s", self.initial_rtt_s, 1e-4, 600.0)?;
         check_range("min_rto_s", self.min_rto_s, 1e-3, 600.0)?;
         check_range("max_rto_s", self.max_rto_s, self.min_rto_s, 3600.0)?;
-        check_range("default_expiry_s", self.default_expiry_s, 0.1, 86_400.0 * 30.0)?;
+        check_range(
+            "default_expiry_s",
+            self.default_expiry_s,
+            0.1,
+            86_400.0 * 30.0,
+        )?;
         check_range("control_expiry_s", self.control_expiry_s, 0.1, 86_400.0)?;
         if !(1..=1024).contains(&self.max_reports_per_status) {
             return Err(Invalid::new(

@@ -276,7 +276,10 @@ mod tests {
         }
         let (m, sd) = mean_sd(&delays);
         // Mean within 3 standard errors; the ±3σ cut trims σ by ~1.5 %.
-        assert!((m - 2.0).abs() < 3.0 * 0.05 / (delays.len() as f64).sqrt(), "mean {m}");
+        assert!(
+            (m - 2.0).abs() < 3.0 * 0.05 / (delays.len() as f64).sqrt(),
+            "mean {m}"
+        );
         assert!((sd / 0.05 - 1.0).abs() < 0.04, "sd {sd}");
         assert!(delays.iter().all(|d| (d - 2.0).abs() <= 0.15 + 1e-12));
     }
@@ -289,7 +292,10 @@ mod tests {
         };
         let n = 20_000;
         let (fates, got) = run(p, 11, n, 0.01);
-        let lost = fates.iter().filter(|f| matches!(f, Fate::Dropped(DropCause::Random))).count();
+        let lost = fates
+            .iter()
+            .filter(|f| matches!(f, Fate::Dropped(DropCause::Random)))
+            .count();
         let rate = lost as f64 / n as f64;
         let se = (0.2 * 0.8 / n as f64).sqrt();
         assert!((rate - 0.2).abs() < 4.0 * se, "{rate}");
@@ -309,7 +315,10 @@ mod tests {
         let want = p.mean_loss();
         let n = 50_000;
         let (fates, _) = run(p, 3, n, 0.01);
-        let lost: Vec<bool> = fates.iter().map(|f| matches!(f, Fate::Dropped(_))).collect();
+        let lost: Vec<bool> = fates
+            .iter()
+            .map(|f| matches!(f, Fate::Dropped(_)))
+            .collect();
         let rate = lost.iter().filter(|l| **l).count() as f64 / n as f64;
         assert!((rate - want).abs() < 0.015, "{rate} vs {want}");
         // Mean run of consecutive losses ≈ 1 / p_exit = 5.
@@ -341,7 +350,11 @@ mod tests {
         for (i, f) in fates.iter().enumerate() {
             let t = i as f64 * 0.01;
             let inside = p.in_blackout(t);
-            assert_eq!(matches!(f, Fate::Dropped(DropCause::Blackout)), inside, "t={t}");
+            assert_eq!(
+                matches!(f, Fate::Dropped(DropCause::Blackout)),
+                inside,
+                "t={t}"
+            );
             if !inside {
                 assert!(matches!(f, Fate::Scheduled(_)), "t={t}");
             }

@@ -14,14 +14,18 @@
 //! # Why postcard
 //! Frames cross a link that may be a few kbit/s and is emulated per message,
 //! so size matters: postcard (serde, varint integers, no field names) makes a
-//! queued command about 100 bytes and a heartbeat about 30, where JSON is
-//! 4–6 times larger and needs float-to-text round trips. Protobuf would be as
+//! command frame 80–270 bytes and a heartbeat under 80, each including its
+//! 33-byte tag, where JSON of the same message without any tag is 2–3 times
+//! larger and needs float-to-text round trips. Protobuf would be as
 //! compact, but would need a second schema kept in step with the Rust types
 //! by hand, and it decodes unknown or missing fields silently to defaults —
 //! the opposite of what a command link wants. With postcard the Rust types
 //! *are* the schema; evolution is handled by the explicit version byte (a
 //! peer on another version is told so instead of misreading fields).
-//! Internally tagged command types go through the mirrors in `body.rs`.
+//! Postcard is not self-describing, so the command model must not use
+//! internally tagged, untagged or flattened serde enums (they need
+//! `deserialize_any`); the round-trip tests below fail if one appears.
+//! Variant order is part of the wire format: append, or bump the version.
 //!
 //! Decoding never panics: truncated, oversized, trailing or malformed input,
 //! a wrong magic or version, and non-finite times are all [`WireError`]s.
@@ -31,7 +35,6 @@ use std::fmt;
 use serde::{Deserialize, Serialize};
 
 use super::authority::{AuthorityAction, AuthorityOutcome, AuthorityState};
-use super::body::CommandDef;
 use super::clock::LinkTime;
 use super::cop::Stage;
 use super::events::Event;
@@ -187,7 +190,6 @@ pub struct CommandEnvelope {
     /// (new attempt) from a replayed or duplicated frame (same attempt).
     pub attempt: u32,
     /// What to do.
-    #[serde(with = "CommandDef")]
     pub command: Command,
 }
 
@@ -551,7 +553,10 @@ impl Message {
             if t.0.is_finite() {
                 Ok(())
             } else {
-                Err(WireError::Invalid(format!("{what} is not finite ({})", t.0)))
+                Err(WireError::Invalid(format!(
+                    "{what} is not finite ({})",
+                    t.0
+                )))
             }
         }
         fn hb(t: &HeartbeatTimes) -> Result<(), WireError> {
@@ -580,7 +585,9 @@ impl Message {
             }
             Message::Status(s) => {
                 finite("status.sent_at", s.sent_at)?;
-                s.reports.iter().try_for_each(|r| finite("status.report.at", r.at))
+                s.reports
+                    .iter()
+                    .try_for_each(|r| finite("status.report.at", r.at))
             }
             Message::ResyncResponse(r) => finite("resync_response.sent_at", r.sent_at),
             Message::AuthorityReply(r) => finite("authority_reply.sent_at", r.sent_at),
@@ -710,6 +717,111 @@ pub(crate) mod tests {
     use crate::command::Command;
     use proptest::prelude::*;
 
+    use crate::command::{
+        BehaviourCommand, DitherMode, DitherParams, ExitCondition, ExitReason, FlightTime,
+        GainSpec, PtwlParams, RweParams, SafetyCause, TaskAxis, TaskFrameSpec, WrenchThresholds,
+    };
+    use crate::spatial::{Axis6, AxisMask, Pose, Wrench};
+    use nalgebra::Vector3;
+
+    pub(crate) fn sample_commands() -> Vec<Command> {
+        let mut ptwl = PtwlParams::new(Vector3::new(0.0, 0.0, -0.03), Vector3::new(0.0, 0.1, 0.0));
+        ptwl.gains = Some(GainSpec::Profile { name: "peg".into() });
+        ptwl.thresholds = Some(WrenchThresholds::uniform(15.0, 1.5));
+        ptwl.task_frame = TaskFrameSpec::Fixed {
+            pose: Pose::new(
+                Vector3::new(0.3, 0.0, 0.2),
+                nalgebra::UnitQuaternion::identity(),
+            ),
+        };
+        vec![
+            Command::Behaviour(BehaviourCommand::Ptwl(ptwl)),
+            Command::Behaviour(BehaviourCommand::Rwe(RweParams {
+                keep: AxisMask::of(&[Axis6::Fz]),
+                duration_s: 5.0,
+                early_exit: Some(WrenchThresholds::uniform(1.0, 0.1)),
+                task_frame: TaskFrameSpec::Base,
+            })),
+            Command::Behaviour(BehaviourCommand::Dither(DitherParams {
+                mode: DitherMode::TranslationalPush,
+                axis: TaskAxis::Z,
+                radius_m: 0.005,
+                angle_rad: 0.0,
+                frequency_hz: 1.0,
+                depth_m: 0.01,
+                duration_s: 5.0,
+                thresholds: None,
+                progress_m: Some(0.004),
+                gains: Some(GainSpec::Diagonal {
+                    stiffness: [500.0, 500.0, 500.0, 20.0, 20.0, 20.0],
+                    damping: [900.0, 900.0, 900.0, 30.0, 30.0, 30.0],
+                }),
+                task_frame: TaskFrameSpec::Port,
+            })),
+            Command::SelectProfile { name: "peg".into() },
+            Command::Enable,
+            Command::Freeze,
+            Command::Hold,
+            Command::Abort,
+            Command::Tare,
+            Command::ClearSafety,
+        ]
+    }
+
+    #[test]
+    fn every_command_shape_round_trips_through_postcard() {
+        for c in sample_commands() {
+            let bytes = postcard::to_stdvec(&c).unwrap();
+            assert_eq!(postcard::from_bytes::<Command>(&bytes).unwrap(), c);
+        }
+    }
+
+    #[test]
+    fn exit_conditions_round_trip_with_every_reason() {
+        let reasons = vec![
+            ExitReason::Reached,
+            ExitReason::Threshold {
+                axis: Axis6::Fz,
+                value: -12.5,
+                limit: 12.0,
+                at_start: false,
+            },
+            ExitReason::Watchdog,
+            ExitReason::DurationElapsed,
+            ExitReason::Relieved,
+            ExitReason::ProgressReached,
+            ExitReason::Aborted,
+            ExitReason::SafetyStop {
+                cause: SafetyCause::JointLimit {
+                    joint: 5,
+                    position_deg: 121.0,
+                },
+            },
+            ExitReason::SafetyStop {
+                cause: SafetyCause::ControllerNotReady {
+                    state: "motors off".into(),
+                },
+            },
+        ];
+        for reason in reasons {
+            let e = ExitCondition {
+                reason,
+                final_pose: Pose::new(
+                    Vector3::new(0.4, 0.1, 0.3),
+                    nalgebra::UnitQuaternion::identity(),
+                ),
+                final_wrench: Wrench::new(
+                    Vector3::new(1.0, 2.0, -3.0),
+                    Vector3::new(0.1, 0.0, 0.0),
+                ),
+                at: FlightTime(12.5),
+                elapsed_s: 3.25,
+            };
+            let bytes = postcard::to_stdvec(&e).unwrap();
+            assert_eq!(postcard::from_bytes::<ExitCondition>(&bytes).unwrap(), e);
+        }
+    }
+
     pub(crate) fn console(name: &str) -> ConsoleId {
         ConsoleId::new(name).unwrap()
     }
@@ -763,7 +875,7 @@ pub(crate) mod tests {
             created_at: LinkTime(10.0),
             expires_at: LinkTime(70.0),
             attempt: 1,
-            command: super::super::body::tests::sample_commands()[0].clone(),
+            command: sample_commands()[0].clone(),
         });
         let mut bytes = frame(&cmd);
         bytes.pop();
@@ -790,10 +902,19 @@ pub(crate) mod tests {
             }
         );
         assert!(e.to_string().contains("version 9 is not supported"));
-        assert!(matches!(decode(b"{\"json\":1}"), Err(WireError::BadMagic(_))));
+        assert!(matches!(
+            decode(b"{\"json\":1}"),
+            Err(WireError::BadMagic(_))
+        ));
         let mut b = frame(&heartbeat());
         b[3] = 200; // no such message variant
-        assert!(matches!(decode(&b), Err(WireError::Malformed { part: "message", .. })));
+        assert!(matches!(
+            decode(&b),
+            Err(WireError::Malformed {
+                part: "message",
+                ..
+            })
+        ));
         assert!(matches!(
             decode(&vec![0u8; MAX_FRAME_BYTES + 1]),
             Err(WireError::TooLarge(_))
@@ -824,8 +945,57 @@ pub(crate) mod tests {
     }
 
     fn any_command() -> impl Strategy<Value = Command> {
-        let all = super::super::body::tests::sample_commands();
+        let all = sample_commands();
         (0..all.len()).prop_map(move |i| all[i].clone())
+    }
+
+    #[test]
+    fn frames_are_compact_next_to_json() {
+        let a = crate::link::auth::Authenticator::keyed(crate::link::auth::LinkKey::from_bytes(
+            [1; 32],
+        ));
+        let big = 1_700_000_000_000_000;
+        let t = LinkTime(1.7e9);
+        let mut messages: Vec<Message> = sample_commands()
+            .into_iter()
+            .map(|command| {
+                Message::Command(CommandEnvelope {
+                    console: console("ops-1"),
+                    id: CommandId {
+                        session: SessionId(big),
+                        lane: Lane::Queued,
+                        seq: 1234,
+                    },
+                    flight_epoch: FlightEpoch(big),
+                    created_at: t,
+                    expires_at: t.plus(300.0),
+                    attempt: 1,
+                    command,
+                })
+            })
+            .collect();
+        messages.push(Message::GroundHeartbeat(GroundHeartbeat {
+            console: console("ops-1"),
+            session: SessionId(big),
+            times: HeartbeatTimes {
+                seq: 100,
+                sent_at: t,
+                echo: Some(Echo {
+                    peer_seq: 99,
+                    peer_sent_at: t,
+                    received_at: t,
+                }),
+            },
+        }));
+        for m in &messages {
+            let sealed = a.seal(m).unwrap().len();
+            let json = serde_json::to_string(m).unwrap().len();
+            assert!(
+                sealed <= 300 && 2 * sealed < json,
+                "{:?}: {sealed} vs json {json}",
+                m.kind()
+            );
+        }
     }
 
     proptest! {

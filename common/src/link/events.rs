@@ -15,7 +15,6 @@ use std::collections::{BTreeMap, VecDeque};
 
 use serde::{Deserialize, Serialize};
 
-use super::body::{ExitConditionDef, SafetyCauseDef};
 use super::clock::LinkTime;
 use super::cop::{CopConfig, RejectReason, RttEstimator};
 use super::envelope::{CommandId, ConsoleId, EventBatch, EventRequest, FlightEpoch, SessionId};
@@ -37,13 +36,11 @@ pub enum EventKind {
         /// Its command, if it came from one.
         command: Option<CommandId>,
         /// How it ended.
-        #[serde(with = "ExitConditionDef")]
         exit: ExitCondition,
     },
     /// The safety supervisor stopped the robot.
     SafetyStop {
         /// Why.
-        #[serde(with = "SafetyCauseDef")]
         cause: SafetyCause,
     },
     /// A latched safety stop was cleared.
@@ -280,12 +277,15 @@ impl EventInbox {
 
     /// Takes in a batch (broadcast or addressed to this console).
     pub fn on_batch(&mut self, now: LinkTime, batch: &EventBatch) {
-        if batch.to.as_ref().is_some_and(|t| *t != self.console) || !self.epoch_ok(batch.flight_epoch) {
+        if batch.to.as_ref().is_some_and(|t| *t != self.console)
+            || !self.epoch_ok(batch.flight_epoch)
+        {
             return;
         }
         self.known_last = self.known_last.max(batch.last_seq);
         if batch.first_available > self.next_expected {
-            self.lost.push((self.next_expected, batch.first_available - 1));
+            self.lost
+                .push((self.next_expected, batch.first_available - 1));
             self.next_expected = batch.first_available;
             self.ahead.retain(|s, _| *s >= batch.first_available);
         }
@@ -376,13 +376,24 @@ mod tests {
         let new = log.take_new();
         assert_eq!(new.len(), 1);
         // Events 2 and 3 are lost in a blackout.
-        let got: Vec<Event> = new[0].iter().filter(|e| e.seq != 2 && e.seq != 3).cloned().collect();
+        let got: Vec<Event> = new[0]
+            .iter()
+            .filter(|e| e.seq != 2 && e.seq != 3)
+            .cloned()
+            .collect();
         inbox.on_batch(t, &batch(&log, got, None));
         assert_eq!(inbox.drain().len(), 1, "only event 1 is in order");
         let req = inbox.poll(t).expect("a request for the gap");
         assert_eq!(req.from_seq, 2);
         assert!(inbox.poll(t.plus(0.1)).is_none(), "backs off");
-        inbox.on_batch(t, &batch(&log, log.range_from(req.from_seq, 32), Some(console("ops-1"))));
+        inbox.on_batch(
+            t,
+            &batch(
+                &log,
+                log.range_from(req.from_seq, 32),
+                Some(console("ops-1")),
+            ),
+        );
         let seqs: Vec<u64> = inbox.drain().iter().map(|e| e.seq).collect();
         assert_eq!(seqs, vec![2, 3, 4, 5]);
         // A duplicate batch delivers nothing twice.
@@ -403,12 +414,22 @@ mod tests {
         inbox.on_last_seq(t, FlightEpoch(1), log.last_seq());
         let req = inbox.poll(t).unwrap();
         assert_eq!(req.from_seq, 1);
-        inbox.on_batch(t, &batch(&log, log.range_from(req.from_seq, 32), Some(console("ops-1"))));
+        inbox.on_batch(
+            t,
+            &batch(
+                &log,
+                log.range_from(req.from_seq, 32),
+                Some(console("ops-1")),
+            ),
+        );
         assert_eq!(inbox.lost_ranges(), &[(1, 3)]);
         let seqs: Vec<u64> = inbox.drain().iter().map(|e| e.seq).collect();
         assert_eq!(seqs, vec![4, 5, 6]);
         // Batches for other consoles and from older epochs are ignored.
-        inbox.on_batch(t, &batch(&log, log.range_from(1, 32), Some(console("ops-2"))));
+        inbox.on_batch(
+            t,
+            &batch(&log, log.range_from(1, 32), Some(console("ops-2"))),
+        );
         inbox.on_last_seq(t, FlightEpoch(2), 0);
         assert_eq!(inbox.next_expected(), 1, "a new epoch starts again from 1");
         inbox.on_batch(t, &batch(&log, log.range_from(1, 32), None));

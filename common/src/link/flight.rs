@@ -21,7 +21,7 @@ use super::clock::{LinkTime, earliest};
 use super::cop::{CopConfig, ExecutorReport};
 use super::envelope::{
     CommandId, ConsoleId, EventBatch, FlightEpoch, FlightHeartbeat, HeartbeatTimes, Message,
-    MessageKind, ResyncResponse, SessionId, TelemetryFrame, decode,
+    MessageKind, ResyncResponse, TelemetryFrame, decode,
 };
 use super::events::{EventKind, EventLog};
 use super::receiver::{CommandReceiver, Delivered, ReceiverInput, ReceiverOutput, ReportError};
@@ -52,7 +52,7 @@ pub struct Outgoing {
 }
 
 /// Flight link settings.
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct FlightLinkConfig {
     /// Command protocol.
@@ -61,20 +61,22 @@ pub struct FlightLinkConfig {
     pub monitor: MonitorConfig,
     /// Command authority.
     pub authority: AuthorityConfig,
-    /// Telemetry rate to ground, Hz (decimated from the control rate).
-    pub telemetry_rate_hz: Option<f64>,
+    /// Telemetry rate to ground, Hz (decimated from the control rate):
+    /// enough for a plot, small on a slow link.
+    pub telemetry_rate_hz: f64,
     /// Events kept for consoles that missed them.
-    pub event_log_capacity: Option<usize>,
+    pub event_log_capacity: usize,
 }
 
-impl FlightLinkConfig {
-    /// Default telemetry rate, Hz: enough for a plot, small on a slow link.
-    pub const DEFAULT_TELEMETRY_HZ: f64 = 5.0;
-    /// Default event history.
-    pub const DEFAULT_EVENT_CAPACITY: usize = 1024;
-
-    fn telemetry_hz(&self) -> f64 {
-        self.telemetry_rate_hz.unwrap_or(Self::DEFAULT_TELEMETRY_HZ)
+impl Default for FlightLinkConfig {
+    fn default() -> Self {
+        Self {
+            cop: CopConfig::default(),
+            monitor: MonitorConfig::default(),
+            authority: AuthorityConfig::default(),
+            telemetry_rate_hz: 5.0,
+            event_log_capacity: 1024,
+        }
     }
 }
 
@@ -87,11 +89,13 @@ impl Validate for FlightLinkConfig {
         prefixed("cop", self.cop.validate())?;
         prefixed("monitor", self.monitor.validate())?;
         prefixed("authority", self.authority.validate())?;
-        check_range("telemetry_rate_hz", self.telemetry_hz(), 0.01, 250.0)?;
-        if let Some(c) = self.event_log_capacity {
-            if !(16..=1_000_000).contains(&c) {
-                return Err(Invalid::new("event_log_capacity", format!("{c} is outside [16, 1000000]")));
-            }
+        check_range("telemetry_rate_hz", self.telemetry_rate_hz, 0.01, 250.0)?;
+        let c = self.event_log_capacity;
+        if !(16..=1_000_000).contains(&c) {
+            return Err(Invalid::new(
+                "event_log_capacity",
+                format!("{c} is outside [16, 1000000]"),
+            ));
         }
         Ok(())
     }
@@ -102,7 +106,6 @@ struct Peer {
     monitor: LinkMonitor,
     hb_seq: u64,
     next_hb_at: LinkTime,
-    session: Option<SessionId>,
     was_lost: bool,
 }
 
@@ -125,14 +128,16 @@ pub struct FlightLink {
 impl FlightLink {
     /// The endpoint of a flight run that starts at `now`. `epoch` must grow
     /// across restarts (e.g. `FlightEpoch(now.micros())` from the wall clock).
-    pub fn new(now: LinkTime, epoch: FlightEpoch, auth: Authenticator, cfg: FlightLinkConfig) -> Self {
+    pub fn new(
+        now: LinkTime,
+        epoch: FlightEpoch,
+        auth: Authenticator,
+        cfg: FlightLinkConfig,
+    ) -> Self {
         let mut receiver = CommandReceiver::new(epoch, cfg.cop.clone());
         let authority = AuthorityArbiter::new(epoch, cfg.authority.clone());
         receiver.set_authority(authority.holder().cloned());
-        let mut events = EventLog::new(
-            cfg.event_log_capacity
-                .unwrap_or(FlightLinkConfig::DEFAULT_EVENT_CAPACITY),
-        );
+        let mut events = EventLog::new(cfg.event_log_capacity);
         if !auth.is_authenticated() {
             events.push(now, EventKind::Unauthenticated);
         }
@@ -162,13 +167,14 @@ impl FlightLink {
             monitor: LinkMonitor::new(cfg.clone()),
             hb_seq: 0,
             next_hb_at: now,
-            session: None,
             was_lost: false,
         })
     }
 
     fn reject_frame(&mut self, now: LinkTime, bytes: &[u8], reason: String) {
-        let claimed_console = decode(bytes).ok().and_then(|d| sender_of(&d.message).cloned());
+        let claimed_console = decode(bytes)
+            .ok()
+            .and_then(|d| sender_of(&d.message).cloned());
         self.events.push(
             now,
             EventKind::FrameRejected {
@@ -192,7 +198,6 @@ impl FlightLink {
         match message {
             Message::GroundHeartbeat(hb) => {
                 let peer = self.peer(now, &console);
-                peer.session = Some(hb.session);
                 if let Some(rtt) = peer.monitor.on_heartbeat(now, &hb.times) {
                     self.receiver.observe_rtt(&console, rtt);
                 }
@@ -203,7 +208,10 @@ impl FlightLink {
             Message::Authority(req) => {
                 let before = self.authority.state().generation;
                 for reply in self.authority.handle(now, &req) {
-                    let to = reply.to.clone().map_or(Destination::AllConsoles, Destination::Console);
+                    let to = reply
+                        .to
+                        .clone()
+                        .map_or(Destination::AllConsoles, Destination::Console);
                     self.outbox.push((to, Message::AuthorityReply(reply)));
                 }
                 let state = self.authority.state().clone();
@@ -218,20 +226,24 @@ impl FlightLink {
                     );
                 }
             }
-            Message::EventRequest(r) => {
-                if r.flight_epoch == self.epoch {
-                    let max = EventLog::BATCH * EventLog::BATCHES_PER_REQUEST;
-                    let events = self.events.range_from(r.from_seq, max);
-                    if events.is_empty() {
-                        // Evicted, or not logged yet: the batch still says
-                        // what is available.
-                        let batch = self.event_batch(Some(console.clone()), Vec::new());
-                        self.outbox.push((Destination::Console(console.clone()), Message::Events(batch)));
-                    }
-                    for chunk in events.chunks(EventLog::BATCH) {
-                        let batch = self.event_batch(Some(console.clone()), chunk.to_vec());
-                        self.outbox.push((Destination::Console(console.clone()), Message::Events(batch)));
-                    }
+            Message::EventRequest(r) if r.flight_epoch == self.epoch => {
+                let max = EventLog::BATCH * EventLog::BATCHES_PER_REQUEST;
+                let events = self.events.range_from(r.from_seq, max);
+                if events.is_empty() {
+                    // Evicted, or not logged yet: the batch still says
+                    // what is available.
+                    let batch = self.event_batch(Some(console.clone()), Vec::new());
+                    self.outbox.push((
+                        Destination::Console(console.clone()),
+                        Message::Events(batch),
+                    ));
+                }
+                for chunk in events.chunks(EventLog::BATCH) {
+                    let batch = self.event_batch(Some(console.clone()), chunk.to_vec());
+                    self.outbox.push((
+                        Destination::Console(console.clone()),
+                        Message::Events(batch),
+                    ));
                 }
             }
             _ => {}
@@ -295,11 +307,21 @@ impl FlightLink {
             match change {
                 Some(false) => {
                     peer.was_lost = true;
-                    self.events.push(now, EventKind::ConsoleLinkLost { console: console.clone() });
+                    self.events.push(
+                        now,
+                        EventKind::ConsoleLinkLost {
+                            console: console.clone(),
+                        },
+                    );
                 }
                 Some(true) if was_lost => {
                     peer.was_lost = false;
-                    self.events.push(now, EventKind::ConsoleLinkRestored { console: console.clone() });
+                    self.events.push(
+                        now,
+                        EventKind::ConsoleLinkRestored {
+                            console: console.clone(),
+                        },
+                    );
                 }
                 _ => {}
             }
@@ -324,20 +346,23 @@ impl FlightLink {
             }
         }
         for batch in self.events.take_new() {
-            messages.push((Destination::AllConsoles, Message::Events(self.event_batch(None, batch))));
+            messages.push((
+                Destination::AllConsoles,
+                Message::Events(self.event_batch(None, batch)),
+            ));
         }
-        if now >= self.next_telemetry_at {
-            if let Some(sample) = self.telemetry.take() {
-                self.telemetry_seq += 1;
-                self.next_telemetry_at = now.plus(1.0 / self.cfg.telemetry_hz());
-                let frame = TelemetryFrame {
-                    flight_epoch: self.epoch,
-                    seq: self.telemetry_seq,
-                    sent_at: now,
-                    sample,
-                };
-                messages.push((Destination::AllConsoles, Message::Telemetry(frame)));
-            }
+        if now >= self.next_telemetry_at
+            && let Some(sample) = self.telemetry.take()
+        {
+            self.telemetry_seq += 1;
+            self.next_telemetry_at = now.plus(1.0 / self.cfg.telemetry_rate_hz);
+            let frame = TelemetryFrame {
+                flight_epoch: self.epoch,
+                seq: self.telemetry_seq,
+                sent_at: now,
+                sample,
+            };
+            messages.push((Destination::AllConsoles, Message::Telemetry(frame)));
         }
         let mut out = Vec::with_capacity(messages.len());
         for (to, m) in messages {
@@ -348,9 +373,12 @@ impl FlightLink {
                     bytes,
                 }),
                 Err(e) => {
-                    self.events.push(now, EventKind::Note {
-                        text: format!("could not encode a {:?} frame: {e}", m.kind()),
-                    });
+                    self.events.push(
+                        now,
+                        EventKind::Note {
+                            text: format!("could not encode a {:?} frame: {e}", m.kind()),
+                        },
+                    );
                 }
             }
         }
@@ -476,12 +504,17 @@ mod tests {
     use super::*;
     use crate::link::auth::{DevelopmentMode, LinkKey};
     use crate::link::envelope::tests::console;
-    use crate::link::envelope::{GroundHeartbeat, HeartbeatTimes};
+    use crate::link::envelope::{GroundHeartbeat, HeartbeatTimes, SessionId};
 
     #[test]
     fn forged_and_misdirected_frames_become_events() {
         let key = LinkKey::from_bytes([1; 32]);
-        let mut f = FlightLink::new(LinkTime(0.0), FlightEpoch(1), Authenticator::keyed(key), FlightLinkConfig::default());
+        let mut f = FlightLink::new(
+            LinkTime(0.0),
+            FlightEpoch(1),
+            Authenticator::keyed(key),
+            FlightLinkConfig::default(),
+        );
         let hb = Message::GroundHeartbeat(GroundHeartbeat {
             console: console("ops-9"),
             session: SessionId(1),
@@ -491,21 +524,71 @@ mod tests {
                 echo: None,
             },
         });
-        let forged = Authenticator::keyed(LinkKey::from_bytes([2; 32])).seal(&hb).unwrap();
+        let forged = Authenticator::keyed(LinkKey::from_bytes([2; 32]))
+            .seal(&hb)
+            .unwrap();
         f.handle(LinkTime(1.0), &forged);
         f.handle(LinkTime(1.0), b"garbage");
         let kinds: Vec<_> = f.events().iter().map(|e| e.kind.clone()).collect();
-        assert!(matches!(&kinds[0], EventKind::FrameRejected { claimed_console: Some(c), reason }
-            if *c == console("ops-9") && reason.contains("does not match")));
-        assert!(matches!(&kinds[1], EventKind::FrameRejected { claimed_console: None, .. }));
-        assert!(f.console_status(LinkTime(1.0), &console("ops-9")).is_none(), "forged frames prove nothing");
+        assert!(
+            matches!(&kinds[0], EventKind::FrameRejected { claimed_console: Some(c), reason }
+            if *c == console("ops-9") && reason.contains("does not match"))
+        );
+        assert!(matches!(
+            &kinds[1],
+            EventKind::FrameRejected {
+                claimed_console: None,
+                ..
+            }
+        ));
+        assert!(
+            f.console_status(LinkTime(1.0), &console("ops-9")).is_none(),
+            "forged frames prove nothing"
+        );
     }
 
     #[test]
     fn development_mode_is_logged_and_announced() {
         let auth = Authenticator::development(DevelopmentMode::accept_unauthenticated_link());
-        let f = FlightLink::new(LinkTime(0.0), FlightEpoch(1), auth, FlightLinkConfig::default());
-        assert_eq!(f.events().iter().next().unwrap().kind, EventKind::Unauthenticated);
+        let f = FlightLink::new(
+            LinkTime(0.0),
+            FlightEpoch(1),
+            auth,
+            FlightLinkConfig::default(),
+        );
+        assert_eq!(
+            f.events().iter().next().unwrap().kind,
+            EventKind::Unauthenticated
+        );
+    }
+
+    #[test]
+    fn telemetry_is_decimated_to_the_configured_rate_newest_first() {
+        let auth = Authenticator::keyed(LinkKey::from_bytes([3; 32]));
+        let mut f = FlightLink::new(
+            LinkTime(0.0),
+            FlightEpoch(1),
+            auth.clone(),
+            FlightLinkConfig::default(),
+        );
+        let mut frames = Vec::new();
+        for i in 0..=250 {
+            let now = LinkTime(i as f64 / 250.0);
+            f.offer_telemetry(Telemetry::at_rest(crate::command::FlightTime(now.secs())));
+            for o in f.poll(now) {
+                if let Ok(Message::Telemetry(t)) = auth.open(&o.bytes) {
+                    assert_eq!(o.to, Destination::AllConsoles);
+                    frames.push(t);
+                }
+            }
+        }
+        assert_eq!(frames.len(), 5, "5 Hz over 1 s (t = 0, 0.2, …, 0.8)");
+        // Each frame carries the sample offered last before it was sent.
+        for t in &frames {
+            assert_eq!(t.sample.flight_time.secs(), t.sent_at.secs());
+        }
+        let seqs: Vec<u64> = frames.iter().map(|t| t.seq).collect();
+        assert_eq!(seqs, vec![1, 2, 3, 4, 5]);
     }
 
     #[test]
@@ -515,7 +598,7 @@ mod tests {
         c.cop.window = 0;
         assert_eq!(c.validate().unwrap_err().key, "cop.window");
         let c = FlightLinkConfig {
-            telemetry_rate_hz: Some(0.0),
+            telemetry_rate_hz: 0.0,
             ..FlightLinkConfig::default()
         };
         assert_eq!(c.validate().unwrap_err().key, "telemetry_rate_hz");

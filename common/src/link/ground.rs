@@ -147,10 +147,18 @@ impl GroundLink {
     }
 
     fn collect_notices(&mut self) {
-        self.notices
-            .extend(self.sender.drain_notices().into_iter().map(GroundNotice::Sender));
-        self.notices
-            .extend(self.authority.drain_notices().into_iter().map(GroundNotice::Authority));
+        self.notices.extend(
+            self.sender
+                .drain_notices()
+                .into_iter()
+                .map(GroundNotice::Sender),
+        );
+        self.notices.extend(
+            self.authority
+                .drain_notices()
+                .into_iter()
+                .map(GroundNotice::Authority),
+        );
     }
 
     fn rtt_sample(&mut self, rtt: f64) {
@@ -164,7 +172,8 @@ impl GroundLink {
         let message = match self.auth.open(bytes) {
             Ok(m) => m,
             Err(e) => {
-                self.notices.push(GroundNotice::FrameRejected(e.to_string()));
+                self.notices
+                    .push(GroundNotice::FrameRejected(e.to_string()));
                 return;
             }
         };
@@ -182,7 +191,8 @@ impl GroundLink {
                     if let Some(rtt) = self.monitor.on_heartbeat(now, &hb.times) {
                         self.rtt_sample(rtt);
                     }
-                    self.inbox.on_last_seq(now, hb.flight_epoch, hb.last_event_seq);
+                    self.inbox
+                        .on_last_seq(now, hb.flight_epoch, hb.last_event_seq);
                     if !hb.authenticated && self.flight_authenticated != Some(false) {
                         self.notices.push(GroundNotice::FlightUnauthenticated);
                     }
@@ -192,12 +202,11 @@ impl GroundLink {
             Message::Status(s) => {
                 self.sender.handle(now, SenderInput::Status(&s));
             }
-            Message::ResyncResponse(r) => {
-                if r.console == self.console {
-                    self.sender.handle(now, SenderInput::Resync(&r));
-                    self.authority.observe_state(r.flight_epoch, &r.authority);
-                    self.inbox.on_last_seq(now, r.flight_epoch, r.last_event_seq);
-                }
+            Message::ResyncResponse(r) if r.console == self.console => {
+                self.sender.handle(now, SenderInput::Resync(&r));
+                self.authority.observe_state(r.flight_epoch, &r.authority);
+                self.inbox
+                    .on_last_seq(now, r.flight_epoch, r.last_event_seq);
             }
             Message::AuthorityReply(r) => {
                 self.saw_epoch(now, r.flight_epoch);
@@ -273,9 +282,9 @@ impl GroundLink {
                     kind: m.kind(),
                     bytes,
                 }),
-                Err(e) => self
-                    .notices
-                    .push(GroundNotice::FrameRejected(format!("could not encode: {e}"))),
+                Err(e) => self.notices.push(GroundNotice::FrameRejected(format!(
+                    "could not encode: {e}"
+                ))),
             }
         }
         out

@@ -125,21 +125,85 @@ mod tests {
             relieved_this_outage: relieved,
         };
         let table = [
-            (P::Continue, LinkHealth::Up, v(R::Behaviour, false), A::RunQueue),
-            (P::Continue, LinkHealth::Lost, v(R::Behaviour, false), A::RunQueue),
-            (P::Continue, LinkHealth::Lost, v(R::Idle, false), A::RunQueue),
-            (P::FinishCurrentThenHold, LinkHealth::Degraded, v(R::Idle, false), A::RunQueue),
-            (P::FinishCurrentThenHold, LinkHealth::Lost, v(R::Behaviour, false), A::FinishCurrent),
-            (P::FinishCurrentThenHold, LinkHealth::Lost, v(R::Idle, false), A::HoldQueue),
-            (P::FinishCurrentThenHold, LinkHealth::NeverHeard, v(R::Idle, false), A::HoldQueue),
-            (P::RelieveAndHold, LinkHealth::Up, v(R::Behaviour, false), A::RunQueue),
-            (P::RelieveAndHold, LinkHealth::Lost, v(R::Behaviour, false), A::AbortAndRelieve),
-            (P::RelieveAndHold, LinkHealth::Lost, v(R::Relief, false), A::FinishCurrent),
-            (P::RelieveAndHold, LinkHealth::Lost, v(R::Idle, false), A::Relieve),
-            (P::RelieveAndHold, LinkHealth::Lost, v(R::Idle, true), A::HoldQueue),
+            (
+                P::Continue,
+                LinkHealth::Up,
+                v(R::Behaviour, false),
+                A::RunQueue,
+            ),
+            (
+                P::Continue,
+                LinkHealth::Lost,
+                v(R::Behaviour, false),
+                A::RunQueue,
+            ),
+            (
+                P::Continue,
+                LinkHealth::Lost,
+                v(R::Idle, false),
+                A::RunQueue,
+            ),
+            (
+                P::FinishCurrentThenHold,
+                LinkHealth::Degraded,
+                v(R::Idle, false),
+                A::RunQueue,
+            ),
+            (
+                P::FinishCurrentThenHold,
+                LinkHealth::Lost,
+                v(R::Behaviour, false),
+                A::FinishCurrent,
+            ),
+            (
+                P::FinishCurrentThenHold,
+                LinkHealth::Lost,
+                v(R::Idle, false),
+                A::HoldQueue,
+            ),
+            (
+                P::FinishCurrentThenHold,
+                LinkHealth::NeverHeard,
+                v(R::Idle, false),
+                A::HoldQueue,
+            ),
+            (
+                P::RelieveAndHold,
+                LinkHealth::Up,
+                v(R::Behaviour, false),
+                A::RunQueue,
+            ),
+            (
+                P::RelieveAndHold,
+                LinkHealth::Lost,
+                v(R::Behaviour, false),
+                A::AbortAndRelieve,
+            ),
+            (
+                P::RelieveAndHold,
+                LinkHealth::Lost,
+                v(R::Relief, false),
+                A::FinishCurrent,
+            ),
+            (
+                P::RelieveAndHold,
+                LinkHealth::Lost,
+                v(R::Idle, false),
+                A::Relieve,
+            ),
+            (
+                P::RelieveAndHold,
+                LinkHealth::Lost,
+                v(R::Idle, true),
+                A::HoldQueue,
+            ),
         ];
         for (policy, link, exec, want) in table {
-            assert_eq!(decide(policy, link, exec), want, "{policy:?} {link:?} {exec:?}");
+            assert_eq!(
+                decide(policy, link, exec),
+                want,
+                "{policy:?} {link:?} {exec:?}"
+            );
         }
     }
 

@@ -168,7 +168,10 @@ impl Validate for LinkProfile {
             check_prob("burst.p_enter", b.p_enter)?;
             check_prob("burst.p_exit", b.p_exit)?;
             if b.p_exit == 0.0 {
-                return Err(Invalid::new("burst.p_exit", "0 would make the first burst last forever"));
+                return Err(Invalid::new(
+                    "burst.p_exit",
+                    "0 would make the first burst last forever",
+                ));
             }
             check_prob("burst.loss_in_burst", b.loss_in_burst)?;
         }
@@ -181,7 +184,10 @@ impl Validate for LinkProfile {
                 if p <= b.length_s {
                     return Err(Invalid::new(
                         key("period_s"),
-                        format!("{p} must exceed length_s ({}) or the link never comes back", b.length_s),
+                        format!(
+                            "{p} must exceed length_s ({}) or the link never comes back",
+                            b.length_s
+                        ),
                     ));
                 }
             }
@@ -202,7 +208,9 @@ impl Validate for LinkPresets {
         for (name, p) in &self.presets {
             let at = join_key("", name);
             let ok = !name.is_empty()
-                && name.chars().all(|c| c.is_ascii_lowercase() || c.is_ascii_digit() || c == '-');
+                && name
+                    .chars()
+                    .all(|c| c.is_ascii_lowercase() || c.is_ascii_digit() || c == '-');
             if !ok {
                 return Err(Invalid::new(at, "preset names are lower-case kebab-case"));
             }
@@ -249,7 +257,14 @@ mod tests {
             length_s: 5.0,
             period_s: Some(60.0),
         };
-        let table = [(9.9, false), (10.0, true), (14.9, true), (15.0, false), (70.0, true), (76.0, false)];
+        let table = [
+            (9.9, false),
+            (10.0, true),
+            (14.9, true),
+            (15.0, false),
+            (70.0, true),
+            (76.0, false),
+        ];
         for (t, want) in table {
             assert_eq!(b.covers(t), want, "{t}");
         }
@@ -257,7 +272,10 @@ mod tests {
             blackouts: vec![b],
             ..LinkProfile::ideal()
         };
-        assert_eq!(p.blackout_end(LinkTime(100.0), LinkTime(112.0)), Some(LinkTime(115.0)));
+        assert_eq!(
+            p.blackout_end(LinkTime(100.0), LinkTime(112.0)),
+            Some(LinkTime(115.0))
+        );
         assert_eq!(p.blackout_end(LinkTime(100.0), LinkTime(116.0)), None);
     }
 
@@ -318,20 +336,27 @@ mod shipped {
     use super::*;
 
     fn shipped_path() -> std::path::PathBuf {
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join(LinkPresets::DEFAULT_PATH)
+        Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("..")
+            .join(LinkPresets::DEFAULT_PATH)
     }
 
     #[test]
     fn every_shipped_preset_parses_and_validates() {
         let presets = LinkPresets::load(&shipped_path()).unwrap_or_else(|e| panic!("{e}"));
         for name in ["lan", "lab-2s", "leo", "geo", "lunar"] {
-            let p = presets.get(name).unwrap_or_else(|| panic!("preset {name} missing"));
+            let p = presets
+                .get(name)
+                .unwrap_or_else(|| panic!("preset {name} missing"));
             p.validate().unwrap();
             assert!(!p.description.is_empty(), "{name} has no description");
         }
         assert_eq!(presets.get("lab-2s").unwrap().delay_s, 2.0);
         let lunar = presets.get("lunar").unwrap();
-        assert!(lunar.delay_s > 1.28, "the Moon is at least 1.28 light-seconds away");
+        assert!(
+            lunar.delay_s > 1.28,
+            "the Moon is at least 1.28 light-seconds away"
+        );
     }
 
     #[test]

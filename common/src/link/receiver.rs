@@ -24,8 +24,8 @@ use std::collections::{BTreeMap, VecDeque};
 use super::clock::LinkTime;
 use super::cop::{CopConfig, ExecutorReport, RejectReason, RttEstimator, Stage};
 use super::envelope::{
-    CommandEnvelope, CommandId, ConsoleId, FlightEpoch, Lane, QueueEntry, ResyncRequest,
-    SessionId, StageReport, StatusAck, StatusReport,
+    CommandEnvelope, CommandId, ConsoleId, FlightEpoch, Lane, QueueEntry, ResyncRequest, SessionId,
+    StageReport, StatusAck, StatusReport,
 };
 use super::events::EventKind;
 use crate::command::Command;
@@ -43,8 +43,10 @@ pub struct Delivered {
     pub expires_at: LinkTime,
 }
 
-/// Input from a console, already authenticated.
+/// Input from a console, already authenticated. Commands are most of the
+/// traffic, so the size difference is not worth a box per command.
 #[derive(Clone, Debug, PartialEq)]
+#[allow(clippy::large_enum_variant)]
 pub enum ReceiverInput {
     /// A command.
     Command(CommandEnvelope),
@@ -242,7 +244,13 @@ impl CommandReceiver {
         self.events.push((now, kind));
     }
 
-    fn replay(&mut self, now: LinkTime, console: &ConsoleId, id: Option<CommandId>, reason: String) {
+    fn replay(
+        &mut self,
+        now: LinkTime,
+        console: &ConsoleId,
+        id: Option<CommandId>,
+        reason: String,
+    ) {
         self.stats.replays += 1;
         self.event(
             now,
@@ -471,8 +479,10 @@ impl CommandReceiver {
             },
         );
         let key = (console.clone(), env.id);
-        self.records
-            .insert(key.clone(), Record::new(env.command.name(), now, env.expires_at));
+        self.records.insert(
+            key.clone(),
+            Record::new(env.command.name(), now, env.expires_at),
+        );
         match self.verdict(now, &console, &env) {
             Some(stage) => self.refuse(now, &key, stage),
             None => {
@@ -729,7 +739,12 @@ impl CommandReceiver {
         std::mem::take(&mut self.events)
     }
 
-    fn status_for(&self, now: LinkTime, console: &ConsoleId, reports: Vec<StageReport>) -> StatusReport {
+    fn status_for(
+        &self,
+        now: LinkTime,
+        console: &ConsoleId,
+        reports: Vec<StageReport>,
+    ) -> StatusReport {
         let ch = self.consoles.get(console).and_then(|c| c.channel.as_ref());
         StatusReport {
             console: console.clone(),
@@ -788,7 +803,9 @@ impl CommandReceiver {
                 chunks[last].extend(reports);
             }
             for chunk in chunks {
-                out.push(ReceiverOutput::Status(self.status_for(now, &console, chunk)));
+                out.push(ReceiverOutput::Status(
+                    self.status_for(now, &console, chunk),
+                ));
             }
             let max = self.cfg.max_rto_s;
             let state = self.console_mut(&console);
@@ -823,8 +840,8 @@ impl CommandReceiver {
 mod tests {
     use super::*;
     use crate::command::{BehaviourCommand, RweParams};
-    use crate::link::envelope::tests::console;
     use crate::link::envelope::Confirmation;
+    use crate::link::envelope::tests::console;
 
     const E: FlightEpoch = FlightEpoch(100);
 
@@ -832,7 +849,14 @@ mod tests {
         Command::Behaviour(BehaviourCommand::Rwe(RweParams::all(3.0)))
     }
 
-    fn env(c: &str, session: u64, lane: Lane, seq: u64, attempt: u32, command: Command) -> CommandEnvelope {
+    fn env(
+        c: &str,
+        session: u64,
+        lane: Lane,
+        seq: u64,
+        attempt: u32,
+        command: Command,
+    ) -> CommandEnvelope {
         CommandEnvelope {
             console: console(c),
             id: CommandId {
@@ -885,11 +909,23 @@ mod tests {
         }
         assert_eq!(r.next_expected(&console("ops-1")), Some(1));
         assert!(r.take_next(t).is_none(), "1 is missing");
-        assert_eq!(r.stage(&console("ops-1"), CommandId { session: SessionId(1), lane: Lane::Queued, seq: 3 }), Some(&Stage::Received));
+        assert_eq!(
+            r.stage(
+                &console("ops-1"),
+                CommandId {
+                    session: SessionId(1),
+                    lane: Lane::Queued,
+                    seq: 3
+                }
+            ),
+            Some(&Stage::Received)
+        );
         r.handle(t, q(1, 1));
         assert_eq!(r.next_expected(&console("ops-1")), Some(4));
         r.handle(t, q(4, 2));
-        let order: Vec<u64> = std::iter::from_fn(|| r.take_next(t)).map(|d| d.id.seq).collect();
+        let order: Vec<u64> = std::iter::from_fn(|| r.take_next(t))
+            .map(|d| d.id.seq)
+            .collect();
         assert_eq!(order, vec![1, 2, 3, 4, 5]);
         // Duplicates (new attempts) are re-acked, never delivered again.
         r.handle(t, q(2, 2));
@@ -910,7 +946,10 @@ mod tests {
         stale.flight_epoch = FlightEpoch(99);
         r.handle(t, ReceiverInput::Command(stale));
         r.handle(t, resync("ops-1", 2, 1.0, 1));
-        r.handle(t, ReceiverInput::Command(env("ops-1", 1, Lane::Queued, 2, 1, rwe())));
+        r.handle(
+            t,
+            ReceiverInput::Command(env("ops-1", 1, Lane::Queued, 2, 1, rwe())),
+        );
         assert_eq!(r.stats().replays, 3);
         let replays = r
             .drain_events()
@@ -933,7 +972,10 @@ mod tests {
             ReceiverInput::Command(env("ops-2", 1, Lane::Queued, 1, 1, rwe())),
         );
         let bad = Command::Behaviour(BehaviourCommand::Rwe(RweParams::all(-1.0)));
-        r.handle(LinkTime(1.0), ReceiverInput::Command(env("ops-1", 1, Lane::Queued, 2, 1, bad)));
+        r.handle(
+            LinkTime(1.0),
+            ReceiverInput::Command(env("ops-1", 1, Lane::Queued, 2, 1, bad)),
+        );
         assert_eq!(r.next_expected(&console("ops-1")), Some(3));
         assert!(r.take_next(LinkTime(1.0)).is_none());
         let id = |seq| CommandId {
@@ -976,13 +1018,26 @@ mod tests {
             r.handle(t, q(seq, 1));
         }
         assert_eq!(r.queued_len(), 2, "queue full");
-        assert_eq!(r.next_expected(&console("ops-1")), Some(3), "3 waits for room");
-        r.handle(t, ReceiverInput::Command(env("ops-1", 1, Lane::Urgent, 1, 1, Command::Abort)));
+        assert_eq!(
+            r.next_expected(&console("ops-1")),
+            Some(3),
+            "3 waits for room"
+        );
+        r.handle(
+            t,
+            ReceiverInput::Command(env("ops-1", 1, Lane::Urgent, 1, 1, Command::Abort)),
+        );
         let d = r.take_urgent(t).unwrap();
         assert_eq!(d.command, Command::Abort);
-        r.handle(t, ReceiverInput::Command(env("ops-1", 1, Lane::Urgent, 1, 2, Command::Abort)));
+        r.handle(
+            t,
+            ReceiverInput::Command(env("ops-1", 1, Lane::Urgent, 1, 2, Command::Abort)),
+        );
         assert!(r.take_urgent(t).is_none(), "deduplicated");
-        r.handle(t, ReceiverInput::Command(env("ops-1", 1, Lane::Urgent, 2, 1, Command::Tare)));
+        r.handle(
+            t,
+            ReceiverInput::Command(env("ops-1", 1, Lane::Urgent, 2, 1, Command::Tare)),
+        );
         assert!(r.take_urgent(t).is_none());
         let tare = CommandId {
             session: SessionId(1),
@@ -1004,14 +1059,18 @@ mod tests {
         let t = LinkTime(1.0);
         r.handle(t, q(1, 1));
         let d = r.take_next(t).unwrap();
-        r.report(t, &d.console, d.id, ExecutorReport::Executing).unwrap();
+        r.report(t, &d.console, d.id, ExecutorReport::Executing)
+            .unwrap();
         let first = r.poll(t);
         let ReceiverOutput::Status(s) = &first[0] else {
             panic!("{first:?}")
         };
         assert_eq!(s.next_expected, 2);
         let stages: Vec<&Stage> = s.reports.iter().map(|r| &r.stage).collect();
-        assert_eq!(stages, vec![&Stage::Received, &Stage::Accepted, &Stage::Executing]);
+        assert_eq!(
+            stages,
+            vec![&Stage::Received, &Stage::Accepted, &Stage::Executing]
+        );
         assert!(r.poll(t.plus(0.1)).is_empty(), "waits a timeout");
         let again = r.poll(t.plus(10.0));
         assert_eq!(again.len(), 1, "repeated while unconfirmed");
@@ -1028,7 +1087,8 @@ mod tests {
             }),
         );
         assert!(r.poll(t.plus(100.0)).is_empty());
-        r.report(t, &d.console, d.id, ExecutorReport::Failed("jammed".into())).unwrap();
+        r.report(t, &d.console, d.id, ExecutorReport::Failed("jammed".into()))
+            .unwrap();
         assert_eq!(
             r.report(t, &d.console, d.id, ExecutorReport::Executing),
             Err(ReportError::AlreadyFinal(d.id))
@@ -1045,7 +1105,11 @@ mod tests {
                 }],
             }),
         );
-        assert_eq!(r.stage(&d.console, d.id), None, "final and confirmed: forgotten");
+        assert_eq!(
+            r.stage(&d.console, d.id),
+            None,
+            "final and confirmed: forgotten"
+        );
     }
 
     #[test]
@@ -1068,7 +1132,10 @@ mod tests {
         assert_eq!(answer.queue.len(), 1, "command 1 is still queued");
         assert_eq!(r.session(&console("ops-1")), Some(SessionId(2)));
         // The new session goes on from 2.
-        r.handle(t, ReceiverInput::Command(env("ops-1", 2, Lane::Queued, 2, 1, rwe())));
+        r.handle(
+            t,
+            ReceiverInput::Command(env("ops-1", 2, Lane::Queued, 2, 1, rwe())),
+        );
         assert_eq!(r.next_expected(&console("ops-1")), Some(3));
     }
 }

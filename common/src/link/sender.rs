@@ -111,8 +111,10 @@ pub enum SenderInput<'a> {
     Epoch(FlightEpoch),
 }
 
-/// Output to flight.
+/// Output to flight. Commands are most of the traffic, so the size
+/// difference is not worth a box per command.
 #[derive(Clone, Debug, PartialEq)]
+#[allow(clippy::large_enum_variant)]
 pub enum SenderOutput {
     /// A command (first copy or retransmission).
     Command(CommandEnvelope),
@@ -325,7 +327,10 @@ impl CommandSender {
         if e.stage != Stage::Queued || e.id.is_some() {
             return false;
         }
-        e.set(now, Stage::Aborted("cancelled on ground before sending".into()));
+        e.set(
+            now,
+            Stage::Aborted("cancelled on ground before sending".into()),
+        );
         e.local_final = true;
         self.pending.retain(|t| *t != ticket);
         true
@@ -454,13 +459,18 @@ impl CommandSender {
                 "flight restarted ({from} → {to}); release the queue when the robot state is checked"
             ));
         }
-        self.notices.push(SenderNotice::FlightRestarted { from, to, failed });
+        self.notices
+            .push(SenderNotice::FlightRestarted { from, to, failed });
     }
 
     fn mark_received_below(&mut self, now: LinkTime, next: u64) {
         for e in self.entries.values_mut() {
             let Some(id) = e.id else { continue };
-            if id.lane == Lane::Queued && id.session == self.session && id.seq < next && !e.flight_has_it {
+            if id.lane == Lane::Queued
+                && id.session == self.session
+                && id.seq < next
+                && !e.flight_has_it
+            {
                 e.flight_has_it = true;
                 e.next_tx_at = None;
                 if e.stage.ordinal() < Stage::Received.ordinal() {
@@ -485,7 +495,9 @@ impl CommandSender {
                 if self.held.is_none() {
                     self.notices.push(SenderNotice::Superseded { by: sess });
                 }
-                self.held = Some(format!("console session {sess} on flight replaced this one"));
+                self.held = Some(format!(
+                    "console session {sess} on flight replaced this one"
+                ));
             }
             _ => {
                 if self.is_synced() {
@@ -495,7 +507,7 @@ impl CommandSender {
         }
         let mut sacked_beyond = false;
         for r in &s.reports {
-            self.apply_report(now, r);
+            self.apply_report(r);
             let o = self.confirm.entry(r.id).or_insert(0);
             *o = (*o).max(r.stage.ordinal());
             sacked_beyond |= r.id.lane == Lane::Queued
@@ -552,7 +564,7 @@ impl CommandSender {
         ticket
     }
 
-    fn apply_report(&mut self, now: LinkTime, r: &StageReport) {
+    fn apply_report(&mut self, r: &StageReport) {
         let ticket = match self.by_id.get(&r.id) {
             Some(t) => *t,
             None if r.id.session != self.session => self.inherit(r.id, "?", &r.stage, r.at),
@@ -573,7 +585,6 @@ impl CommandSender {
             e.local_final = false;
             e.set(r.at, r.stage.clone());
         }
-        let _ = now;
     }
 
     fn on_resync(&mut self, now: LinkTime, r: &ResyncResponse) {
@@ -596,19 +607,18 @@ impl CommandSender {
             match self.by_id.get(&q.id) {
                 Some(t) => {
                     let t = *t;
-                    if let Some(e) = self.entries.get_mut(&t) {
-                        if e.origin == Origin::Inherited && e.name == "?" {
-                            e.name = q.name.clone();
-                        }
+                    if let Some(e) = self.entries.get_mut(&t)
+                        && e.origin == Origin::Inherited
+                        && e.name == "?"
+                    {
+                        e.name = q.name.clone();
                     }
-                    self.apply_report(
-                    now,
-                    &StageReport {
+                    self.apply_report(&StageReport {
                         id: q.id,
                         stage: q.stage.clone(),
                         at: r.sent_at,
-                    },
-                )},
+                    })
+                }
                 None => {
                     self.inherit(q.id, &q.name, &q.stage, r.sent_at);
                     inherited += 1;
@@ -641,7 +651,12 @@ impl CommandSender {
         })
     }
 
-    fn transmit(&mut self, now: LinkTime, ticket: Ticket, epoch: FlightEpoch) -> Option<CommandEnvelope> {
+    fn transmit(
+        &mut self,
+        now: LinkTime,
+        ticket: Ticket,
+        epoch: FlightEpoch,
+    ) -> Option<CommandEnvelope> {
         let rto = self.rtt.rto();
         let max = self.rtt.max_rto();
         let e = self.entries.get_mut(&ticket)?;
@@ -671,26 +686,27 @@ impl CommandSender {
             interval_s,
             nonce,
         } = &mut self.sync
+            && now >= *next_try
         {
-            if now >= *next_try {
-                *next_try = now.plus(*interval_s);
-                *interval_s = (*interval_s * 2.0).min(max);
-                out.push(SenderOutput::Resync(ResyncRequest {
-                    console: self.console.clone(),
-                    session: self.session,
-                    nonce: *nonce,
-                    sent_at: now,
-                    expires_at: now.plus(self.cfg.control_expiry_s),
-                    proposed_next: self.next_seq,
-                }));
-            }
+            *next_try = now.plus(*interval_s);
+            *interval_s = (*interval_s * 2.0).min(max);
+            out.push(SenderOutput::Resync(ResyncRequest {
+                console: self.console.clone(),
+                session: self.session,
+                nonce: *nonce,
+                sent_at: now,
+                expires_at: now.plus(self.cfg.control_expiry_s),
+                proposed_next: self.next_seq,
+            }));
         }
         self.expire(now);
         if let Some(epoch) = self.flight_epoch {
             let synced = self.is_synced();
             if synced && self.held.is_none() {
                 while self.next_seq < self.acked_next.max(1) + self.cfg.window {
-                    let Some(ticket) = self.pending.pop_front() else { break };
+                    let Some(ticket) = self.pending.pop_front() else {
+                        break;
+                    };
                     let id = CommandId {
                         session: self.session,
                         lane: Lane::Queued,
@@ -791,7 +807,11 @@ impl CommandSender {
             if !e.stage.is_final() && !e.flight_has_it {
                 d = earliest(d, Some(e.expires_at));
             }
-            if e.lane == Lane::Urgent && e.id.is_none() && !e.stage.is_final() && self.flight_epoch.is_some() {
+            if e.lane == Lane::Urgent
+                && e.id.is_none()
+                && !e.stage.is_final()
+                && self.flight_epoch.is_some()
+            {
                 d = Some(now);
             }
         }
@@ -879,7 +899,10 @@ mod tests {
     fn invalid_commands_are_refused_before_queueing() {
         let mut s = sender(4);
         let bad = Command::Behaviour(BehaviourCommand::Rwe(RweParams::all(f64::NAN)));
-        assert_eq!(s.enqueue(LinkTime(0.0), bad).unwrap_err().field, "rwe.duration_s");
+        assert_eq!(
+            s.enqueue(LinkTime(0.0), bad).unwrap_err().field,
+            "rwe.duration_s"
+        );
         assert!(s.enqueue_with_expiry(LinkTime(0.0), rwe(), 0.0).is_err());
     }
 
@@ -909,9 +932,15 @@ mod tests {
         let rto = s.rto();
         assert!(commands(&s.poll(LinkTime(rto - 0.01))).is_empty());
         assert_eq!(commands(&s.poll(LinkTime(rto))), vec![(1, 2)]);
-        assert!(commands(&s.poll(LinkTime(rto + 1.5 * rto))).is_empty(), "doubled");
+        assert!(
+            commands(&s.poll(LinkTime(rto + 1.5 * rto))).is_empty(),
+            "doubled"
+        );
         assert_eq!(commands(&s.poll(LinkTime(3.0 * rto))), vec![(1, 3)]);
-        s.handle(LinkTime(10.0), SenderInput::Status(&status(1, vec![report(1, Stage::Received)])));
+        s.handle(
+            LinkTime(10.0),
+            SenderInput::Status(&status(1, vec![report(1, Stage::Received)])),
+        );
         assert!(commands(&s.poll(LinkTime(1000.0))).is_empty());
         assert_eq!(s.entry(Ticket(1)).unwrap().stage, Stage::Received);
     }
@@ -923,7 +952,10 @@ mod tests {
         s.enqueue(LinkTime(0.0), rwe()).unwrap();
         s.enqueue(LinkTime(0.0), rwe()).unwrap();
         s.poll(LinkTime(0.0));
-        s.handle(LinkTime(2.5), SenderInput::Status(&status(1, vec![report(2, Stage::Received)])));
+        s.handle(
+            LinkTime(2.5),
+            SenderInput::Status(&status(1, vec![report(2, Stage::Received)])),
+        );
         assert_eq!(commands(&s.poll(LinkTime(2.5))), vec![(1, 2)]);
     }
 
@@ -935,7 +967,10 @@ mod tests {
         s.poll(LinkTime(2.0));
         assert_eq!(s.entry(never_sent).unwrap().stage, Stage::Expired);
         sync(&mut s, LinkTime(2.0), 1);
-        assert!(commands(&s.poll(LinkTime(2.0))).is_empty(), "never sent first after expiry");
+        assert!(
+            commands(&s.poll(LinkTime(2.0))).is_empty(),
+            "never sent first after expiry"
+        );
 
         let sent = s.enqueue_with_expiry(LinkTime(2.0), rwe(), 1.0).unwrap();
         assert_eq!(commands(&s.poll(LinkTime(2.0))), vec![(1, 1)]);
@@ -943,7 +978,10 @@ mod tests {
         assert_eq!(s.entry(sent).unwrap().stage, Stage::Expired);
         // Still resent so flight can decide number 1.
         assert_eq!(commands(&s.poll(LinkTime(20.0))), vec![(1, 2)]);
-        s.handle(LinkTime(21.0), SenderInput::Status(&status(2, vec![report(1, Stage::Expired)])));
+        s.handle(
+            LinkTime(21.0),
+            SenderInput::Status(&status(2, vec![report(1, Stage::Expired)])),
+        );
         assert!(commands(&s.poll(LinkTime(100.0))).is_empty());
     }
 
@@ -981,11 +1019,26 @@ mod tests {
         let b = s.enqueue(t, rwe()).unwrap();
         let c = s.enqueue(t, rwe()).unwrap();
         s.poll(t);
-        s.handle(t, SenderInput::Status(&status(2, vec![report(1, Stage::Completed(crate::link::test_support::exit()))])));
+        s.handle(
+            t,
+            SenderInput::Status(&status(
+                2,
+                vec![report(
+                    1,
+                    Stage::Completed(crate::link::test_support::exit()),
+                )],
+            )),
+        );
         s.handle(LinkTime(5.0), SenderInput::Epoch(FlightEpoch(60)));
         assert!(matches!(s.entry(a).unwrap().stage, Stage::Completed(_)));
-        assert!(matches!(s.entry(b).unwrap().stage, Stage::Failed(ref m) if m.contains("restarted")));
-        assert_eq!(s.entry(c).unwrap().stage, Stage::Queued, "never sent: still queued");
+        assert!(
+            matches!(s.entry(b).unwrap().stage, Stage::Failed(ref m) if m.contains("restarted"))
+        );
+        assert_eq!(
+            s.entry(c).unwrap().stage,
+            Stage::Queued,
+            "never sent: still queued"
+        );
         assert!(s.held().is_some());
         assert!(!s.is_synced());
         let n = s.drain_notices();

@@ -52,8 +52,18 @@ impl Default for MonitorConfig {
 
 impl Validate for MonitorConfig {
     fn validate(&self) -> Result<(), Invalid> {
-        check_range("heartbeat_interval_s", self.heartbeat_interval_s, 0.01, 600.0)?;
-        check_range("lost_after_intervals", self.lost_after_intervals, 1.5, 1000.0)?;
+        check_range(
+            "heartbeat_interval_s",
+            self.heartbeat_interval_s,
+            0.01,
+            600.0,
+        )?;
+        check_range(
+            "lost_after_intervals",
+            self.lost_after_intervals,
+            1.5,
+            1000.0,
+        )?;
         if !(4..=10_000).contains(&self.loss_window) {
             return Err(Invalid::new(
                 "loss_window",
@@ -233,7 +243,9 @@ impl LinkMonitor {
         if silent > interval * self.cfg.lost_after_intervals {
             LinkHealth::Lost
         } else if silent > 2.0 * interval
-            || self.loss_rate().is_some_and(|l| l > self.cfg.degraded_loss_rate)
+            || self
+                .loss_rate()
+                .is_some_and(|l| l > self.cfg.degraded_loss_rate)
         {
             LinkHealth::Degraded
         } else {
@@ -299,7 +311,9 @@ mod tests {
             peer_sent_at: LinkTime(10.0),
             received_at: LinkTime(112.0),
         };
-        let rtt = m.on_heartbeat(LinkTime(14.5), &hb(1, 112.5, Some(echo))).unwrap();
+        let rtt = m
+            .on_heartbeat(LinkTime(14.5), &hb(1, 112.5, Some(echo)))
+            .unwrap();
         assert!((rtt - 4.0).abs() < 1e-9, "{rtt}");
         let s = m.status(LinkTime(14.5));
         assert!((s.round_trip_s.unwrap() - 4.0).abs() < 1e-9);
@@ -308,7 +322,10 @@ mod tests {
         assert!((s.one_way_delay_synced_clocks_s.unwrap() + 98.0).abs() < 1e-9);
         assert!(s.to_string().contains("synced clocks only"));
         let e = m.echo().unwrap();
-        assert_eq!((e.peer_seq, e.peer_sent_at, e.received_at), (1, LinkTime(112.5), LinkTime(14.5)));
+        assert_eq!(
+            (e.peer_seq, e.peer_sent_at, e.received_at),
+            (1, LinkTime(112.5), LinkTime(14.5))
+        );
     }
 
     #[test]
@@ -326,7 +343,11 @@ mod tests {
         assert!((l - 0.25).abs() < 0.03, "{l}");
         assert_eq!(m.health(LinkTime(39.5)), LinkHealth::Degraded);
         assert_eq!(m.transition(LinkTime(39.5)), Some(true));
-        assert_eq!(m.health(LinkTime(42.0)), LinkHealth::Degraded, "late, not lost");
+        assert_eq!(
+            m.health(LinkTime(42.0)),
+            LinkHealth::Degraded,
+            "late, not lost"
+        );
         assert_eq!(m.health(LinkTime(44.0)), LinkHealth::Lost);
         assert!(m.status(LinkTime(44.0)).blackout);
         assert_eq!(m.transition(LinkTime(44.0)), Some(false));

@@ -8,10 +8,9 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::body::opt_safety;
 use super::envelope::CommandId;
 use crate::command::{FlightTime, SafetyCause};
-use crate::spatial::{Attractor, Base, Joints, Pose, Port, Task, Wrench};
+use crate::spatial::{Attractor, Base, Joints, Port, Pose, Task, Wrench};
 
 /// What the controller is doing with the arm.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -68,7 +67,6 @@ pub struct Telemetry {
     /// The queue.
     pub queue: QueueState,
     /// The latched safety stop, if any.
-    #[serde(with = "opt_safety")]
     pub safety: Option<SafetyCause>,
 }
 

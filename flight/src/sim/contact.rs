@@ -48,7 +48,11 @@ impl HuntCrossley {
         if depth <= 0.0 || !depth.is_finite() {
             return 0.0;
         }
-        let elastic = if self.p == 1.0 { self.k * depth } else { self.k * depth.powf(self.p) };
+        let elastic = if self.p == 1.0 {
+            self.k * depth
+        } else {
+            self.k * depth.powf(self.p)
+        };
         (elastic * (1.0 + 1.5 * self.alpha * depth_rate)).max(0.0)
     }
 }
@@ -163,7 +167,11 @@ impl StickSlip {
         let n = normal.into_inner();
         let tangential = |v: Vector3<f64>| v - n * n.dot(&v);
         let stretch = tangential(p - anchor);
-        let velocity = if dt > 0.0 { tangential(p - self.previous) / dt } else { Vector3::zeros() };
+        let velocity = if dt > 0.0 {
+            tangential(p - self.previous) / dt
+        } else {
+            Vector3::zeros()
+        };
         self.previous = p;
 
         let trial = -(stretch * self.params.stiffness + velocity * self.params.damping);
@@ -181,7 +189,11 @@ impl StickSlip {
         let kinetic = self.params.mu_kinetic * normal_force;
         let direction = trial / magnitude;
         // Drag the anchor so the spring alone carries the kinetic force.
-        let lag = if self.params.stiffness > 0.0 { kinetic / self.params.stiffness } else { 0.0 };
+        let lag = if self.params.stiffness > 0.0 {
+            kinetic / self.params.stiffness
+        } else {
+            0.0
+        };
         self.anchor = Some(p + direction * lag);
         self.state = FrictionState::Slip;
         direction * kinetic
@@ -200,7 +212,11 @@ mod tests {
 
     #[test]
     fn normal_force_never_pulls() {
-        let hc = HuntCrossley { k: 1e5, p: 1.5, alpha: 0.5 };
+        let hc = HuntCrossley {
+            k: 1e5,
+            p: 1.5,
+            alpha: 0.5,
+        };
         assert_eq!(hc.force(-1e-3, 0.0), 0.0);
         assert_eq!(hc.force(0.0, 10.0), 0.0);
         // Fast retreat: 1 + 1.5·0.5·(−2) < 0, clamped.
@@ -216,7 +232,12 @@ mod tests {
 
     /// Pushes a point tangentially at constant speed under a fixed normal
     /// force and returns the friction history.
-    fn drag(params: StickSlipParams, f_n: f64, speed: f64, steps: usize) -> Vec<(Vector3<f64>, FrictionState)> {
+    fn drag(
+        params: StickSlipParams,
+        f_n: f64,
+        speed: f64,
+        steps: usize,
+    ) -> Vec<(Vector3<f64>, FrictionState)> {
         let mut c = StickSlip::new(params);
         (0..steps)
             .map(|i| {
@@ -238,7 +259,10 @@ mod tests {
         let f_n = 10.0;
         // 1 mm/s: 2.5e-7 m per substep, the spring gains 0.025 N per substep.
         let hist = drag(params, f_n, 1e-3, 400);
-        let first_slip = hist.iter().position(|(_, s)| *s == FrictionState::Slip).unwrap();
+        let first_slip = hist
+            .iter()
+            .position(|(_, s)| *s == FrictionState::Slip)
+            .unwrap();
         // Sticking: the force grows linearly, opposite the motion, up to μ_s f_n.
         for (i, (f, s)) in hist.iter().enumerate().take(first_slip) {
             assert_eq!(*s, FrictionState::Stick);
@@ -277,7 +301,11 @@ mod tests {
             assert_ne!(c.state(), FrictionState::Slip);
         }
         let settled = push / 2e4;
-        assert!((positions[20_000] - settled).abs() < 1e-7, "{}", positions[20_000]);
+        assert!(
+            (positions[20_000] - settled).abs() < 1e-7,
+            "{}",
+            positions[20_000]
+        );
         assert!((positions[39_999] - positions[20_000]).abs() < 1e-12);
     }
 
@@ -318,7 +346,10 @@ mod tests {
         assert_eq!(c.state(), FrictionState::Stick);
         assert!((f.x + 5.0 - 0.1).abs() < 1e-9, "{}", f.x);
         // Separation drops the anchor; the next touch starts a fresh stick.
-        assert_eq!(c.update(Vector3::new(x, 0.0, 0.0), z(), 0.0, DT), Vector3::zeros());
+        assert_eq!(
+            c.update(Vector3::new(x, 0.0, 0.0), z(), 0.0, DT),
+            Vector3::zeros()
+        );
         assert_eq!(c.state(), FrictionState::Free);
         assert_eq!(c.anchor(), None);
         let f = c.update(Vector3::new(x + 1e-3, 0.0, 0.0), z(), 10.0, DT);
@@ -335,7 +366,12 @@ mod tests {
         // Move along the normal only: no friction.
         let f = c.update(n.into_inner() * 1e-4, n, 10.0, DT);
         assert!(f.norm() < 1e-12, "{f:?}");
-        let f = c.update(n.into_inner() * 1e-4 + Vector3::new(0.0, 0.0, 1e-4), n, 10.0, DT);
+        let f = c.update(
+            n.into_inner() * 1e-4 + Vector3::new(0.0, 0.0, 1e-4),
+            n,
+            10.0,
+            DT,
+        );
         assert!(f.dot(&n).abs() < 1e-12);
         assert!(f.z < 0.0);
     }

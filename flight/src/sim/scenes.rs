@@ -11,11 +11,17 @@ use ptwl_common::spatial::{Base, Joints, Pose, Port};
 
 use super::scene::Scene;
 
+pub mod free_space;
+pub mod insertion;
+pub mod quick_connect;
+pub mod sleeve_on_peg;
+pub mod wall;
+
 /// What a builder returns: description, start joints, model.
 pub type Built = (String, Joints, Box<dyn Scene>);
 
 /// Every scene kind this build knows, for messages and listings.
-pub const KINDS: &[&str] = &[];
+pub const KINDS: &[&str] = &["free-space", "wall", "sleeve-on-peg", "quick-connect"];
 
 /// Builds a scene of `kind` from the file text.
 pub fn build(
@@ -28,6 +34,10 @@ pub fn build(
     let _ = (text, seed, port_of);
     #[allow(clippy::match_single_binding)]
     match kind {
+        "free-space" => free_space::build(text, origin, seed, port_of),
+        "wall" => wall::build(text, origin, seed, port_of),
+        "sleeve-on-peg" => sleeve_on_peg::build(text, origin, seed, port_of),
+        "quick-connect" => quick_connect::build(text, origin, seed, port_of),
         other => Err(ConfigError::about_file(
             origin,
             format!("kind: unknown scene kind {other:?}; known kinds: {}", KINDS.join(", ")),
