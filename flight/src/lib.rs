@@ -16,14 +16,19 @@
 //! - [`egm`]: ABB Externally Guided Motion wire codec.
 //! - [`netft`]: ATI Net F/T RDT wire codec.
 //! - [`sim`]: the simulated IRB120 cell (servo, F/T sensor, task scenes).
+//! - [`io`]: the real-time drivers: EGM server and Net F/T client threads.
+//! - [`runtime`]: the real-robot run mode: config → core + threads +
+//!   channels, clean shutdown.
 
 pub mod admittance;
 pub mod behaviour;
 pub mod controller;
 pub mod egm;
+pub mod io;
 pub mod kinematics;
 pub mod netft;
 pub mod rrmc;
+pub mod runtime;
 pub mod safety;
 pub mod sim;
 pub mod wrench;

@@ -37,7 +37,7 @@ use std::net::SocketAddr;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::mpsc::{self, Receiver, SyncSender, TrySendError};
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use ptwl_common::command::Command;
 use ptwl_common::config::LoadedFlightConfig;
@@ -53,6 +53,9 @@ use crate::io::netft_client::{NetFtClient, NetFtClientConfig, NetFtCounters, Net
 use crate::io::wrench_source::{EgmForceWrench, WrenchSource};
 use crate::io::FlightClock;
 use crate::netft::{CountsPerUnit, NetFtError};
+
+use self::shutdown::ShutdownSignal;
+use self::status::{StatusReporter, log_event};
 
 /// Commands that may wait for the EGM thread; a sender finding the channel
 /// full is told so at once ([`CommandSendError::Full`]).
@@ -207,6 +210,8 @@ pub struct ShutdownReport {
     pub netft: Option<NetFtCounters>,
     /// The core, unless the EGM thread panicked.
     pub controller: Option<Controller>,
+    /// Events the consumer had not taken yet.
+    pub events: Vec<EgmEvent>,
 }
 
 /// The running real-time side: the EGM thread and the wrench source, with
@@ -323,7 +328,8 @@ impl Runtime {
     }
 
     /// Stops the EGM thread (holds while stopping), then the Net F/T client
-    /// (stop request), and reports.
+    /// (stop request), and reports. Events still in the channel are
+    /// returned in [`ShutdownReport::events`].
     pub fn shutdown(self) -> ShutdownReport {
         let stats = self.egm.stats();
         let server = self.egm.stop();
@@ -332,6 +338,68 @@ impl Runtime {
             egm: stats.counters(),
             netft,
             controller: server.map(EgmServer::into_controller),
+            events: self.events.try_iter().collect(),
         }
+    }
+
+    /// The real-robot mode's main loop: until `stop` is raised (or the EGM
+    /// thread ends), logs every event and, every `status_every`, a status
+    /// line; then shuts down, logs the last events and the totals, and
+    /// reports.
+    pub fn serve(mut self, stop: &ShutdownSignal, status_every: Duration) -> ShutdownReport {
+        let egm = self.egm_stats();
+        let netft = self.netft_stats();
+        let netft_counters = || netft.as_ref().map(|n| n.counters());
+        let mut reporter = StatusReporter::new();
+        let start = Instant::now();
+        reporter.line(start, egm.counters(), egm.take_window(), netft_counters(), &Telemetry::default());
+        let mut next_status = start + status_every;
+        tracing::info!(
+            egm = %self.egm_addr(),
+            wrench = self.wrench_source,
+            "flight control loop running; waiting for the robot controller"
+        );
+        while !stop.is_triggered() && self.is_running() {
+            for e in self.events.try_iter() {
+                log_event(&e);
+            }
+            let now = Instant::now();
+            if now >= next_status {
+                let telemetry = self.telemetry.get();
+                let line = reporter.line(now, egm.counters(), egm.take_window(), netft_counters(), &telemetry);
+                tracing::info!("{line}");
+                next_status += status_every;
+                if next_status < now {
+                    next_status = now + status_every;
+                }
+            }
+            stop.wait_timeout(Duration::from_millis(20));
+        }
+        if !self.is_running() {
+            tracing::error!("the EGM thread ended unexpectedly");
+        }
+        let report = self.shutdown();
+        for e in &report.events {
+            log_event(e);
+        }
+        let c = &report.egm;
+        tracing::info!(
+            "EGM server stopped: {} replies to {} datagrams, {} refused, {} sessions, {} hold replies while stopping",
+            c.replies,
+            c.datagrams,
+            c.refused(),
+            c.sessions,
+            c.shutdown_holds
+        );
+        if let Some(n) = &report.netft {
+            tracing::info!(
+                "Net F/T client stopped: {} records, {} lost, {} bad, stop request {}",
+                n.records,
+                n.lost,
+                n.bad_records,
+                if n.stop_requests > 0 { "sent" } else { "NOT sent" }
+            );
+        }
+        report
     }
 }

@@ -84,9 +84,8 @@ impl Validate for SimParams {
         if !(1..=256).contains(&n) {
             return Err(Invalid::new("substeps_per_tick", format!("{n} is outside [1, 256]")));
         }
-        let prefix = |section: &str| move |e: Invalid| Invalid::new(format!("{section}.{}", e.key), e.message);
-        self.servo.validate().map_err(prefix("servo"))?;
-        self.sensor.validate().map_err(prefix("sensor"))?;
+        self.servo.validate().map_err(|e| prefixed("servo", e))?;
+        self.sensor.validate().map_err(|e| prefixed("sensor", e))?;
         let substep_rate = f64::from(n) / TICK_S;
         if self.sensor.rate_hz > substep_rate {
             return Err(Invalid::new(
@@ -96,6 +95,11 @@ impl Validate for SimParams {
         }
         Ok(())
     }
+}
+
+/// `e` with its key moved under `section`.
+fn prefixed(section: &str, e: Invalid) -> Invalid {
+    Invalid::new(format!("{section}.{}", e.key), e.message)
 }
 
 /// Why a cell could not be built.

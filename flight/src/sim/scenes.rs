@@ -13,6 +13,7 @@ use super::scene::Scene;
 
 pub mod free_space;
 pub mod insertion;
+pub mod lid;
 pub mod quick_connect;
 pub mod sleeve_on_peg;
 pub mod wall;
@@ -21,7 +22,7 @@ pub mod wall;
 pub type Built = (String, Joints, Box<dyn Scene>);
 
 /// Every scene kind this build knows, for messages and listings.
-pub const KINDS: &[&str] = &["free-space", "wall", "sleeve-on-peg", "quick-connect"];
+pub const KINDS: &[&str] = &["free-space", "wall", "sleeve-on-peg", "quick-connect", "lid"];
 
 /// Builds a scene of `kind` from the file text.
 pub fn build(
@@ -38,6 +39,7 @@ pub fn build(
         "wall" => wall::build(text, origin, seed, port_of),
         "sleeve-on-peg" => sleeve_on_peg::build(text, origin, seed, port_of),
         "quick-connect" => quick_connect::build(text, origin, seed, port_of),
+        "lid" => lid::build(text, origin, seed, port_of),
         other => Err(ConfigError::about_file(
             origin,
             format!("kind: unknown scene kind {other:?}; known kinds: {}", KINDS.join(", ")),

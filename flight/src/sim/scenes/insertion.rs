@@ -873,6 +873,11 @@ impl Insertion {
         self.body.pose(self.track.last.as_ref().unwrap_or(start_port))
     }
 
+    /// The port pose of the last step (`start_port` before any step).
+    pub fn port(&self, start_port: &Isometry3<f64>) -> Isometry3<f64> {
+        self.track.last.unwrap_or(*start_port)
+    }
+
     /// Largest force the grasp has carried, N.
     pub fn peak_force(&self) -> f64 {
         self.peak_force
