@@ -266,6 +266,9 @@ pub struct RweParams {
 }
 
 impl RweParams {
+    /// The lab's default relief time, seconds (its GUI also offered 5 and 10).
+    pub const DEFAULT_DURATION_S: f64 = 3.0;
+
     /// Relieve all axes for `duration_s`.
     pub fn all(duration_s: f64) -> Self {
         Self {

@@ -126,7 +126,7 @@ pub const RESERVED: &[&str] = &["wait", "pause", "expect", "echo"];
 
 /// Duration of an `rwe` written without `for=`, seconds: the lab GUI's
 /// default button (design/control.md, "RWE").
-pub const RWE_DEFAULT_DURATION_S: f64 = 3.0;
+pub const RWE_DEFAULT_DURATION_S: f64 = crate::command::RweParams::DEFAULT_DURATION_S;
 
 /// What the parser needs from configuration: the dither presets that give
 /// `dither NAME` its defaults and, optionally, the gain profile names the

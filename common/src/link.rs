@@ -24,6 +24,8 @@
 //! - [`profile`]: link emulation profiles and the `config/links.toml` presets.
 //! - [`emulator`]: per-direction delay, jitter, loss and blackout emulation.
 //! - [`ground`] and [`flight`]: the two endpoints, bytes in and bytes out.
+//! - [`transport`]: the zenoh sessions and driver tasks under the two
+//!   endpoints, with the link emulator inside, and the executor's port.
 
 pub mod auth;
 pub mod authority;
@@ -40,6 +42,7 @@ pub mod receiver;
 pub mod sender;
 pub mod status;
 pub mod telemetry;
+pub mod transport;
 
 pub use auth::{Authenticator, DevelopmentMode, LinkKey};
 pub use clock::LinkTime;
