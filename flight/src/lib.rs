@@ -13,6 +13,8 @@
 //! - [`behaviour`]: PTWL, RWE and Dither.
 //! - [`safety`]: the supervisor independent of behaviours.
 //! - [`controller`]: one control cycle end to end; modes and commands.
+//! - [`executor`]: delivered commands → controller, one at a time; urgent
+//!   stops; stage reports; the link-loss policy.
 //! - [`egm`]: ABB Externally Guided Motion wire codec.
 //! - [`netft`]: ATI Net F/T RDT wire codec.
 //! - [`sim`]: the simulated IRB120 cell (servo, F/T sensor, task scenes).
@@ -24,6 +26,7 @@ pub mod admittance;
 pub mod behaviour;
 pub mod controller;
 pub mod egm;
+pub mod executor;
 pub mod io;
 pub mod kinematics;
 pub mod netft;

@@ -13,10 +13,21 @@
 //! - `check-config FILE`: loads a `flight.toml` and every file it names,
 //!   cross-checks them, builds the control core from them and prints a
 //!   summary; a broken file is reported as `file:line: key: message`.
+//! - `--config FILE [--egm-listen HOST:PORT] [--netft HOST:PORT]`: the
+//!   real-robot mode. Loads the configuration, serves EGM on the configured
+//!   address (or `--egm-listen`), takes the wrench from the configured
+//!   source (`--netft` picks a Net F/T at that address), and runs until
+//!   ctrl-c or SIGTERM, logging session starts, faults and a status line
+//!   every second (`RUST_LOG` sets the level, default `info`). The stop is
+//!   clean: the arm is held while the EGM server winds down and the Net F/T
+//!   is told to stop streaming.
 
 use std::fmt;
 use std::io::Write;
+use std::net::{SocketAddr, ToSocketAddrs};
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+use std::time::Duration;
 
 use anyhow::{Context, Result};
 use clap::{Args, Parser, Subcommand};
@@ -34,11 +45,32 @@ const UNIT_QUATERNION_TOLERANCE: f64 = 1e-3;
 #[command(
     name = "ptwl-flight",
     version,
-    about = "PTWL flight side: compliant control of an ABB IRB120"
+    about = "PTWL flight side: compliant control of an ABB IRB120",
+    args_conflicts_with_subcommands = true
 )]
 struct Cli {
     #[command(subcommand)]
     command: Option<Command>,
+    #[command(flatten)]
+    run: RunArgs,
+}
+
+/// The real-robot run mode's options.
+#[derive(Debug, Args)]
+struct RunArgs {
+    /// Run the control loop against the robot with this flight
+    /// configuration (e.g. config/flight.toml), until ctrl-c.
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
+    /// Listen for the robot controller's EGM messages here instead of the
+    /// configured `[egm] listen`.
+    #[arg(long, value_name = "HOST:PORT", requires = "config", value_parser = socket_addr)]
+    egm_listen: Option<SocketAddr>,
+    /// Stream the wrench from the ATI Net F/T at this address instead of
+    /// the configured `[netft] sensor` (also when the configuration says
+    /// `wrench_source = "egm"`).
+    #[arg(long, value_name = "HOST:PORT", requires = "config", value_parser = socket_addr)]
+    netft: Option<SocketAddr>,
 }
 
 #[derive(Debug, Subcommand)]
@@ -154,6 +186,13 @@ fn finite(s: &str) -> Result<f64, String> {
     }
 }
 
+fn socket_addr(s: &str) -> Result<SocketAddr, String> {
+    s.to_socket_addrs()
+        .map_err(|e| format!("'{s}' is not HOST:PORT: {e}"))?
+        .next()
+        .ok_or_else(|| format!("'{s}' resolves to no address"))
+}
+
 fn six_degrees(s: &str) -> Result<SixDegrees, String> {
     let parts: Vec<&str> = s.split(',').collect();
     if parts.len() != 6 {
@@ -189,11 +228,51 @@ fn run(cli: Cli) -> Result<()> {
         Some(Command::Fk(args)) => fk(&args),
         Some(Command::Ik(args)) => ik(&args),
         Some(Command::CheckConfig { file }) => check_config(&file),
-        None => Err(InvalidInput(
-            "no subcommand given; use `fk` or `ik` (see `ptwl-flight --help`)".into(),
-        )
-        .into()),
+        None => match &cli.run.config {
+            Some(file) => run_robot(file, &cli.run),
+            None => Err(InvalidInput(
+                "no subcommand given; use `fk`, `ik`, `check-config`, or `--config FILE` to run \
+                 the control loop (see `ptwl-flight --help`)"
+                    .into(),
+            )
+            .into()),
+        },
     }
+}
+
+/// The real-robot mode: runs until ctrl-c / SIGTERM, then stops cleanly.
+fn run_robot(file: &Path, args: &RunArgs) -> Result<()> {
+    use ptwl_common::config::FlightConfig;
+    use ptwl_flight::controller::Controller;
+    use ptwl_flight::runtime::shutdown::ShutdownSignal;
+    use ptwl_flight::runtime::{Runtime, RuntimeSettings};
+    use tracing_subscriber::EnvFilter;
+
+    tracing_subscriber::fmt()
+        .with_env_filter(EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info")))
+        .with_writer(std::io::stderr)
+        .init();
+
+    let loaded = FlightConfig::load(file).map_err(|e| InvalidInput(e.to_string()))?;
+    let invalid = |e: &dyn fmt::Display| InvalidInput(format!("{}: {e}", file.display()));
+    let controller = Controller::from_config(&loaded).map_err(|e| invalid(&e))?;
+    let mut settings = RuntimeSettings::from_config(&loaded).map_err(|e| invalid(&e))?;
+    if let Some(addr) = args.egm_listen {
+        settings = settings.with_egm_listen(addr);
+    }
+    if let Some(addr) = args.netft {
+        settings = settings.with_netft(addr, &loaded).map_err(|e| invalid(&e))?;
+    }
+
+    let stop = ShutdownSignal::new();
+    stop.trigger_on_ctrl_c()
+        .context("installing the ctrl-c handler")?;
+    let runtime = Runtime::start(settings, controller).context("starting the control loop")?;
+    let report = runtime.serve(&stop, Duration::from_secs(1));
+    if report.controller.is_none() {
+        anyhow::bail!("the EGM thread failed; the robot was not held on the way out");
+    }
+    Ok(())
 }
 
 fn kinematics() -> Result<Kinematics> {

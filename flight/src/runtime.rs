@@ -25,8 +25,7 @@
 //! its addresses in [`RuntimeSettings`].
 //!
 //! # Layout
-//! - [`shutdown`]: the stop signal, and the ctrl-c supervisor that turns a
-//!   terminal interrupt into a clean stop without a signal handler.
+//! - [`shutdown`]: the stop signal, raised by ctrl-c / SIGTERM.
 //! - [`status`]: the once-per-second status line and event log lines.
 
 pub mod shutdown;

@@ -7,7 +7,8 @@ use std::path::{Path, PathBuf};
 
 use nalgebra::Vector3;
 use ptwl_common::command::{
-    BehaviourCommand, Command, ExitReason, PtwlParams, RweParams, SafetyCause, TaskFrameSpec, WrenchThresholds,
+    BehaviourCommand, Command, ExitReason, PtwlParams, RweParams, SafetyCause, TaskFrameSpec,
+    WrenchThresholds,
 };
 use ptwl_common::config::{FlightConfig, LoadedFlightConfig};
 use ptwl_common::spatial::{Axis6, Base, Joints, Wrench};
@@ -71,7 +72,11 @@ fn traced_wall_run(seed: u64) -> ptwl_flight::sim::lockstep::Trace {
     settle_and_tare(&mut ls);
     ls.start(&ptwl_down(0.02, 12.0)).unwrap();
     ls.run_for(4.0);
-    assert!(ls.output().load.force.z > 1.0, "the run must reach the wall: {:?}", ls.output().load);
+    assert!(
+        ls.output().load.force.z > 1.0,
+        "the run must reach the wall: {:?}",
+        ls.output().load
+    );
     ls.take_trace().unwrap()
 }
 
@@ -104,8 +109,18 @@ fn the_arm_holds_still_in_free_space_for_a_minute_with_compliance_on() {
             worst = worst.max((ls.output().port.pose.position() - p0).norm());
         }
         let end = (ls.output().port.pose.position() - p0).norm();
-        assert_eq!(ls.controller.mode(), Mode::Compliant, "seed {seed}: {:?}", ls.trips());
-        assert!(worst < 1e-4, "seed {seed}: port wandered {:.1} µm (end {:.1} µm)", worst * 1e6, end * 1e6);
+        assert_eq!(
+            ls.controller.mode(),
+            Mode::Compliant,
+            "seed {seed}: {:?}",
+            ls.trips()
+        );
+        assert!(
+            worst < 1e-4,
+            "seed {seed}: port wandered {:.1} µm (end {:.1} µm)",
+            worst * 1e6,
+            end * 1e6
+        );
         // Something did move: noise reaches the arm, nothing is frozen.
         assert!(worst > 1e-7, "seed {seed}: {worst}");
     }
@@ -159,6 +174,21 @@ fn speed_over_f_over_b(params: &SimParams) -> f64 {
     speed / (force.y / b)
 }
 
+/// The steady fraction of a commanded joint speed the servo delivers when
+/// the reference is `q_meas + q̇·dt` (what the core sends): the reference
+/// arrives `(d + ½)` ticks late and is filtered (time constant τ), so the
+/// position correction `k (r − q)` brakes against the feed-forward:
+/// `v / v_cmd = (1 + k·dt) / (1 + k·((d + ½)·dt + τ))`.
+fn position_correction_speed_ratio(params: &SimParams) -> f64 {
+    let (k, dt, d) = (
+        params.servo.position_gain_per_s,
+        0.004,
+        f64::from(params.servo.delay_ticks),
+    );
+    let tau = 1.0 / (std::f64::consts::TAU * params.servo.lowpass_hz);
+    (1.0 + k * dt) / (1.0 + k * ((d + 0.5) * dt + tau))
+}
+
 #[test]
 fn a_constant_force_gives_port_velocity_f_over_b() {
     // Pure speed control (no position correction), realistic delay and filter:
@@ -170,14 +200,15 @@ fn a_constant_force_gives_port_velocity_f_over_b() {
 
     // With the default position correction (k = 10/s) the core's reference
     // q_ref = q_meas + q̇·dt arrives d ticks late, so the servo sees the arm
-    // ahead of its reference and brakes: in steady state
-    // v / (F/B) = (1 + k·dt) / (1 + k·((d + ½)·dt + τ_lp)).
+    // ahead of its reference and brakes: 0.78 F/B in steady state. (A core
+    // that integrated its reference instead would get F/B here too.)
     let params = sim_params();
-    let (k, dt, d) = (params.servo.position_gain_per_s, 0.004, f64::from(params.servo.delay_ticks));
-    let tau = 1.0 / (std::f64::consts::TAU * params.servo.lowpass_hz);
-    let predicted = (1.0 + k * dt) / (1.0 + k * ((d + 0.5) * dt + tau));
+    let predicted = position_correction_speed_ratio(&params);
     let ratio = speed_over_f_over_b(&params);
-    assert!((ratio - predicted).abs() < 0.03, "v / (F/B) = {ratio}, predicted {predicted}");
+    assert!(
+        (ratio - predicted).abs() < 0.03,
+        "v / (F/B) = {ratio}, predicted {predicted}"
+    );
     assert!(ratio < 0.85, "{ratio}");
 }
 
@@ -195,7 +226,10 @@ fn ptwl_into_the_wall_exits_on_its_threshold() {
             at_start,
         } = exit.reason
         else {
-            panic!("seed {seed}: expected a threshold exit, got {}", exit.reason);
+            panic!(
+                "seed {seed}: expected a threshold exit, got {}",
+                exit.reason
+            );
         };
         assert_eq!(axis, Axis6::Fz);
         assert_eq!(limit, 15.0);
@@ -205,7 +239,10 @@ fn ptwl_into_the_wall_exits_on_its_threshold() {
         assert!((exit.final_wrench.force.z - value).abs() < 1e-9);
         // The true contact force is ahead of the filtered one, not far.
         let truth = ls.cell.scene_status().metrics["normal_force_n"];
-        assert!((truth - 15.0).abs() < 3.0, "seed {seed}: true force {truth}");
+        assert!(
+            (truth - 15.0).abs() < 3.0,
+            "seed {seed}: true force {truth}"
+        );
         // With the attractor frozen the contact settles to a steady force.
         ls.run_for(3.0);
         let status = ls.cell.scene_status();
@@ -233,12 +270,18 @@ fn a_joint_limit_error_in_the_cell_holds_the_core() {
     let out = *ls.output();
     assert_eq!(out.servo.mci, MciState::Error);
     assert_eq!(out.servo.motor, MotorState::Off);
-    assert!(matches!(out.servo.fault, Some(ServoFault::JointLimit { joint: 3, .. })));
+    assert!(matches!(
+        out.servo.fault,
+        Some(ServoFault::JointLimit { joint: 3, .. })
+    ));
     assert_eq!(out.joints.0[2], 70f64.to_radians());
     ls.run_for(0.1);
     assert_eq!(ls.controller.mode(), Mode::Hold);
     assert!(
-        matches!(ls.trips().first(), Some(SafetyCause::ControllerNotReady { .. })),
+        matches!(
+            ls.trips().first(),
+            Some(SafetyCause::ControllerNotReady { .. })
+        ),
         "{:?}",
         ls.trips()
     );
@@ -258,14 +301,21 @@ fn silence_past_the_comm_timeout_stops_egm_and_a_restart_recovers() {
     let ticks = (params.servo.comm_timeout_s / 0.004).round() as usize;
     for i in 1..=ticks {
         let out = *ls.cell.tick(None);
-        let expect = if i < ticks { MciState::Running } else { MciState::Stopped };
+        let expect = if i < ticks {
+            MciState::Running
+        } else {
+            MciState::Stopped
+        };
         assert_eq!(out.servo.mci, expect, "silent tick {i}");
     }
     assert_eq!(ls.output().servo.fault, Some(ServoFault::CommTimeout));
     assert_eq!(ls.output().servo.motor, MotorState::On);
     assert_eq!(ls.output().joints, q, "held still throughout");
     ls.run_for(0.1);
-    assert!(matches!(ls.trips().last(), Some(SafetyCause::ControllerNotReady { .. })));
+    assert!(matches!(
+        ls.trips().last(),
+        Some(SafetyCause::ControllerNotReady { .. })
+    ));
     ls.cell.restart_egm();
     ls.run_for(0.1);
     assert_eq!(ls.output().servo.mci, MciState::Running);
@@ -275,13 +325,10 @@ fn silence_past_the_comm_timeout_stops_egm_and_a_restart_recovers() {
     assert_eq!(ls.controller.mode(), Mode::Compliant);
 }
 
-#[test]
-fn free_space_step_response_time_constant_on_the_real_servo() {
-    // PTWL with zero duration: the attractor jumps 20 mm, the port follows
-    // with time constant B/K = 2.67 s on a pure speed servo.
-    let mut speed_servo = sim_params();
-    speed_servo.servo.position_gain_per_s = 0.0;
-    let mut ls = lockstep("free-space", &speed_servo, 3);
+/// The 1 − 1/e crossing time of the port's response to a 20 mm attractor
+/// step (PTWL with zero duration) along base y.
+fn step_crossing_time(params: &SimParams) -> f64 {
+    let mut ls = lockstep("free-space", params, 3);
     settle_and_tare(&mut ls);
     let y0 = ls.output().port.pose.position().y;
     let mut p = PtwlParams::new(Vector3::new(0.0, 0.02, 0.0), Vector3::zeros());
@@ -289,22 +336,44 @@ fn free_space_step_response_time_constant_on_the_real_servo() {
     p.duration_s = Some(0.0);
     p.watchdog_s = 30.0;
     ls.start(&BehaviourCommand::Ptwl(p)).unwrap();
-    let start = ls.now();
     let target = 0.02 * (1.0 - (-1.0f64).exp());
     ls.run_until(10.0, |l| l.output().port.pose.position().y - y0 >= target)
-        .unwrap();
-    let tau = ls.now().since(start);
-    // The servo's delay (with the half tick of its zero-order hold) and
-    // its filter add their lag on top: 34 ms.
-    let servo = &speed_servo.servo;
-    let lag = 0.004 * (f64::from(servo.delay_ticks) + 0.5) + 1.0 / (std::f64::consts::TAU * servo.lowpass_hz);
-    let expect = 4000.0 / 1500.0 + lag;
-    assert!((tau - expect).abs() < 0.03, "τ = {tau:.3} s vs {expect:.3} s");
+        .unwrap()
+}
+
+#[test]
+fn free_space_step_response_time_constant_on_the_real_servo() {
+    // On a pure speed servo the port follows with time constant B/K = 2.67 s.
+    // The servo lag L (34 ms) does not add to it: it delays the start by L
+    // but, inside the loop, moves the pole to −1/(τ − L), so the 1 − 1/e
+    // crossing stays at τ to first order in L/τ.
+    let mut speed_servo = sim_params();
+    speed_servo.servo.position_gain_per_s = 0.0;
+    let tau = step_crossing_time(&speed_servo);
+    let b_over_k = 4000.0 / 1500.0;
+    assert!(
+        (tau - b_over_k).abs() < 0.01 * b_over_k,
+        "τ = {tau:.3} s vs B/K = {b_over_k:.3} s"
+    );
+    // With the default position correction the servo delivers only a
+    // fraction of the commanded speed (see the F/B test), and the time
+    // constant stretches by its inverse: 3.4 s instead of 2.7 s.
+    let params = sim_params();
+    let tau_default = step_crossing_time(&params);
+    let expect = b_over_k / position_correction_speed_ratio(&params);
+    assert!(
+        (tau_default - expect).abs() < 0.02 * expect,
+        "τ = {tau_default:.3} s vs {expect:.3} s"
+    );
 }
 
 #[test]
 fn shipped_sim_configs_load() {
-    assert_eq!(sim_params(), SimParams::default(), "config/sim.toml must spell out the defaults");
+    assert_eq!(
+        sim_params(),
+        SimParams::default(),
+        "config/sim.toml must spell out the defaults"
+    );
     let cfg = flight();
     for scene in ["free-space", "wall"] {
         let path = config_dir().join("scenes").join(format!("{scene}.toml"));

@@ -5,6 +5,14 @@
 //! any test when the whole workspace is tested (`cargo test --workspace`,
 //! the README's command), so the binaries are found next to the test
 //! executable's directory.
+//!
+//! The zenoh link tests (`tests/link_zenoh.rs`) run both ends in the test
+//! process instead, over real sessions on loopback: [`link_rig`] is
+//! flight's executor and control core on an ideal arm at 250 Hz, and
+//! [`zenoh_tap`] a third party that records and injects frames.
+
+pub mod link_rig;
+pub mod zenoh_tap;
 
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU32, Ordering};

@@ -28,9 +28,11 @@
 //!    so the first reply of every session equals the measured joints with
 //!    zero speed: the robot does not jump.
 //! 4. Motors off, MCI stopped or in error, or RAPID stopped: reported once
-//!    per change as [`SafetyCause::ControllerNotReady`] before the step, so
-//!    the step already holds; re-reported if anything re-enables
-//!    compliance while the controller is still not ready.
+//!    per change as [`SafetyCause::ControllerNotReady`] right after the
+//!    step, so the core latches its hold at this cycle's measured joints and
+//!    this cycle's reply is already that hold (measured joints, zero
+//!    speed); re-reported if anything re-enables compliance while the
+//!    controller is still not ready.
 //! 5. The newest wrench from the [`WrenchSource`], one control step at the
 //!    receive time on the shared [`FlightClock`], and the reply:
 //!    `planned.joints` and `speedRef.joints` from the core's
@@ -38,9 +40,11 @@
 //!    the measured joints with zero speed.
 //!
 //! # Between datagrams
-//! The socket's read timeout is the robot staleness limit
-//! (`control.robot_stale_s`). When no `EgmRobot` has arrived within it (a
-//! timeout, or only garbage), the core is told once per silence
+//! After every receive or read timeout (the staleness limit
+//! `control.robot_stale_s`, capped at 100 ms) the server checks how long
+//! ago the last good `EgmRobot` arrived. When that exceeds the limit (a
+//! silent controller, or only garbage arriving), the core is told once per
+//! silence
 //! ([`SafetyCause::StaleRobot`]) so that when messages resume the arm holds
 //! where it was instead of lunging toward an old target.
 //!
@@ -88,13 +92,19 @@ pub const RECEIVE_BUFFER: usize = 65_536;
 /// the next receive.
 const COMMANDS_PER_CYCLE: usize = 16;
 
+/// Longest single wait in `recv_from`. Staleness is judged from the time of
+/// the last good message, not from the timeout, so this only bounds how
+/// late the stop flag, commands and telemetry are served while the robot is
+/// silent.
+const MAX_WAIT: Duration = Duration::from_millis(100);
+
 /// What the server needs to know.
 #[derive(Clone, Debug, PartialEq)]
 pub struct EgmServerConfig {
     /// Address to bind (`0.0.0.0:6511` on a robot cell; port 0 in tests).
     pub listen: SocketAddr,
-    /// No `EgmRobot` for this long reports the robot stale; also the
-    /// socket's read timeout.
+    /// No `EgmRobot` for this long reports the robot stale (and sets the
+    /// socket's read timeout, capped at 100 ms).
     pub stale_after: Duration,
     /// How long to keep answering with holds after the stop flag is raised.
     pub shutdown_hold: Duration,
@@ -213,7 +223,8 @@ pub enum EgmEvent {
 /// the reply had been sent, how long the control step took.
 #[derive(Clone, Copy, Debug)]
 pub struct CycleTiming {
-    /// The controller's `seqno`.
+    /// The controller's `seqno` (`u32::MAX` for a hold answering a message
+    /// that did not decode).
     pub seqno: u32,
     /// `recv_from` returned.
     pub received: Instant,
@@ -534,7 +545,7 @@ impl EgmServer {
         clock: FlightClock,
     ) -> io::Result<Self> {
         let socket = UdpSocket::bind(config.listen)?;
-        socket.set_read_timeout(Some(config.stale_after.max(Duration::from_millis(1))))?;
+        socket.set_read_timeout(Some(Self::wait_limit(&config)))?;
         Ok(Self {
             socket,
             config,
@@ -644,7 +655,7 @@ impl EgmServer {
                 }
                 if self
                     .socket
-                    .set_read_timeout(Some(left.min(self.config.stale_after)))
+                    .set_read_timeout(Some(left.min(Self::wait_limit(&self.config))))
                     .is_err()
                 {
                     break;
@@ -670,6 +681,14 @@ impl EgmServer {
             }
             self.publish_telemetry();
         }
+    }
+
+    /// The socket's read timeout: the staleness limit, at most
+    /// [`MAX_WAIT`], at least a millisecond (zero would mean "forever").
+    fn wait_limit(config: &EgmServerConfig) -> Duration {
+        config
+            .stale_after
+            .clamp(Duration::from_millis(1), MAX_WAIT)
     }
 
     fn session_live(&self) -> bool {
@@ -708,7 +727,7 @@ impl EgmServer {
         }
         self.last_rx = Some(received);
         self.non_finite_reported = false;
-        self.check_ready(&msg, now);
+        let not_ready = self.check_ready(&msg, now);
 
         let wrench = self.wrench.sample(&msg, now);
         let t0 = Instant::now();
@@ -726,10 +745,21 @@ impl EgmServer {
         );
         bump(&self.stats.steps);
         self.last_good = Some(feedback.joints);
-        let command = out.command.unwrap_or(JointCommand {
+        let hold_here = JointCommand {
             position: feedback.joints,
             speed: JointRates::default(),
-        });
+        };
+        let mut command = out.command.unwrap_or(hold_here);
+        if let Some(cause) = not_ready {
+            // After the step, so the core latches its hold at this cycle's
+            // measured joints; if the step left it compliant, this cycle's
+            // reply is that hold too.
+            let was_compliant = self.controller.mode() == Mode::Compliant;
+            self.fault(now, cause);
+            if was_compliant {
+                command = hold_here;
+            }
+        }
         let replied = self.reply(command, feedback.joints, from, now);
         if replied {
             self.record_timing(msg.seqno, received, step);
@@ -795,19 +825,23 @@ impl EgmServer {
         });
     }
 
-    /// Reports the controller not ready on each change, and again whenever
-    /// something re-enabled compliance while it still is not.
-    fn check_ready(&mut self, msg: &RobotMessage, now: FlightTime) {
+    /// The not-ready fault to report this cycle: on each change of state,
+    /// and again whenever something re-enabled compliance while the
+    /// controller still is not ready.
+    fn check_ready(&mut self, msg: &RobotMessage, now: FlightTime) -> Option<SafetyCause> {
         let state = NotReady::of(msg);
         let changed = state != self.not_ready;
         let prior = std::mem::replace(&mut self.not_ready, state);
         match state {
             Some(n) if changed || self.controller.mode() != Mode::Hold => {
                 bump(&self.stats.not_ready_events);
-                self.fault(now, n.cause());
+                Some(n.cause())
             }
-            None if prior.is_some() => self.event(EgmEvent::RobotReady { at: now }),
-            _ => {}
+            None if prior.is_some() => {
+                self.event(EgmEvent::RobotReady { at: now });
+                None
+            }
+            _ => None,
         }
     }
 

@@ -1,27 +1,17 @@
-//! Stopping cleanly: the stop signal, and how a ctrl-c becomes one.
+//! Stopping cleanly: the stop signal, and how ctrl-c raises it.
 //!
 //! A clean stop matters on a robot: the EGM thread must answer its last
 //! messages with holds at zero speed (a velocity-mode controller keeps the
 //! last speed until its CommTimeout otherwise) and the Net F/T must be told
-//! to stop streaming. The crate forbids `unsafe` and the workspace has no
-//! signal-handling dependency, so a SIGINT handler is not available.
-//! Instead the real-robot CLI runs as two processes ([`supervise`]):
+//! to stop streaming. The run loop therefore never exits on a signal
+//! directly: SIGINT (ctrl-c) and SIGTERM only raise a [`ShutdownSignal`],
+//! and the run loop performs the stop in order.
 //!
-//! - the **supervisor** stays in the terminal's foreground process group
-//!   and only waits. Ctrl-c (or `kill`) ends it.
-//! - the **worker** — the same program, started with the stop-on-EOF flag —
-//!   runs in a process group of its own, so the terminal's SIGINT does not
-//!   reach it, and holds the read end of a pipe whose write end only the
-//!   supervisor holds. When the supervisor ends for whatever reason, the
-//!   kernel closes that pipe, the worker's stdin reaches end of file, and
-//!   [`ShutdownSignal::trigger_on_stdin_eof`] starts the clean stop.
-//!
-//! The same flag lets scripts, tests and process managers stop a worker by
-//! closing its standard input. When the workspace gains an async runtime
-//! with signal support (the zenoh link brings tokio), its ctrl-c future can
-//! call [`ShutdownSignal::trigger`] directly and the supervisor can go.
+//! Signals are caught by tokio's signal support on a small dedicated thread
+//! (a current-thread runtime that does nothing else), so the real-time
+//! threads stay plain OS threads with no async runtime on their path.
 
-use std::io::{self, Read};
+use std::io;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::thread;
@@ -63,49 +53,68 @@ impl ShutdownSignal {
         }
     }
 
-    /// Raises the signal when standard input reaches end of file or fails
-    /// (a watcher thread reads and discards it).
-    pub fn trigger_on_stdin_eof(&self) -> io::Result<()> {
+    /// Raises the signal on ctrl-c (SIGINT) or, on Unix, SIGTERM. The
+    /// handlers are installed before this returns, so a signal arriving
+    /// afterwards is never lost; a second ctrl-c while stopping is caught
+    /// too (the stop is already under way and takes a fraction of a
+    /// second).
+    pub fn trigger_on_ctrl_c(&self) -> io::Result<()> {
+        let runtime = tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()?;
+        let mut interrupts = runtime.block_on(Interrupts::install())?;
         let signal = self.clone();
         thread::Builder::new()
-            .name("stdin-eof".into())
+            .name("signals".into())
             .spawn(move || {
-                let mut stdin = io::stdin().lock();
-                let mut buf = [0u8; 256];
-                loop {
-                    match stdin.read(&mut buf) {
-                        Ok(0) | Err(_) => break,
-                        Ok(_) => {}
-                    }
-                }
+                runtime.block_on(interrupts.next());
                 signal.trigger();
+                // Keep the handlers installed (so later signals do not kill
+                // the process mid-stop) until the program exits.
+                loop {
+                    runtime.block_on(interrupts.next());
+                }
             })
             .map(drop)
     }
 }
 
-/// Runs this program again as the worker — same arguments plus
-/// `worker_flag` — in its own process group with a pipe on its standard
-/// input, waits for it and returns its exit code (1 if it was killed).
-///
-/// Ctrl-c ends only this supervisor; the worker sees its stdin close and
-/// stops cleanly (see the module documentation).
-#[cfg(unix)]
-pub fn supervise(worker_flag: &str) -> io::Result<i32> {
-    use std::os::unix::process::CommandExt;
-    use std::process::{Command, Stdio};
+/// The installed signal streams.
+struct Interrupts {
+    #[cfg(unix)]
+    interrupt: tokio::signal::unix::Signal,
+    #[cfg(unix)]
+    terminate: tokio::signal::unix::Signal,
+}
 
-    let exe = std::env::current_exe()?;
-    let mut child = Command::new(exe)
-        .args(std::env::args_os().skip(1))
-        .arg(worker_flag)
-        .stdin(Stdio::piped())
-        .process_group(0)
-        .spawn()?;
-    // The write end stays open, unused, for as long as this process lives.
-    let _pipe = child.stdin.take();
-    let status = child.wait()?;
-    Ok(status.code().unwrap_or(1))
+impl Interrupts {
+    #[cfg(unix)]
+    async fn install() -> io::Result<Self> {
+        use tokio::signal::unix::{SignalKind, signal};
+        Ok(Self {
+            interrupt: signal(SignalKind::interrupt())?,
+            terminate: signal(SignalKind::terminate())?,
+        })
+    }
+
+    #[cfg(not(unix))]
+    async fn install() -> io::Result<Self> {
+        Ok(Self {})
+    }
+
+    /// Waits for the next signal.
+    #[cfg(unix)]
+    async fn next(&mut self) {
+        tokio::select! {
+            _ = self.interrupt.recv() => {}
+            _ = self.terminate.recv() => {}
+        }
+    }
+
+    #[cfg(not(unix))]
+    async fn next(&mut self) {
+        let _ = tokio::signal::ctrl_c().await;
+    }
 }
 
 #[cfg(test)]
@@ -120,12 +129,8 @@ mod tests {
         other.trigger();
         assert!(s.is_triggered());
         assert!(s.wait_timeout(Duration::ZERO));
-        let t = thread::spawn({
-            let s = ShutdownSignal::new();
-            let waiter = s.clone();
-            s.trigger();
-            move || waiter.wait_timeout(Duration::from_secs(5))
-        });
+        let waiter = s.clone();
+        let t = thread::spawn(move || waiter.wait_timeout(Duration::from_secs(5)));
         assert!(t.join().unwrap());
     }
 }

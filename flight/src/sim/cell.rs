@@ -13,7 +13,7 @@
 //! [`Cell::scene_status`] allocates and is meant for judging, not for every
 //! tick.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use ptwl_common::command::FlightTime;
 use ptwl_common::config::load::{ConfigError, load_toml};
@@ -82,7 +82,10 @@ impl Validate for SimParams {
     fn validate(&self) -> Result<(), Invalid> {
         let n = self.substeps_per_tick.0;
         if !(1..=256).contains(&n) {
-            return Err(Invalid::new("substeps_per_tick", format!("{n} is outside [1, 256]")));
+            return Err(Invalid::new(
+                "substeps_per_tick",
+                format!("{n} is outside [1, 256]"),
+            ));
         }
         self.servo.validate().map_err(|e| prefixed("servo", e))?;
         self.sensor.validate().map_err(|e| prefixed("sensor", e))?;
@@ -90,10 +93,25 @@ impl Validate for SimParams {
         if self.sensor.rate_hz > substep_rate {
             return Err(Invalid::new(
                 "sensor.rate_hz",
-                format!("{} Hz is faster than the physics substep rate {substep_rate} Hz", self.sensor.rate_hz),
+                format!(
+                    "{} Hz is faster than the physics substep rate {substep_rate} Hz",
+                    self.sensor.rate_hz
+                ),
             ));
         }
         Ok(())
+    }
+}
+
+/// Where the scene `scene` lives: itself when it names a file (has a
+/// `.toml` extension or a directory part), else `scenes_dir/NAME.toml`, so
+/// `--sim wall` and `--sim path/to/my-wall.toml` both work.
+pub fn scene_path(scenes_dir: &Path, scene: &str) -> PathBuf {
+    let p = Path::new(scene);
+    if p.extension().is_some_and(|e| e == "toml") || p.components().count() > 1 {
+        p.to_path_buf()
+    } else {
+        scenes_dir.join(format!("{scene}.toml"))
     }
 }
 
@@ -179,12 +197,19 @@ impl Cell {
     /// A cell around an already built scene, seeded with `seed` (sensor
     /// noise and drift; the scene's own randomness was seeded when it was
     /// built).
-    pub fn new(robot: &RobotDescription, params: &SimParams, seed: u64, scene: LoadedScene) -> Result<Self, CellError> {
+    pub fn new(
+        robot: &RobotDescription,
+        params: &SimParams,
+        seed: u64,
+        scene: LoadedScene,
+    ) -> Result<Self, CellError> {
         params.validate().map_err(CellError::Params)?;
         let kin = Kinematics::new(robot)?;
         let q0 = scene.start_joints;
         let limits = kin.joint_limits();
-        if let Some(i) = (0..6).find(|&i| !(limits.lower_rad[i]..=limits.upper_rad[i]).contains(&q0.0[i])) {
+        if let Some(i) =
+            (0..6).find(|&i| !(limits.lower_rad[i]..=limits.upper_rad[i]).contains(&q0.0[i]))
+        {
             return Err(CellError::StartOutsideLimits {
                 scene: scene.name,
                 joint: i + 1,
@@ -247,6 +272,18 @@ impl Cell {
         Self::new(robot, params, seed, scene)
     }
 
+    /// Builds the cell for `scene`: a path to a scene file, or a bare name
+    /// looked up as `scenes_dir/NAME.toml` (see [`scene_path`]).
+    pub fn from_scene(
+        scenes_dir: &Path,
+        scene: &str,
+        robot: &RobotDescription,
+        params: &SimParams,
+        seed: u64,
+    ) -> Result<Self, CellError> {
+        Self::from_scene_file(&scene_path(scenes_dir, scene), robot, params, seed)
+    }
+
     /// Advances one EGM tick with the reference that arrived for it.
     pub fn tick(&mut self, reference: Option<JointCommand>) -> &CellOutput {
         self.servo.begin_tick(reference);
@@ -262,10 +299,12 @@ impl Cell {
                 twist: Twist::from_vector(&(self.arm.jacobian * self.servo.speeds().0)),
             };
             self.load = self.scene.step(dt, &self.port);
-            let due = (self.clock.substeps() as f64 * self.samples_per_substep + 1e-9).floor() as u64;
+            let due =
+                (self.clock.substeps() as f64 * self.samples_per_substep + 1e-9).floor() as u64;
             if due >= self.samples_taken {
                 self.samples_taken = due + 1;
-                self.sensor.sample(t, &self.load, &self.arm.port, &self.arm.sensor);
+                self.sensor
+                    .sample(t, &self.load, &self.arm.port, &self.arm.sensor);
                 fresh = true;
             }
         }
@@ -382,7 +421,10 @@ mod tests {
         assert!((out.wrench.wrench.force.norm() - 5.0).abs() < 1e-5);
         let f_base = c.arm().sensor.rotation() * out.wrench.wrench.force;
         assert!((f_base - Vector3::new(0.0, 0.0, 5.0)).amax() < 1e-5);
-        assert_eq!(out.joints, Joints::from_degrees([0.0, 10.0, 20.0, 0.0, 60.0, 0.0]));
+        assert_eq!(
+            out.joints,
+            Joints::from_degrees([0.0, 10.0, 20.0, 0.0, 60.0, 0.0])
+        );
     }
 
     #[test]
@@ -393,7 +435,12 @@ mod tests {
         let fresh: Vec<bool> = (0..10).map(|_| c.tick(None).fresh_sample).collect();
         // 100 Hz against 250 Hz ticks: samples at 10, 20, 30 and 40 ms, in
         // the ticks ending at 12, 20, 32 and 40 ms.
-        assert_eq!(fresh, [false, false, true, false, true, false, false, true, false, true]);
+        assert_eq!(
+            fresh,
+            [
+                false, false, true, false, true, false, false, true, false, true
+            ]
+        );
         assert_eq!(c.output().reading.sequence, 4);
         assert!((c.output().wrench.received.secs() - 0.04).abs() < 1e-12);
     }
@@ -412,7 +459,11 @@ mod tests {
         let p0 = c.kinematics().port(&q0);
         let before = c.kinematics().port(&Joints(out.joints.0 - speed.0 * 1e-4));
         let numeric = (out.port.pose.position() - before.position()) / 1e-4;
-        assert!((numeric - out.port.twist.linear).amax() < 1e-4, "{numeric:?} vs {:?}", out.port.twist);
+        assert!(
+            (numeric - out.port.twist.linear).amax() < 1e-4,
+            "{numeric:?} vs {:?}",
+            out.port.twist
+        );
         assert!(p0.distance_to(&out.port.pose) > 1e-3);
     }
 
@@ -430,6 +481,20 @@ mod tests {
     }
 
     #[test]
+    fn scene_names_and_paths_resolve() {
+        let dir = Path::new("config/scenes");
+        assert_eq!(
+            scene_path(dir, "wall"),
+            Path::new("config/scenes/wall.toml")
+        );
+        assert_eq!(scene_path(dir, "my.toml"), Path::new("my.toml"));
+        assert_eq!(
+            scene_path(dir, "elsewhere/wall"),
+            Path::new("elsewhere/wall")
+        );
+    }
+
+    #[test]
     fn a_start_outside_the_joint_range_is_refused() {
         let scene = LoadedScene {
             name: "bad".into(),
@@ -437,7 +502,11 @@ mod tests {
             start_joints: Joints::from_degrees([0.0, 0.0, 80.0, 0.0, 0.0, 0.0]),
             scene: Box::new(Push(Vector3::zeros())),
         };
-        let err = Cell::new(&RobotDescription::irb120(), &SimParams::default(), 1, scene).unwrap_err();
-        assert!(matches!(err, CellError::StartOutsideLimits { joint: 3, .. }), "{err}");
+        let err =
+            Cell::new(&RobotDescription::irb120(), &SimParams::default(), 1, scene).unwrap_err();
+        assert!(
+            matches!(err, CellError::StartOutsideLimits { joint: 3, .. }),
+            "{err}"
+        );
     }
 }

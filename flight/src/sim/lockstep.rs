@@ -42,8 +42,10 @@ impl Trace {
     fn push(&mut self, out: &CellOutput) {
         self.words.push(out.time.secs().to_bits());
         self.words.extend(out.joints.0.iter().map(|v| v.to_bits()));
-        self.words.extend(out.wrench.wrench.force.iter().map(|v| v.to_bits()));
-        self.words.extend(out.wrench.wrench.torque.iter().map(|v| v.to_bits()));
+        self.words
+            .extend(out.wrench.wrench.force.iter().map(|v| v.to_bits()));
+        self.words
+            .extend(out.wrench.wrench.torque.iter().map(|v| v.to_bits()));
     }
 
     /// Ticks recorded.
@@ -113,7 +115,11 @@ impl Lockstep {
 
     /// A core built from a loaded flight configuration, coupled to `cell`.
     pub fn from_config(config: &LoadedFlightConfig, cell: Cell) -> Result<Self, SetupError> {
-        let controller = Controller::new(&config.robot, config.control(), GainTable::from(&config.profiles))?;
+        let controller = Controller::new(
+            &config.robot,
+            config.control(),
+            GainTable::from(&config.profiles),
+        )?;
         Ok(Self::new(controller, cell))
     }
 
@@ -166,7 +172,10 @@ impl Lockstep {
             if !self.reported_not_ready {
                 self.reported_not_ready = true;
                 let state = SafetyCause::ControllerNotReady {
-                    state: format!("motors {:?}, MCI {:?}, RAPID {:?}", servo.motor, servo.mci, servo.rapid),
+                    state: format!(
+                        "motors {:?}, MCI {:?}, RAPID {:?}",
+                        servo.motor, servo.mci, servo.rapid
+                    ),
                 };
                 if let Some(e) = self.controller.robot_fault(now, state.clone()) {
                     self.exits.push(e);
@@ -203,7 +212,11 @@ impl Lockstep {
 
     /// Runs until `done` holds (checked after each tick) or `limit_s`
     /// passes; returns the simulated seconds it took.
-    pub fn run_until(&mut self, limit_s: f64, mut done: impl FnMut(&Lockstep) -> bool) -> Result<f64, RunError> {
+    pub fn run_until(
+        &mut self,
+        limit_s: f64,
+        mut done: impl FnMut(&Lockstep) -> bool,
+    ) -> Result<f64, RunError> {
         let start = self.now();
         for _ in 0..ticks_in(limit_s) {
             self.tick();

@@ -11,18 +11,21 @@ use ptwl_common::spatial::{Base, Joints, Pose, Port};
 
 use super::scene::Scene;
 
+pub mod door;
 pub mod free_space;
 pub mod insertion;
 pub mod lid;
+pub mod plug;
 pub mod quick_connect;
 pub mod sleeve_on_peg;
+pub mod socket_wrench;
 pub mod wall;
 
 /// What a builder returns: description, start joints, model.
 pub type Built = (String, Joints, Box<dyn Scene>);
 
 /// Every scene kind this build knows, for messages and listings.
-pub const KINDS: &[&str] = &["free-space", "wall", "sleeve-on-peg", "quick-connect", "lid"];
+pub const KINDS: &[&str] = &["free-space", "wall", "sleeve-on-peg", "quick-connect", "lid", "plug", "socket-wrench", "door"];
 
 /// Builds a scene of `kind` from the file text.
 pub fn build(
@@ -40,6 +43,9 @@ pub fn build(
         "sleeve-on-peg" => sleeve_on_peg::build(text, origin, seed, port_of),
         "quick-connect" => quick_connect::build(text, origin, seed, port_of),
         "lid" => lid::build(text, origin, seed, port_of),
+        "plug" => plug::build(text, origin, seed, port_of),
+        "socket-wrench" => socket_wrench::build(text, origin, seed, port_of),
+        "door" => door::build(text, origin, seed, port_of),
         other => Err(ConfigError::about_file(
             origin,
             format!("kind: unknown scene kind {other:?}; known kinds: {}", KINDS.join(", ")),

@@ -22,7 +22,7 @@
 use nalgebra::{Vector3, Vector6};
 use ptwl_common::config::robot::Payload;
 use ptwl_common::config::{Invalid, Validate, check_finite, check_range};
-use ptwl_common::spatial::{Base, Pose, Port, Sensor, Wrench};
+use ptwl_common::spatial::{Base, Port, Pose, Sensor, Wrench};
 use serde::{Deserialize, Serialize};
 
 use super::clock::{SimRng, Stream};
@@ -99,18 +99,38 @@ impl Validate for SensorParams {
         check_range("rate_hz", self.rate_hz, 1.0, 4000.0)?;
         check_finite("offset_force_n", &self.offset_force_n)?;
         check_finite("offset_torque_nm", &self.offset_torque_nm)?;
-        check_range("drift_force_n_per_sqrt_s", self.drift_force_n_per_sqrt_s, 0.0, 1.0)?;
-        check_range("drift_torque_nm_per_sqrt_s", self.drift_torque_nm_per_sqrt_s, 0.0, 0.1)?;
+        check_range(
+            "drift_force_n_per_sqrt_s",
+            self.drift_force_n_per_sqrt_s,
+            0.0,
+            1.0,
+        )?;
+        check_range(
+            "drift_torque_nm_per_sqrt_s",
+            self.drift_torque_nm_per_sqrt_s,
+            0.0,
+            0.1,
+        )?;
         check_range("noise_force_n", self.noise_force_n, 0.0, 10.0)?;
         check_range("noise_torque_nm", self.noise_torque_nm, 0.0, 1.0)?;
         check_range("counts_per_n", self.counts_per_n, 1.0, 1e8)?;
         check_range("counts_per_nm", self.counts_per_nm, 1.0, 1e8)?;
         let max = f64::from(i32::MAX);
         for (i, r) in self.range_force_n.iter().enumerate() {
-            check_range(&format!("range_force_n[{i}]"), *r, 1.0, max / self.counts_per_n)?;
+            check_range(
+                &format!("range_force_n[{i}]"),
+                *r,
+                1.0,
+                max / self.counts_per_n,
+            )?;
         }
         for (i, r) in self.range_torque_nm.iter().enumerate() {
-            check_range(&format!("range_torque_nm[{i}]"), *r, 0.1, max / self.counts_per_nm)?;
+            check_range(
+                &format!("range_torque_nm[{i}]"),
+                *r,
+                0.1,
+                max / self.counts_per_nm,
+            )?;
         }
         Ok(())
     }
@@ -174,7 +194,11 @@ impl FtSensor {
 
     /// A scene's load (at the port, base axes) as the sensor feels it: at
     /// the sensor origin, sensor axes.
-    pub fn load_in_sensor(load: &Wrench<Base>, port: &Pose<Base, Port>, sensor: &Pose<Base, Sensor>) -> Wrench<Sensor> {
+    pub fn load_in_sensor(
+        load: &Wrench<Base>,
+        port: &Pose<Base, Port>,
+        sensor: &Pose<Base, Sensor>,
+    ) -> Wrench<Sensor> {
         let lever = port.position() - sensor.position();
         let to_sensor = sensor.rotation().inverse();
         Wrench::new(
@@ -208,14 +232,18 @@ impl FtSensor {
     ) -> SensorReading {
         let p = &self.params;
         let dt = self.last.map_or(0.0, |l| (time_s - l.time_s).max(0.0));
-        let (walk_f, walk_m) = (p.drift_force_n_per_sqrt_s * dt.sqrt(), p.drift_torque_nm_per_sqrt_s * dt.sqrt());
+        let (walk_f, walk_m) = (
+            p.drift_force_n_per_sqrt_s * dt.sqrt(),
+            p.drift_torque_nm_per_sqrt_s * dt.sqrt(),
+        );
         for i in 0..6 {
             let step = if i < 3 { walk_f } else { walk_m };
             if step > 0.0 {
                 self.drift[i] += step * self.drift_rng.normal();
             }
         }
-        let truth = Self::load_in_sensor(load, port, sensor) + self.payload_load(sensor) + self.bias();
+        let truth =
+            Self::load_in_sensor(load, port, sensor) + self.payload_load(sensor) + self.bias();
         let truth = truth.to_vector();
         let mut counts = [0i32; 6];
         let mut value = Vector6::zeros();
@@ -282,7 +310,8 @@ mod tests {
     fn poses() -> (Pose<Base, Port>, Pose<Base, Sensor>) {
         let rot = UnitQuaternion::from_euler_angles(0.3, -0.5, 1.2);
         let sensor = Pose::<Base, Sensor>::new(Vector3::new(0.3, 0.1, 0.4), rot);
-        let port = Pose::<Base, Port>::new(sensor.position() + rot * Vector3::new(0.0, 0.0, 0.1), rot);
+        let port =
+            Pose::<Base, Port>::new(sensor.position() + rot * Vector3::new(0.0, 0.0, 0.1), rot);
         (port, sensor)
     }
 
@@ -297,8 +326,16 @@ mod tests {
         let m_s = Vector3::new(0.0, 0.0, 0.1).cross(&f_s);
         let g = sensor.rotation().inverse() * Vector3::new(0.0, 0.0, -0.5 * GRAVITY_M_S2);
         let g_m = Vector3::new(0.0, 0.0, 0.05).cross(&g);
-        assert!((r.wrench.force - (f_s + g)).amax() <= 0.5e-6, "{:?}", r.wrench);
-        assert!((r.wrench.torque - (m_s + g_m)).amax() <= 0.5e-6, "{:?}", r.wrench);
+        assert!(
+            (r.wrench.force - (f_s + g)).amax() <= 0.5e-6,
+            "{:?}",
+            r.wrench
+        );
+        assert!(
+            (r.wrench.torque - (m_s + g_m)).amax() <= 0.5e-6,
+            "{:?}",
+            r.wrench
+        );
         assert!(!r.saturated);
         // The control core's own compensation gives back the contact load.
         let contact = r.wrench - s.payload_load(&sensor);
@@ -318,8 +355,12 @@ mod tests {
         };
         let mut s = FtSensor::new(&params, &payload(0.0), 1);
         // Sensor and port coincide, axes aligned with base.
-        let sensor = Pose::<Base, Sensor>::new(Vector3::new(0.3, 0.1, 0.4), UnitQuaternion::identity());
-        let load = Wrench::<Base>::new(Vector3::new(1.23456, -80.0, 0.0), Vector3::new(0.0, 0.0, 0.123456));
+        let sensor =
+            Pose::<Base, Sensor>::new(Vector3::new(0.3, 0.1, 0.4), UnitQuaternion::identity());
+        let load = Wrench::<Base>::new(
+            Vector3::new(1.23456, -80.0, 0.0),
+            Vector3::new(0.0, 0.0, 0.123456),
+        );
         let r = s.sample(0.0, &load, &sensor.relabel(), &sensor);
         assert_eq!(r.counts[0], 1235);
         assert_eq!(r.counts[1], -50_000);

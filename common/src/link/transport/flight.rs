@@ -246,6 +246,14 @@ impl ExecutorPort {
         None
     }
 
+    /// A command the driver handed over that the executor has not taken
+    /// (it arrived after [`hold_next`](Self::hold_next)): for an executor
+    /// that must account for it without starting it (an urgent stop).
+    pub fn take_kept(&mut self) -> Option<Delivered> {
+        self.pump();
+        self.next.pop_front()
+    }
+
     /// The executor will not start a queued command now: withdraws an
     /// open request (cheap to call every cycle).
     pub fn hold_next(&mut self) {

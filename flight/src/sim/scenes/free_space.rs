@@ -8,7 +8,7 @@ use std::path::Path;
 
 use ptwl_common::config::load::ConfigError;
 use ptwl_common::config::{Invalid, Validate};
-use ptwl_common::spatial::{Base, Joints, Pose, Port, Wrench};
+use ptwl_common::spatial::{Base, Joints, Port, Pose, Wrench};
 use serde::{Deserialize, Serialize};
 
 use super::Built;
@@ -73,8 +73,12 @@ mod tests {
     #[test]
     fn no_load_and_no_success() {
         let text = "kind = \"free-space\"\ndescription = \"x\"\nstart_joints_deg = [0, 10, 20, 0, 60, 0]\n[params]\n";
-        let (_, start, mut scene) = build(text, Path::new("t.toml"), 1, &|_| Pose::identity()).unwrap();
-        assert_eq!(start, Joints::from_degrees([0.0, 10.0, 20.0, 0.0, 60.0, 0.0]));
+        let (_, start, mut scene) =
+            build(text, Path::new("t.toml"), 1, &|_| Pose::identity()).unwrap();
+        assert_eq!(
+            start,
+            Joints::from_degrees([0.0, 10.0, 20.0, 0.0, 60.0, 0.0])
+        );
         let port = PortState {
             pose: Pose::identity(),
             twist: Twist::new(Vector3::new(0.003, 0.0, 0.004), Vector3::zeros()),

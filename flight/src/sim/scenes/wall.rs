@@ -23,7 +23,7 @@ use std::path::Path;
 use nalgebra::{Unit, UnitQuaternion, Vector3};
 use ptwl_common::config::load::ConfigError;
 use ptwl_common::config::{Invalid, Validate, check_finite, check_range};
-use ptwl_common::spatial::{Base, Joints, Pose, Port, Wrench};
+use ptwl_common::spatial::{Base, Joints, Port, Pose, Wrench};
 use serde::{Deserialize, Serialize};
 
 use super::Built;
@@ -74,8 +74,18 @@ impl Validate for WallParams {
         check_range("damping_s_per_m", self.damping_s_per_m, 0.0, 10.0)?;
         check_range("mu_static", self.mu_static, 0.0, 2.0)?;
         check_range("mu_kinetic", self.mu_kinetic, 0.0, self.mu_static)?;
-        check_range("tangential_stiffness_n_per_m", self.tangential_stiffness_n_per_m, 1.0, 1e8)?;
-        check_range("tangential_damping_n_s_per_m", self.tangential_damping_n_s_per_m, 0.0, 1e5)?;
+        check_range(
+            "tangential_stiffness_n_per_m",
+            self.tangential_stiffness_n_per_m,
+            1.0,
+            1e8,
+        )?;
+        check_range(
+            "tangential_damping_n_s_per_m",
+            self.tangential_damping_n_s_per_m,
+            0.0,
+            1e5,
+        )?;
         check_range("success_min_force_n", self.success_min_force_n, 0.0, 1000.0)?;
         check_range("success_band_n", self.success_band_n, 1e-3, 1000.0)?;
         check_range("success_hold_s", self.success_hold_s, 0.0, 600.0)?;
@@ -150,7 +160,9 @@ impl Scene for Wall {
         let p = port.pose.position();
         let n = self.normal.into_inner();
         self.depth_m = (self.point - p).dot(&n);
-        let f_n = self.normal_law.force(self.depth_m, -port.twist.linear.dot(&n));
+        let f_n = self
+            .normal_law
+            .force(self.depth_m, -port.twist.linear.dot(&n));
         let f_t = self.friction.update(p, self.normal, f_n, dt);
         self.normal_force_n = f_n;
         self.friction_force_n = f_t.norm();
@@ -197,12 +209,17 @@ pub fn build(
     let toward = Unit::new_normalize(Vector3::from(params.direction));
     let point = ctx.start_port.position() + toward.into_inner() * params.distance_mm * 1e-3;
     let outward = -toward.into_inner();
-    let facing = UnitQuaternion::rotation_between(&Vector3::z(), &outward)
-        .unwrap_or_else(|| UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI));
+    let facing = UnitQuaternion::rotation_between(&Vector3::z(), &outward).unwrap_or_else(|| {
+        UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI)
+    });
     let nominal = Pose::<Base, Base>::new(point, facing);
     let placed = ctx.misaligned(&nominal);
     let normal = Unit::new_normalize(placed.rotation() * Vector3::z());
-    Ok((file.description, start, Box::new(Wall::new(params, placed.position(), normal))))
+    Ok((
+        file.description,
+        start,
+        Box::new(Wall::new(params, placed.position(), normal)),
+    ))
 }
 
 #[cfg(test)]
@@ -291,11 +308,15 @@ success_min_force_n = 5.0
 success_band_n = 1.0
 success_hold_s = 0.5
 "#;
-        let start = Pose::<Base, Port>::new(Vector3::new(0.3, 0.1, 0.4), UnitQuaternion::identity());
+        let start =
+            Pose::<Base, Port>::new(Vector3::new(0.3, 0.1, 0.4), UnitQuaternion::identity());
         let (_, _, mut scene) = build(text, Path::new("w.toml"), 3, &|_| start).unwrap();
         // 1 mm past the plane (at y = 0.11) pushes back along −y with 30 N.
         let load = scene.step(1e-3, &at(0.4, 0.3).with_y(0.111));
-        assert!((load.force - Vector3::new(0.0, -30.0, 0.0)).norm() < 1e-6, "{load:?}");
+        assert!(
+            (load.force - Vector3::new(0.0, -30.0, 0.0)).norm() < 1e-6,
+            "{load:?}"
+        );
         let bad = text.replace("mu_kinetic = 0.2", "mu_kinetic = 0.5");
         let err = build(&bad, Path::new("w.toml"), 3, &|_| start).unwrap_err();
         assert_eq!(err.key.as_deref(), Some("params.mu_kinetic"), "{err}");

@@ -1,0 +1,260 @@
+//! Link latency and telemetry bandwidth over real zenoh on loopback.
+//!
+//! Not a test: it prints figures. Flight's and ground's drivers run in this
+//! process over one zenoh session each (flight listens on a free loopback
+//! port, ground dials), with ground emulating a fixed one-way delay `D`
+//! (`PTWL_BENCH_DELAY_S`, default 0.5 s) and no loss. On flight's side a
+//! stand-in executor thread polls the executor port every 50 µs, completes
+//! each command at once, and offers a telemetry sample at 50 Hz; the link
+//! sends telemetry at 50 Hz too.
+//!
+//! Figures:
+//! - **command latency beyond the delay**: from the ground `enqueue` call
+//!   to the command reaching the executor through the port, minus `D` —
+//!   what the transport, the emulator's timer, both drivers and the
+//!   executor hand-off add to the link's own delay;
+//! - **verification round trip beyond 2·D**: from `enqueue` to ground's
+//!   subscriber seeing the command `Completed`;
+//! - **telemetry bytes per second** at 50 Hz (sealed frames as published,
+//!   without zenoh's and TCP's headers), and heartbeat bytes for scale.
+//!
+//! Run: `cargo bench -p ptwl-flight --bench link_latency`
+//! (`PTWL_BENCH_COMMANDS` sets the number of commands, default 300).
+
+use std::collections::HashMap;
+use std::net::TcpListener;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use ptwl_common::command::{Command, ExitCondition, ExitReason, FlightTime};
+use ptwl_common::link::auth::{Authenticator, LinkKey};
+use ptwl_common::link::cop::{ExecutorReport, Stage};
+use ptwl_common::link::envelope::CommandId;
+use ptwl_common::link::flight::FlightLinkConfig;
+use ptwl_common::link::ground::GroundLinkConfig;
+use ptwl_common::link::profile::LinkProfile;
+use ptwl_common::link::telemetry::Telemetry;
+use ptwl_common::link::transport::{
+    Channel, EmulationConfig, FlightHandle, FlightSettings, GroundHandle, GroundSettings,
+    GroundUpdate, TransportConfig,
+};
+use ptwl_common::link::ConsoleId;
+use ptwl_common::spatial::{Pose, Wrench};
+
+fn env_f64(name: &str, default: f64) -> f64 {
+    std::env::var(name)
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(default)
+}
+
+fn percentile(sorted: &[f64], p: f64) -> f64 {
+    if sorted.is_empty() {
+        return f64::NAN;
+    }
+    let i = ((sorted.len() as f64 - 1.0) * p).round() as usize;
+    sorted[i.min(sorted.len() - 1)]
+}
+
+fn print_ms(label: &str, mut v: Vec<f64>) {
+    v.sort_by(f64::total_cmp);
+    println!(
+        "{label}: n {} · p50 {:.3} ms · p99 {:.3} ms · max {:.3} ms · min {:.3} ms",
+        v.len(),
+        percentile(&v, 0.50) * 1e3,
+        percentile(&v, 0.99) * 1e3,
+        v.last().copied().unwrap_or(f64::NAN) * 1e3,
+        v.first().copied().unwrap_or(f64::NAN) * 1e3,
+    );
+}
+
+fn done(at: FlightTime) -> ExitCondition {
+    ExitCondition {
+        reason: ExitReason::Reached,
+        final_pose: Pose::identity(),
+        final_wrench: Wrench::zero(),
+        at,
+        elapsed_s: 0.0,
+    }
+}
+
+fn main() {
+    // `cargo test --benches` runs bench targets with `--bench`-less args;
+    // only measure under `cargo bench`.
+    if !std::env::args().any(|a| a == "--bench") {
+        println!("link_latency: run with `cargo bench` to measure");
+        return;
+    }
+    let delay_s = env_f64("PTWL_BENCH_DELAY_S", 0.5);
+    let commands = env_f64("PTWL_BENCH_COMMANDS", 300.0) as usize;
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .expect("tokio runtime");
+    rt.block_on(run(delay_s, commands));
+}
+
+async fn run(delay_s: f64, commands: usize) {
+    let port = TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .expect("a free port")
+        .port();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let transport = TransportConfig {
+        robot: format!("bench-{}", std::process::id()),
+        listen: vec![endpoint.clone()],
+        connect: vec![endpoint],
+        one_way_delay_s: delay_s,
+        ..TransportConfig::default()
+    };
+    let auth = Authenticator::keyed(LinkKey::from_bytes([9; 32]));
+    let ops = ConsoleId::new("bench").expect("console id");
+    let mut fcfg = FlightLinkConfig::default();
+    fcfg.telemetry_rate_hz = 50.0;
+    fcfg.authority.initial_holder = Some(ops.clone());
+    fcfg.cop.initial_rtt_s = 2.0 * delay_s;
+    let gcfg = GroundLinkConfig {
+        cop: fcfg.cop.clone(),
+        monitor: fcfg.monitor.clone(),
+    };
+    let (flight, mut port) = FlightHandle::start(
+        FlightSettings {
+            link: fcfg,
+            ..FlightSettings::new(transport.clone())
+        },
+        auth.clone(),
+    )
+    .await
+    .expect("flight driver");
+    let ground = GroundHandle::start(
+        GroundSettings {
+            link: gcfg,
+            emulation: Some(EmulationConfig {
+                profile: LinkProfile::fixed_delay(delay_s),
+                seed: 1,
+            }),
+            ..GroundSettings::new(transport, ops)
+        },
+        auth,
+    )
+    .await
+    .expect("ground driver");
+
+    // The stand-in executor: completes everything at once, 50 Hz telemetry.
+    let arrivals: Arc<Mutex<HashMap<CommandId, Instant>>> = Arc::default();
+    let stop = Arc::new(AtomicBool::new(false));
+    let exec = {
+        let (arrivals, stop) = (arrivals.clone(), stop.clone());
+        std::thread::spawn(move || {
+            let t0 = Instant::now();
+            let mut next_tm = t0;
+            while !stop.load(Ordering::Relaxed) {
+                let now = Instant::now();
+                let ft = FlightTime(now.duration_since(t0).as_secs_f64());
+                while let Some(d) = port.take_next() {
+                    arrivals
+                        .lock()
+                        .expect("arrivals")
+                        .insert(d.id, Instant::now());
+                    port.report(&d.console, d.id, ExecutorReport::Executing);
+                    port.report(&d.console, d.id, ExecutorReport::Completed(done(ft)));
+                }
+                if now >= next_tm {
+                    port.offer_telemetry(Telemetry::at_rest(ft));
+                    next_tm += Duration::from_millis(20);
+                }
+                std::thread::sleep(Duration::from_micros(50));
+            }
+        })
+    };
+
+    let mut updates = ground.subscribe();
+    let started = Instant::now();
+    while !ground
+        .with(|g, _| g.sender().is_synced())
+        .await
+        .expect("ground")
+    {
+        assert!(started.elapsed() < Duration::from_secs(60), "never synced");
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    // Warm-up: one command end to end, so publishers are declared.
+    let warm = ground.enqueue(Command::Tare).await.expect("enqueue");
+    while !ground
+        .stage(warm)
+        .await
+        .expect("ground")
+        .is_some_and(|s| s.is_final())
+    {
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+
+    let stats_before = flight.wire_stats().await.expect("flight");
+    let tm_from = Instant::now();
+    let mut sent: Vec<(ptwl_common::link::sender::Ticket, Instant)> = Vec::new();
+    for _ in 0..commands {
+        let t = Instant::now();
+        let ticket = ground.enqueue(Command::Tare).await.expect("enqueue");
+        sent.push((ticket, t));
+        tokio::time::sleep(Duration::from_millis(25)).await;
+    }
+    let mut completed_at: HashMap<u64, Instant> = HashMap::new();
+    let deadline = Instant::now() + Duration::from_secs_f64(10.0 + 4.0 * delay_s);
+    while completed_at.len() < commands && Instant::now() < deadline {
+        match tokio::time::timeout(Duration::from_millis(200), updates.recv()).await {
+            Ok(Ok(GroundUpdate::Stage(s))) if matches!(s.stage, Stage::Completed(_)) => {
+                completed_at.entry(s.ticket.0).or_insert_with(Instant::now);
+            }
+            Ok(Err(tokio::sync::broadcast::error::RecvError::Closed)) => break,
+            _ => {}
+        }
+    }
+    let tm_secs = tm_from.elapsed().as_secs_f64();
+    let stats_after = flight.wire_stats().await.expect("flight");
+
+    let ids: Vec<Option<CommandId>> = {
+        let tickets: Vec<_> = sent.iter().map(|(t, _)| *t).collect();
+        ground
+            .with(move |g, _| {
+                tickets
+                    .iter()
+                    .map(|t| g.sender().entry(*t).and_then(|e| e.id))
+                    .collect()
+            })
+            .await
+            .expect("ground")
+    };
+    let arrivals = arrivals.lock().expect("arrivals").clone();
+    let mut one_way = Vec::new();
+    let mut round_trip = Vec::new();
+    for ((ticket, t), id) in sent.iter().zip(ids) {
+        if let Some(at) = id.and_then(|id| arrivals.get(&id)) {
+            one_way.push(at.duration_since(*t).as_secs_f64() - delay_s);
+        }
+        if let Some(at) = completed_at.get(&ticket.0) {
+            round_trip.push(at.duration_since(*t).as_secs_f64() - 2.0 * delay_s);
+        }
+    }
+    println!("link_latency: loopback zenoh, emulated one-way delay {delay_s} s, {commands} commands");
+    print_ms("command latency beyond the delay (enqueue → executor)", one_way);
+    print_ms("verification round trip beyond 2·delay (enqueue → completed on ground)", round_trip);
+    let tm = |s: &ptwl_common::link::transport::WireStats, c: Channel| s.channel(c);
+    let frames = tm(&stats_after, Channel::Telemetry).frames - tm(&stats_before, Channel::Telemetry).frames;
+    let bytes = tm(&stats_after, Channel::Telemetry).bytes - tm(&stats_before, Channel::Telemetry).bytes;
+    let hb = tm(&stats_after, Channel::FlightHeartbeat).bytes
+        - tm(&stats_before, Channel::FlightHeartbeat).bytes;
+    println!(
+        "telemetry at 50 Hz: {:.1} frames/s · {:.0} B/s · {:.0} B/frame (heartbeats {:.0} B/s)",
+        frames as f64 / tm_secs,
+        bytes as f64 / tm_secs,
+        bytes as f64 / frames.max(1) as f64,
+        hb as f64 / tm_secs,
+    );
+
+    stop.store(true, Ordering::Relaxed);
+    let _ = exec.join();
+    let _ = ground.shutdown().await;
+    let _ = flight.shutdown().await;
+}

@@ -1,0 +1,742 @@
+//! The link end to end over real zenoh: flight and ground drivers in one
+//! test process, two (or three) zenoh sessions over loopback TCP — flight
+//! listens on 127.0.0.1:<free port>, ground dials — with the link emulator
+//! on at ground (delay, loss, blackouts, both directions), and on flight's
+//! side the real executor and control core on an ideal arm at 250 Hz
+//! ([`ptwl_tests::link_rig`]).
+//!
+//! These run in real time on real sockets, so every wait is generous and
+//! no assertion is about how fast anything arrived. `PTWL_SOAK=1` makes
+//! the first test a soak: 1000 commands and a blackout every two minutes.
+
+use std::collections::BTreeSet;
+use std::path::Path;
+use std::sync::{Arc, Mutex, MutexGuard, PoisonError};
+use std::time::{Duration, Instant};
+
+use ptwl_common::command::{BehaviourCommand, Command, RweParams};
+use ptwl_common::link::auth::{Authenticator, LinkKey};
+use ptwl_common::link::authority::{AuthorityNotice, AuthorityRefusal};
+use ptwl_common::link::cop::{CopConfig, RejectReason, Stage};
+use ptwl_common::link::envelope::{ConsoleId, Message};
+use ptwl_common::link::events::{Event, EventKind};
+use ptwl_common::link::flight::FlightLinkConfig;
+use ptwl_common::link::ground::{GroundLinkConfig, GroundNotice, ReceivedTelemetry};
+use ptwl_common::link::policy::LinkLossAction;
+use ptwl_common::link::profile::{Blackout, LinkPresets, LinkProfile};
+use ptwl_common::link::sender::{Origin, SenderNotice, Ticket};
+use ptwl_common::link::status::{LinkHealth, LinkStatus};
+use ptwl_common::link::transport::ground::StageUpdate;
+use ptwl_common::link::transport::{
+    EmulationConfig, FlightHandle, FlightSettings, GroundHandle, GroundSettings, GroundUpdate,
+    TransportConfig,
+};
+use ptwl_common::link::LinkTime;
+use ptwl_flight::executor::ExecutorConfig;
+use ptwl_tests::link_rig::{ArmRig, RigLog, Started};
+use ptwl_tests::workspace_root;
+use ptwl_tests::zenoh_tap::{Tap, free_tcp_port};
+use tokio::sync::broadcast::error::RecvError;
+
+const KEY: [u8; 32] = [0x42; 32];
+
+fn auth() -> Authenticator {
+    Authenticator::keyed(LinkKey::from_bytes(KEY))
+}
+
+fn console(name: &str) -> ConsoleId {
+    ConsoleId::new(name).unwrap()
+}
+
+/// An RWE on all axes; `i` makes each body distinct, so a body run twice
+/// is noticed.
+fn rwe(duration_s: f64, i: usize) -> Command {
+    Command::Behaviour(BehaviourCommand::Rwe(RweParams::all(
+        duration_s + i as f64 * 1e-4,
+    )))
+}
+
+fn preset(name: &str) -> LinkProfile {
+    let path = workspace_root().join(Path::new(LinkPresets::DEFAULT_PATH));
+    let presets = LinkPresets::load(&path).unwrap_or_else(|e| panic!("{e}"));
+    presets.get(name).unwrap_or_else(|| panic!("no preset {name}")).clone()
+}
+
+/// A fresh robot id and port per test, so tests running side by side never
+/// hear each other.
+fn transport(test: &str, one_way_delay_s: f64) -> TransportConfig {
+    let endpoint = format!("tcp/127.0.0.1:{}", free_tcp_port());
+    TransportConfig {
+        robot: format!("{test}-{}", std::process::id()),
+        listen: vec![endpoint.clone()],
+        connect: vec![endpoint],
+        one_way_delay_s,
+        multicast_scouting: false,
+        zenoh_config: None,
+    }
+}
+
+/// Matching flight and ground protocol settings for a link with `profile`.
+fn link_configs(
+    profile: &LinkProfile,
+    holder: Option<&str>,
+    tune: impl FnOnce(&mut CopConfig),
+) -> (FlightLinkConfig, GroundLinkConfig) {
+    let mut f = FlightLinkConfig::default();
+    f.cop.initial_rtt_s = profile.nominal_rtt_s().max(0.05);
+    tune(&mut f.cop);
+    f.authority.initial_holder = holder.map(console);
+    let g = GroundLinkConfig {
+        cop: f.cop.clone(),
+        monitor: f.monitor.clone(),
+    };
+    (f, g)
+}
+
+struct Flight {
+    handle: FlightHandle,
+    rig: ArmRig,
+}
+
+impl Flight {
+    async fn start(transport: &TransportConfig, link: FlightLinkConfig) -> Flight {
+        let settings = FlightSettings {
+            link,
+            ..FlightSettings::new(transport.clone())
+        };
+        let (handle, port) = FlightHandle::start(settings, auth())
+            .await
+            .unwrap_or_else(|e| panic!("flight: {e}"));
+        let rig = ArmRig::spawn(port, handle.clock(), ExecutorConfig::default());
+        Flight { handle, rig }
+    }
+
+    async fn stop(self) -> RigLog {
+        let log = self.rig.stop();
+        self.handle.shutdown().await.unwrap();
+        log
+    }
+
+    async fn events(&self) -> Vec<EventKind> {
+        self.handle
+            .with(|f, _| f.events().iter().map(|e| e.kind.clone()).collect())
+            .await
+            .unwrap()
+    }
+}
+
+async fn ground(
+    transport: &TransportConfig,
+    name: &str,
+    link: GroundLinkConfig,
+    profile: &LinkProfile,
+    seed: u64,
+) -> GroundHandle {
+    let settings = GroundSettings {
+        link,
+        emulation: Some(EmulationConfig {
+            profile: profile.clone(),
+            seed,
+        }),
+        ..GroundSettings::new(transport.clone(), console(name))
+    };
+    GroundHandle::start(settings, auth())
+        .await
+        .unwrap_or_else(|e| panic!("ground {name}: {e}"))
+}
+
+/// Polls `check` every 100 ms until it holds; fails after `limit_s`.
+async fn eventually(limit_s: f64, what: &str, mut check: impl AsyncFnMut() -> bool) {
+    let end = Instant::now() + Duration::from_secs_f64(limit_s);
+    loop {
+        if check().await {
+            return;
+        }
+        assert!(Instant::now() < end, "not within {limit_s} s: {what}");
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+}
+
+async fn synced(g: &GroundHandle) -> bool {
+    g.with(|l, _| l.sender().is_synced()).await.unwrap()
+}
+
+async fn all_final(g: &GroundHandle) -> bool {
+    g.with(|l, _| l.sender().entries().all(|e| e.stage.is_final()))
+        .await
+        .unwrap()
+}
+
+async fn stage(g: &GroundHandle, t: Ticket) -> Stage {
+    g.stage(t).await.unwrap().expect("a known ticket")
+}
+
+/// Everything one console's subscribers were told, with ground's clock.
+#[derive(Default)]
+struct Seen {
+    notices: Vec<GroundNotice>,
+    events: Vec<Event>,
+    telemetry: Vec<ReceivedTelemetry>,
+    links: Vec<(LinkTime, LinkStatus)>,
+    stages: Vec<StageUpdate>,
+}
+
+struct Collector {
+    seen: Arc<Mutex<Seen>>,
+}
+
+impl Collector {
+    fn spawn(g: &GroundHandle) -> Collector {
+        let mut rx = g.subscribe();
+        let clock = g.clock();
+        let seen: Arc<Mutex<Seen>> = Arc::default();
+        let sink = seen.clone();
+        tokio::spawn(async move {
+            loop {
+                let u = match rx.recv().await {
+                    Ok(u) => u,
+                    Err(RecvError::Lagged(_)) => continue,
+                    Err(RecvError::Closed) => return,
+                };
+                let mut s = sink.lock().unwrap_or_else(PoisonError::into_inner);
+                match u {
+                    GroundUpdate::Notice(n) => s.notices.push(n),
+                    GroundUpdate::Event(e) => s.events.push(e),
+                    GroundUpdate::Telemetry(t) => s.telemetry.push(t),
+                    GroundUpdate::Link(l) => s.links.push((clock.now(), l)),
+                    GroundUpdate::Stage(st) => s.stages.push(st),
+                }
+            }
+        });
+        Collector { seen }
+    }
+
+    fn seen(&self) -> MutexGuard<'_, Seen> {
+        self.seen.lock().unwrap_or_else(PoisonError::into_inner)
+    }
+}
+
+fn assert_no_body_twice(started: &[Started]) {
+    let mut ids = BTreeSet::new();
+    let mut bodies: Vec<&Command> = Vec::new();
+    for s in started {
+        assert!(ids.insert((s.console.clone(), s.id)), "{} ran twice", s.id);
+        assert!(!bodies.contains(&&s.command), "a body ran twice: {:?}", s.command);
+        bodies.push(&s.command);
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn two_hundred_commands_exactly_once_in_order_through_2s_delay_20pc_loss_and_a_10s_blackout() {
+    let soak = std::env::var("PTWL_SOAK").is_ok_and(|v| v == "1");
+    let n = if soak { 1000 } else { 200 };
+    let mut profile = preset("lab-2s");
+    profile.loss = 0.2;
+    profile.blackouts = vec![Blackout {
+        start_s: 10.0,
+        length_s: 10.0,
+        period_s: soak.then_some(120.0),
+    }];
+    let net = transport("t200", profile.delay_s);
+    let (fcfg, gcfg) = link_configs(&profile, Some("ops-1"), |c| {
+        c.window = 64;
+        c.max_flight_queue = 64;
+    });
+    let flight = Flight::start(&net, fcfg).await;
+    let g = ground(&net, "ops-1", gcfg, &profile, 11).await;
+    let seen = Collector::spawn(&g);
+    let mut tickets = Vec::new();
+    for i in 0..n {
+        tickets.push(g.enqueue_with_expiry(rwe(0.02, i), 3600.0).await.unwrap());
+    }
+    let limit = if soak { 3600.0 } else { 300.0 };
+    eventually(limit, "every command reached a final stage", async || {
+        g.with(|l, _| l.sender().unfinished() == 0).await.unwrap()
+    })
+    .await;
+
+    let log = flight.rig.log();
+    let seqs: Vec<u64> = log.started.iter().map(|s| s.id.seq).collect();
+    assert_eq!(seqs, (1..=n as u64).collect::<Vec<u64>>(), "exactly once, in order");
+    for (i, s) in log.started.iter().enumerate() {
+        assert_eq!(s.command, rwe(0.02, i), "command {i}'s body");
+    }
+    for (i, t) in tickets.iter().enumerate() {
+        let (stage, history) = g
+            .with({
+                let t = *t;
+                move |l, _| {
+                    let e = l.sender().entry(t).unwrap();
+                    (e.stage.clone(), e.history.clone())
+                }
+            })
+            .await
+            .unwrap();
+        assert!(matches!(stage, Stage::Completed(_)), "command {i}: {stage}");
+        assert!(history.iter().any(|(_, s)| *s == Stage::Sent));
+        assert!(history.iter().any(|(_, s)| *s == Stage::Executing), "command {i}");
+    }
+
+    // The link really was that bad, both ways.
+    let legs = g.emulator_stats().await.unwrap();
+    for st in [legs.outbound, legs.inbound] {
+        assert!(st.dropped_blackout > 0, "{st:?}");
+        assert!(st.dropped_random > 0, "{st:?}");
+    }
+    eventually(30.0, "the blackout was noticed and ended on ground", async || {
+        let s = seen.seen();
+        s.notices.contains(&GroundNotice::LinkLost) && s.notices.contains(&GroundNotice::LinkRestored)
+    })
+    .await;
+    let fe = flight.events().await;
+    assert!(fe.iter().any(|e| matches!(e, EventKind::ConsoleLinkLost { .. })));
+    assert!(fe.iter().any(|e| matches!(e, EventKind::ConsoleLinkRestored { .. })));
+    let rtt = g.link_status().await.unwrap().round_trip_s.unwrap();
+    assert!(rtt >= 2.0 * profile.delay_s - 0.1, "round trip {rtt} s includes both delays");
+    g.shutdown().await.unwrap();
+    flight.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn forged_and_replayed_commands_are_rejected_and_reported_and_expired_ones_never_run() {
+    let profile = LinkProfile::fixed_delay(1.0);
+    let net = transport("attack", profile.delay_s);
+    let (fcfg, gcfg) = link_configs(&profile, Some("ops-1"), |_| {});
+    let flight = Flight::start(&net, fcfg).await;
+    let robot = net.robot.clone();
+    let tap = Tap::connect(&net, &format!("ptwl/{robot}/up/**")).await;
+    let g = ground(&net, "ops-1", gcfg, &profile, 21).await;
+    let seen = Collector::spawn(&g);
+    eventually(60.0, "ground synced", async || synced(&g).await).await;
+
+    let t0 = g.enqueue(rwe(2.0, 0)).await.unwrap();
+    let t1 = g.enqueue(rwe(2.0, 1)).await.unwrap();
+    // Arrives after 1 s, but waits behind two 2 s commands: expires queued.
+    let queued_expiry = g.enqueue_with_expiry(rwe(0.1, 2), 2.0).await.unwrap();
+    // Arrives after its expiry: refused on arrival.
+    let late = g.enqueue_with_expiry(rwe(0.1, 3), 0.5).await.unwrap();
+    let t4 = g.enqueue(rwe(0.1, 4)).await.unwrap();
+    eventually(60.0, "all five final", async || all_final(&g).await).await;
+
+    let ran: Vec<Command> = flight.rig.log().started.iter().map(|s| s.command.clone()).collect();
+    assert_eq!(ran, vec![rwe(2.0, 0), rwe(2.0, 1), rwe(0.1, 4)]);
+    for t in [t0, t1, t4] {
+        assert!(matches!(stage(&g, t).await, Stage::Completed(_)));
+    }
+    for t in [queued_expiry, late] {
+        assert_eq!(stage(&g, t).await, Stage::Expired);
+    }
+    let expired = flight
+        .events()
+        .await
+        .iter()
+        .filter(|e| matches!(e, EventKind::CommandExpired { .. }))
+        .count();
+    assert_eq!(expired, 2, "both expiries enforced on flight");
+
+    // The wiretap heard the genuine frames; it replays attempt 1 of command 1
+    // as it was, re-seals it with another key, and flips a byte of it.
+    let frames = tap.frames();
+    let (key, original) = frames
+        .iter()
+        .find(|(k, b)| {
+            k.ends_with("/cmd")
+                && matches!(auth().open(b), Ok(Message::Command(c)) if c.id.seq == 1 && c.attempt == 1)
+        })
+        .cloned()
+        .expect("the tap heard command 1");
+    let Ok(Message::Command(mut env)) = auth().open(&original) else {
+        panic!("not a command")
+    };
+    env.attempt = 9;
+    let forged = Authenticator::keyed(LinkKey::from_bytes([1; 32]))
+        .seal(&Message::Command(env))
+        .unwrap();
+    let mut tampered = original.clone();
+    let mid = tampered.len() / 2;
+    tampered[mid] ^= 0x40;
+    for frame in [original, forged, tampered] {
+        tap.put(&key, frame).await;
+    }
+    eventually(30.0, "the operator heard of the forgeries and the replay", async || {
+        let s = seen.seen();
+        let rejected = s
+            .events
+            .iter()
+            .filter(|e| matches!(e.kind, EventKind::FrameRejected { .. }))
+            .count();
+        let replayed = s.events.iter().any(|e| {
+            matches!(&e.kind, EventKind::ReplayRejected { command: Some(id), .. } if id.seq == 1)
+        });
+        rejected >= 2 && replayed
+    })
+    .await;
+    tokio::time::sleep(Duration::from_secs(1)).await;
+    assert_eq!(flight.rig.log().started.len(), 3, "nothing more ran");
+    let fe = flight.events().await;
+    let rejected = fe
+        .iter()
+        .filter(|e| matches!(e, EventKind::FrameRejected { .. }))
+        .count();
+    let replays = fe
+        .iter()
+        .filter(|e| matches!(e, EventKind::ReplayRejected { command: Some(id), .. } if id.seq == 1))
+        .count();
+    assert_eq!((rejected, replays), (2, 1), "{fe:?}");
+    tap.close().await;
+    g.shutdown().await.unwrap();
+    flight.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_ground_restarted_mid_queue_resyncs_and_shows_flights_true_queue() {
+    let profile = LinkProfile::fixed_delay(1.0);
+    let net = transport("gnd-restart", profile.delay_s);
+    let (fcfg, gcfg) = link_configs(&profile, Some("ops-1"), |_| {});
+    let flight = Flight::start(&net, fcfg).await;
+    let c = console("ops-1");
+    let first = ground(&net, "ops-1", gcfg.clone(), &profile, 31).await;
+    eventually(60.0, "first ground synced", async || synced(&first).await).await;
+    for i in 0..12 {
+        first.enqueue(rwe(0.8, i)).await.unwrap();
+    }
+    eventually(60.0, "some ran and some are queued on flight", async || {
+        let queued = flight
+            .handle
+            .with(|f, _| f.receiver().queued_len())
+            .await
+            .unwrap();
+        flight.rig.log().started.len() >= 3 && queued >= 3
+    })
+    .await;
+    let old_session = first.session();
+    first.shutdown().await.unwrap();
+
+    let second = ground(&net, "ops-1", gcfg, &profile, 32).await;
+    assert!(second.session() > old_session);
+    eventually(60.0, "restarted ground synced", async || synced(&second).await).await;
+    let (view, next_seq, inherited) = second
+        .with(|g, _| {
+            let s = g.sender();
+            let inherited = s.entries().filter(|e| e.origin == Origin::Inherited).count();
+            (s.flight_view().cloned(), s.next_seq(), inherited)
+        })
+        .await
+        .unwrap();
+    let view = view.expect("the resync answer");
+    let (next_expected, queue_now) = {
+        let c = c.clone();
+        flight
+            .handle
+            .with(move |f, _| (f.receiver().next_expected(&c), f.receiver().queue_snapshot()))
+            .await
+            .unwrap()
+    };
+    assert_eq!(Some(view.next_expected), next_expected, "flight's next number");
+    assert_eq!(next_seq, view.next_expected, "numbering goes on from flight's");
+    assert_eq!(view.next_expected, 13, "all twelve were accepted before the restart");
+    assert!(!view.queue.is_empty());
+    assert!(view.queue.iter().all(|e| e.id.session == old_session));
+    // Flight moves on while the answer travels; what it holds now is what
+    // the answer showed, less what has finished since.
+    let shown: Vec<u64> = view.queue.iter().map(|e| e.id.seq).collect();
+    let now: Vec<u64> = queue_now.iter().map(|e| e.id.seq).collect();
+    assert!(shown.ends_with(&now), "flight now {now:?}, shown {shown:?}");
+    assert!(inherited >= view.queue.len(), "the old run's commands are shown");
+
+    let fresh: Vec<Ticket> = {
+        let mut v = Vec::new();
+        for i in 100..103 {
+            v.push(second.enqueue(rwe(0.2, i)).await.unwrap());
+        }
+        v
+    };
+    eventually(120.0, "old and new commands final", async || all_final(&second).await).await;
+    for t in fresh {
+        assert!(matches!(stage(&second, t).await, Stage::Completed(_)));
+    }
+    let log = flight.rig.log();
+    assert_no_body_twice(&log.started);
+    let old: Vec<u64> = log
+        .started
+        .iter()
+        .filter(|s| s.id.session == old_session)
+        .map(|s| s.id.seq)
+        .collect();
+    assert_eq!(old, (1..=12).collect::<Vec<u64>>(), "every old command ran once, in order");
+    let new: Vec<u64> = log
+        .started
+        .iter()
+        .filter(|s| s.id.session == second.session())
+        .map(|s| s.id.seq)
+        .collect();
+    assert_eq!(new, vec![13, 14, 15]);
+    second.shutdown().await.unwrap();
+    flight.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_restarted_flight_is_detected_and_resynced_and_nothing_runs_twice() {
+    let profile = LinkProfile::fixed_delay(1.0);
+    let net = transport("flt-restart", profile.delay_s);
+    let (fcfg, gcfg) = link_configs(&profile, Some("ops-1"), |c| {
+        c.window = 8;
+        c.max_flight_queue = 4;
+    });
+    let old = Flight::start(&net, fcfg.clone()).await;
+    let old_epoch = old.handle.epoch();
+    let g = ground(&net, "ops-1", gcfg, &profile, 41).await;
+    let seen = Collector::spawn(&g);
+    eventually(60.0, "ground synced", async || synced(&g).await).await;
+    let mut tickets = Vec::new();
+    for i in 0..16 {
+        tickets.push(g.enqueue(rwe(0.5, i)).await.unwrap());
+    }
+    eventually(60.0, "some ran on the first flight", async || {
+        old.rig.log().started.len() >= 3
+    })
+    .await;
+    let before = old.stop().await;
+
+    let new = Flight::start(&net, fcfg).await;
+    let new_epoch = new.handle.epoch();
+    assert!(new_epoch > old_epoch);
+    eventually(90.0, "ground saw the restart and resynced", async || {
+        let (epoch, synced) = g
+            .with(|l, _| (l.sender().flight_epoch(), l.sender().is_synced()))
+            .await
+            .unwrap();
+        epoch == Some(new_epoch) && synced
+    })
+    .await;
+    let restarted = seen.seen().notices.iter().find_map(|n| match n {
+        GroundNotice::Sender(SenderNotice::FlightRestarted { from, to, failed }) => {
+            Some((*from, *to, *failed))
+        }
+        _ => None,
+    });
+    let (from, to, failed) = restarted.expect("ground noticed the restart");
+    assert_eq!((from, to), (old_epoch, new_epoch));
+    assert!(failed > 0, "commands whose outcome is unknown are failed");
+    assert!(
+        g.with(|l, _| l.sender().held().is_some()).await.unwrap(),
+        "the queue waits for the operator"
+    );
+
+    g.release_queue().await.unwrap();
+    eventually(120.0, "every command final", async || {
+        g.with(|l, _| l.sender().unfinished() == 0).await.unwrap()
+    })
+    .await;
+    let after = new.rig.log();
+    let mut all = before.started.clone();
+    all.extend(after.started.iter().cloned());
+    assert_no_body_twice(&all);
+    assert!(!after.started.is_empty(), "the rest ran on the new flight");
+    let mut completed = 0;
+    for t in &tickets {
+        match stage(&g, *t).await {
+            Stage::Completed(_) => completed += 1,
+            Stage::Failed(why) => assert!(why.contains("restarted"), "{why}"),
+            other => panic!("{t}: {other}"),
+        }
+    }
+    assert_eq!(completed + failed, tickets.len());
+    g.shutdown().await.unwrap();
+    new.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_console_without_authority_is_refused_and_told_why_and_hand_over_works() {
+    let profile = LinkProfile::fixed_delay(0.5);
+    let net = transport("authority", profile.delay_s);
+    let (fcfg, gcfg) = link_configs(&profile, None, |_| {});
+    let flight = Flight::start(&net, fcfg).await;
+    let ops1 = ground(&net, "ops-1", gcfg.clone(), &profile, 51).await;
+    let ops2 = ground(&net, "ops-2", gcfg, &profile, 52).await;
+    let seen1 = Collector::spawn(&ops1);
+    let seen2 = Collector::spawn(&ops2);
+
+    ops1.take_authority(false).await.unwrap();
+    eventually(30.0, "ops-1 offered authority", async || {
+        ops1.with(|g, now| g.authority().has_offer(now)).await.unwrap()
+    })
+    .await;
+    assert!(ops1.confirm_authority().await.unwrap());
+    eventually(30.0, "ops-1 holds authority and both are synced", async || {
+        ops1.with(|g, _| g.authority().holds_authority()).await.unwrap()
+            && synced(&ops1).await
+            && synced(&ops2).await
+    })
+    .await;
+
+    let refused = ops2.enqueue(rwe(0.2, 0)).await.unwrap();
+    let accepted = ops1.enqueue(rwe(0.2, 1)).await.unwrap();
+    eventually(30.0, "both decided", async || {
+        stage(&ops2, refused).await.is_final() && stage(&ops1, accepted).await.is_final()
+    })
+    .await;
+    let s = stage(&ops2, refused).await;
+    assert_eq!(
+        s,
+        Stage::Rejected(RejectReason::NotAuthority {
+            holder: Some(console("ops-1"))
+        })
+    );
+    assert!(s.to_string().contains("console ops-1 holds command authority"), "{s}");
+    assert!(matches!(stage(&ops1, accepted).await, Stage::Completed(_)));
+
+    // Asking politely is refused while ops-1 holds it.
+    ops2.take_authority(false).await.unwrap();
+    let held_by = GroundNotice::Authority(AuthorityNotice::Refused(AuthorityRefusal::HeldBy(
+        console("ops-1"),
+    )));
+    eventually(30.0, "ops-2 told who holds it", async || {
+        seen2.seen().notices.contains(&held_by)
+    })
+    .await;
+
+    // Forcing it, with confirmation, hands it over; ops-1 is told.
+    ops2.take_authority(true).await.unwrap();
+    eventually(30.0, "ops-2 offered authority", async || {
+        ops2.with(|g, now| g.authority().has_offer(now)).await.unwrap()
+    })
+    .await;
+    assert!(ops2.confirm_authority().await.unwrap());
+    let revoked = GroundNotice::Authority(AuthorityNotice::Revoked {
+        by: console("ops-2"),
+    });
+    eventually(30.0, "authority handed over and ops-1 told", async || {
+        ops2.with(|g, _| g.authority().holds_authority()).await.unwrap()
+            && !ops1.with(|g, _| g.authority().holds_authority()).await.unwrap()
+            && seen1.seen().notices.contains(&revoked)
+    })
+    .await;
+
+    let old_holder = ops1.enqueue(rwe(0.2, 2)).await.unwrap();
+    let new_holder = ops2.enqueue(rwe(0.2, 3)).await.unwrap();
+    eventually(30.0, "both decided after the hand-over", async || {
+        stage(&ops1, old_holder).await.is_final() && stage(&ops2, new_holder).await.is_final()
+    })
+    .await;
+    assert_eq!(
+        stage(&ops1, old_holder).await,
+        Stage::Rejected(RejectReason::NotAuthority {
+            holder: Some(console("ops-2"))
+        })
+    );
+    assert!(matches!(stage(&ops2, new_holder).await, Stage::Completed(_)));
+    let ran: Vec<Command> = flight.rig.log().started.iter().map(|s| s.command.clone()).collect();
+    assert_eq!(ran, vec![rwe(0.2, 1), rwe(0.2, 3)]);
+    let changes = flight
+        .events()
+        .await
+        .iter()
+        .filter(|e| matches!(e, EventKind::AuthorityChanged { .. }))
+        .count();
+    assert_eq!(changes, 2, "granted to ops-1, then to ops-2");
+    ops1.shutdown().await.unwrap();
+    ops2.shutdown().await.unwrap();
+    flight.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn telemetry_keeps_flowing_and_link_status_reports_the_blackout_while_it_lasts() {
+    let mut profile = LinkProfile::fixed_delay(0.5);
+    let (blackout_start, blackout_len) = (8.0, 8.0);
+    profile.blackouts = vec![Blackout {
+        start_s: blackout_start,
+        length_s: blackout_len,
+        period_s: None,
+    }];
+    let net = transport("telemetry", profile.delay_s);
+    let (mut fcfg, gcfg) = link_configs(&profile, Some("ops-1"), |_| {});
+    fcfg.telemetry_rate_hz = 10.0;
+    let flight = Flight::start(&net, fcfg).await;
+    let g = ground(&net, "ops-1", gcfg, &profile, 61).await;
+    let origin = g.clock().now();
+    let seen = Collector::spawn(&g);
+    let blackout_end = origin.plus(blackout_start + blackout_len);
+
+    // While the blackout lasts, the link panel says so.
+    let mut during = None;
+    eventually(blackout_start + blackout_len, "link status shows the blackout", async || {
+        let status = g.link_status().await.unwrap();
+        let emulated = g.in_emulated_blackout().await.unwrap();
+        if status.blackout {
+            during = Some((status, emulated));
+        }
+        status.blackout
+    })
+    .await;
+    let (status, emulated) = during.unwrap();
+    assert!(emulated, "reported while the emulated blackout lasts: {status}");
+    assert_eq!(status.health, LinkHealth::Lost);
+    assert!(status.to_string().contains("BLACKOUT"), "{status}");
+
+    // After it, telemetry flows again and the panel recovers.
+    eventually(30.0, "telemetry after the blackout and the link back up", async || {
+        let s = seen.seen();
+        let after = s.telemetry.iter().any(|t| t.received_at > blackout_end);
+        let up = s
+            .links
+            .last()
+            .is_some_and(|(_, l)| !l.blackout && l.health == LinkHealth::Up);
+        after && up
+    })
+    .await;
+    {
+        let s = seen.seen();
+        let before = s
+            .telemetry
+            .iter()
+            .filter(|t| t.received_at < origin.plus(blackout_start))
+            .count();
+        assert!(before >= 5, "telemetry flowed before the blackout: {before}");
+        let seqs: Vec<u64> = s.telemetry.iter().map(|t| t.frame.seq).collect();
+        assert!(seqs.windows(2).all(|w| w[0] < w[1]), "newest only, in order");
+        let lost = s.notices.iter().position(|n| *n == GroundNotice::LinkLost);
+        let restored = s.notices.iter().position(|n| *n == GroundNotice::LinkRestored);
+        assert!(lost.is_some() && restored > lost, "{:?}", s.notices);
+        let blackout_seen = s.links.iter().filter(|(_, l)| l.blackout).count();
+        assert!(blackout_seen > 0);
+    }
+    let age = g
+        .with(|l, now| l.telemetry_age(now))
+        .await
+        .unwrap()
+        .expect("telemetry");
+    assert!(age.synced_clocks_s >= profile.delay_s - 0.05, "{age:?} includes the delay");
+
+    // Flight's own view, told through the reliable event stream once the
+    // link was back: the console was lost and restored, and the executor
+    // held its queue meanwhile and ran it again after.
+    let in_blackout = origin.plus(blackout_start);
+    eventually(30.0, "flight's link events recovered", async || {
+        let s = seen.seen();
+        let at = |want: &dyn Fn(&EventKind) -> bool| {
+            s.events
+                .iter()
+                .find(|e| e.at > in_blackout && want(&e.kind))
+                .map(|e| e.at)
+        };
+        let lost = at(&|k| matches!(k, EventKind::ConsoleLinkLost { .. }));
+        let restored = at(&|k| matches!(k, EventKind::ConsoleLinkRestored { .. }));
+        let held = at(&|k| {
+            matches!(k, EventKind::LinkPolicy { action: LinkLossAction::HoldQueue })
+        });
+        let resumed = at(&|k| {
+            matches!(k, EventKind::LinkPolicy { action: LinkLossAction::RunQueue })
+        });
+        matches!((lost, restored, held, resumed),
+            (Some(l), Some(r), Some(h), Some(u)) if h < u && l < r)
+    })
+    .await;
+    let seqs: Vec<u64> = seen.seen().events.iter().map(|e| e.seq).collect();
+    assert_eq!(seqs, (1..=seqs.len() as u64).collect::<Vec<u64>>(), "events in order, once");
+    let tm = g.wire_stats().await.unwrap();
+    assert!(tm.received > 0);
+    assert_eq!(flight.rig.log().health, Some(LinkHealth::Up));
+    g.shutdown().await.unwrap();
+    flight.stop().await;
+}
