@@ -17,7 +17,7 @@ use std::fmt;
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
-use crate::spatial::{Axis6, AxisMask, Base, GainKind, Pose, Port, SpdMatrix6, Task, Wrench};
+use crate::spatial::{Axis6, AxisMask, Base, GainKind, Port, Pose, SpdMatrix6, Task, Wrench};
 
 /// Time on the flight clock, seconds since the flight program started.
 #[derive(Clone, Copy, Debug, Default, PartialEq, PartialOrd, Serialize, Deserialize)]
@@ -554,14 +554,25 @@ fn validate_task_frame(field: &str, f: &TaskFrameSpec) -> Result<(), CommandErro
     if let TaskFrameSpec::Fixed { pose } = f
         && !pose.is_finite()
     {
-        return Err(CommandError::new(field, "fixed task frame pose must be finite"));
+        return Err(CommandError::new(
+            field,
+            "fixed task frame pose must be finite",
+        ));
     }
     Ok(())
 }
 
 fn validate_ptwl(p: &PtwlParams) -> Result<(), CommandError> {
-    check_vector("ptwl.translation_m", &p.translation_m, limits::MAX_TRANSLATION_M)?;
-    check_vector("ptwl.rotation_rad", &p.rotation_rad, limits::MAX_ROTATION_RAD)?;
+    check_vector(
+        "ptwl.translation_m",
+        &p.translation_m,
+        limits::MAX_TRANSLATION_M,
+    )?;
+    check_vector(
+        "ptwl.rotation_rad",
+        &p.rotation_rad,
+        limits::MAX_ROTATION_RAD,
+    )?;
     if let Some(d) = p.duration_s {
         check_range("ptwl.duration_s", d, 0.0, limits::MAX_DURATION_S)?;
     }
@@ -577,7 +588,12 @@ fn validate_ptwl(p: &PtwlParams) -> Result<(), CommandError> {
     let (lo, hi) = limits::TOLERANCE_POSITION_M;
     check_range("ptwl.tolerance.position_m", p.tolerance.position_m, lo, hi)?;
     let (lo, hi) = limits::TOLERANCE_ROTATION_RAD;
-    check_range("ptwl.tolerance.rotation_rad", p.tolerance.rotation_rad, lo, hi)?;
+    check_range(
+        "ptwl.tolerance.rotation_rad",
+        p.tolerance.rotation_rad,
+        lo,
+        hi,
+    )?;
     validate_gains("ptwl.gains", &p.gains)?;
     check_range("ptwl.watchdog_s", p.watchdog_s, 0.0, limits::MAX_DURATION_S)?;
     validate_task_frame("ptwl.task_frame", &p.task_frame)
@@ -590,7 +606,12 @@ fn validate_rwe(p: &RweParams) -> Result<(), CommandError> {
             "keeping all six axes relieves nothing",
         ));
     }
-    check_range("rwe.duration_s", p.duration_s, 0.004, limits::MAX_DURATION_S)?;
+    check_range(
+        "rwe.duration_s",
+        p.duration_s,
+        0.004,
+        limits::MAX_DURATION_S,
+    )?;
     if let Some(t) = &p.early_exit {
         t.validate("rwe.early_exit")?;
     }
@@ -598,16 +619,36 @@ fn validate_rwe(p: &RweParams) -> Result<(), CommandError> {
 }
 
 fn validate_dither(p: &DitherParams) -> Result<(), CommandError> {
-    check_range("dither.radius_m", p.radius_m, 0.0, limits::MAX_DITHER_OFFSET_M)?;
-    check_range("dither.angle_rad", p.angle_rad, 0.0, limits::MAX_DITHER_ANGLE_RAD)?;
+    check_range(
+        "dither.radius_m",
+        p.radius_m,
+        0.0,
+        limits::MAX_DITHER_OFFSET_M,
+    )?;
+    check_range(
+        "dither.angle_rad",
+        p.angle_rad,
+        0.0,
+        limits::MAX_DITHER_ANGLE_RAD,
+    )?;
     check_range(
         "dither.frequency_hz",
         p.frequency_hz,
         1e-3,
         limits::MAX_DITHER_HZ,
     )?;
-    check_range("dither.depth_m", p.depth_m, 0.0, limits::MAX_DITHER_OFFSET_M)?;
-    check_range("dither.duration_s", p.duration_s, 0.004, limits::MAX_DURATION_S)?;
+    check_range(
+        "dither.depth_m",
+        p.depth_m,
+        0.0,
+        limits::MAX_DITHER_OFFSET_M,
+    )?;
+    check_range(
+        "dither.duration_s",
+        p.duration_s,
+        0.004,
+        limits::MAX_DURATION_S,
+    )?;
     if let Some(t) = &p.thresholds {
         t.validate("dither.thresholds")?;
     }
@@ -615,7 +656,10 @@ fn validate_dither(p: &DitherParams) -> Result<(), CommandError> {
         check_range("dither.progress_m", d, 1e-5, limits::MAX_DITHER_OFFSET_M)?;
     }
     if p.mode.is_torsional() && p.angle_rad == 0.0 {
-        return Err(CommandError::new("dither.angle_rad", "a torsional dither needs an angle"));
+        return Err(CommandError::new(
+            "dither.angle_rad",
+            "a torsional dither needs an angle",
+        ));
     }
     if !p.mode.is_torsional() && p.radius_m == 0.0 {
         return Err(CommandError::new(
@@ -677,11 +721,21 @@ impl fmt::Display for SafetyCause {
             SafetyCause::HardWrenchLimit { axis, value, limit } => {
                 write!(f, "hard wrench limit: {axis} = {value:.3} beyond ±{limit}")
             }
-            SafetyCause::StaleWrench { age_s } => write!(f, "wrench data stale ({:.0} ms old)", age_s * 1e3),
-            SafetyCause::StaleRobot { age_s } => write!(f, "robot feedback stale ({:.0} ms old)", age_s * 1e3),
+            SafetyCause::StaleWrench { age_s } => {
+                write!(f, "wrench data stale ({:.0} ms old)", age_s * 1e3)
+            }
+            SafetyCause::StaleRobot { age_s } => {
+                write!(f, "robot feedback stale ({:.0} ms old)", age_s * 1e3)
+            }
             SafetyCause::NonFinite { what } => write!(f, "non-finite value in {what}"),
-            SafetyCause::JointLimit { joint, position_deg } => {
-                write!(f, "joint {joint} at {position_deg:.2}° is outside its limit")
+            SafetyCause::JointLimit {
+                joint,
+                position_deg,
+            } => {
+                write!(
+                    f,
+                    "joint {joint} at {position_deg:.2}° is outside its limit"
+                )
             }
             SafetyCause::ControllerNotReady { state } => write!(f, "controller not ready: {state}"),
         }
@@ -793,28 +847,45 @@ mod tests {
     fn validation_names_the_offending_field() {
         let mut p = ptwl();
         p.translation_m.y = f64::NAN;
-        let e = Command::Behaviour(BehaviourCommand::Ptwl(p)).validate().unwrap_err();
+        let e = Command::Behaviour(BehaviourCommand::Ptwl(p))
+            .validate()
+            .unwrap_err();
         assert_eq!(e.field, "ptwl.translation_m.y");
 
         let mut p = ptwl();
         p.translation_m.z = -30.0; // millimetres typed as metres
-        let e = Command::Behaviour(BehaviourCommand::Ptwl(p)).validate().unwrap_err();
+        let e = Command::Behaviour(BehaviourCommand::Ptwl(p))
+            .validate()
+            .unwrap_err();
         assert_eq!(e.field, "ptwl.translation_m");
 
         let mut p = ptwl();
         p.thresholds = Some(WrenchThresholds::uniform(20.0, -1.0));
-        let e = Command::Behaviour(BehaviourCommand::Ptwl(p)).validate().unwrap_err();
+        let e = Command::Behaviour(BehaviourCommand::Ptwl(p))
+            .validate()
+            .unwrap_err();
         assert_eq!(e.field, "ptwl.thresholds.tx");
 
         let mut r = RweParams::all(3.0);
         r.keep = AxisMask::ALL;
         assert_eq!(
-            Command::Behaviour(BehaviourCommand::Rwe(r)).validate().unwrap_err().field,
+            Command::Behaviour(BehaviourCommand::Rwe(r))
+                .validate()
+                .unwrap_err()
+                .field,
             "rwe.keep"
         );
-        let e = Command::SelectProfile { name: "peg; rm".into() }.validate().unwrap_err();
+        let e = Command::SelectProfile {
+            name: "peg; rm".into(),
+        }
+        .validate()
+        .unwrap_err();
         assert_eq!(e.field, "profile");
-        assert!(Command::Behaviour(BehaviourCommand::Ptwl(ptwl())).validate().is_ok());
+        assert!(
+            Command::Behaviour(BehaviourCommand::Ptwl(ptwl()))
+                .validate()
+                .is_ok()
+        );
     }
 
     #[test]
@@ -851,7 +922,9 @@ mod tests {
 
     #[test]
     fn urgent_commands_are_abort_hold_freeze() {
-        assert!(Command::Abort.is_urgent() && Command::Hold.is_urgent() && Command::Freeze.is_urgent());
+        assert!(
+            Command::Abort.is_urgent() && Command::Hold.is_urgent() && Command::Freeze.is_urgent()
+        );
         assert!(!Command::Tare.is_urgent());
         assert!(!Command::Behaviour(BehaviourCommand::Ptwl(ptwl())).is_urgent());
     }

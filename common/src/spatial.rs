@@ -93,7 +93,10 @@ impl<In: Frame, Of: Frame> Pose<In, Of> {
 
     /// Builds a pose from a position in metres and a rotation.
     pub fn new(position_m: Vector3<f64>, rotation: UnitQuaternion<f64>) -> Self {
-        Self::from_isometry(Isometry3::from_parts(Translation3::from(position_m), rotation))
+        Self::from_isometry(Isometry3::from_parts(
+            Translation3::from(position_m),
+            rotation,
+        ))
     }
 
     /// The underlying isometry.
@@ -147,7 +150,10 @@ impl<In: Frame, Of: Frame> Pose<In, Of> {
 
     /// Re-expresses a twist from `Of` axes into `In` axes for the same point.
     pub fn rotate_twist(&self, t: &Twist<Of>) -> Twist<In> {
-        Twist::new(self.rotate_vector(&t.linear), self.rotate_vector(&t.angular))
+        Twist::new(
+            self.rotate_vector(&t.linear),
+            self.rotate_vector(&t.angular),
+        )
     }
 
     /// A wrench acting at the origin of `Of`, expressed in `Of` axes, seen as
@@ -295,7 +301,10 @@ impl<F: Frame> Wrench<F> {
 
     /// True when all six components are finite.
     pub fn is_finite(&self) -> bool {
-        self.force.iter().chain(self.torque.iter()).all(|v| v.is_finite())
+        self.force
+            .iter()
+            .chain(self.torque.iter())
+            .all(|v| v.is_finite())
     }
 }
 
@@ -378,7 +387,10 @@ impl<F: Frame> Twist<F> {
 
     /// True when all six components are finite.
     pub fn is_finite(&self) -> bool {
-        self.linear.iter().chain(self.angular.iter()).all(|v| v.is_finite())
+        self.linear
+            .iter()
+            .chain(self.angular.iter())
+            .all(|v| v.is_finite())
     }
 }
 
@@ -468,7 +480,10 @@ impl AxisMask {
 
     /// The axes in the set, in `[f; m]` order.
     pub fn axes(self) -> Vec<Axis6> {
-        Axis6::ALL.into_iter().filter(|a| self.contains(*a)).collect()
+        Axis6::ALL
+            .into_iter()
+            .filter(|a| self.contains(*a))
+            .collect()
     }
 
     /// Zeroes the components of `v` not in this set.
@@ -561,7 +576,11 @@ impl SpdMatrix6 {
         for r in 0..6 {
             for c in 0..6 {
                 if !m[(r, c)].is_finite() {
-                    return Err(GainError::NonFinite { kind, row: r, col: c });
+                    return Err(GainError::NonFinite {
+                        kind,
+                        row: r,
+                        col: c,
+                    });
                 }
             }
         }
@@ -588,12 +607,10 @@ impl SpdMatrix6 {
                 min_eigenvalue: min,
             });
         }
-        let chol = m
-            .cholesky()
-            .ok_or(GainError::NotPositiveDefinite {
-                kind,
-                min_eigenvalue: min,
-            })?;
+        let chol = m.cholesky().ok_or(GainError::NotPositiveDefinite {
+            kind,
+            min_eigenvalue: min,
+        })?;
         Ok(Self {
             m,
             inv: chol.inverse(),
@@ -703,21 +720,36 @@ mod tests {
     fn shifting_a_wrench_adds_the_lever_arm() {
         // A 10 N force along y at a point 0.1 m along x of the parent origin
         // gives 1 N·m about z at the parent origin.
-        let child: Pose<Base, Sensor> = Pose::new(Vector3::new(0.1, 0.0, 0.0), UnitQuaternion::identity());
+        let child: Pose<Base, Sensor> =
+            Pose::new(Vector3::new(0.1, 0.0, 0.0), UnitQuaternion::identity());
         let w = Wrench::<Sensor>::new(Vector3::new(0.0, 10.0, 0.0), Vector3::zeros());
         let at_parent = child.shift_wrench(&w);
-        assert_relative_eq!(at_parent.torque, Vector3::new(0.0, 0.0, 1.0), epsilon = 1e-12);
+        assert_relative_eq!(
+            at_parent.torque,
+            Vector3::new(0.0, 0.0, 1.0),
+            epsilon = 1e-12
+        );
         // Rotated 90° about z: force along child y is along parent -x.
         let rot: Pose<Base, Sensor> = Pose::new(
             Vector3::zeros(),
             UnitQuaternion::from_axis_angle(&Vector3::z_axis(), FRAC_PI_2),
         );
-        assert_relative_eq!(rot.rotate_wrench(&w).force, Vector3::new(-10.0, 0.0, 0.0), epsilon = 1e-12);
+        assert_relative_eq!(
+            rot.rotate_wrench(&w).force,
+            Vector3::new(-10.0, 0.0, 0.0),
+            epsilon = 1e-12
+        );
     }
 
     #[test]
     fn spd_validation_rejects_bad_gains() {
-        assert!(SpdMatrix6::diagonal(GainKind::Stiffness, [1500.0, 1500.0, 1500.0, 40.0, 40.0, 40.0]).is_ok());
+        assert!(
+            SpdMatrix6::diagonal(
+                GainKind::Stiffness,
+                [1500.0, 1500.0, 1500.0, 40.0, 40.0, 40.0]
+            )
+            .is_ok()
+        );
         assert!(matches!(
             SpdMatrix6::diagonal(GainKind::Damping, [1.0, 1.0, 0.0, 1.0, 1.0, 1.0]),
             Err(GainError::NotPositiveDefinite { .. })
@@ -740,8 +772,13 @@ mod tests {
             SpdMatrix6::new(GainKind::Stiffness, m),
             Err(GainError::NotPositiveDefinite { .. })
         ));
-        let k = SpdMatrix6::diagonal(GainKind::Stiffness, [2.0, 4.0, 5.0, 8.0, 10.0, 20.0]).unwrap();
-        assert_relative_eq!(k.matrix() * k.inverse(), Matrix6::identity(), epsilon = 1e-12);
+        let k =
+            SpdMatrix6::diagonal(GainKind::Stiffness, [2.0, 4.0, 5.0, 8.0, 10.0, 20.0]).unwrap();
+        assert_relative_eq!(
+            k.matrix() * k.inverse(),
+            Matrix6::identity(),
+            epsilon = 1e-12
+        );
     }
 
     #[test]
@@ -749,7 +786,10 @@ mod tests {
         let m = AxisMask::of(&[Axis6::Fz]);
         let v = Vector6::new(1.0, 2.0, 3.0, 4.0, 5.0, 6.0);
         assert_eq!(m.select(&v), Vector6::new(0.0, 0.0, 3.0, 0.0, 0.0, 0.0));
-        assert_eq!(m.complement().select(&v), Vector6::new(1.0, 2.0, 0.0, 4.0, 5.0, 6.0));
+        assert_eq!(
+            m.complement().select(&v),
+            Vector6::new(1.0, 2.0, 0.0, 4.0, 5.0, 6.0)
+        );
         assert_eq!(Axis6::parse("TZ"), Some(Axis6::Tz));
     }
 

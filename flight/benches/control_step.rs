@@ -22,15 +22,26 @@ fn controller() -> Controller {
         "default",
         Profile {
             gains: Gains {
-                stiffness: SpdMatrix6::diagonal(GainKind::Stiffness, [1500.0, 1500.0, 1500.0, 40.0, 40.0, 40.0])
-                    .expect("valid stiffness"),
-                damping: SpdMatrix6::diagonal(GainKind::Damping, [4000.0, 4000.0, 4000.0, 200.0, 200.0, 200.0])
-                    .expect("valid damping"),
+                stiffness: SpdMatrix6::diagonal(
+                    GainKind::Stiffness,
+                    [1500.0, 1500.0, 1500.0, 40.0, 40.0, 40.0],
+                )
+                .expect("valid stiffness"),
+                damping: SpdMatrix6::diagonal(
+                    GainKind::Damping,
+                    [4000.0, 4000.0, 4000.0, 200.0, 200.0, 200.0],
+                )
+                .expect("valid damping"),
             },
             thresholds: WrenchThresholds::uniform(30.0, 4.0),
         },
     );
-    Controller::new(&RobotDescription::irb120(), &ControlConfig::default(), table).expect("controller")
+    Controller::new(
+        &RobotDescription::irb120(),
+        &ControlConfig::default(),
+        table,
+    )
+    .expect("controller")
 }
 
 /// A long PTWL that stays active for the whole measurement.
@@ -50,18 +61,23 @@ fn bench_step(c: &mut Criterion) {
         now: FlightTime(t),
         joints: q,
         wrench: Some(WrenchSample {
-            wrench: Wrench::new(Vector3::new(0.3, -0.2, 1.5), Vector3::new(0.01, 0.02, -0.01)),
+            wrench: Wrench::new(
+                Vector3::new(0.3, -0.2, 1.5),
+                Vector3::new(0.01, 0.02, -0.01),
+            ),
             received: FlightTime(t),
         }),
     };
     ctl.step(&input(t));
-    ctl.start_behaviour(FlightTime(t), &long_move()).expect("start");
+    ctl.start_behaviour(FlightTime(t), &long_move())
+        .expect("start");
     c.bench_function("control_step (ptwl active)", |b| {
         b.iter(|| {
             t += 0.004;
             let out = ctl.step(black_box(&input(t)));
             if !ctl.is_busy() {
-                ctl.start_behaviour(FlightTime(t), &long_move()).expect("restart");
+                ctl.start_behaviour(FlightTime(t), &long_move())
+                    .expect("restart");
             }
             black_box(out)
         })

@@ -26,11 +26,13 @@ use ptwl_common::config::FlightConfig;
 use ptwl_common::spatial::{Joints, Wrench};
 use ptwl_flight::controller::Controller;
 use ptwl_flight::egm::{
-    Feedback, MciState, MessageType, MotorState, RapidState, RobotMessage, SensorTarget, decode_sensor,
-    encode_robot,
+    Feedback, MciState, MessageType, MotorState, RapidState, RobotMessage, SensorTarget,
+    decode_sensor, encode_robot,
 };
 use ptwl_flight::io::FlightClock;
-use ptwl_flight::io::egm_server::{CommandRequest, CycleTiming, EgmEvent, EgmServer, EgmServerConfig};
+use ptwl_flight::io::egm_server::{
+    CommandRequest, CycleTiming, EgmEvent, EgmServer, EgmServerConfig,
+};
 use ptwl_flight::io::wrench_source::WrenchSource;
 use ptwl_flight::wrench::WrenchSample;
 
@@ -44,7 +46,10 @@ struct FreshWrench;
 impl WrenchSource for FreshWrench {
     fn sample(&mut self, _robot: &RobotMessage, now: FlightTime) -> Option<WrenchSample> {
         Some(WrenchSample {
-            wrench: Wrench::new(Vector3::new(0.3, -0.2, 1.5), Vector3::new(0.01, 0.02, -0.01)),
+            wrench: Wrench::new(
+                Vector3::new(0.3, -0.2, 1.5),
+                Vector3::new(0.01, 0.02, -0.01),
+            ),
             received: now,
         })
     }
@@ -67,15 +72,12 @@ fn seconds_arg() -> Result<u64, String> {
     let mut args = std::env::args().skip(1);
     let mut seconds = 20;
     while let Some(a) = args.next() {
-        match a.as_str() {
-            "--seconds" => {
-                let v = args.next().ok_or("--seconds needs a value")?;
-                seconds = v
-                    .parse()
-                    .map_err(|_| format!("--seconds: '{v}' is not a whole number"))?;
-            }
-            // cargo bench passes --bench; anything else is a filter we ignore.
-            _ => {}
+        // cargo bench passes --bench; anything else is a filter we ignore.
+        if a == "--seconds" {
+            let v = args.next().ok_or("--seconds needs a value")?;
+            seconds = v
+                .parse()
+                .map_err(|_| format!("--seconds: '{v}' is not a whole number"))?;
         }
     }
     if seconds == 0 {
@@ -183,7 +185,11 @@ fn run(seconds: u64) -> Result<(), String> {
 
     // Seed the session, then start the PTWL.
     let mut seqno = 0u32;
-    let mut exchange = |seqno: u32, joints: &mut Joints, out: &mut Vec<u8>, buf: &mut [u8]| -> Option<(Duration, bool)> {
+    let exchange = |seqno: u32,
+                    joints: &mut Joints,
+                    out: &mut Vec<u8>,
+                    buf: &mut [u8]|
+     -> Option<(Duration, bool)> {
         encode_robot(&robot(seqno, *joints), out).ok()?;
         let t0 = Instant::now();
         peer.send_to(out, handle.local_addr()).ok()?;
@@ -229,15 +235,23 @@ fn run(seconds: u64) -> Result<(), String> {
     let elapsed = start.elapsed();
     drop(handle);
 
-    let timings: Vec<CycleTiming> = timing_rx.try_iter().filter(|t| t.seqno >= warm_up).collect();
-    let turnaround: Vec<Duration> = timings.iter().map(|t| t.sent.saturating_duration_since(t.received)).collect();
+    let timings: Vec<CycleTiming> = timing_rx
+        .try_iter()
+        .filter(|t| t.seqno >= warm_up)
+        .collect();
+    let turnaround: Vec<Duration> = timings
+        .iter()
+        .map(|t| t.sent.saturating_duration_since(t.received))
+        .collect();
     let step: Vec<Duration> = timings.iter().map(|t| t.step).collect();
     let c = stats.counters();
     let refused: Vec<String> = event_rx
         .try_iter()
         .filter_map(|e| match e {
             EgmEvent::CommandResult { result: Err(r), .. } => Some(r.to_string()),
-            EgmEvent::RobotFault { cause, .. } | EgmEvent::Tripped { cause, .. } => Some(cause.to_string()),
+            EgmEvent::RobotFault { cause, .. } | EgmEvent::Tripped { cause, .. } => {
+                Some(cause.to_string())
+            }
             _ => None,
         })
         .collect();

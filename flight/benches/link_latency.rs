@@ -28,6 +28,7 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use ptwl_common::command::{Command, ExitCondition, ExitReason, FlightTime};
+use ptwl_common::link::ConsoleId;
 use ptwl_common::link::auth::{Authenticator, LinkKey};
 use ptwl_common::link::cop::{ExecutorReport, Stage};
 use ptwl_common::link::envelope::CommandId;
@@ -39,7 +40,6 @@ use ptwl_common::link::transport::{
     Channel, EmulationConfig, FlightHandle, FlightSettings, GroundHandle, GroundSettings,
     GroundUpdate, TransportConfig,
 };
-use ptwl_common::link::ConsoleId;
 use ptwl_common::spatial::{Pose, Wrench};
 
 fn env_f64(name: &str, default: f64) -> f64 {
@@ -111,8 +111,10 @@ async fn run(delay_s: f64, commands: usize) {
     };
     let auth = Authenticator::keyed(LinkKey::from_bytes([9; 32]));
     let ops = ConsoleId::new("bench").expect("console id");
-    let mut fcfg = FlightLinkConfig::default();
-    fcfg.telemetry_rate_hz = 50.0;
+    let mut fcfg = FlightLinkConfig {
+        telemetry_rate_hz: 50.0,
+        ..FlightLinkConfig::default()
+    };
     fcfg.authority.initial_holder = Some(ops.clone());
     fcfg.cop.initial_rtt_s = 2.0 * delay_s;
     let gcfg = GroundLinkConfig {
@@ -237,12 +239,22 @@ async fn run(delay_s: f64, commands: usize) {
             round_trip.push(at.duration_since(*t).as_secs_f64() - 2.0 * delay_s);
         }
     }
-    println!("link_latency: loopback zenoh, emulated one-way delay {delay_s} s, {commands} commands");
-    print_ms("command latency beyond the delay (enqueue → executor)", one_way);
-    print_ms("verification round trip beyond 2·delay (enqueue → completed on ground)", round_trip);
+    println!(
+        "link_latency: loopback zenoh, emulated one-way delay {delay_s} s, {commands} commands"
+    );
+    print_ms(
+        "command latency beyond the delay (enqueue → executor)",
+        one_way,
+    );
+    print_ms(
+        "verification round trip beyond 2·delay (enqueue → completed on ground)",
+        round_trip,
+    );
     let tm = |s: &ptwl_common::link::transport::WireStats, c: Channel| s.channel(c);
-    let frames = tm(&stats_after, Channel::Telemetry).frames - tm(&stats_before, Channel::Telemetry).frames;
-    let bytes = tm(&stats_after, Channel::Telemetry).bytes - tm(&stats_before, Channel::Telemetry).bytes;
+    let frames =
+        tm(&stats_after, Channel::Telemetry).frames - tm(&stats_before, Channel::Telemetry).frames;
+    let bytes =
+        tm(&stats_after, Channel::Telemetry).bytes - tm(&stats_before, Channel::Telemetry).bytes;
     let hb = tm(&stats_after, Channel::FlightHeartbeat).bytes
         - tm(&stats_before, Channel::FlightHeartbeat).bytes;
     println!(

@@ -12,7 +12,7 @@
 //! lives here once.
 
 use nalgebra::{Matrix6, UnitQuaternion, Vector3, Vector6};
-use ptwl_common::spatial::{Attractor, Base, Pose, Port, SpdMatrix6, Task, Twist, Wrench};
+use ptwl_common::spatial::{Attractor, Base, Port, Pose, SpdMatrix6, Task, Twist, Wrench};
 
 /// Stiffness and damping in the task frame.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -42,7 +42,9 @@ impl TaskFrame {
 
     /// The task frame taken as the port pose now.
     pub fn at_port(port: &Pose<Base, Port>) -> Self {
-        Self { pose: port.relabel() }
+        Self {
+            pose: port.relabel(),
+        }
     }
 
     /// Rotation base ← task.
@@ -53,13 +55,19 @@ impl TaskFrame {
     /// A base-axes 6-vector `[lin; ang]` in task axes.
     pub fn from_base(&self, v: &Vector6<f64>) -> Vector6<f64> {
         let r = self.rotation().inverse();
-        stack(&(r * v.fixed_rows::<3>(0).into_owned()), &(r * v.fixed_rows::<3>(3).into_owned()))
+        stack(
+            &(r * v.fixed_rows::<3>(0).into_owned()),
+            &(r * v.fixed_rows::<3>(3).into_owned()),
+        )
     }
 
     /// A task-axes 6-vector `[lin; ang]` in base axes.
     pub fn to_base(&self, v: &Vector6<f64>) -> Vector6<f64> {
         let r = self.rotation();
-        stack(&(r * v.fixed_rows::<3>(0).into_owned()), &(r * v.fixed_rows::<3>(3).into_owned()))
+        stack(
+            &(r * v.fixed_rows::<3>(0).into_owned()),
+            &(r * v.fixed_rows::<3>(3).into_owned()),
+        )
     }
 
     /// The port's contact wrench in task axes (same reference point: the port).
@@ -81,18 +89,29 @@ pub fn stack(a: &Vector3<f64>, b: &Vector3<f64>) -> Vector6<f64> {
 
 /// Attractor offset from the port, `[p_a − p_p ; φ]` in task axes, where
 /// `φ` is the rotation vector of `R_a R_pᵀ` (so `R_a = Exp(φ) R_p`).
-pub fn offset(port: &Pose<Base, Port>, attractor: &Pose<Base, Attractor>, task: &TaskFrame) -> Vector6<f64> {
+pub fn offset(
+    port: &Pose<Base, Port>,
+    attractor: &Pose<Base, Attractor>,
+    task: &TaskFrame,
+) -> Vector6<f64> {
     let dp = attractor.position() - port.position();
     let phi = (attractor.rotation() * port.rotation().inverse()).scaled_axis();
     task.from_base(&stack(&dp, &phi))
 }
 
 /// The attractor at `offset` (task axes) from the port: the inverse of [`offset`].
-pub fn place(port: &Pose<Base, Port>, offset_task: &Vector6<f64>, task: &TaskFrame) -> Pose<Base, Attractor> {
+pub fn place(
+    port: &Pose<Base, Port>,
+    offset_task: &Vector6<f64>,
+    task: &TaskFrame,
+) -> Pose<Base, Attractor> {
     let b = task.to_base(offset_task);
     let dp: Vector3<f64> = b.fixed_rows::<3>(0).into();
     let phi: Vector3<f64> = b.fixed_rows::<3>(3).into();
-    Pose::new(port.position() + dp, UnitQuaternion::from_scaled_axis(phi) * port.rotation())
+    Pose::new(
+        port.position() + dp,
+        UnitQuaternion::from_scaled_axis(phi) * port.rotation(),
+    )
 }
 
 /// The virtual spring wrench `K·e` in task axes.
@@ -101,7 +120,11 @@ pub fn spring_wrench(gains: &Gains, offset_task: &Vector6<f64>) -> Vector6<f64> 
 }
 
 /// The admittance law: desired port twist `B⁻¹ (K·e + w)` in task axes.
-pub fn desired_twist(gains: &Gains, offset_task: &Vector6<f64>, wrench_task: &Wrench<Task>) -> Twist<Task> {
+pub fn desired_twist(
+    gains: &Gains,
+    offset_task: &Vector6<f64>,
+    wrench_task: &Wrench<Task>,
+) -> Twist<Task> {
     let total = spring_wrench(gains, offset_task) + wrench_task.to_vector();
     Twist::from_vector(&(gains.damping.inverse() * total))
 }
@@ -155,13 +178,19 @@ mod tests {
     }
 
     fn port() -> Pose<Base, Port> {
-        Pose::new(Vector3::new(0.3, 0.1, 0.4), UnitQuaternion::from_euler_angles(0.2, 2.5, -0.3))
+        Pose::new(
+            Vector3::new(0.3, 0.1, 0.4),
+            UnitQuaternion::from_euler_angles(0.2, 2.5, -0.3),
+        )
     }
 
     #[test]
     fn place_inverts_offset() {
         let task = TaskFrame {
-            pose: Pose::new(Vector3::zeros(), UnitQuaternion::from_euler_angles(0.4, 0.0, 1.0)),
+            pose: Pose::new(
+                Vector3::zeros(),
+                UnitQuaternion::from_euler_angles(0.4, 0.0, 1.0),
+            ),
         };
         let e = Vector6::new(0.01, -0.02, 0.005, 0.1, -0.05, 0.2);
         let a = place(&port(), &e, &task);
@@ -184,9 +213,16 @@ mod tests {
         let g2 = gains([100.0, 100.0, 1000.0, 10.0, 10.0, 40.0], [4000.0; 6]);
         let t1 = TaskFrame::base();
         let t2 = TaskFrame {
-            pose: Pose::new(Vector3::zeros(), UnitQuaternion::from_euler_angles(0.0, 0.0, std::f64::consts::FRAC_PI_2)),
+            pose: Pose::new(
+                Vector3::zeros(),
+                UnitQuaternion::from_euler_angles(0.0, 0.0, std::f64::consts::FRAC_PI_2),
+            ),
         };
-        let a = place(&port(), &Vector6::new(0.001, 0.002, -0.003, 0.01, 0.0, 0.02), &t1);
+        let a = place(
+            &port(),
+            &Vector6::new(0.001, 0.002, -0.003, 0.01, 0.0, 0.02),
+            &t1,
+        );
         let a2 = rebase_attractor(&port(), &a, (&g1, &t1), (&g2, &t2));
         let w1 = t1.to_base(&spring_wrench(&g1, &offset(&port(), &a, &t1)));
         let w2 = t2.to_base(&spring_wrench(&g2, &offset(&port(), &a2, &t2)));

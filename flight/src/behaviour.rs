@@ -14,7 +14,7 @@ pub mod ptwl;
 pub mod rwe;
 
 use ptwl_common::command::{ExitReason, FlightTime, WrenchThresholds};
-use ptwl_common::spatial::{Attractor, AxisMask, Base, Pose, Port, Task, Wrench};
+use ptwl_common::spatial::{Attractor, AxisMask, Base, Port, Pose, Task, Wrench};
 
 use crate::admittance::{Gains, TaskFrame};
 
@@ -99,7 +99,11 @@ impl Active {
 /// Threshold check shared by PTWL and Dither: the first axis over its limit,
 /// flagged `at_start` on a behaviour's first cycle so a state machine can
 /// tell "already in contact" from "made contact".
-pub fn threshold_exit(thresholds: &WrenchThresholds, w: &Wrench<Task>, first_cycle: bool) -> Option<ExitReason> {
+pub fn threshold_exit(
+    thresholds: &WrenchThresholds,
+    w: &Wrench<Task>,
+    first_cycle: bool,
+) -> Option<ExitReason> {
     thresholds
         .first_crossed(w, AxisMask::ALL)
         .map(|(axis, value)| ExitReason::Threshold {

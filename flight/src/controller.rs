@@ -17,13 +17,13 @@ use std::collections::BTreeMap;
 
 use nalgebra::Vector6;
 use ptwl_common::command::{
-    BehaviourCommand, Command, CommandError, ExitCondition, ExitReason, FlightTime, GainSpec, SafetyCause,
-    TaskFrameSpec, WrenchThresholds,
+    BehaviourCommand, Command, CommandError, ExitCondition, ExitReason, FlightTime, GainSpec,
+    SafetyCause, TaskFrameSpec, WrenchThresholds,
 };
 use ptwl_common::config::control::ControlConfig;
 use ptwl_common::config::robot::RobotDescription;
 use ptwl_common::spatial::{
-    Attractor, Base, GainError, GainKind, JointRates, Joints, Pose, Port, SpdMatrix6, Task, Wrench,
+    Attractor, Base, GainError, GainKind, JointRates, Joints, Port, Pose, SpdMatrix6, Task, Wrench,
 };
 
 use crate::admittance::{self, Gains, TaskFrame};
@@ -128,7 +128,9 @@ pub enum Refusal {
     Gains(GainError),
     /// Explicit damping below the configured floor (risk of oscillation in
     /// stiff contact).
-    #[error("damping entry {index} is {value}, below the floor {floor} that prevents oscillation in stiff contact")]
+    #[error(
+        "damping entry {index} is {value}, below the floor {floor} that prevents oscillation in stiff contact"
+    )]
     DampingBelowFloor {
         /// Diagonal index, 0-based.
         index: usize,
@@ -240,7 +242,11 @@ pub struct Controller {
 impl Controller {
     /// Builds the core from the robot description, control parameters and
     /// gain profiles.
-    pub fn new(robot: &RobotDescription, control: &ControlConfig, table: GainTable) -> Result<Self, SetupError> {
+    pub fn new(
+        robot: &RobotDescription,
+        control: &ControlConfig,
+        table: GainTable,
+    ) -> Result<Self, SetupError> {
         let kin = Kinematics::new(robot)?;
         let margin = robot.joint_margin_deg.to_radians();
         let lower = Vector6::from_fn(|i, _| robot.joints[i].lower_rad());
@@ -248,7 +254,9 @@ impl Controller {
         let bounds = JointBounds {
             lower: lower.add_scalar(margin),
             upper: upper.add_scalar(-margin),
-            max_speed: Vector6::from_fn(|i, _| robot.joints[i].max_speed_rad_s() * robot.speed_fraction),
+            max_speed: Vector6::from_fn(|i, _| {
+                robot.joints[i].max_speed_rad_s() * robot.speed_fraction
+            }),
         };
         let solver = RateSolver::new(
             bounds,
@@ -397,7 +405,9 @@ impl Controller {
                 WrenchFault::NonFinite => SafetyCause::NonFinite {
                     what: "F/T sample".into(),
                 },
-                WrenchFault::NoData => SafetyCause::StaleWrench { age_s: f64::INFINITY },
+                WrenchFault::NoData => SafetyCause::StaleWrench {
+                    age_s: f64::INFINITY,
+                },
                 WrenchFault::Stale { age_s } => SafetyCause::StaleWrench { age_s: *age_s },
             };
             out.exit = self.trip_hold(now, cause.clone());
@@ -438,7 +448,10 @@ impl Controller {
                 gains: &self.active.gains,
             };
             match b.step(&sense) {
-                Outcome::Continue { attractor, progress } => {
+                Outcome::Continue {
+                    attractor,
+                    progress,
+                } => {
                     self.attractor = attractor;
                     self.progress = progress;
                 }
@@ -448,7 +461,9 @@ impl Controller {
 
         let e = admittance::offset(&port, &self.attractor, &self.task);
         let twist_task = admittance::desired_twist(&self.active.gains, &e, &w_task);
-        let twist = self.safety.limit_twist(&port.position(), &self.task.twist_to_base(&twist_task));
+        let twist = self
+            .safety
+            .limit_twist(&port.position(), &self.task.twist_to_base(&twist_task));
         let sol: RateSolution = self.solver.solve(&arm.jacobian, &twist, &q);
         let position = Joints(q.0 + sol.rates.0 * dt);
         if !position.is_finite() || !sol.rates.is_finite() {
@@ -559,7 +574,12 @@ impl Controller {
         let (port, w_port) = (s.port, s.wrench_port);
         self.task = TaskFrame::at_port(&port);
         let w = self.task.wrench_in_task(&port, &w_port);
-        self.attractor = admittance::attractor_for_spring(&port, &self.active.gains, &(-w.to_vector()), &self.task);
+        self.attractor = admittance::attractor_for_spring(
+            &port,
+            &self.active.gains,
+            &(-w.to_vector()),
+            &self.task,
+        );
         self.mode = Mode::Compliant;
         self.hold_at = None;
         Ok(())
@@ -645,7 +665,12 @@ impl Controller {
                 .map(|p| (*p, name.clone()))
                 .ok_or_else(|| Refusal::UnknownProfile(name.clone())),
             Some(GainSpec::Diagonal { stiffness, damping }) => {
-                if let Some((index, value)) = damping.iter().copied().enumerate().find(|(i, v)| *v < self.damping_floor[i / 3]) {
+                if let Some((index, value)) = damping
+                    .iter()
+                    .copied()
+                    .enumerate()
+                    .find(|(i, v)| *v < self.damping_floor[i / 3])
+                {
                     return Err(Refusal::DampingBelowFloor {
                         index,
                         value,
@@ -653,8 +678,10 @@ impl Controller {
                     });
                 }
                 let gains = Gains {
-                    stiffness: SpdMatrix6::diagonal(GainKind::Stiffness, *stiffness).map_err(Refusal::Gains)?,
-                    damping: SpdMatrix6::diagonal(GainKind::Damping, *damping).map_err(Refusal::Gains)?,
+                    stiffness: SpdMatrix6::diagonal(GainKind::Stiffness, *stiffness)
+                        .map_err(Refusal::Gains)?,
+                    damping: SpdMatrix6::diagonal(GainKind::Damping, *damping)
+                        .map_err(Refusal::Gains)?,
                 };
                 Ok((
                     Profile {
@@ -678,7 +705,11 @@ impl Controller {
     /// Starts a behaviour now. From hold, compliance is enabled first
     /// (bumplessly). A behaviour's gains stay in force after it ends, as if
     /// selected, since the frozen attractor was placed with them.
-    pub fn start_behaviour(&mut self, now: FlightTime, cmd: &BehaviourCommand) -> Result<(), Refusal> {
+    pub fn start_behaviour(
+        &mut self,
+        now: FlightTime,
+        cmd: &BehaviourCommand,
+    ) -> Result<(), Refusal> {
         Command::Behaviour(cmd.clone()).validate()?;
         if let Some(b) = &self.behaviour {
             return Err(Refusal::Busy(b.name()));
@@ -707,7 +738,12 @@ impl Controller {
                 task,
                 p.thresholds.unwrap_or(profile.thresholds),
             )),
-            BehaviourCommand::Rwe(p) => Active::Rwe(Rwe::start(p, now, &task.wrench_in_task(&port, &w_port), task)),
+            BehaviourCommand::Rwe(p) => Active::Rwe(Rwe::start(
+                p,
+                now,
+                &task.wrench_in_task(&port, &w_port),
+                task,
+            )),
             BehaviourCommand::Dither(p) => Active::Dither(Dither::start(p, now, &port, task)),
         };
         self.behaviour = Some(behaviour);
@@ -718,7 +754,11 @@ impl Controller {
     /// Applies any command. Behaviours start at once (the executor queues
     /// them); the others take effect immediately. Returns the exit condition
     /// of a behaviour the command ended.
-    pub fn apply(&mut self, now: FlightTime, cmd: &Command) -> Result<Option<ExitCondition>, Refusal> {
+    pub fn apply(
+        &mut self,
+        now: FlightTime,
+        cmd: &Command,
+    ) -> Result<Option<ExitCondition>, Refusal> {
         cmd.validate()?;
         match cmd {
             Command::Behaviour(b) => self.start_behaviour(now, b).map(|()| None),

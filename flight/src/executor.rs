@@ -71,9 +71,7 @@ use ptwl_common::config::{Invalid, Validate, check_range};
 use ptwl_common::link::cop::ExecutorReport;
 use ptwl_common::link::envelope::{CommandId, ConsoleId};
 use ptwl_common::link::events::EventKind;
-use ptwl_common::link::policy::{
-    ExecutorView, LinkLossAction, LinkLossConfig, Running, decide,
-};
+use ptwl_common::link::policy::{ExecutorView, LinkLossAction, LinkLossConfig, Running, decide};
 use ptwl_common::link::receiver::Delivered;
 use ptwl_common::link::status::LinkHealth;
 use ptwl_common::link::telemetry::{BehaviourProgress, ControlMode, QueueState, Telemetry};
@@ -124,7 +122,13 @@ impl ExecutorLink for FlightLink {
         None
     }
 
-    fn report(&mut self, now: LinkTime, console: &ConsoleId, id: CommandId, report: ExecutorReport) {
+    fn report(
+        &mut self,
+        now: LinkTime,
+        console: &ConsoleId,
+        id: CommandId,
+        report: ExecutorReport,
+    ) {
         if let Err(e) = FlightLink::report(self, now, console, id, report) {
             FlightLink::log_event(
                 self,
@@ -171,7 +175,13 @@ impl ExecutorLink for ExecutorPort {
         ExecutorPort::take_kept(self)
     }
 
-    fn report(&mut self, _now: LinkTime, console: &ConsoleId, id: CommandId, report: ExecutorReport) {
+    fn report(
+        &mut self,
+        _now: LinkTime,
+        console: &ConsoleId,
+        id: CommandId,
+        report: ExecutorReport,
+    ) {
         ExecutorPort::report(self, console, id, report);
     }
 
@@ -366,7 +376,12 @@ impl Executor {
         link: &mut L,
     ) {
         if let Some(cause) = &out.tripped {
-            link.log_event(now.link, EventKind::SafetyStop { cause: cause.clone() });
+            link.log_event(
+                now.link,
+                EventKind::SafetyStop {
+                    cause: cause.clone(),
+                },
+            );
         }
         if let Some(exit) = &out.exit {
             self.on_exit(now, exit.clone(), link);
@@ -381,11 +396,21 @@ impl Executor {
     /// A behaviour ended outside [`step`](Self::step) (the runtime called
     /// [`Controller::robot_fault`] or [`Controller::reset_session`]):
     /// reports the command that was running.
-    pub fn on_exit<L: ExecutorLink + ?Sized>(&mut self, now: Clocks, exit: ExitCondition, link: &mut L) {
+    pub fn on_exit<L: ExecutorLink + ?Sized>(
+        &mut self,
+        now: Clocks,
+        exit: ExitCondition,
+        link: &mut L,
+    ) {
         match self.running.take() {
             Some(Job::Command(r)) => {
                 self.stats.completed += 1;
-                link.report(now.link, &r.console, r.id, ExecutorReport::Completed(exit.clone()));
+                link.report(
+                    now.link,
+                    &r.console,
+                    r.id,
+                    ExecutorReport::Completed(exit.clone()),
+                );
                 link.log_event(
                     now.link,
                     EventKind::BehaviourExited {
@@ -395,7 +420,13 @@ impl Executor {
                 );
             }
             Some(Job::Relief { .. }) | None => {
-                link.log_event(now.link, EventKind::BehaviourExited { command: None, exit });
+                link.log_event(
+                    now.link,
+                    EventKind::BehaviourExited {
+                        command: None,
+                        exit,
+                    },
+                );
             }
         }
     }
@@ -458,19 +489,34 @@ impl Executor {
             }
             Err(refusal) => {
                 self.stats.failed += 1;
-                link.report(now.link, &d.console, d.id, ExecutorReport::Failed(refusal.to_string()));
+                link.report(
+                    now.link,
+                    &d.console,
+                    d.id,
+                    ExecutorReport::Failed(refusal.to_string()),
+                );
             }
         }
     }
 
-    fn set_action<L: ExecutorLink + ?Sized>(&mut self, now: Clocks, action: LinkLossAction, link: &mut L) {
+    fn set_action<L: ExecutorLink + ?Sized>(
+        &mut self,
+        now: Clocks,
+        action: LinkLossAction,
+        link: &mut L,
+    ) {
         if action != self.action {
             self.action = action;
             link.log_event(now.link, EventKind::LinkPolicy { action });
         }
     }
 
-    fn apply_policy<L: ExecutorLink + ?Sized>(&mut self, now: Clocks, ctl: &mut Controller, link: &mut L) {
+    fn apply_policy<L: ExecutorLink + ?Sized>(
+        &mut self,
+        now: Clocks,
+        ctl: &mut Controller,
+        link: &mut L,
+    ) {
         let health = link.health(now.link);
         if !is_lost(health) {
             self.relieved_this_outage = false;
@@ -509,12 +555,19 @@ impl Executor {
         link.hold_next(now.link);
     }
 
-    fn start_relief<L: ExecutorLink + ?Sized>(&mut self, now: Clocks, ctl: &mut Controller, link: &mut L) {
+    fn start_relief<L: ExecutorLink + ?Sized>(
+        &mut self,
+        now: Clocks,
+        ctl: &mut Controller,
+        link: &mut L,
+    ) {
         let rwe = BehaviourCommand::Rwe(RweParams::all(self.cfg.link_loss.relieve_duration_s));
         match ctl.start_behaviour(now.flight, &rwe) {
             Ok(()) => {
                 self.stats.reliefs += 1;
-                self.running = Some(Job::Relief { started: now.flight });
+                self.running = Some(Job::Relief {
+                    started: now.flight,
+                });
                 link.log_event(
                     now.link,
                     EventKind::BehaviourStarted {
@@ -532,7 +585,13 @@ impl Executor {
         }
     }
 
-    fn start<L: ExecutorLink + ?Sized>(&mut self, now: Clocks, d: Delivered, ctl: &mut Controller, link: &mut L) {
+    fn start<L: ExecutorLink + ?Sized>(
+        &mut self,
+        now: Clocks,
+        d: Delivered,
+        ctl: &mut Controller,
+        link: &mut L,
+    ) {
         if now.link >= d.expires_at {
             self.stats.failed += 1;
             let why = format!(
@@ -563,7 +622,12 @@ impl Executor {
                 }
                 Err(refusal) => {
                     self.stats.failed += 1;
-                    link.report(now.link, &d.console, d.id, ExecutorReport::Failed(refusal.to_string()));
+                    link.report(
+                        now.link,
+                        &d.console,
+                        d.id,
+                        ExecutorReport::Failed(refusal.to_string()),
+                    );
                 }
             },
             other => match ctl.apply(now.flight, other) {
@@ -572,21 +636,35 @@ impl Executor {
                     self.stats.completed += 1;
                     link.report(now.link, &d.console, d.id, ExecutorReport::Executing);
                     if let Some(exit) = exit {
-                        link.log_event(now.link, EventKind::BehaviourExited { command: None, exit });
+                        link.log_event(
+                            now.link,
+                            EventKind::BehaviourExited {
+                                command: None,
+                                exit,
+                            },
+                        );
                     }
                     let done = state_exit(ctl, now.flight, ExitReason::Reached);
                     link.report(now.link, &d.console, d.id, ExecutorReport::Completed(done));
                 }
                 Err(refusal) => {
                     self.stats.failed += 1;
-                    link.report(now.link, &d.console, d.id, ExecutorReport::Failed(refusal.to_string()));
+                    link.report(
+                        now.link,
+                        &d.console,
+                        d.id,
+                        ExecutorReport::Failed(refusal.to_string()),
+                    );
                 }
             },
         }
     }
 
     fn telemetry<L: ExecutorLink + ?Sized>(&mut self, now: Clocks, ctl: &Controller, link: &mut L) {
-        if self.next_telemetry_at.is_some_and(|t| now.flight.secs() < t.secs()) {
+        if self
+            .next_telemetry_at
+            .is_some_and(|t| now.flight.secs() < t.secs())
+        {
             return;
         }
         let Some(s) = ctl.snapshot() else {

@@ -249,7 +249,9 @@ fn run_robot(file: &Path, args: &RunArgs) -> Result<()> {
     use tracing_subscriber::EnvFilter;
 
     tracing_subscriber::fmt()
-        .with_env_filter(EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info")))
+        .with_env_filter(
+            EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info")),
+        )
         .with_writer(std::io::stderr)
         .init();
 
@@ -261,7 +263,9 @@ fn run_robot(file: &Path, args: &RunArgs) -> Result<()> {
         settings = settings.with_egm_listen(addr);
     }
     if let Some(addr) = args.netft {
-        settings = settings.with_netft(addr, &loaded).map_err(|e| invalid(&e))?;
+        settings = settings
+            .with_netft(addr, &loaded)
+            .map_err(|e| invalid(&e))?;
     }
 
     let stop = ShutdownSignal::new();
@@ -320,7 +324,8 @@ fn check_config(file: &std::path::Path) -> Result<()> {
     use ptwl_common::config::FlightConfig;
     use ptwl_flight::controller::Controller;
     let loaded = FlightConfig::load(file).map_err(|e| InvalidInput(e.to_string()))?;
-    Controller::from_config(&loaded).map_err(|e| InvalidInput(format!("{}: {e}", file.display())))?;
+    Controller::from_config(&loaded)
+        .map_err(|e| InvalidInput(format!("{}: {e}", file.display())))?;
     let mut out = std::io::stdout().lock();
     let f = &loaded.files;
     writeln!(out, "flight config  {}", f.flight.display())?;

@@ -51,7 +51,12 @@ pub struct RateSolution {
 
 impl RateSolver {
     /// A solver for the given bounds and DLS schedule.
-    pub fn new(bounds: JointBounds, sigma_threshold: f64, max_damping: f64, slowdown_rad: f64) -> Self {
+    pub fn new(
+        bounds: JointBounds,
+        sigma_threshold: f64,
+        max_damping: f64,
+        slowdown_rad: f64,
+    ) -> Self {
         Self {
             bounds,
             sigma_threshold,
@@ -127,7 +132,11 @@ impl RateSolver {
                 continue;
             }
             // Room left toward the limit the joint is heading for.
-            let room = if r > 0.0 { b.upper[i] - q.0[i] } else { q.0[i] - b.lower[i] };
+            let room = if r > 0.0 {
+                b.upper[i] - q.0[i]
+            } else {
+                q.0[i] - b.lower[i]
+            };
             let envelope = (room / self.slowdown_rad).clamp(0.0, 1.0);
             let allowed = b.max_speed[i] * envelope;
             let s = allowed / r.abs();
@@ -161,8 +170,17 @@ mod tests {
 
     #[test]
     fn regular_jacobian_is_inverted_exactly() {
-        let j = Matrix6::from_fn(|r, c| if r == c { 1.0 + r as f64 * 0.1 } else { 0.05 * (r + 2 * c) as f64 });
-        let t = Twist::<Base>::new(Vector3::new(0.01, -0.02, 0.005), Vector3::new(0.0, 0.03, -0.01));
+        let j = Matrix6::from_fn(|r, c| {
+            if r == c {
+                1.0 + r as f64 * 0.1
+            } else {
+                0.05 * (r + 2 * c) as f64
+            }
+        });
+        let t = Twist::<Base>::new(
+            Vector3::new(0.01, -0.02, 0.005),
+            Vector3::new(0.0, 0.03, -0.01),
+        );
         let s = solver().solve(&j, &t, &Joints::default());
         assert_eq!(s.damping, 0.0);
         assert_relative_eq!(j * s.rates.0, t.to_vector(), epsilon = 1e-12);
@@ -202,6 +220,10 @@ mod tests {
         assert_eq!(solver().solve(&j, &t, &at).rates.0[0], 0.0);
         // Moving away from the limit is not restricted.
         let back = Twist::<Base>::new(Vector3::new(-0.5, 0.0, 0.0), Vector3::zeros());
-        assert_relative_eq!(solver().solve(&j, &back, &at).rates.0[0], -0.5, epsilon = 1e-12);
+        assert_relative_eq!(
+            solver().solve(&j, &back, &at).rates.0[0],
+            -0.5,
+            epsilon = 1e-12
+        );
     }
 }

@@ -43,6 +43,7 @@ use ptwl_common::config::LoadedFlightConfig;
 use ptwl_common::config::flight::WrenchSource as WrenchSourceKind;
 
 use crate::controller::Controller;
+use crate::io::FlightClock;
 use crate::io::egm_server::{
     CommandRequest, EgmCounters, EgmEvent, EgmServer, EgmServerConfig, EgmServerHandle, EgmStats,
     Telemetry,
@@ -50,7 +51,6 @@ use crate::io::egm_server::{
 use crate::io::latest::{self, Latest};
 use crate::io::netft_client::{NetFtClient, NetFtClientConfig, NetFtCounters, NetFtStats};
 use crate::io::wrench_source::{EgmForceWrench, WrenchSource};
-use crate::io::FlightClock;
 use crate::netft::{CountsPerUnit, NetFtError};
 
 use self::shutdown::ShutdownSignal;
@@ -144,7 +144,11 @@ impl RuntimeSettings {
     /// Streams from a Net F/T at `sensor` instead; also selects the Net F/T
     /// source if the configuration chose `egm`, with `[netft]`'s
     /// calibration.
-    pub fn with_netft(mut self, sensor: SocketAddr, cfg: &LoadedFlightConfig) -> Result<Self, RuntimeError> {
+    pub fn with_netft(
+        mut self,
+        sensor: SocketAddr,
+        cfg: &LoadedFlightConfig,
+    ) -> Result<Self, RuntimeError> {
         match &mut self.wrench {
             WrenchSettings::NetFt(n) => n.sensor = sensor,
             WrenchSettings::Egm => {
@@ -175,6 +179,9 @@ pub struct CommandSender {
 }
 
 /// Why a command did not enter the channel; the command is given back.
+// The command is handed back whole so nothing is lost; commands are rare,
+// so the size of the error does not matter.
+#[allow(clippy::result_large_err)]
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
 pub enum CommandSendError {
     /// The EGM thread has not taken the commands before it yet.
@@ -188,6 +195,7 @@ pub enum CommandSendError {
 impl CommandSender {
     /// Queues `command` for the next cycle and returns the identifier its
     /// [`EgmEvent::CommandResult`] will carry.
+    #[allow(clippy::result_large_err)]
     pub fn send(&self, command: Command) -> Result<u64, CommandSendError> {
         let id = self.next_id.fetch_add(1, Ordering::Relaxed);
         self.tx
@@ -242,8 +250,8 @@ impl Runtime {
         let (netft, wrench): (Option<NetFtClient>, Box<dyn WrenchSource>) = match settings.wrench {
             WrenchSettings::NetFt(cfg) => {
                 let addr = cfg.sensor;
-                let (client, source) =
-                    NetFtClient::spawn(cfg, clock).map_err(|source| RuntimeError::NetFt { addr, source })?;
+                let (client, source) = NetFtClient::spawn(cfg, clock)
+                    .map_err(|source| RuntimeError::NetFt { addr, source })?;
                 (Some(client), Box::new(source))
             }
             WrenchSettings::Egm => (None, Box::new(EgmForceWrench::new())),
@@ -351,7 +359,13 @@ impl Runtime {
         let netft_counters = || netft.as_ref().map(|n| n.counters());
         let mut reporter = StatusReporter::new();
         let start = Instant::now();
-        reporter.line(start, egm.counters(), egm.take_window(), netft_counters(), &Telemetry::default());
+        reporter.line(
+            start,
+            egm.counters(),
+            egm.take_window(),
+            netft_counters(),
+            &Telemetry::default(),
+        );
         let mut next_status = start + status_every;
         tracing::info!(
             egm = %self.egm_addr(),
@@ -365,7 +379,13 @@ impl Runtime {
             let now = Instant::now();
             if now >= next_status {
                 let telemetry = self.telemetry.get();
-                let line = reporter.line(now, egm.counters(), egm.take_window(), netft_counters(), &telemetry);
+                let line = reporter.line(
+                    now,
+                    egm.counters(),
+                    egm.take_window(),
+                    netft_counters(),
+                    &telemetry,
+                );
                 tracing::info!("{line}");
                 next_status += status_every;
                 if next_status < now {
@@ -396,7 +416,11 @@ impl Runtime {
                 n.records,
                 n.lost,
                 n.bad_records,
-                if n.stop_requests > 0 { "sent" } else { "NOT sent" }
+                if n.stop_requests > 0 {
+                    "sent"
+                } else {
+                    "NOT sent"
+                }
             );
         }
         report

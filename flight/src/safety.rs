@@ -30,7 +30,11 @@ pub struct SafetySupervisor {
 
 impl SafetySupervisor {
     /// From the control config and the joints' hard limits (radians).
-    pub fn new(control: &ControlConfig, joint_lower: Vector6<f64>, joint_upper: Vector6<f64>) -> Self {
+    pub fn new(
+        control: &ControlConfig,
+        joint_lower: Vector6<f64>,
+        joint_upper: Vector6<f64>,
+    ) -> Self {
         Self {
             hard_force_n: control.hard_force_limit_n,
             hard_torque_nm: control.hard_torque_limit_nm,
@@ -49,7 +53,11 @@ impl SafetySupervisor {
     /// The first port-axis component beyond the hard limit.
     pub fn hard_wrench(&self, w: &Wrench<Port>) -> Option<SafetyCause> {
         Axis6::ALL.into_iter().find_map(|axis| {
-            let limit = if axis.is_force() { self.hard_force_n } else { self.hard_torque_nm };
+            let limit = if axis.is_force() {
+                self.hard_force_n
+            } else {
+                self.hard_torque_nm
+            };
             let value = w.component(axis);
             (value.abs() > limit).then_some(SafetyCause::HardWrenchLimit { axis, value, limit })
         })
@@ -61,12 +69,11 @@ impl SafetySupervisor {
         const TOLERANCE_RAD: f64 = 1e-3;
         (0..6).find_map(|i| {
             let v = q.0[i];
-            (v < self.joint_lower[i] - TOLERANCE_RAD || v > self.joint_upper[i] + TOLERANCE_RAD).then(|| {
-                SafetyCause::JointLimit {
+            (v < self.joint_lower[i] - TOLERANCE_RAD || v > self.joint_upper[i] + TOLERANCE_RAD)
+                .then(|| SafetyCause::JointLimit {
                     joint: i + 1,
                     position_deg: v.to_degrees(),
-                }
-            })
+                })
         })
     }
 
@@ -75,7 +82,9 @@ impl SafetySupervisor {
     pub fn limit_twist(&self, port_position: &Vector3<f64>, t: &Twist<Base>) -> Twist<Base> {
         let mut v = t.linear;
         for i in 0..3 {
-            if (port_position[i] >= self.box_max[i] && v[i] > 0.0) || (port_position[i] <= self.box_min[i] && v[i] < 0.0) {
+            if (port_position[i] >= self.box_max[i] && v[i] > 0.0)
+                || (port_position[i] <= self.box_min[i] && v[i] < 0.0)
+            {
                 v[i] = 0.0;
             }
         }
@@ -93,7 +102,11 @@ mod tests {
     use super::*;
 
     fn supervisor() -> SafetySupervisor {
-        SafetySupervisor::new(&ControlConfig::default(), Vector6::repeat(-2.0), Vector6::repeat(2.0))
+        SafetySupervisor::new(
+            &ControlConfig::default(),
+            Vector6::repeat(-2.0),
+            Vector6::repeat(2.0),
+        )
     }
 
     #[test]
@@ -116,7 +129,10 @@ mod tests {
     fn joint_outside_range_is_reported_one_based() {
         let s = supervisor();
         let q = Joints(Vector6::new(0.0, 0.0, 2.1, 0.0, 0.0, 0.0));
-        assert!(matches!(s.joint_range(&q), Some(SafetyCause::JointLimit { joint: 3, .. })));
+        assert!(matches!(
+            s.joint_range(&q),
+            Some(SafetyCause::JointLimit { joint: 3, .. })
+        ));
         assert_eq!(s.joint_range(&Joints::default()), None);
     }
 
@@ -125,7 +141,10 @@ mod tests {
         let s = supervisor();
         let at_top = Vector3::new(0.0, 0.0, 0.95);
         let up = Twist::<Base>::new(Vector3::new(0.01, 0.0, 0.02), Vector3::zeros());
-        assert_eq!(s.limit_twist(&at_top, &up).linear, Vector3::new(0.01, 0.0, 0.0));
+        assert_eq!(
+            s.limit_twist(&at_top, &up).linear,
+            Vector3::new(0.01, 0.0, 0.0)
+        );
         let down = Twist::<Base>::new(Vector3::new(0.0, 0.0, -0.02), Vector3::zeros());
         assert_eq!(s.limit_twist(&at_top, &down).linear, down.linear);
         assert!(!s.in_workspace(&at_top));

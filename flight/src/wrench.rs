@@ -17,7 +17,7 @@
 use nalgebra::Vector3;
 use ptwl_common::command::FlightTime;
 use ptwl_common::config::robot::Payload;
-use ptwl_common::spatial::{Base, Pose, Port, Sensor, Wrench};
+use ptwl_common::spatial::{Base, Port, Pose, Sensor, Wrench};
 
 /// Standard gravity, m/s², pointing along −z of the base.
 pub const GRAVITY_M_S2: f64 = 9.80665;
@@ -65,7 +65,12 @@ pub struct WrenchProcessor {
 
 impl WrenchProcessor {
     /// A processor with zero bias.
-    pub fn new(payload: &Payload, port_in_sensor: Pose<Sensor, Port>, cutoff_hz: f64, stale_s: f64) -> Self {
+    pub fn new(
+        payload: &Payload,
+        port_in_sensor: Pose<Sensor, Port>,
+        cutoff_hz: f64,
+        stale_s: f64,
+    ) -> Self {
         Self {
             bias: Wrench::zero(),
             payload_weight_n: payload.mass_kg * GRAVITY_M_S2,
@@ -116,9 +121,7 @@ impl WrenchProcessor {
                 if !s.wrench.is_finite() {
                     return Err(WrenchFault::NonFinite);
                 }
-                let dt = self
-                    .last_received
-                    .map_or(0.0, |t| s.received.since(t));
+                let dt = self.last_received.map_or(0.0, |t| s.received.since(t));
                 self.last_received = Some(s.received);
                 self.last_raw = Some(s.wrench);
                 let contact = s.wrench - self.bias - self.payload_load(sensor);
@@ -166,7 +169,8 @@ mod tests {
             mass_kg: mass,
             com_in_sensor_m: [0.0, 0.0, 0.05],
         };
-        let port: Pose<Sensor, Port> = Pose::new(Vector3::new(0.0, 0.0, 0.1), UnitQuaternion::identity());
+        let port: Pose<Sensor, Port> =
+            Pose::new(Vector3::new(0.0, 0.0, 0.1), UnitQuaternion::identity());
         WrenchProcessor::new(&payload, port, 10.0, 0.05)
     }
 
@@ -184,19 +188,25 @@ mod tests {
             Vector3::zeros(),
             UnitQuaternion::from_euler_angles(std::f64::consts::PI, 0.0, 0.0),
         );
-        let tilted: Pose<Base, Sensor> = Pose::new(Vector3::zeros(), UnitQuaternion::from_euler_angles(0.7, -0.4, 1.1));
+        let tilted: Pose<Base, Sensor> = Pose::new(
+            Vector3::zeros(),
+            UnitQuaternion::from_euler_angles(0.7, -0.4, 1.1),
+        );
         // A sensor with a 2 N offset carrying a 1 kg payload: the raw reading is
         // offset + weight in sensor axes.
         let offset = Wrench::<Sensor>::new(Vector3::new(2.0, 0.0, 0.0), Vector3::zeros());
         let raw = |pose: &Pose<Base, Sensor>, p: &WrenchProcessor| offset + p.payload_load(pose);
-        p.update(Some(&sample(raw(&down, &p), 0.0)), &down, FlightTime(0.0)).unwrap();
+        p.update(Some(&sample(raw(&down, &p), 0.0)), &down, FlightTime(0.0))
+            .unwrap();
         p.tare(&down).unwrap();
         assert_relative_eq!(p.bias().force, offset.force, epsilon = 1e-12);
         // Turn the wrist: the compensated wrench stays zero.
         let mut w = Wrench::zero();
         for i in 1..200 {
             let t = i as f64 * 0.004;
-            w = p.update(Some(&sample(raw(&tilted, &p), t)), &tilted, FlightTime(t)).unwrap();
+            w = p
+                .update(Some(&sample(raw(&tilted, &p), t)), &tilted, FlightTime(t))
+                .unwrap();
         }
         assert!(w.force.norm() < 1e-9 && w.torque.norm() < 1e-9, "{w:?}");
     }
@@ -205,7 +215,8 @@ mod tests {
     fn filter_has_the_configured_time_constant() {
         let mut p = processor(0.0);
         let pose = Pose::<Base, Sensor>::identity();
-        p.update(Some(&sample(Wrench::zero(), 0.0)), &pose, FlightTime(0.0)).unwrap();
+        p.update(Some(&sample(Wrench::zero(), 0.0)), &pose, FlightTime(0.0))
+            .unwrap();
         let step = Wrench::<Sensor>::new(Vector3::new(0.0, 0.0, 10.0), Vector3::zeros());
         let tau = 1.0 / (2.0 * std::f64::consts::PI * 10.0);
         let dt = 0.0001;
@@ -213,11 +224,17 @@ mod tests {
         let mut w = Wrench::zero();
         for i in 1..=n {
             let t = i as f64 * dt;
-            w = p.update(Some(&sample(step, t)), &pose, FlightTime(t)).unwrap();
+            w = p
+                .update(Some(&sample(step, t)), &pose, FlightTime(t))
+                .unwrap();
         }
         // After one time constant a first-order filter reaches 1 − 1/e.
         let expected = 10.0 * (1.0 - (-1.0f64).exp());
-        assert!((w.force.z - expected).abs() < 0.05, "{} vs {expected}", w.force.z);
+        assert!(
+            (w.force.z - expected).abs() < 0.05,
+            "{} vs {expected}",
+            w.force.z
+        );
     }
 
     #[test]
@@ -227,23 +244,42 @@ mod tests {
         // 10 N along x at the sensor, port 0.1 m out along z: about the port
         // the same force has 1 N·m less torque about y.
         let w = Wrench::<Sensor>::new(Vector3::new(10.0, 0.0, 0.0), Vector3::zeros());
-        let at_port = p.update(Some(&sample(w, 0.0)), &pose, FlightTime(0.0)).unwrap();
+        let at_port = p
+            .update(Some(&sample(w, 0.0)), &pose, FlightTime(0.0))
+            .unwrap();
         assert_relative_eq!(at_port.force, Vector3::new(10.0, 0.0, 0.0), epsilon = 1e-12);
-        assert_relative_eq!(at_port.torque, Vector3::new(0.0, -1.0, 0.0), epsilon = 1e-12);
+        assert_relative_eq!(
+            at_port.torque,
+            Vector3::new(0.0, -1.0, 0.0),
+            epsilon = 1e-12
+        );
     }
 
     #[test]
     fn nan_and_stale_samples_are_faults() {
         let mut p = processor(0.0);
         let pose = Pose::<Base, Sensor>::identity();
-        assert_eq!(p.update(None, &pose, FlightTime(0.0)), Err(WrenchFault::NoData));
+        assert_eq!(
+            p.update(None, &pose, FlightTime(0.0)),
+            Err(WrenchFault::NoData)
+        );
         let bad = Wrench::<Sensor>::new(Vector3::new(f64::NAN, 0.0, 0.0), Vector3::zeros());
-        assert_eq!(p.update(Some(&sample(bad, 0.0)), &pose, FlightTime(0.0)), Err(WrenchFault::NonFinite));
-        p.update(Some(&sample(Wrench::zero(), 0.01)), &pose, FlightTime(0.01)).unwrap();
+        assert_eq!(
+            p.update(Some(&sample(bad, 0.0)), &pose, FlightTime(0.0)),
+            Err(WrenchFault::NonFinite)
+        );
+        p.update(Some(&sample(Wrench::zero(), 0.01)), &pose, FlightTime(0.01))
+            .unwrap();
         assert!(p.update(None, &pose, FlightTime(0.05)).is_ok());
-        assert!(matches!(p.update(None, &pose, FlightTime(0.07)), Err(WrenchFault::Stale { .. })));
+        assert!(matches!(
+            p.update(None, &pose, FlightTime(0.07)),
+            Err(WrenchFault::Stale { .. })
+        ));
         // A repeat of the same old sample does not refresh it.
         let again = sample(Wrench::zero(), 0.01);
-        assert!(matches!(p.update(Some(&again), &pose, FlightTime(0.07)), Err(WrenchFault::Stale { .. })));
+        assert!(matches!(
+            p.update(Some(&again), &pose, FlightTime(0.07)),
+            Err(WrenchFault::Stale { .. })
+        ));
     }
 }

@@ -4,12 +4,14 @@
 
 use nalgebra::{UnitQuaternion, Vector3, Vector6};
 use ptwl_common::command::{
-    BehaviourCommand, Command, DitherMode, DitherParams, ExitCondition, ExitReason, FlightTime, GainSpec,
-    PtwlParams, RweParams, SafetyCause, TaskAxis, TaskFrameSpec, WrenchThresholds,
+    BehaviourCommand, Command, DitherMode, DitherParams, ExitCondition, ExitReason, FlightTime,
+    GainSpec, PtwlParams, RweParams, SafetyCause, TaskAxis, TaskFrameSpec, WrenchThresholds,
 };
 use ptwl_common::config::control::ControlConfig;
 use ptwl_common::config::robot::RobotDescription;
-use ptwl_common::spatial::{Axis6, AxisMask, Base, GainKind, Joints, Pose, Port, SpdMatrix6, Task, Wrench};
+use ptwl_common::spatial::{
+    Axis6, AxisMask, Base, GainKind, Joints, Port, Pose, SpdMatrix6, Task, Wrench,
+};
 use ptwl_flight::admittance::Gains;
 use ptwl_flight::controller::{Controller, GainTable, Mode, Profile, StepInput, StepOutput};
 use ptwl_flight::wrench::WrenchSample;
@@ -42,8 +44,24 @@ fn profile(k: [f64; 6], b: [f64; 6], f: f64, m: f64) -> Profile {
 
 fn table() -> GainTable {
     let mut t = GainTable::default();
-    t.insert("default", profile([1500.0, 1500.0, 1500.0, 40.0, 40.0, 40.0], [4000.0, 4000.0, 4000.0, 200.0, 200.0, 200.0], 30.0, 4.0));
-    t.insert("soft", profile([100.0, 100.0, 100.0, 10.0, 10.0, 10.0], [4000.0, 4000.0, 4000.0, 200.0, 200.0, 200.0], 25.0, 4.0));
+    t.insert(
+        "default",
+        profile(
+            [1500.0, 1500.0, 1500.0, 40.0, 40.0, 40.0],
+            [4000.0, 4000.0, 4000.0, 200.0, 200.0, 200.0],
+            30.0,
+            4.0,
+        ),
+    );
+    t.insert(
+        "soft",
+        profile(
+            [100.0, 100.0, 100.0, 10.0, 10.0, 10.0],
+            [4000.0, 4000.0, 4000.0, 200.0, 200.0, 200.0],
+            25.0,
+            4.0,
+        ),
+    );
     t
 }
 
@@ -82,7 +100,9 @@ impl Rig {
     fn reading(&self) -> Wrench<ptwl_common::spatial::Sensor> {
         let port = self.port();
         let f_base = (self.env)(&port);
-        let w_port = port.inverse().rotate_wrench(&Wrench::<Base>::new(f_base, Vector3::zeros()));
+        let w_port = port
+            .inverse()
+            .rotate_wrench(&Wrench::<Base>::new(f_base, Vector3::zeros()));
         let sensor_in_port = RobotDescription::irb120().port_in_sensor().inverse();
         sensor_in_port.inverse().shift_wrench(&w_port)
     }
@@ -193,7 +213,10 @@ fn free_space_step_response_has_time_constant_b_over_k_on_every_axis() {
             assert!(rig.t - start_t < 3.0 * tau, "axis {axis} never got there");
         };
         let err = (crossed - tau).abs() / tau;
-        assert!(err < 0.05, "axis {axis}: time constant {crossed:.3} s vs B/K = {tau:.3} s");
+        assert!(
+            err < 0.05,
+            "axis {axis}: time constant {crossed:.3} s vs B/K = {tau:.3} s"
+        );
     }
 }
 
@@ -215,14 +238,22 @@ fn contact_equilibrium_against_a_stiff_wall_balances_the_spring() {
     // K (x_a − x) = −w_ft, per axis; the contact force is about 19.5 N.
     assert!(s.wrench.force.z > 15.0, "{:?}", s.wrench);
     let residual = spring + s.wrench.to_vector();
-    assert!(residual.norm() < 0.05, "spring {spring:?} vs wrench {:?}", s.wrench);
+    assert!(
+        residual.norm() < 0.05,
+        "spring {spring:?} vs wrench {:?}",
+        s.wrench
+    );
 }
 
 #[test]
 fn ptwl_reaches_a_free_space_target_with_a_constant_velocity_attractor() {
     let mut rig = Rig::free(start_q());
     let p0 = rig.port();
-    rig.start(BehaviourCommand::Ptwl(ptwl([0.0, 0.01, -0.005], [0.0, 0.0, 0.05], Some(2.0))));
+    rig.start(BehaviourCommand::Ptwl(ptwl(
+        [0.0, 0.01, -0.005],
+        [0.0, 0.0, 0.05],
+        Some(2.0),
+    )));
     // The attractor moves equal steps in equal times.
     let mut samples = vec![];
     for _ in 0..5 {
@@ -239,7 +270,10 @@ fn ptwl_reaches_a_free_space_target_with_a_constant_velocity_attractor() {
     let exit = rig.run_to_exit(20.0);
     assert_eq!(exit.reason, ExitReason::Reached);
     let moved = exit.final_pose.position() - p0.position();
-    assert!((moved - Vector3::new(0.0, 0.01, -0.005)).norm() <= 0.002 + 1e-9, "{moved:?}");
+    assert!(
+        (moved - Vector3::new(0.0, 0.01, -0.005)).norm() <= 0.002 + 1e-9,
+        "{moved:?}"
+    );
 }
 
 #[test]
@@ -268,7 +302,11 @@ fn ptwl_exits_on_a_threshold_and_freezes_the_attractor() {
     assert!((exit.final_wrench.force.z - rig.wrench().force.z).abs() < 1.0);
     let frozen = *rig.ctl.attractor();
     rig.run(1.0);
-    assert_eq!(*rig.ctl.attractor(), frozen, "the attractor must stay frozen after exit");
+    assert_eq!(
+        *rig.ctl.attractor(),
+        frozen,
+        "the attractor must stay frozen after exit"
+    );
     assert!(!rig.ctl.is_busy());
 }
 
@@ -281,14 +319,27 @@ fn ptwl_over_threshold_at_start_exits_at_once() {
     press.thresholds = Some(WrenchThresholds::uniform(20.0, 4.0));
     rig.start(BehaviourCommand::Ptwl(press));
     let first = rig.run_to_exit(20.0);
-    assert!(matches!(first.reason, ExitReason::Threshold { at_start: false, .. }));
+    assert!(matches!(
+        first.reason,
+        ExitReason::Threshold {
+            at_start: false,
+            ..
+        }
+    ));
     let mut light = ptwl([0.01, 0.0, 0.0], [0.0; 3], None);
     light.thresholds = Some(WrenchThresholds::uniform(10.0, 4.0));
     rig.start(BehaviourCommand::Ptwl(light));
     let attractor = *rig.ctl.attractor();
     let exit = rig.run_to_exit(0.01);
     assert!(
-        matches!(exit.reason, ExitReason::Threshold { axis: Axis6::Fz, at_start: true, .. }),
+        matches!(
+            exit.reason,
+            ExitReason::Threshold {
+                axis: Axis6::Fz,
+                at_start: true,
+                ..
+            }
+        ),
         "{}",
         exit.reason
     );
@@ -313,9 +364,17 @@ fn ptwl_watchdog_fires_when_the_target_cannot_be_reached() {
 #[test]
 fn abort_ends_a_move_and_a_hard_wrench_limit_relieves() {
     let mut rig = Rig::free(start_q());
-    rig.start(BehaviourCommand::Ptwl(ptwl([0.0, 0.03, 0.0], [0.0; 3], None)));
+    rig.start(BehaviourCommand::Ptwl(ptwl(
+        [0.0, 0.03, 0.0],
+        [0.0; 3],
+        None,
+    )));
     rig.run(0.5);
-    let exit = rig.ctl.apply(FlightTime(rig.t), &Command::Abort).unwrap().unwrap();
+    let exit = rig
+        .ctl
+        .apply(FlightTime(rig.t), &Command::Abort)
+        .unwrap()
+        .unwrap();
     assert_eq!(exit.reason, ExitReason::Aborted);
 
     // Thresholds above the hard limit: the supervisor, not PTWL, stops it.
@@ -330,7 +389,10 @@ fn abort_ends_a_move_and_a_hard_wrench_limit_relieves() {
         matches!(
             exit.reason,
             ExitReason::SafetyStop {
-                cause: SafetyCause::HardWrenchLimit { axis: Axis6::Fz, .. }
+                cause: SafetyCause::HardWrenchLimit {
+                    axis: Axis6::Fz,
+                    ..
+                }
             }
         ),
         "{}",
@@ -338,10 +400,21 @@ fn abort_ends_a_move_and_a_hard_wrench_limit_relieves() {
     );
     assert_eq!(rig.trips.len(), 1);
     rig.run(1.0);
-    assert!(rig.wrench().force.norm() < 1.0, "relieved: {:?}", rig.wrench());
+    assert!(
+        rig.wrench().force.norm() < 1.0,
+        "relieved: {:?}",
+        rig.wrench()
+    );
     assert_eq!(rig.ctl.mode(), Mode::Compliant);
     // Latched until cleared: new behaviours are refused, then accepted.
-    assert!(rig.ctl.start_behaviour(FlightTime(rig.t), &BehaviourCommand::Rwe(RweParams::all(1.0))).is_err());
+    assert!(
+        rig.ctl
+            .start_behaviour(
+                FlightTime(rig.t),
+                &BehaviourCommand::Rwe(RweParams::all(1.0))
+            )
+            .is_err()
+    );
     rig.ctl.clear_safety().unwrap();
     rig.start(BehaviourCommand::Rwe(RweParams::all(1.0)));
 }
@@ -393,7 +466,10 @@ fn rwe_keep_fz_holds_insertion_force_while_side_loads_vanish() {
     assert_eq!(exit.reason, ExitReason::DurationElapsed);
     let after = rig.wrench();
     assert!(after.force.x.abs() < 0.3, "side load left: {after:?}");
-    assert!((after.force.z - before.force.z).abs() < 0.05 * before.force.z, "{before:?} → {after:?}");
+    assert!(
+        (after.force.z - before.force.z).abs() < 0.05 * before.force.z,
+        "{before:?} → {after:?}"
+    );
 }
 
 #[test]
@@ -423,10 +499,33 @@ fn a_task_frame_rotated_90_degrees_gives_the_same_behaviour_in_that_frame() {
         rig.start(BehaviourCommand::Ptwl(cmd));
         rig.run_to_exit(20.0)
     };
-    let a = run(TaskFrameSpec::Base, [0.0, 0.03, 0.0], [800.0, 1500.0, 1500.0, 40.0, 40.0, 40.0]);
-    let turned: Pose<Base, Task> = Pose::new(Vector3::zeros(), UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::FRAC_PI_2));
-    let b = run(TaskFrameSpec::Fixed { pose: turned }, [0.03, 0.0, 0.0], [1500.0, 800.0, 1500.0, 40.0, 40.0, 40.0]);
-    let (ExitReason::Threshold { axis: ax_a, value: va, .. }, ExitReason::Threshold { axis: ax_b, value: vb, .. }) = (&a.reason, &b.reason) else {
+    let a = run(
+        TaskFrameSpec::Base,
+        [0.0, 0.03, 0.0],
+        [800.0, 1500.0, 1500.0, 40.0, 40.0, 40.0],
+    );
+    let turned: Pose<Base, Task> = Pose::new(
+        Vector3::zeros(),
+        UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::FRAC_PI_2),
+    );
+    let b = run(
+        TaskFrameSpec::Fixed { pose: turned },
+        [0.03, 0.0, 0.0],
+        [1500.0, 800.0, 1500.0, 40.0, 40.0, 40.0],
+    );
+    let (
+        ExitReason::Threshold {
+            axis: ax_a,
+            value: va,
+            ..
+        },
+        ExitReason::Threshold {
+            axis: ax_b,
+            value: vb,
+            ..
+        },
+    ) = (&a.reason, &b.reason)
+    else {
         panic!("both must end on a threshold: {} / {}", a.reason, b.reason);
     };
     assert_eq!((*ax_a, *ax_b), (Axis6::Fy, Axis6::Fx));
@@ -461,14 +560,23 @@ fn dither_runs_in_the_loop_and_exits_on_duration() {
 fn the_singular_all_zero_pose_gives_finite_limited_rates() {
     let mut rig = Rig::free(Joints::default());
     let robot = RobotDescription::irb120();
-    rig.start(BehaviourCommand::Ptwl(ptwl([0.0, 0.02, -0.02], [0.3, 0.0, 0.0], Some(0.0))));
+    rig.start(BehaviourCommand::Ptwl(ptwl(
+        [0.0, 0.02, -0.02],
+        [0.3, 0.0, 0.0],
+        Some(0.0),
+    )));
     for _ in 0..500 {
         let out = rig.step().clone();
         let c = out.command.expect("a command every cycle");
         assert!(c.position.is_finite() && c.speed.is_finite());
         for (i, j) in robot.joints.iter().enumerate() {
             let limit = j.max_speed_rad_s() * robot.speed_fraction;
-            assert!(c.speed.0[i].abs() <= limit + 1e-9, "joint {} at {} rad/s", i + 1, c.speed.0[i]);
+            assert!(
+                c.speed.0[i].abs() <= limit + 1e-9,
+                "joint {} at {} rad/s",
+                i + 1,
+                c.speed.0[i]
+            );
         }
     }
     assert!(rig.ctl.snapshot().unwrap().sigma_min.is_finite());
@@ -477,14 +585,24 @@ fn the_singular_all_zero_pose_gives_finite_limited_rates() {
 #[test]
 fn a_nan_wrench_holds_the_arm_and_reports_an_error() {
     let mut rig = Rig::free(start_q());
-    rig.start(BehaviourCommand::Ptwl(ptwl([0.0, 0.03, 0.0], [0.0; 3], None)));
+    rig.start(BehaviourCommand::Ptwl(ptwl(
+        [0.0, 0.03, 0.0],
+        [0.0; 3],
+        None,
+    )));
     rig.run(0.5);
     rig.nan_wrench = true;
     let out = rig.step().clone();
-    assert!(matches!(out.tripped, Some(SafetyCause::NonFinite { .. })), "{:?}", out.tripped);
+    assert!(
+        matches!(out.tripped, Some(SafetyCause::NonFinite { .. })),
+        "{:?}",
+        out.tripped
+    );
     assert!(matches!(
         out.exit.as_ref().map(|e| &e.reason),
-        Some(ExitReason::SafetyStop { cause: SafetyCause::NonFinite { .. } })
+        Some(ExitReason::SafetyStop {
+            cause: SafetyCause::NonFinite { .. }
+        })
     ));
     assert_eq!(rig.ctl.mode(), Mode::Hold);
     let held = out.command.unwrap().position;
@@ -521,12 +639,25 @@ fn enabling_in_contact_and_switching_profiles_are_bumpless() {
     let q_before = rig.q;
     rig.run(1.0);
     assert!((rig.q.0 - q_before.0).amax() < 1e-4, "enable moved the arm");
-    assert!((load(&rig).force - loaded.force).norm() < 0.3, "{:?} vs {:?}", load(&rig), loaded);
+    assert!(
+        (load(&rig).force - loaded.force).norm() < 0.3,
+        "{:?} vs {:?}",
+        load(&rig),
+        loaded
+    );
     // A much softer profile: the spring wrench is unchanged, so is the load.
     rig.ctl.select_profile("soft").unwrap();
     rig.run(1.0);
-    assert!((load(&rig).force - loaded.force).norm() < 0.3, "{:?} vs {:?}", load(&rig), loaded);
-    assert!(matches!(rig.ctl.select_profile("nope"), Err(ptwl_flight::controller::Refusal::UnknownProfile(_))));
+    assert!(
+        (load(&rig).force - loaded.force).norm() < 0.3,
+        "{:?} vs {:?}",
+        load(&rig),
+        loaded
+    );
+    assert!(matches!(
+        rig.ctl.select_profile("nope"),
+        Err(ptwl_flight::controller::Refusal::UnknownProfile(_))
+    ));
 }
 
 #[test]
@@ -537,9 +668,15 @@ fn explicit_damping_below_the_floor_is_refused() {
         stiffness: [1500.0, 1500.0, 1500.0, 40.0, 40.0, 40.0],
         damping: [4000.0, 50.0, 4000.0, 200.0, 200.0, 200.0],
     });
-    let err = rig.ctl.start_behaviour(FlightTime(rig.t), &BehaviourCommand::Ptwl(cmd)).unwrap_err();
+    let err = rig
+        .ctl
+        .start_behaviour(FlightTime(rig.t), &BehaviourCommand::Ptwl(cmd))
+        .unwrap_err();
     assert!(
-        matches!(err, ptwl_flight::controller::Refusal::DampingBelowFloor { index: 1, .. }),
+        matches!(
+            err,
+            ptwl_flight::controller::Refusal::DampingBelowFloor { index: 1, .. }
+        ),
         "{err}"
     );
     assert!(!rig.ctl.is_busy());

@@ -48,7 +48,9 @@ impl FakeSensor {
     }
 
     fn send_raw(&self, bytes: &[u8]) {
-        self.socket.send_to(bytes, self.client.expect("a client")).unwrap();
+        self.socket
+            .send_to(bytes, self.client.expect("a client"))
+            .unwrap();
     }
 
     fn record(&self, rdt_sequence: u32, status: u32, counts: WrenchCounts) {
@@ -71,7 +73,11 @@ fn config(sensor: SocketAddr) -> NetFtClientConfig {
     }
 }
 
-fn wait_for(stats: &NetFtStats, what: &str, want: impl Fn(&NetFtCounters) -> bool) -> NetFtCounters {
+fn wait_for(
+    stats: &NetFtStats,
+    what: &str,
+    want: impl Fn(&NetFtCounters) -> bool,
+) -> NetFtCounters {
     let deadline = Instant::now() + PATIENCE;
     loop {
         let c = stats.counters();
@@ -128,7 +134,11 @@ fn records_are_converted_and_gaps_duplicates_and_bad_records_counted() {
         }
     );
     assert_eq!(sensor.client, Some(client.local_addr()));
-    assert_eq!(source.sample(&robot(), FlightTime(0.0)), None, "nothing yet");
+    assert_eq!(
+        source.sample(&robot(), FlightTime(0.0)),
+        None,
+        "nothing yet"
+    );
 
     sensor.record(1, 0, counts(1_500_000, -100_000));
     wait_for(&stats, "published", |c| c.published == 1);
@@ -149,7 +159,9 @@ fn records_are_converted_and_gaps_duplicates_and_bad_records_counted() {
         .unwrap();
     sensor.record(7, 0, counts(3_000_000, 250_000));
 
-    let c = wait_for(&stats, "seven records", |c| c.records == 6 && c.foreign == 1);
+    let c = wait_for(&stats, "seven records", |c| {
+        c.records == 6 && c.foreign == 1
+    });
     assert_eq!(c.published, 4, "1, 2, 5, 7");
     assert_eq!((c.lost, c.duplicates, c.bad_records), (2, 1, 1));
     assert_eq!((c.status_faults, c.last_fault_status), (1, 0x0001_0000));
@@ -176,7 +188,8 @@ fn stop_after_starts(sensor: &mut FakeSensor) -> Request {
 #[test]
 fn a_silent_stream_goes_stale_is_restarted_and_stop_is_sent_on_shutdown() {
     let mut sensor = FakeSensor::new();
-    let (client, mut source) = NetFtClient::spawn(config(sensor.addr()), FlightClock::start()).unwrap();
+    let (client, mut source) =
+        NetFtClient::spawn(config(sensor.addr()), FlightClock::start()).unwrap();
     let stats = client.stats();
     assert_eq!(sensor.request().command, Command::StartStreaming);
     for seq in 1..=20 {
@@ -219,7 +232,8 @@ fn a_silent_stream_goes_stale_is_restarted_and_stop_is_sent_on_shutdown() {
 #[test]
 fn dropping_the_client_also_sends_stop() {
     let mut sensor = FakeSensor::new();
-    let (client, _source) = NetFtClient::spawn(config(sensor.addr()), FlightClock::start()).unwrap();
+    let (client, _source) =
+        NetFtClient::spawn(config(sensor.addr()), FlightClock::start()).unwrap();
     assert_eq!(sensor.request().command, Command::StartStreaming);
     drop(client);
     stop_after_starts(&mut sensor);

@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 
 use nalgebra::Vector3;
 use ptwl_common::command::{
-    BehaviourCommand, Command, ExitCondition, ExitReason, GainSpec, PtwlParams, RweParams, TaskFrameSpec,
+    BehaviourCommand, Command, ExitCondition, GainSpec, PtwlParams, RweParams, TaskFrameSpec,
 };
 use ptwl_common::config::FlightConfig;
 use ptwl_common::config::robot::RobotDescription;
@@ -44,7 +44,11 @@ impl Rig {
     }
 
     fn metric(&self, key: &str) -> f64 {
-        *self.status().metrics.get(key).unwrap_or_else(|| panic!("no metric {key}"))
+        *self
+            .status()
+            .metrics
+            .get(key)
+            .unwrap_or_else(|| panic!("no metric {key}"))
     }
 
     fn start(&mut self, b: BehaviourCommand) {
@@ -96,7 +100,10 @@ fn edited(rel: &str, edits: &[(&str, &str)]) -> String {
             }
         }
     }
-    assert!(done.iter().all(|d| *d), "not all keys found in {rel}: {edits:?}");
+    assert!(
+        done.iter().all(|d| *d),
+        "not all keys found in {rel}: {edits:?}"
+    );
     out
 }
 
@@ -105,8 +112,14 @@ fn scene_from(rel: &str, edits: &[(&str, &str)], seed: u64) -> LoadedScene {
     let text = edited(rel, edits);
     let dir = std::env::temp_dir().join(format!("ptwl-scenes-hw-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
-    let stem = Path::new(rel).file_stem().unwrap().to_string_lossy().into_owned();
-    let hash = text.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| (h ^ u64::from(b)).wrapping_mul(0x100_0000_01b3));
+    let stem = Path::new(rel)
+        .file_stem()
+        .unwrap()
+        .to_string_lossy()
+        .into_owned();
+    let hash = text.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| {
+        (h ^ u64::from(b)).wrapping_mul(0x100_0000_01b3)
+    });
     let path = dir.join(format!("{stem}-{seed}-{hash:x}.toml"));
     std::fs::write(&path, &text).unwrap();
     let kin = Kinematics::new(&RobotDescription::irb120()).unwrap();
@@ -129,18 +142,19 @@ fn ptwl(
 ) -> BehaviourCommand {
     let mut p = PtwlParams::new(Vector3::from(translation_m), Vector3::from(rotation_rad));
     p.duration_s = Some(duration_s);
-    p.gains = Some(GainSpec::Profile { name: profile.into() });
+    p.gains = Some(GainSpec::Profile {
+        name: profile.into(),
+    });
     p.task_frame = frame;
     p.watchdog_s = 2.0;
     BehaviourCommand::Ptwl(p)
 }
 
-fn is_threshold(e: &ExitCondition) -> bool {
-    matches!(e.reason, ExitReason::Threshold { .. })
-}
-
 #[test]
 fn every_hardware_scene_file_loads() {
+    // The other hardware scenes (berthing, tool stowage) join this list as
+    // they land (issue 3).
+    #[allow(clippy::single_element_loop)]
     for (rel, kind_state) in [("config/scenes/door.toml", "latched")] {
         let kin = Kinematics::new(&RobotDescription::irb120()).unwrap();
         let loaded = load_scene(&repo(rel), 7, &|q| kin.port(q)).unwrap();
@@ -165,14 +179,36 @@ fn explore_door() {
     let mut rig = rig(DOOR, &[], 1);
     let s = opening(&rig);
     println!("{:?}", rig.status());
-    rig.start(ptwl(TaskFrameSpec::Base, [0.0; 3], [0.0, 0.0, s * 0.35], 10.0, "door"));
+    rig.start(ptwl(
+        TaskFrameSpec::Base,
+        [0.0; 3],
+        [0.0, 0.0, s * 0.35],
+        10.0,
+        "door",
+    ));
     let (e, f, m) = rig.run_to_exit(20.0);
-    println!("latched push: {} f={f:.1} m={m:.2} {:?}", e.reason, rig.status());
+    println!(
+        "latched push: {} f={f:.1} m={m:.2} {:?}",
+        e.reason,
+        rig.status()
+    );
     rig.rwe(3.0);
-    rig.start(ptwl(TaskFrameSpec::Port, [0.0; 3], [0.0, 0.0, 40f64.to_radians()], 6.0, "door"));
+    rig.start(ptwl(
+        TaskFrameSpec::Port,
+        [0.0; 3],
+        [0.0, 0.0, 40f64.to_radians()],
+        6.0,
+        "door",
+    ));
     let (e, f, m) = rig.run_to_exit(20.0);
     println!("handle: {} f={f:.1} m={m:.2} {:?}", e.reason, rig.status());
-    rig.start(ptwl(TaskFrameSpec::Base, [0.0; 3], [0.0, 0.0, s * 35f64.to_radians()], 40.0, "door"));
+    rig.start(ptwl(
+        TaskFrameSpec::Base,
+        [0.0; 3],
+        [0.0, 0.0, s * 35f64.to_radians()],
+        40.0,
+        "door",
+    ));
     let (e, f, m) = rig.run_to_exit(60.0);
     println!("open: {} f={f:.1} m={m:.2} {:?}", e.reason, rig.status());
 }

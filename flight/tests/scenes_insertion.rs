@@ -4,8 +4,8 @@ use std::path::{Path, PathBuf};
 
 use nalgebra::Vector3;
 use ptwl_common::command::{
-    BehaviourCommand, Command, DitherMode, DitherParams, ExitCondition, ExitReason, GainSpec, PtwlParams, RweParams,
-    TaskAxis, TaskFrameSpec, WrenchThresholds,
+    BehaviourCommand, Command, DitherMode, DitherParams, ExitCondition, ExitReason, GainSpec,
+    PtwlParams, RweParams, TaskAxis, TaskFrameSpec, WrenchThresholds,
 };
 use ptwl_common::config::FlightConfig;
 use ptwl_common::config::robot::RobotDescription;
@@ -27,6 +27,8 @@ struct Rig {
     ls: Lockstep,
 }
 
+// Some helpers serve the scene tests still being written (issue 3).
+#[allow(dead_code)]
 impl Rig {
     fn new(scene: LoadedScene, seed: u64) -> Self {
         let cfg = FlightConfig::load(&repo("config/flight.toml")).unwrap();
@@ -63,7 +65,11 @@ impl Rig {
     }
 
     fn metric(&self, key: &str) -> f64 {
-        *self.status().metrics.get(key).unwrap_or_else(|| panic!("no metric {key}"))
+        *self
+            .status()
+            .metrics
+            .get(key)
+            .unwrap_or_else(|| panic!("no metric {key}"))
     }
 
     /// The filtered contact wrench the controller sees, port axes.
@@ -92,7 +98,10 @@ fn edited(rel: &str, edits: &[(&str, &str)]) -> String {
             out.push('\n');
         }
     }
-    assert!(done.iter().all(|d| *d), "not all keys found in {rel}: {edits:?}");
+    assert!(
+        done.iter().all(|d| *d),
+        "not all keys found in {rel}: {edits:?}"
+    );
     out
 }
 
@@ -102,7 +111,11 @@ fn scene_from(rel: &str, edits: &[(&str, &str)], seed: u64) -> LoadedScene {
     let dir = std::env::temp_dir().join(format!("ptwl-scenes-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let name = Path::new(rel).file_name().unwrap();
-    let path = dir.join(format!("{}-{seed}-{:x}", name.to_string_lossy(), hash(&text)));
+    let path = dir.join(format!(
+        "{}-{seed}-{:x}",
+        name.to_string_lossy(),
+        hash(&text)
+    ));
     std::fs::write(&path, &text).unwrap();
     let kin = Kinematics::new(&RobotDescription::irb120()).unwrap();
     let loaded = load_scene(&path, seed, &|q| kin.port(q)).unwrap();
@@ -111,7 +124,9 @@ fn scene_from(rel: &str, edits: &[(&str, &str)], seed: u64) -> LoadedScene {
 }
 
 fn hash(s: &str) -> u64 {
-    s.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| (h ^ u64::from(b)).wrapping_mul(0x100_0000_01b3))
+    s.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| {
+        (h ^ u64::from(b)).wrapping_mul(0x100_0000_01b3)
+    })
 }
 
 fn rig(rel: &str, edits: &[(&str, &str)], seed: u64) -> Rig {
@@ -122,7 +137,9 @@ fn rig(rel: &str, edits: &[(&str, &str)], seed: u64) -> Rig {
 fn push(depth_m: f64, force_n: f64, profile: &str) -> BehaviourCommand {
     let mut p = PtwlParams::new(Vector3::new(0.0, 0.0, depth_m), Vector3::zeros());
     p.thresholds = Some(WrenchThresholds::uniform(force_n, 4.0));
-    p.gains = Some(GainSpec::Profile { name: profile.into() });
+    p.gains = Some(GainSpec::Profile {
+        name: profile.into(),
+    });
     p.task_frame = TaskFrameSpec::Port;
     p.watchdog_s = 3.0;
     BehaviourCommand::Ptwl(p)
@@ -141,12 +158,34 @@ fn explore_sleeve() {
             let m = &s.metrics;
             println!(
                 "t={:.2} {} depth={:.2} tilt={:.3} lat={:.3} ax={:.1} sq={:.1} peak={:.1} tp={} wp={} sp={:.2} ex={}",
-                rig.t(), s.state, m["depth_mm"], m["tilt_deg"], m["lateral_mm"], m["axial_force_n"], m["squeeze_n"],
-                m["peak_force_n"], m["two_point"], m["wedge_possible"], m["contact_spacing_mm"], rig.ls.exits().len()
+                rig.t(),
+                s.state,
+                m["depth_mm"],
+                m["tilt_deg"],
+                m["lateral_mm"],
+                m["axial_force_n"],
+                m["squeeze_n"],
+                m["peak_force_n"],
+                m["two_point"],
+                m["wedge_possible"],
+                m["contact_spacing_mm"],
+                rig.ls.exits().len()
             );
         }
-        println!("exits {:?}", rig.ls.exits().iter().map(|e| e.reason.to_string()).collect::<Vec<_>>());
+        println!(
+            "exits {:?}",
+            rig.ls
+                .exits()
+                .iter()
+                .map(|e| e.reason.to_string())
+                .collect::<Vec<_>>()
+        );
     }
-    let _ = (DitherMode::TorsionalPush, TaskAxis::Z, RweParams::all(1.0), ExitReason::Reached);
+    let _ = (
+        DitherMode::TorsionalPush,
+        TaskAxis::Z,
+        RweParams::all(1.0),
+        ExitReason::Reached,
+    );
     let _: Option<DitherParams> = None;
 }

@@ -57,7 +57,8 @@ impl ScratchDir {
     pub fn new(label: &str) -> Self {
         static COUNTER: AtomicU32 = AtomicU32::new(0);
         let n = COUNTER.fetch_add(1, Ordering::Relaxed);
-        let path = std::env::temp_dir().join(format!("ptwl-tests-{}-{n}-{label}", std::process::id()));
+        let path =
+            std::env::temp_dir().join(format!("ptwl-tests-{}-{n}-{label}", std::process::id()));
         let _ = std::fs::remove_dir_all(&path);
         std::fs::create_dir_all(&path).expect("create scratch dir");
         Self { path }

@@ -15,6 +15,7 @@ use std::time::{Duration, Instant};
 use ptwl_common::command::{Command, FlightTime, WrenchThresholds};
 use ptwl_common::config::control::ControlConfig;
 use ptwl_common::config::robot::RobotDescription;
+use ptwl_common::link::LinkTime;
 use ptwl_common::link::cop::ExecutorReport;
 use ptwl_common::link::envelope::{CommandId, ConsoleId, Lane};
 use ptwl_common::link::events::EventKind;
@@ -22,7 +23,6 @@ use ptwl_common::link::receiver::Delivered;
 use ptwl_common::link::status::LinkHealth;
 use ptwl_common::link::telemetry::Telemetry;
 use ptwl_common::link::transport::{ExecutorPort, WallClock};
-use ptwl_common::link::LinkTime;
 use ptwl_common::spatial::{GainKind, Joints, SpdMatrix6, Wrench};
 use ptwl_flight::admittance::Gains;
 use ptwl_flight::controller::{Controller, GainTable, Profile, StepInput};
@@ -101,7 +101,13 @@ impl ExecutorLink for Recording<'_> {
         ExecutorLink::take_kept(self.port, now)
     }
 
-    fn report(&mut self, now: LinkTime, console: &ConsoleId, id: CommandId, report: ExecutorReport) {
+    fn report(
+        &mut self,
+        now: LinkTime,
+        console: &ConsoleId,
+        id: CommandId,
+        report: ExecutorReport,
+    ) {
         if report == ExecutorReport::Executing
             && let Some(command) = self.bodies.remove(&id)
         {

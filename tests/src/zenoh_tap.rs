@@ -37,7 +37,10 @@ impl Tap {
         let subscriber = session
             .declare_subscriber(key_expr.to_string())
             .callback(move |s| {
-                let f = (s.key_expr().to_string(), s.payload().to_bytes().into_owned());
+                let f = (
+                    s.key_expr().to_string(),
+                    s.payload().to_bytes().into_owned(),
+                );
                 sink.lock().unwrap_or_else(PoisonError::into_inner).push(f);
             })
             .await

@@ -14,10 +14,20 @@ fn the_shipped_configuration_checks_out() {
         .output()
         .expect("run ptwl-flight");
     let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(out.status.success(), "stderr: {}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "stderr: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     assert!(stdout.contains("irb120"), "{stdout}");
-    assert!(stdout.contains("peg") && stdout.contains("berthing"), "{stdout}");
-    assert!(stdout.lines().last().unwrap_or("").starts_with("ok:"), "{stdout}");
+    assert!(
+        stdout.contains("peg") && stdout.contains("berthing"),
+        "{stdout}"
+    );
+    assert!(
+        stdout.lines().last().unwrap_or("").starts_with("ok:"),
+        "{stdout}"
+    );
 }
 
 #[test]
@@ -43,7 +53,10 @@ fn a_broken_line_is_reported_with_file_line_and_key() {
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(2), "stderr: {stderr}");
     let expected = format!("profiles.toml:{}:", line_no + 1);
-    assert!(stderr.contains(&expected), "expected {expected} in: {stderr}");
+    assert!(
+        stderr.contains(&expected),
+        "expected {expected} in: {stderr}"
+    );
     assert!(stderr.contains("damping"), "{stderr}");
     assert!(out.stdout.is_empty(), "nothing printed as if valid");
 }

@@ -64,7 +64,12 @@ impl ControlConfig {
         check_range("wrench_stale_s", self.wrench_stale_s, 0.001, 1.0)?;
         check_range("robot_stale_s", self.robot_stale_s, 0.001, 1.0)?;
         check_range("hard_force_limit_n", self.hard_force_limit_n, 1.0, 2000.0)?;
-        check_range("hard_torque_limit_nm", self.hard_torque_limit_nm, 0.1, 200.0)?;
+        check_range(
+            "hard_torque_limit_nm",
+            self.hard_torque_limit_nm,
+            0.1,
+            200.0,
+        )?;
         check_range("dls_sigma_threshold", self.dls_sigma_threshold, 1e-6, 1.0)?;
         check_range("dls_max_damping", self.dls_max_damping, 1e-6, 1.0)?;
         check_range("joint_slowdown_deg", self.joint_slowdown_deg, 0.1, 45.0)?;

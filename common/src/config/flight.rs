@@ -618,18 +618,54 @@ initial_profile = "task"
         let c = d.load().unwrap();
         assert_eq!(c.flight.wrench_source, WrenchSource::Egm);
         assert_eq!(c.flight.egm.listen, "127.0.0.1:6600".parse().unwrap());
-        assert_eq!(c.flight.egm.shutdown_hold_s, EgmConfig::default().shutdown_hold_s);
+        assert_eq!(
+            c.flight.egm.shutdown_hold_s,
+            EgmConfig::default().shutdown_hold_s
+        );
         assert_eq!(c.flight.netft.sensor, "10.0.0.5:49152".parse().unwrap());
-        assert_eq!((c.flight.netft.counts_per_n, c.flight.netft.counts_per_nm), (1000.0, 2000.0));
+        assert_eq!(
+            (c.flight.netft.counts_per_n, c.flight.netft.counts_per_nm),
+            (1000.0, 2000.0)
+        );
 
         // (replace, with, expected key, expected line)
         let cases = [
-            ("listen = \"127.0.0.1:6600\"", "listen = \"127.0.0.1:0\"", "egm.listen", 8),
-            ("listen = \"127.0.0.1:6600\"", "listen = \"localhost\"", "egm.listen", 8),
-            ("sensor = \"10.0.0.5:49152\"", "sensor = \"0.0.0.0:49152\"", "netft.sensor", 11),
-            ("counts_per_nm = 2000.0", "counts_per_nm = 0.0", "netft.counts_per_nm", 13),
-            ("wrench_source = \"egm\"", "wrench_source = \"atift\"", "wrench_source", 5),
-            ("counts_per_n = 1000.0", "counts_per_n = 1000.0\nrestart_after_s = 0.01", "netft.restart_after_s", 13),
+            (
+                "listen = \"127.0.0.1:6600\"",
+                "listen = \"127.0.0.1:0\"",
+                "egm.listen",
+                8,
+            ),
+            (
+                "listen = \"127.0.0.1:6600\"",
+                "listen = \"localhost\"",
+                "egm.listen",
+                8,
+            ),
+            (
+                "sensor = \"10.0.0.5:49152\"",
+                "sensor = \"0.0.0.0:49152\"",
+                "netft.sensor",
+                11,
+            ),
+            (
+                "counts_per_nm = 2000.0",
+                "counts_per_nm = 0.0",
+                "netft.counts_per_nm",
+                13,
+            ),
+            (
+                "wrench_source = \"egm\"",
+                "wrench_source = \"atift\"",
+                "wrench_source",
+                5,
+            ),
+            (
+                "counts_per_n = 1000.0",
+                "counts_per_n = 1000.0\nrestart_after_s = 0.01",
+                "netft.restart_after_s",
+                13,
+            ),
         ];
         for (i, (from, to, key, line)) in cases.into_iter().enumerate() {
             let d = Dir::new(&format!("io-bad-{i}"));
@@ -641,7 +677,11 @@ initial_profile = "task"
             d.edit("flight.toml", from, to);
             let e = d.load().unwrap_err();
             assert_eq!(e.file, d.path("flight.toml"), "case {i}: {e}");
-            assert_eq!((e.key.as_deref(), e.line), (Some(key), Some(line)), "case {i}: {e}");
+            assert_eq!(
+                (e.key.as_deref(), e.line),
+                (Some(key), Some(line)),
+                "case {i}: {e}"
+            );
         }
     }
 

@@ -6,7 +6,7 @@ use nalgebra::{UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 
 use super::{Invalid, check_finite, check_range};
-use crate::spatial::{Frame, Pose, Port, Sensor, Tool0};
+use crate::spatial::{Frame, Port, Pose, Sensor, Tool0};
 
 /// A joint axis direction in its parent frame (URDF-style, positive unit axes).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -143,19 +143,27 @@ impl RobotDescription {
     /// The ABB IRB 120-3/0.6 from its URDF and datasheet, with the lab's
     /// sensor mount (rotated 90° about z) and no tool.
     pub fn irb120() -> Self {
-        let j = |name: &str, origin_m: [f64; 3], axis, lim: f64, lo: Option<f64>, speed| JointSpec {
-            name: name.into(),
-            origin_m,
-            axis,
-            limits_deg: [lo.unwrap_or(-lim), lim],
-            max_speed_deg_s: speed,
-        };
+        let j =
+            |name: &str, origin_m: [f64; 3], axis, lim: f64, lo: Option<f64>, speed| JointSpec {
+                name: name.into(),
+                origin_m,
+                axis,
+                limits_deg: [lo.unwrap_or(-lim), lim],
+                max_speed_deg_s: speed,
+            };
         Self {
             model: "irb120".into(),
             joints: vec![
                 j("j1", [0.0, 0.0, 0.0], JointAxis::Z, 165.0, None, 250.0),
                 j("j2", [0.0, 0.0, 0.290], JointAxis::Y, 110.0, None, 250.0),
-                j("j3", [0.0, 0.0, 0.270], JointAxis::Y, 70.0, Some(-110.0), 250.0),
+                j(
+                    "j3",
+                    [0.0, 0.0, 0.270],
+                    JointAxis::Y,
+                    70.0,
+                    Some(-110.0),
+                    250.0,
+                ),
                 j("j4", [0.0, 0.0, 0.070], JointAxis::X, 160.0, None, 320.0),
                 j("j5", [0.302, 0.0, 0.0], JointAxis::Y, 120.0, None, 320.0),
                 j("j6", [0.072, 0.0, 0.0], JointAxis::X, 400.0, None, 420.0),
@@ -213,12 +221,22 @@ impl RobotDescription {
             }
             check_range(&format!("{key}.limits_deg[0]"), lo, -720.0, 720.0)?;
             check_range(&format!("{key}.limits_deg[1]"), hi, -720.0, 720.0)?;
-            check_range(&format!("{key}.max_speed_deg_s"), j.max_speed_deg_s, 1e-3, 2000.0)?;
+            check_range(
+                &format!("{key}.max_speed_deg_s"),
+                j.max_speed_deg_s,
+                1e-3,
+                2000.0,
+            )?;
         }
         self.tool0.validate("tool0")?;
         self.sensor.validate("sensor")?;
         self.port.validate("port")?;
-        check_range("payload.mass_kg", self.payload.mass_kg, 0.0, 1.5 * self.rated_payload_kg.max(0.0))?;
+        check_range(
+            "payload.mass_kg",
+            self.payload.mass_kg,
+            0.0,
+            1.5 * self.rated_payload_kg.max(0.0),
+        )?;
         check_finite("payload.com_in_sensor_m", &self.payload.com_in_sensor_m)?;
         check_range("speed_fraction", self.speed_fraction, 1e-3, 1.0)?;
         check_range("joint_margin_deg", self.joint_margin_deg, 0.0, 20.0)?;

@@ -14,7 +14,7 @@
 
 use nalgebra::{UnitQuaternion, Vector3};
 use ptwl_common::command::{DitherMode, DitherParams, ExitReason, FlightTime, WrenchThresholds};
-use ptwl_common::spatial::{Attractor, Base, Pose, Port};
+use ptwl_common::spatial::{Attractor, Base, Port, Pose};
 
 use super::{Outcome, Sense, threshold_exit};
 use crate::admittance::TaskFrame;
@@ -32,11 +32,18 @@ pub struct Dither {
 
 impl Dither {
     /// Starts a dither at the current port pose.
-    pub fn start(p: &DitherParams, now: FlightTime, port: &Pose<Base, Port>, task: TaskFrame) -> Self {
+    pub fn start(
+        p: &DitherParams,
+        now: FlightTime,
+        port: &Pose<Base, Port>,
+        task: TaskFrame,
+    ) -> Self {
         Self {
             task,
             started: now,
-            thresholds: p.thresholds.unwrap_or_else(DitherParams::default_thresholds),
+            thresholds: p
+                .thresholds
+                .unwrap_or_else(DitherParams::default_thresholds),
             params: p.clone(),
             start_port: *port,
             cycles: 0,
@@ -64,7 +71,10 @@ impl Dither {
         match p.mode {
             DitherMode::TranslationalPush | DitherMode::TranslationalPull => {
                 let w = 2.0 * std::f64::consts::PI * p.frequency_hz * tau;
-                (e1 * (p.radius_m * w.cos()) + e2 * (p.radius_m * w.sin()) + push, Vector3::zeros())
+                (
+                    e1 * (p.radius_m * w.cos()) + e2 * (p.radius_m * w.sin()) + push,
+                    Vector3::zeros(),
+                )
             }
             DitherMode::TorsionalPush | DitherMode::TorsionalPull => {
                 let half_periods = (2.0 * p.frequency_hz * tau).floor() as i64;
@@ -83,7 +93,8 @@ impl Dither {
         }
         let tau = s.now.since(self.started);
         if let Some(goal) = self.params.progress_m {
-            let moved = self.task.rotation().inverse() * (s.port.position() - self.start_port.position());
+            let moved =
+                self.task.rotation().inverse() * (s.port.position() - self.start_port.position());
             let along = moved.dot(&self.params.axis.unit()) * self.params.mode.direction();
             if along >= goal {
                 return Outcome::Exit(ExitReason::ProgressReached);
@@ -130,8 +141,16 @@ mod tests {
 
     fn gains() -> Gains {
         Gains {
-            stiffness: SpdMatrix6::diagonal(GainKind::Stiffness, [1500.0, 1500.0, 1500.0, 40.0, 40.0, 40.0]).unwrap(),
-            damping: SpdMatrix6::diagonal(GainKind::Damping, [4000.0, 4000.0, 4000.0, 200.0, 200.0, 200.0]).unwrap(),
+            stiffness: SpdMatrix6::diagonal(
+                GainKind::Stiffness,
+                [1500.0, 1500.0, 1500.0, 40.0, 40.0, 40.0],
+            )
+            .unwrap(),
+            damping: SpdMatrix6::diagonal(
+                GainKind::Damping,
+                [4000.0, 4000.0, 4000.0, 200.0, 200.0, 200.0],
+            )
+            .unwrap(),
         }
     }
 
@@ -145,7 +164,10 @@ mod tests {
         );
         let task = TaskFrame::at_port(&start);
         let mut d = Dither::start(&params(mode), FlightTime(10.0), &start, task);
-        let now: Pose<Base, Port> = Pose::new(start.position() + Vector3::new(0.001, -0.002, 0.003), start.rotation());
+        let now: Pose<Base, Port> = Pose::new(
+            start.position() + Vector3::new(0.001, -0.002, 0.003),
+            start.rotation(),
+        );
         let w = Wrench::<Task>::zero();
         let g = gains();
         let a: Pose<Base, Attractor> = start.relabel();
@@ -173,24 +195,39 @@ mod tests {
     fn translational_modes_circle_the_axis_while_pushing_or_pulling() {
         // f = 0.5 Hz: a quarter turn at τ = 0.5 s, half a turn at 1 s.
         let (o, t) = attractor_at(DitherMode::TranslationalPush, 0.0);
-        assert!(close(o, Vector3::new(0.005, 0.0, 0.010)) && close(t, Vector3::zeros()), "{o:?}");
+        assert!(
+            close(o, Vector3::new(0.005, 0.0, 0.010)) && close(t, Vector3::zeros()),
+            "{o:?}"
+        );
         let (o, _) = attractor_at(DitherMode::TranslationalPush, 0.5);
         assert!(close(o, Vector3::new(0.0, 0.005, 0.010)), "{o:?}");
         let (o, _) = attractor_at(DitherMode::TranslationalPull, 1.0);
         assert!(close(o, Vector3::new(-0.005, 0.0, -0.010)), "{o:?}");
         let (o, t) = attractor_at(DitherMode::TranslationalPull, 1.5);
-        assert!(close(o, Vector3::new(0.0, -0.005, -0.010)) && close(t, Vector3::zeros()), "{o:?}");
+        assert!(
+            close(o, Vector3::new(0.0, -0.005, -0.010)) && close(t, Vector3::zeros()),
+            "{o:?}"
+        );
     }
 
     #[test]
     fn torsional_modes_swing_plus_minus_theta_about_the_axis() {
         // 0.5 Hz square wave... per lab: ±0.5 rad; first half-period positive.
         let (o, t) = attractor_at(DitherMode::TorsionalPush, 0.25);
-        assert!(close(o, Vector3::new(0.0, 0.0, 0.010)) && close(t, Vector3::new(0.0, 0.0, 0.5)), "{o:?} {t:?}");
+        assert!(
+            close(o, Vector3::new(0.0, 0.0, 0.010)) && close(t, Vector3::new(0.0, 0.0, 0.5)),
+            "{o:?} {t:?}"
+        );
         let (o, t) = attractor_at(DitherMode::TorsionalPush, 1.25);
-        assert!(close(o, Vector3::new(0.0, 0.0, 0.010)) && close(t, Vector3::new(0.0, 0.0, -0.5)), "{t:?}");
+        assert!(
+            close(o, Vector3::new(0.0, 0.0, 0.010)) && close(t, Vector3::new(0.0, 0.0, -0.5)),
+            "{t:?}"
+        );
         let (o, t) = attractor_at(DitherMode::TorsionalPull, 2.1);
-        assert!(close(o, Vector3::new(0.0, 0.0, -0.010)) && close(t, Vector3::new(0.0, 0.0, 0.5)), "{t:?}");
+        assert!(
+            close(o, Vector3::new(0.0, 0.0, -0.010)) && close(t, Vector3::new(0.0, 0.0, 0.5)),
+            "{t:?}"
+        );
     }
 
     #[test]
@@ -200,7 +237,12 @@ mod tests {
         let g = gains();
         let a: Pose<Base, Attractor> = start.relabel();
         let quiet = Wrench::<Task>::zero();
-        let d = Dither::start(&params(DitherMode::TorsionalPush), FlightTime(0.0), &start, task);
+        let d = Dither::start(
+            &params(DitherMode::TorsionalPush),
+            FlightTime(0.0),
+            &start,
+            task,
+        );
         let s = |d: &Dither, t: f64, p: &'_ Pose<Base, Port>, w: &'_ Wrench<Task>| -> Outcome {
             let sense = Sense {
                 now: FlightTime(t),
@@ -211,18 +253,32 @@ mod tests {
             };
             d.clone().step(&sense)
         };
-        assert_eq!(s(&d, 5.0, &start, &quiet), Outcome::Exit(ExitReason::DurationElapsed));
+        assert_eq!(
+            s(&d, 5.0, &start, &quiet),
+            Outcome::Exit(ExitReason::DurationElapsed)
+        );
         let hard = Wrench::<Task>::new(Vector3::new(0.0, 0.0, -21.0), Vector3::zeros());
         assert!(matches!(
             s(&d, 1.0, &start, &hard),
-            Outcome::Exit(ExitReason::Threshold { axis: ptwl_common::spatial::Axis6::Fz, at_start: true, .. })
+            Outcome::Exit(ExitReason::Threshold {
+                axis: ptwl_common::spatial::Axis6::Fz,
+                at_start: true,
+                ..
+            })
         ));
         let mut p = params(DitherMode::TranslationalPush);
         p.progress_m = Some(0.004);
         let d = Dither::start(&p, FlightTime(0.0), &start, task);
-        let advanced: Pose<Base, Port> = Pose::new(Vector3::new(0.0, 0.0, 0.0041), start.rotation());
-        assert_eq!(s(&d, 1.0, &advanced, &quiet), Outcome::Exit(ExitReason::ProgressReached));
+        let advanced: Pose<Base, Port> =
+            Pose::new(Vector3::new(0.0, 0.0, 0.0041), start.rotation());
+        assert_eq!(
+            s(&d, 1.0, &advanced, &quiet),
+            Outcome::Exit(ExitReason::ProgressReached)
+        );
         let not_yet: Pose<Base, Port> = Pose::new(Vector3::new(0.0, 0.0, 0.0039), start.rotation());
-        assert!(matches!(s(&d, 1.0, &not_yet, &quiet), Outcome::Continue { .. }));
+        assert!(matches!(
+            s(&d, 1.0, &not_yet, &quiet),
+            Outcome::Continue { .. }
+        ));
     }
 }

@@ -11,7 +11,7 @@
 
 use nalgebra::UnitQuaternion;
 use ptwl_common::command::{ExitReason, FlightTime, PoseTolerance, PtwlParams, WrenchThresholds};
-use ptwl_common::spatial::{Attractor, Base, Pose, Port, rotation_angle};
+use ptwl_common::spatial::{Attractor, Base, Port, Pose, rotation_angle};
 
 use super::{Outcome, Sense, threshold_exit};
 use crate::admittance::TaskFrame;
@@ -82,7 +82,13 @@ impl Ptwl {
             .from
             .rotation()
             .try_slerp(&self.target.rotation(), s, 1e-9)
-            .unwrap_or_else(|| if s < 0.5 { self.from.rotation() } else { self.target.rotation() });
+            .unwrap_or_else(|| {
+                if s < 0.5 {
+                    self.from.rotation()
+                } else {
+                    self.target.rotation()
+                }
+            });
         Pose::new(p, q)
     }
 
@@ -102,7 +108,8 @@ impl Ptwl {
             return Outcome::Exit(exit);
         }
         let reached = s.port.distance_to(&self.target) <= self.tolerance.position_m
-            && rotation_angle(&s.port.rotation(), &self.target.rotation()) <= self.tolerance.rotation_rad;
+            && rotation_angle(&s.port.rotation(), &self.target.rotation())
+                <= self.tolerance.rotation_rad;
         if reached {
             return Outcome::Exit(ExitReason::Reached);
         }
@@ -125,20 +132,38 @@ mod tests {
 
     fn gains() -> Gains {
         Gains {
-            stiffness: SpdMatrix6::diagonal(GainKind::Stiffness, [1500.0, 1500.0, 1500.0, 40.0, 40.0, 40.0]).unwrap(),
-            damping: SpdMatrix6::diagonal(GainKind::Damping, [4000.0, 4000.0, 4000.0, 200.0, 200.0, 200.0]).unwrap(),
+            stiffness: SpdMatrix6::diagonal(
+                GainKind::Stiffness,
+                [1500.0, 1500.0, 1500.0, 40.0, 40.0, 40.0],
+            )
+            .unwrap(),
+            damping: SpdMatrix6::diagonal(
+                GainKind::Damping,
+                [4000.0, 4000.0, 4000.0, 200.0, 200.0, 200.0],
+            )
+            .unwrap(),
         }
     }
 
     fn port() -> Pose<Base, Port> {
-        Pose::new(Vector3::new(0.3, 0.0, 0.4), UnitQuaternion::from_euler_angles(0.0, 3.0, 0.2))
+        Pose::new(
+            Vector3::new(0.3, 0.0, 0.4),
+            UnitQuaternion::from_euler_angles(0.0, 3.0, 0.2),
+        )
     }
 
     #[test]
     fn reached_is_sign_safe_for_the_quaternion_double_cover() {
         let p = PtwlParams::new(Vector3::zeros(), Vector3::new(0.0, 0.0, 0.4));
         let a: Pose<Base, Attractor> = port().relabel();
-        let mut b = Ptwl::start(&p, FlightTime(0.0), &port(), &a, TaskFrame::at_port(&port()), WrenchThresholds::uniform(30.0, 4.0));
+        let mut b = Ptwl::start(
+            &p,
+            FlightTime(0.0),
+            &port(),
+            &a,
+            TaskFrame::at_port(&port()),
+            WrenchThresholds::uniform(30.0, 4.0),
+        );
         // The port at the target, but described by −q: the same rotation.
         let t = *b.target();
         let neg = UnitQuaternion::new_unchecked(-t.rotation().into_inner());
@@ -161,7 +186,14 @@ mod tests {
         let p = PtwlParams::new(Vector3::new(0.0, 0.0, 0.01), Vector3::new(0.0, 0.0, 0.3));
         let a: Pose<Base, Attractor> = port().relabel();
         let task = TaskFrame::at_port(&port());
-        let b = Ptwl::start(&p, FlightTime(0.0), &port(), &a, task, WrenchThresholds::uniform(30.0, 4.0));
+        let b = Ptwl::start(
+            &p,
+            FlightTime(0.0),
+            &port(),
+            &a,
+            task,
+            WrenchThresholds::uniform(30.0, 4.0),
+        );
         // In port axes the target is 10 mm along z, turned 0.3 rad about z.
         let rel = port().inverse().then(b.target());
         assert!((rel.position() - Vector3::new(0.0, 0.0, 0.01)).norm() < 1e-12);

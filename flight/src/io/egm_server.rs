@@ -73,7 +73,9 @@ use std::time::{Duration, Instant};
 use ptwl_common::command::{Command, ExitCondition, FlightTime, SafetyCause};
 use ptwl_common::spatial::{JointRates, Joints};
 
-use crate::controller::{Controller, JointCommand, Mode, Refusal as CommandRefusal, Snapshot, StepInput};
+use crate::controller::{
+    Controller, JointCommand, Mode, Refusal as CommandRefusal, Snapshot, StepInput,
+};
 use crate::egm::{
     EgmDecodeError, MciState, MotorState, RapidState, RobotMessage, SensorMessage, SensorTarget,
     decode_robot, encode_sensor,
@@ -133,7 +135,9 @@ impl BadDatagram {
         match e {
             EgmDecodeError::Oversized { .. } => BadDatagram::Oversized,
             EgmDecodeError::Truncated { .. } => BadDatagram::Truncated,
-            EgmDecodeError::Malformed { .. } | EgmDecodeError::Protobuf(_) => BadDatagram::Malformed,
+            EgmDecodeError::Malformed { .. } | EgmDecodeError::Protobuf(_) => {
+                BadDatagram::Malformed
+            }
             EgmDecodeError::NonFinite(_) => BadDatagram::NonFinite,
             EgmDecodeError::MissingField(_)
             | EgmDecodeError::BadEnum { .. }
@@ -669,7 +673,11 @@ impl EgmServer {
                         bump(&self.stats.shutdown_holds);
                     }
                 }
-                Err(e) if matches!(e.kind(), io::ErrorKind::WouldBlock | io::ErrorKind::TimedOut) => {}
+                Err(e)
+                    if matches!(
+                        e.kind(),
+                        io::ErrorKind::WouldBlock | io::ErrorKind::TimedOut
+                    ) => {}
                 // ICMP errors from an earlier send (on platforms that
                 // report them on unconnected sockets) and the like: count,
                 // keep serving.
@@ -686,9 +694,7 @@ impl EgmServer {
     /// The socket's read timeout: the staleness limit, at most
     /// [`MAX_WAIT`], at least a millisecond (zero would mean "forever").
     fn wait_limit(config: &EgmServerConfig) -> Duration {
-        config
-            .stale_after
-            .clamp(Duration::from_millis(1), MAX_WAIT)
+        config.stale_after.clamp(Duration::from_millis(1), MAX_WAIT)
     }
 
     fn session_live(&self) -> bool {
@@ -714,7 +720,9 @@ impl EgmServer {
                 return false;
             }
             Arrival::Next { lost } => {
-                self.stats.lost.fetch_add(u64::from(lost), Ordering::Relaxed);
+                self.stats
+                    .lost
+                    .fetch_add(u64::from(lost), Ordering::Relaxed);
             }
             Arrival::New(why) => self.new_session(now, why, from),
         }
@@ -1044,10 +1052,7 @@ fn copy_snapshot(dst: &mut Option<Snapshot>, src: Option<&Snapshot>) {
 /// variant.
 fn copy_cause(dst: &mut Option<SafetyCause>, src: Option<&SafetyCause>) {
     match (dst.as_mut(), src) {
-        (
-            Some(SafetyCause::NonFinite { what: d }),
-            Some(SafetyCause::NonFinite { what: s }),
-        )
+        (Some(SafetyCause::NonFinite { what: d }), Some(SafetyCause::NonFinite { what: s }))
         | (
             Some(SafetyCause::ControllerNotReady { state: d }),
             Some(SafetyCause::ControllerNotReady { state: s }),

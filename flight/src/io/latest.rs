@@ -129,8 +129,7 @@ impl<T> Latest<T> {
     where
         T: Clone,
     {
-        self.refresh()
-            .then(|| self.shared.lock(self.front).clone())
+        self.refresh().then(|| self.shared.lock(self.front).clone())
     }
 
     /// A copy of the newest value (the initial value before any publish).

@@ -23,9 +23,7 @@ use std::sync::atomic::{AtomicBool, AtomicU32, AtomicU64, Ordering};
 use std::thread::{self, JoinHandle};
 use std::time::{Duration, Instant};
 
-use crate::netft::{
-    Command, CountsPerUnit, RECORD_LEN, RdtRecord, decode_record, encode_request,
-};
+use crate::netft::{Command, CountsPerUnit, RECORD_LEN, RdtRecord, decode_record, encode_request};
 use crate::wrench::WrenchSample;
 
 use super::clock::FlightClock;
@@ -277,7 +275,11 @@ impl Worker {
                     }
                 }
                 Ok(_) => bump(&self.stats.foreign),
-                Err(e) if matches!(e.kind(), io::ErrorKind::WouldBlock | io::ErrorKind::TimedOut) => {}
+                Err(e)
+                    if matches!(
+                        e.kind(),
+                        io::ErrorKind::WouldBlock | io::ErrorKind::TimedOut
+                    ) => {}
                 Err(_) => bump(&self.stats.receive_errors),
             }
             let now = Instant::now();

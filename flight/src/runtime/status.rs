@@ -100,13 +100,19 @@ impl StatusReporter {
         netft: Option<NetFtCounters>,
         telemetry: &Telemetry,
     ) -> StatusLine {
-        let (since, before, netft_before) = self
-            .last
-            .replace((at, egm, netft))
-            .unwrap_or((at, EgmCounters::default(), None));
+        let (since, before, netft_before) =
+            self.last
+                .replace((at, egm, netft))
+                .unwrap_or((at, EgmCounters::default(), None));
         let dt = at.saturating_duration_since(since).as_secs_f64();
         let per_s = |n: u64| if dt > 0.0 { n as f64 / dt } else { 0.0 };
-        let mean = |total: u64, n: u64| if n == 0 { 0.0 } else { total as f64 / n as f64 / 1e3 };
+        let mean = |total: u64, n: u64| {
+            if n == 0 {
+                0.0
+            } else {
+                total as f64 / n as f64 / 1e3
+            }
+        };
         let steps = egm.steps - before.steps;
         let replies = egm.replies - before.replies;
         let netft_before = netft_before.unwrap_or_default();
@@ -115,13 +121,18 @@ impl StatusReporter {
             cycle_hz: per_s(steps),
             step_mean_us: mean(egm.step_ns_total - before.step_ns_total, steps),
             step_max_us: window.step_ns as f64 / 1e3,
-            turnaround_mean_us: mean(egm.turnaround_ns_total - before.turnaround_ns_total, replies),
+            turnaround_mean_us: mean(
+                egm.turnaround_ns_total - before.turnaround_ns_total,
+                replies,
+            ),
             turnaround_max_us: window.turnaround_ns as f64 / 1e3,
             refused: egm.refused() - before.refused(),
             lost: egm.lost - before.lost,
             sessions: egm.sessions,
             mode: snapshot.map(|s| s.mode),
-            safety: snapshot.and_then(|s| s.safety.as_ref()).map(ToString::to_string),
+            safety: snapshot
+                .and_then(|s| s.safety.as_ref())
+                .map(ToString::to_string),
             wrench_source: telemetry.wrench_source,
             netft_hz: netft.map(|n| per_s(n.published - netft_before.published)),
             netft_lost: netft.map_or(0, |n| n.lost - netft_before.lost),
@@ -138,7 +149,9 @@ pub fn log_event(e: &EgmEvent) {
             session,
             peer,
             why,
-        } => tracing::info!(%at, %peer, "EGM session {session} started ({}); holding at the measured joints", why.describe()),
+        } => {
+            tracing::info!(%at, %peer, "EGM session {session} started ({}); holding at the measured joints", why.describe())
+        }
         EgmEvent::RobotFault { at, cause } => tracing::warn!(%at, "robot fault, holding: {cause}"),
         EgmEvent::RobotResumed { at, silent_s } => {
             tracing::info!(%at, "EGM messages resumed after {:.0} ms of silence", silent_s * 1e3)
@@ -154,7 +167,9 @@ pub fn log_event(e: &EgmEvent) {
             Ok(()) => tracing::info!(%at, "command {id} applied"),
             Err(refusal) => tracing::warn!(%at, "command {id} refused: {refusal}"),
         },
-        EgmEvent::ShuttingDown { at } => tracing::info!(%at, "stopping: holding the arm while the EGM server winds down"),
+        EgmEvent::ShuttingDown { at } => {
+            tracing::info!(%at, "stopping: holding the arm while the EGM server winds down")
+        }
     }
 }
 
@@ -215,7 +230,10 @@ mod tests {
         assert_eq!(l.netft_lost, 4);
         assert_eq!(l.mode, None);
         let text = l.to_string();
-        assert!(text.starts_with("egm 250.0 Hz, step 20.0/80.0 µs mean/max"), "{text}");
+        assert!(
+            text.starts_with("egm 250.0 Hz, step 20.0/80.0 µs mean/max"),
+            "{text}"
+        );
         assert!(text.contains("wrench netft 1000 Hz, lost 4"), "{text}");
     }
 }

@@ -471,8 +471,10 @@ mod tests {
     fn params_validate_and_reject_a_sensor_faster_than_physics() {
         SimParams::default().validate().unwrap();
         SimParams::ideal().validate().unwrap();
-        let mut p = SimParams::default();
-        p.substeps_per_tick = Substeps(4);
+        let mut p = SimParams {
+            substeps_per_tick: Substeps(4),
+            ..SimParams::default()
+        };
         p.sensor.rate_hz = 2000.0;
         assert_eq!(p.validate().unwrap_err().key, "sensor.rate_hz");
         let mut p = SimParams::default();

@@ -28,7 +28,7 @@ use std::path::Path;
 use nalgebra::{UnitQuaternion, Vector3};
 use ptwl_common::config::load::{ConfigError, parse_toml, read_config_file};
 use ptwl_common::config::{Invalid, Validate, check_finite, check_range};
-use ptwl_common::spatial::{Base, Joints, Pose, Port, Twist, Wrench};
+use ptwl_common::spatial::{Base, Joints, Port, Pose, Twist, Wrench};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::de::DeserializeOwned;
@@ -101,7 +101,9 @@ impl<P: Validate> Validate for SceneFile<P> {
         for (i, b) in self.misalignment.rotation_deg.iter().enumerate() {
             check_range(&format!("misalignment.rotation_deg[{i}]"), *b, 0.0, 30.0)?;
         }
-        self.params.validate().map_err(|e| Invalid::new(format!("params.{}", e.key), e.message))
+        self.params
+            .validate()
+            .map_err(|e| Invalid::new(format!("params.{}", e.key), e.message))
     }
 }
 
@@ -126,7 +128,13 @@ impl BuildContext {
     /// Samples the misalignment from `bounds` with a generator seeded by `seed`.
     pub fn new(start_port: Pose<Base, Port>, bounds: &Misalignment, seed: u64) -> Self {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let mut sample = |b: f64| if b > 0.0 { rng.random_range(-b..=b) } else { 0.0 };
+        let mut sample = |b: f64| {
+            if b > 0.0 {
+                rng.random_range(-b..=b)
+            } else {
+                0.0
+            }
+        };
         let p = Vector3::from(bounds.position_mm.map(&mut sample)) * 1e-3;
         let r = Vector3::from(bounds.rotation_deg.map(&mut sample)).map(f64::to_radians);
         Self {
@@ -138,7 +146,10 @@ impl BuildContext {
 
     /// Applies the misalignment to a nominal fixture pose given in base:
     /// offset added, rotation applied about the fixture's own origin.
-    pub fn misaligned<F: ptwl_common::spatial::Frame>(&self, nominal: &Pose<Base, F>) -> Pose<Base, F> {
+    pub fn misaligned<F: ptwl_common::spatial::Frame>(
+        &self,
+        nominal: &Pose<Base, F>,
+    ) -> Pose<Base, F> {
         Pose::new(
             nominal.position() + self.misalignment.position(),
             self.misalignment.rotation() * nominal.rotation(),
@@ -160,7 +171,10 @@ pub struct LoadedScene {
 }
 
 /// Parses a scene file of a known kind into its typed form.
-pub fn parse_scene_file<P: DeserializeOwned + Validate>(text: &str, origin: &Path) -> Result<SceneFile<P>, ConfigError> {
+pub fn parse_scene_file<P: DeserializeOwned + Validate>(
+    text: &str,
+    origin: &Path,
+) -> Result<SceneFile<P>, ConfigError> {
     parse_toml::<SceneFile<P>>(text, origin)
 }
 
@@ -173,14 +187,20 @@ pub fn load_scene(
     port_of: &dyn Fn(&Joints) -> Pose<Base, Port>,
 ) -> Result<LoadedScene, ConfigError> {
     let text = read_config_file(path)?;
-    let kind: KindOnly = toml::from_str(&text).map_err(|e| ConfigError::about_file(path, format!("kind: {}", e.message())))?;
-    let name = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
-    super::scenes::build(&kind.kind, &text, path, seed, port_of).map(|(description, start_joints, scene)| LoadedScene {
-        name,
-        description,
-        start_joints,
-        scene,
-    })
+    let kind: KindOnly = toml::from_str(&text)
+        .map_err(|e| ConfigError::about_file(path, format!("kind: {}", e.message())))?;
+    let name = path
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    super::scenes::build(&kind.kind, &text, path, seed, port_of).map(
+        |(description, start_joints, scene)| LoadedScene {
+            name,
+            description,
+            start_joints,
+            scene,
+        },
+    )
 }
 
 /// The common part of every builder: parse, validate, make the context.

@@ -7,7 +7,7 @@
 use std::path::Path;
 
 use ptwl_common::config::load::ConfigError;
-use ptwl_common::spatial::{Base, Joints, Pose, Port};
+use ptwl_common::spatial::{Base, Joints, Port, Pose};
 
 use super::scene::Scene;
 
@@ -25,7 +25,16 @@ pub mod wall;
 pub type Built = (String, Joints, Box<dyn Scene>);
 
 /// Every scene kind this build knows, for messages and listings.
-pub const KINDS: &[&str] = &["free-space", "wall", "sleeve-on-peg", "quick-connect", "lid", "plug", "socket-wrench", "door"];
+pub const KINDS: &[&str] = &[
+    "free-space",
+    "wall",
+    "sleeve-on-peg",
+    "quick-connect",
+    "lid",
+    "plug",
+    "socket-wrench",
+    "door",
+];
 
 /// Builds a scene of `kind` from the file text.
 pub fn build(
@@ -48,7 +57,10 @@ pub fn build(
         "door" => door::build(text, origin, seed, port_of),
         other => Err(ConfigError::about_file(
             origin,
-            format!("kind: unknown scene kind {other:?}; known kinds: {}", KINDS.join(", ")),
+            format!(
+                "kind: unknown scene kind {other:?}; known kinds: {}",
+                KINDS.join(", ")
+            ),
         )),
     }
 }

@@ -290,8 +290,14 @@ mod tests {
             ..TransportConfig::default()
         };
         let g = session_config(&cfg, Role::Ground).unwrap();
-        assert!(get(&g, "connect/endpoints").contains("10.0.0.9"), "file's router kept");
-        assert!(get(&g, "listen/endpoints").contains("127.0.0.1:0"), "explicit listen kept");
+        assert!(
+            get(&g, "connect/endpoints").contains("10.0.0.9"),
+            "file's router kept"
+        );
+        assert!(
+            get(&g, "listen/endpoints").contains("127.0.0.1:0"),
+            "explicit listen kept"
+        );
         assert_eq!(get(&g, "transport/unicast/open_timeout"), "22000", "raised");
         assert_eq!(get(&g, "transport/link/tx/lease"), "60000", "longer kept");
         assert_eq!(get(&g, "scouting/multicast/enabled"), "false", "ours wins");

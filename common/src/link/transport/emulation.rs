@@ -172,7 +172,10 @@ mod tests {
         legs.set_profile(LinkTime(10.0), p.clone());
         assert_eq!(legs.outbound.profile(), Some(&p));
         assert_eq!(legs.inbound.profile(), Some(&p));
-        assert!(legs.outbound.in_blackout(LinkTime(12.0)), "counted from the change");
+        assert!(
+            legs.outbound.in_blackout(LinkTime(12.0)),
+            "counted from the change"
+        );
         legs.outbound.send(LinkTime(12.0), 1);
         legs.inbound.send(LinkTime(16.0), 2);
         assert_eq!(legs.outbound.due(LinkTime(100.0)), Vec::<u32>::new());

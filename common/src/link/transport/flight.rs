@@ -332,7 +332,7 @@ enum Request {
 }
 
 impl FlightCore {
-    fn from_executor(&mut self, now: LinkTime, m: FromExecutor) {
+    fn on_executor_message(&mut self, now: LinkTime, m: FromExecutor) {
         match m {
             FromExecutor::Ready => self.credit = true,
             FromExecutor::Withdraw => self.credit = false,
@@ -365,7 +365,7 @@ impl FlightCore {
         self.link.offer_telemetry(sample);
     }
 
-    fn to_executor(&mut self, m: ToExecutor) {
+    fn forward_to_executor(&mut self, m: ToExecutor) {
         self.exec_backlog.push_back(m);
         self.flush_executor();
     }
@@ -398,7 +398,7 @@ impl FlightCore {
         self.flush_executor();
         if self.exec_open {
             while let Some(d) = self.link.take_urgent(now) {
-                self.to_executor(ToExecutor::Urgent(d));
+                self.forward_to_executor(ToExecutor::Urgent(d));
             }
             let next_waiting = self
                 .exec_backlog
@@ -409,12 +409,12 @@ impl FlightCore {
                 && let Some(d) = self.link.take_next(now)
             {
                 self.credit = false;
-                self.to_executor(ToExecutor::Next(d));
+                self.forward_to_executor(ToExecutor::Next(d));
             }
             let health = self.link.commanding_link(now);
             if self.health != Some(health) {
                 self.health = Some(health);
-                self.to_executor(ToExecutor::Health(health));
+                self.forward_to_executor(ToExecutor::Health(health));
             }
         }
         for o in self.link.poll(now) {
@@ -475,9 +475,9 @@ async fn run(
             m = from_exec.recv(), if from_open => match m {
                 Some(m) => {
                     let now = core.clock.now();
-                    core.from_executor(now, m);
+                    core.on_executor_message(now, m);
                     while let Ok(m) = from_exec.try_recv() {
-                        core.from_executor(now, m);
+                        core.on_executor_message(now, m);
                     }
                 }
                 None => from_open = false,
@@ -528,9 +528,7 @@ impl FlightHandle {
         let (wire, inbound) = Wire::open(config, &[keys.uplink_subscription()]).await?;
         let clock = WallClock::start();
         let now = clock.now();
-        let epoch = settings
-            .epoch
-            .unwrap_or_else(|| FlightEpoch(now.micros()));
+        let epoch = settings.epoch.unwrap_or_else(|| FlightEpoch(now.micros()));
         let link = FlightLink::new(now, epoch, auth, settings.link.clone());
         let (port, to_exec, from_exec, tm) = ExecutorPort::new(settings.executor_capacity);
         let core = FlightCore {

@@ -258,9 +258,7 @@ impl GroundHandle {
         let (wire, inbound) = Wire::open(config, &subs).await?;
         let clock = WallClock::start();
         let now = clock.now();
-        let session = settings
-            .session
-            .unwrap_or_else(|| SessionId(now.micros()));
+        let session = settings.session.unwrap_or_else(|| SessionId(now.micros()));
         let link = GroundLink::new(
             now,
             settings.console.clone(),

@@ -296,12 +296,18 @@ mod tests {
             Channel::Telemetry,
             Channel::FlightHeartbeat,
         ] {
-            let to_me = KeyExpr::try_from(keys.downlink(&Destination::Console(c.clone()), ch))
-                .unwrap();
-            assert!(mine.intersects(&to_me) && !other.intersects(&to_me), "{to_me}");
+            let to_me =
+                KeyExpr::try_from(keys.downlink(&Destination::Console(c.clone()), ch)).unwrap();
+            assert!(
+                mine.intersects(&to_me) && !other.intersects(&to_me),
+                "{to_me}"
+            );
             assert!(!up.intersects(&to_me));
             let bcast = KeyExpr::try_from(keys.downlink(&Destination::AllConsoles, ch)).unwrap();
-            assert!(all.intersects(&bcast) && !mine.intersects(&bcast), "{bcast}");
+            assert!(
+                all.intersects(&bcast) && !mine.intersects(&bcast),
+                "{bcast}"
+            );
         }
         assert_eq!(
             keys.uplink(&c, Channel::Urgent),

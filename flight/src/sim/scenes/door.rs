@@ -54,7 +54,7 @@ use std::path::Path;
 use nalgebra::{Matrix2, Matrix3, Unit, UnitQuaternion, Vector2, Vector3};
 use ptwl_common::config::load::ConfigError;
 use ptwl_common::config::{Invalid, Validate, check_finite, check_range};
-use ptwl_common::spatial::{Base, Joints, Pose, Port, Wrench};
+use ptwl_common::spatial::{Base, Joints, Port, Pose, Wrench};
 use serde::{Deserialize, Serialize};
 
 use super::Built;
@@ -104,16 +104,46 @@ pub struct HingeConfig {
 impl Validate for HingeConfig {
     fn validate(&self) -> Result<(), Invalid> {
         check_range("closer_preload_nm", self.closer_preload_nm, 0.0, 20.0)?;
-        check_range("closer_stiffness_nm_per_rad", self.closer_stiffness_nm_per_rad, 0.0, 50.0)?;
+        check_range(
+            "closer_stiffness_nm_per_rad",
+            self.closer_stiffness_nm_per_rad,
+            0.0,
+            50.0,
+        )?;
         check_range("damping_nms_per_rad", self.damping_nms_per_rad, 0.01, 100.0)?;
         check_range("pin_radius_mm", self.pin_radius_mm, 0.5, 20.0)?;
         check_range("pin_load_n", self.pin_load_n, 0.0, 500.0)?;
         check_range("friction_static", self.friction_static, 0.0, 2.0)?;
-        check_range("friction_kinetic", self.friction_kinetic, 0.0, self.friction_static)?;
-        check_range("stick_stiffness_n_per_m", self.stick_stiffness_n_per_m, 1e3, 1e10)?;
-        check_range("stick_damping_ns_per_m", self.stick_damping_ns_per_m, 0.0, 1e6)?;
-        check_range("stop_stiffness_nm_per_rad", self.stop_stiffness_nm_per_rad, 10.0, 1e6)?;
-        check_range("stop_damping_s_per_rad", self.stop_damping_s_per_rad, 0.0, 10.0)
+        check_range(
+            "friction_kinetic",
+            self.friction_kinetic,
+            0.0,
+            self.friction_static,
+        )?;
+        check_range(
+            "stick_stiffness_n_per_m",
+            self.stick_stiffness_n_per_m,
+            1e3,
+            1e10,
+        )?;
+        check_range(
+            "stick_damping_ns_per_m",
+            self.stick_damping_ns_per_m,
+            0.0,
+            1e6,
+        )?;
+        check_range(
+            "stop_stiffness_nm_per_rad",
+            self.stop_stiffness_nm_per_rad,
+            10.0,
+            1e6,
+        )?;
+        check_range(
+            "stop_damping_s_per_rad",
+            self.stop_damping_s_per_rad,
+            0.0,
+            10.0,
+        )
     }
 }
 
@@ -163,7 +193,12 @@ impl Validate for HandleConfig {
         check_range("stiffness_nm_per_rad", self.stiffness_nm_per_rad, 0.0, 20.0)?;
         check_range("stop_deg", self.stop_deg, 5.0, 120.0)?;
         check_range("damping_nms_per_rad", self.damping_nms_per_rad, 0.001, 10.0)?;
-        check_range("stop_stiffness_nm_per_rad", self.stop_stiffness_nm_per_rad, 10.0, 1e6)
+        check_range(
+            "stop_stiffness_nm_per_rad",
+            self.stop_stiffness_nm_per_rad,
+            10.0,
+            1e6,
+        )
     }
 }
 
@@ -199,7 +234,12 @@ impl Validate for Params {
         check_range("target_angle_deg", self.target_angle_deg, 1.0, 120.0)?;
         match self.task {
             DoorTask::Open => check_range("start_angle_deg", self.start_angle_deg, 0.0, 0.0)?,
-            DoorTask::Close => check_range("start_angle_deg", self.start_angle_deg, self.latch.strike_deg, 120.0)?,
+            DoorTask::Close => check_range(
+                "start_angle_deg",
+                self.start_angle_deg,
+                self.latch.strike_deg,
+                120.0,
+            )?,
         }
         nested("hinge", &self.hinge)?;
         nested("latch", &self.latch)?;
@@ -276,7 +316,8 @@ impl Door {
     pub fn new(p: &Params, ctx: &BuildContext) -> Result<Self, String> {
         let start = ctx.start_port;
         let offset = start.rotation() * Vector3::from(p.hinge_offset_mm) * 1e-3;
-        let nominal = Pose::<Base, Base>::new(start.position() + offset, UnitQuaternion::identity());
+        let nominal =
+            Pose::<Base, Base>::new(start.position() + offset, UnitQuaternion::identity());
         let placed = ctx.misaligned(&nominal);
         let hinge_point = placed.position();
         let vertical = placed.rotation() * Vector3::z();
@@ -314,7 +355,10 @@ impl Door {
             latch: p.latch.clone(),
             handle: p.handle.clone(),
             stops: Stops {
-                door: stop(p.hinge.stop_stiffness_nm_per_rad, p.hinge.stop_damping_s_per_rad),
+                door: stop(
+                    p.hinge.stop_stiffness_nm_per_rad,
+                    p.hinge.stop_damping_s_per_rad,
+                ),
                 handle: stop(p.handle.stop_stiffness_nm_per_rad, 0.0),
             },
             friction: StickSlip::new(StickSlipParams {
@@ -392,7 +436,8 @@ impl Door {
         let h = &self.hinge;
         let play = self.latch.play_deg.to_radians();
         let k_stop = h.stop_stiffness_nm_per_rad;
-        let mut tau_th = -(h.closer_preload_nm + h.closer_stiffness_nm_per_rad * th) + self.friction_torque;
+        let mut tau_th =
+            -(h.closer_preload_nm + h.closer_stiffness_nm_per_rad * th) + self.friction_torque;
         let mut k_th = h.closer_stiffness_nm_per_rad;
         if self.friction.state() == FrictionState::Stick {
             let r = h.pin_radius_mm * 1e-3;
@@ -478,10 +523,16 @@ impl Scene for Door {
         let k_q = quad(&kt, &kr);
         let d_q = quad(&dtm, &drm);
         let (tau_int, k_int) = self.internal();
-        let b = Vector2::new(self.hinge.damping_nms_per_rad, self.handle.damping_nms_per_rad);
+        let b = Vector2::new(
+            self.hinge.damping_nms_per_rad,
+            self.handle.damping_nms_per_rad,
+        );
         let lhs = Matrix2::from_diagonal(&(b / dt + k_int)) + d_q / dt + k_q;
         let rhs = tau + tau_int;
-        let dq = lhs.lu().solve(&rhs).unwrap_or_else(|| rhs.component_div(&(b / dt)));
+        let dq = lhs
+            .lu()
+            .solve(&rhs)
+            .unwrap_or_else(|| rhs.component_div(&(b / dt)));
         self.theta += dq.x;
         self.psi += dq.y;
         self.rates = dq / dt;
@@ -502,7 +553,8 @@ impl Scene for Door {
         // The bolt.
         if self.latched && !self.bolt_out() {
             self.latched = false;
-        } else if !self.latched && self.bolt_out() && self.theta < self.latch.play_deg.to_radians() {
+        } else if !self.latched && self.bolt_out() && self.theta < self.latch.play_deg.to_radians()
+        {
             self.latched = true;
         }
         self.peak_force = self.peak_force.max(self.load.force.norm());

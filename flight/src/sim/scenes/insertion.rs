@@ -30,9 +30,12 @@
 
 use std::ops::Range;
 
-use nalgebra::{Isometry3, Matrix3, Matrix6, Point3, Translation3, Unit, UnitQuaternion, Vector2, Vector3, Vector6};
+use nalgebra::{
+    Isometry3, Matrix3, Matrix6, Point3, Translation3, Unit, UnitQuaternion, Vector2, Vector3,
+    Vector6,
+};
 use ptwl_common::config::{Invalid, Validate, check_range};
-use ptwl_common::spatial::{Base, Pose, Port, Wrench};
+use ptwl_common::spatial::{Base, Port, Pose, Wrench};
 use serde::{Deserialize, Serialize};
 
 use crate::sim::contact::{FrictionState, HuntCrossley, StickSlip, StickSlipParams};
@@ -113,9 +116,24 @@ impl Validate for ContactConfig {
         check_range("exponent", self.exponent, 1.0, 2.0)?;
         check_range("damping_s_per_m", self.damping_s_per_m, 0.0, 10.0)?;
         check_range("friction_static", self.friction_static, 0.0, 2.0)?;
-        check_range("friction_kinetic", self.friction_kinetic, 0.0, self.friction_static)?;
-        check_range("tangential_stiffness_n_per_m", self.tangential_stiffness_n_per_m, 1e2, 1e10)?;
-        check_range("tangential_damping_ns_per_m", self.tangential_damping_ns_per_m, 0.0, 1e4)
+        check_range(
+            "friction_kinetic",
+            self.friction_kinetic,
+            0.0,
+            self.friction_static,
+        )?;
+        check_range(
+            "tangential_stiffness_n_per_m",
+            self.tangential_stiffness_n_per_m,
+            1e2,
+            1e10,
+        )?;
+        check_range(
+            "tangential_damping_ns_per_m",
+            self.tangential_damping_ns_per_m,
+            0.0,
+            1e4,
+        )
     }
 }
 
@@ -196,7 +214,10 @@ impl HeldBody {
         let rhs = w - self.k.component_mul(&self.deflection);
         let step = match a.cholesky() {
             Some(c) => c.solve(&rhs),
-            None => a.lu().solve(&rhs).unwrap_or_else(|| rhs.component_div(&(self.d / h + self.k))),
+            None => a
+                .lu()
+                .solve(&rhs)
+                .unwrap_or_else(|| rhs.component_div(&(self.d / h + self.k))),
         };
         self.deflection += step;
         self.transmitted = self.k.component_mul(&self.deflection) + self.d.component_mul(&step) / h;
@@ -204,8 +225,18 @@ impl HeldBody {
 
     /// The wrench the grasp puts on the port: at the port origin, base axes.
     pub fn port_wrench(&self, port: &Isometry3<f64>) -> Wrench<Base> {
-        let f = port.rotation * Vector3::new(self.transmitted[0], self.transmitted[1], self.transmitted[2]);
-        let m = port.rotation * Vector3::new(self.transmitted[3], self.transmitted[4], self.transmitted[5]);
+        let f = port.rotation
+            * Vector3::new(
+                self.transmitted[0],
+                self.transmitted[1],
+                self.transmitted[2],
+            );
+        let m = port.rotation
+            * Vector3::new(
+                self.transmitted[3],
+                self.transmitted[4],
+                self.transmitted[5],
+            );
         Wrench::new(f, m)
     }
 
@@ -289,7 +320,9 @@ impl Revolved {
         }
         let (zmin, zmax) = vertices
             .iter()
-            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| (a.min(v.1), b.max(v.1)));
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
+                (a.min(v.1), b.max(v.1))
+            });
         let zc = 0.5 * (zmin + zmax);
         let radius = vertices
             .iter()
@@ -303,7 +336,10 @@ impl Revolved {
     }
 
     fn penetration(&self, p: &Vector3<f64>) -> Option<Penetration> {
-        let q = self.in_body.inverse_transform_point(&Point3::from(*p)).coords;
+        let q = self
+            .in_body
+            .inverse_transform_point(&Point3::from(*p))
+            .coords;
         let rho = (q.x * q.x + q.y * q.y).sqrt();
         let mut best = f64::NEG_INFINITY;
         let mut face = [0.0; 3];
@@ -343,7 +379,9 @@ impl Cuboid {
     }
 
     fn local(&self, p: &Vector3<f64>) -> Vector3<f64> {
-        self.in_body.inverse_transform_point(&Point3::from(*p)).coords
+        self.in_body
+            .inverse_transform_point(&Point3::from(*p))
+            .coords
     }
 
     fn penetration(&self, p: &Vector3<f64>) -> Option<Penetration> {
@@ -396,7 +434,12 @@ pub struct SlottedPlate {
 
 impl SlottedPlate {
     /// A plate of lateral half-extent `half_extent` with `slots`.
-    pub fn new(in_body: Isometry3<f64>, thickness: f64, half_extent: Vector2<f64>, slots: Vec<[f64; 4]>) -> Self {
+    pub fn new(
+        in_body: Isometry3<f64>,
+        thickness: f64,
+        half_extent: Vector2<f64>,
+        slots: Vec<[f64; 4]>,
+    ) -> Self {
         Self {
             in_body,
             thickness,
@@ -406,8 +449,15 @@ impl SlottedPlate {
     }
 
     fn penetration(&self, p: &Vector3<f64>) -> Option<Penetration> {
-        let q = self.in_body.inverse_transform_point(&Point3::from(*p)).coords;
-        if q.z >= 0.0 || q.z <= -self.thickness || q.x.abs() >= self.half_extent.x || q.y.abs() >= self.half_extent.y {
+        let q = self
+            .in_body
+            .inverse_transform_point(&Point3::from(*p))
+            .coords;
+        if q.z >= 0.0
+            || q.z <= -self.thickness
+            || q.x.abs() >= self.half_extent.x
+            || q.y.abs() >= self.half_extent.y
+        {
             return None;
         }
         let mut depth = -q.z;
@@ -488,14 +538,22 @@ pub fn circle(frame: &Isometry3<f64>, radius: f64, z: f64, n: usize) -> Vec<Vect
 /// `n ≥ 2` points evenly spaced from `a` to `b`, both included.
 pub fn segment(a: Vector3<f64>, b: Vector3<f64>, n: usize) -> Vec<Vector3<f64>> {
     let n = n.max(2);
-    (0..n).map(|i| a.lerp(&b, i as f64 / (n - 1) as f64)).collect()
+    (0..n)
+        .map(|i| a.lerp(&b, i as f64 / (n - 1) as f64))
+        .collect()
 }
 
 /// Adds a force `f` (object axes) at `r` (object frame) with point stiffness
 /// `kp` (`−∂f/∂u` for a displacement `u` of the held material point) to a
 /// held object's load and its stiffness (about the object origin): `w += [f; r × f]`, `K += Jᵀ kp J`
 /// with `J = [I, −[r]×]`.
-pub fn add_point(load: &mut Vector6<f64>, k: &mut Matrix6<f64>, r: &Vector3<f64>, f: &Vector3<f64>, kp: &Matrix3<f64>) {
+pub fn add_point(
+    load: &mut Vector6<f64>,
+    k: &mut Matrix6<f64>,
+    r: &Vector3<f64>,
+    f: &Vector3<f64>,
+    kp: &Matrix3<f64>,
+) {
     let m = r.cross(f);
     for i in 0..3 {
         load[i] += f[i];
@@ -623,7 +681,10 @@ impl Contacts {
     pub fn pair(&mut self, side: Side, points: Vec<Vector3<f64>>, shape: usize) -> usize {
         let start = self.points.len();
         let point_centre = points.iter().sum::<Vector3<f64>>() / points.len().max(1) as f64;
-        let point_radius = points.iter().map(|p| (p - point_centre).norm()).fold(0.0, f64::max);
+        let point_radius = points
+            .iter()
+            .map(|p| (p - point_centre).norm())
+            .fold(0.0, f64::max);
         let (shape_centre, shape_radius) = match side {
             Side::HeldOnFixture => self.fixture_shapes[shape].bound(),
             Side::FixtureOnHeld => self.held_shapes[shape].bound(),
@@ -662,7 +723,12 @@ impl Contacts {
     /// `fixture` (both in base) over a substep of `h` seconds, updating the
     /// friction anchors. Returns the contact wrench on the held body (held
     /// axes, about its origin) and its stiffness `−∂w/∂δ`.
-    pub fn evaluate(&mut self, held: &Isometry3<f64>, fixture: &Isometry3<f64>, h: f64) -> (Vector6<f64>, Matrix6<f64>) {
+    pub fn evaluate(
+        &mut self,
+        held: &Isometry3<f64>,
+        fixture: &Isometry3<f64>,
+        h: f64,
+    ) -> (Vector6<f64>, Matrix6<f64>) {
         let Self {
             held_shapes,
             fixture_shapes,
@@ -711,7 +777,9 @@ impl Contacts {
                 let rate = (pen.depth - slot.depth) / h;
                 slot.depth = pen.depth;
                 let f_n = law.force(pen.depth, rate);
-                let f_t = slot.friction.update(p, Unit::new_unchecked(pen.normal), f_n, h);
+                let f_t = slot
+                    .friction
+                    .update(p, Unit::new_unchecked(pen.normal), f_n, h);
                 let on_point = pen.normal * f_n + f_t;
                 let (f, r, n) = match pair.side {
                     Side::HeldOnFixture => (to_held * on_point, own, to_held * pen.normal),
@@ -776,7 +844,9 @@ pub fn place_fixture(
     let held0 = start * held_in_port;
     let face = held0 * Point3::new(0.0, 0.0, -gap_m);
     let offset = start.rotation * Vector3::from(offset_mm) * 1e-3;
-    let turn = UnitQuaternion::from_scaled_axis(start.rotation * Vector3::from(rotation_deg.map(f64::to_radians)));
+    let turn = UnitQuaternion::from_scaled_axis(
+        start.rotation * Vector3::from(rotation_deg.map(f64::to_radians)),
+    );
     let nominal: Pose<Base, Base> = Pose::new(face.coords + offset, turn * held0.rotation);
     *ctx.misaligned(&nominal).isometry()
 }
@@ -784,9 +854,18 @@ pub fn place_fixture(
 /// Checks a deliberate fixture offset (`offset.1`, mm, each within
 /// `±max_offset_mm`) and rotation (`rotation.1`, degrees, each within ±20°),
 /// naming the keys `offset.0` and `rotation.0` in errors.
-pub fn check_placement(offset: (&str, &[f64; 3]), rotation: (&str, &[f64; 3]), max_offset_mm: f64) -> Result<(), Invalid> {
+pub fn check_placement(
+    offset: (&str, &[f64; 3]),
+    rotation: (&str, &[f64; 3]),
+    max_offset_mm: f64,
+) -> Result<(), Invalid> {
     for (i, v) in offset.1.iter().enumerate() {
-        check_range(&format!("{}[{i}]", offset.0), *v, -max_offset_mm, max_offset_mm)?;
+        check_range(
+            &format!("{}[{i}]", offset.0),
+            *v,
+            -max_offset_mm,
+            max_offset_mm,
+        )?;
     }
     for (i, v) in rotation.1.iter().enumerate() {
         check_range(&format!("{}[{i}]", rotation.0), *v, -20.0, 20.0)?;
@@ -805,7 +884,8 @@ pub fn check_samples(key: &str, n: usize, lo: usize, hi: usize) -> Result<(), In
 
 /// Validates a nested table, prefixing its keys with `name.`.
 pub fn nested(name: &str, v: &dyn Validate) -> Result<(), Invalid> {
-    v.validate().map_err(|e| Invalid::new(format!("{name}.{}", e.key), e.message))
+    v.validate()
+        .map_err(|e| Invalid::new(format!("{name}.{}", e.key), e.message))
 }
 
 /// A held body, its contacts with a fixed fixture, and the substep loop
@@ -846,7 +926,13 @@ impl Insertion {
         &mut self,
         dt: f64,
         port: &Pose<Base, Port>,
-        mut extra: impl FnMut(&Isometry3<f64>, &Isometry3<f64>, &mut Vector6<f64>, &mut Matrix6<f64>, f64),
+        mut extra: impl FnMut(
+            &Isometry3<f64>,
+            &Isometry3<f64>,
+            &mut Vector6<f64>,
+            &mut Matrix6<f64>,
+            f64,
+        ),
     ) -> Wrench<Base> {
         if dt <= 0.0 || !dt.is_finite() {
             return self.last;
@@ -870,7 +956,8 @@ impl Insertion {
     /// The held object's pose in base after the last step (the start pose
     /// before any step).
     pub fn held(&self, start_port: &Isometry3<f64>) -> Isometry3<f64> {
-        self.body.pose(self.track.last.as_ref().unwrap_or(start_port))
+        self.body
+            .pose(self.track.last.as_ref().unwrap_or(start_port))
     }
 
     /// The port pose of the last step (`start_port` before any step).

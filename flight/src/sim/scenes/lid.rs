@@ -32,13 +32,14 @@ use std::path::Path;
 use nalgebra::{Isometry3, Vector3};
 use ptwl_common::config::load::ConfigError;
 use ptwl_common::config::{Invalid, Validate, check_range};
-use ptwl_common::spatial::{Base, Joints, Pose, Port, Wrench};
+use ptwl_common::spatial::{Base, Joints, Port, Pose, Wrench};
 use serde::{Deserialize, Serialize};
 
 use super::Built;
 use super::insertion::{
-    ContactConfig, Contacts, GraspConfig, HeldBody, Insertion, Revolved, Shape, Side, axis_angle_between, check_placement,
-    check_samples, check_substep, circle, facing_port, nested, place_fixture,
+    ContactConfig, Contacts, GraspConfig, HeldBody, Insertion, Revolved, Shape, Side,
+    axis_angle_between, check_placement, check_samples, check_substep, circle, facing_port, nested,
+    place_fixture,
 };
 use crate::sim::scene::{BuildContext, PortState, Scene, SceneStatus, prepare};
 
@@ -83,14 +84,33 @@ impl Validate for Params {
     fn validate(&self) -> Result<(), Invalid> {
         check_range("lid_radius_mm", self.lid_radius_mm, 10.0, 300.0)?;
         check_range("lid_thickness_mm", self.lid_thickness_mm, 0.5, 20.0)?;
-        check_range("lip_radius_mm", self.lip_radius_mm, self.lid_radius_mm + 0.1, 2.0 * self.lid_radius_mm)?;
+        check_range(
+            "lip_radius_mm",
+            self.lip_radius_mm,
+            self.lid_radius_mm + 0.1,
+            2.0 * self.lid_radius_mm,
+        )?;
         check_range("lip_width_mm", self.lip_width_mm, 0.5, 50.0)?;
         check_range("lip_height_mm", self.lip_height_mm, 2.0, 300.0)?;
-        check_range("seat_depth_mm", self.seat_depth_mm, self.lid_thickness_mm, self.lip_height_mm - 1.0)?;
-        check_range("seat_radius_mm", self.seat_radius_mm, 1.0, self.lid_radius_mm - 1.0)?;
+        check_range(
+            "seat_depth_mm",
+            self.seat_depth_mm,
+            self.lid_thickness_mm,
+            self.lip_height_mm - 1.0,
+        )?;
+        check_range(
+            "seat_radius_mm",
+            self.seat_radius_mm,
+            1.0,
+            self.lid_radius_mm - 1.0,
+        )?;
         check_range("grip_length_mm", self.grip_length_mm, 0.0, 500.0)?;
         check_range("start_gap_mm", self.start_gap_mm, 0.0, 100.0)?;
-        check_placement(("pan_offset_mm", &self.pan_offset_mm), ("pan_rotation_deg", &self.pan_rotation_deg), 100.0)?;
+        check_placement(
+            ("pan_offset_mm", &self.pan_offset_mm),
+            ("pan_rotation_deg", &self.pan_rotation_deg),
+            100.0,
+        )?;
         check_samples("rim_samples", self.rim_samples, 36, 2000)?;
         check_substep("substep_ms", self.substep_ms)?;
         nested("grasp", &self.grasp)?;
@@ -99,9 +119,18 @@ impl Validate for Params {
 }
 
 /// Builds the scene from a scene file's text.
-pub fn build(text: &str, origin: &Path, seed: u64, port_of: &dyn Fn(&Joints) -> Pose<Base, Port>) -> Result<Built, ConfigError> {
+pub fn build(
+    text: &str,
+    origin: &Path,
+    seed: u64,
+    port_of: &dyn Fn(&Joints) -> Pose<Base, Port>,
+) -> Result<Built, ConfigError> {
     let (file, start, ctx) = prepare::<Params>(text, origin, seed, port_of)?;
-    Ok((file.description.clone(), start, Box::new(Lid::new(&file.params, &ctx))))
+    Ok((
+        file.description.clone(),
+        start,
+        Box::new(Lid::new(&file.params, &ctx)),
+    ))
 }
 
 /// The lid-and-saucepan model.
@@ -130,15 +159,30 @@ impl Lid {
         let hs = p.seat_depth_mm * mm;
         let rs = p.seat_radius_mm * mm;
         let in_port = facing_port(p.grip_length_mm * mm);
-        let pan = place_fixture(ctx, &in_port, p.start_gap_mm * mm, p.pan_offset_mm, p.pan_rotation_deg);
+        let pan = place_fixture(
+            ctx,
+            &in_port,
+            p.start_gap_mm * mm,
+            p.pan_offset_mm,
+            p.pan_rotation_deg,
+        );
 
         let id = Isometry3::identity();
         let mut c = Contacts::new(&p.contact);
-        let lid = c.held_shape(Shape::Revolved(Revolved::new(id, &[(0.0, 0.0), (r1, 0.0), (r1, t), (0.0, t)])));
-        let lip = c.fixture_shape(Shape::Revolved(Revolved::new(id, &[(r2, -h), (outer, -h), (outer, 0.0), (r2, 0.0)])));
+        let lid = c.held_shape(Shape::Revolved(Revolved::new(
+            id,
+            &[(0.0, 0.0), (r1, 0.0), (r1, t), (0.0, t)],
+        )));
+        let lip = c.fixture_shape(Shape::Revolved(Revolved::new(
+            id,
+            &[(r2, -h), (outer, -h), (outer, 0.0), (r2, 0.0)],
+        )));
         // The ledge reaches out to the lip's outer face so no face of it
         // lies inside the lip wall.
-        let seat = c.fixture_shape(Shape::Revolved(Revolved::new(id, &[(rs, -h), (outer, -h), (outer, -hs), (rs, -hs)])));
+        let seat = c.fixture_shape(Shape::Revolved(Revolved::new(
+            id,
+            &[(rs, -h), (outer, -h), (outer, -hs), (rs, -hs)],
+        )));
         let n = p.rim_samples;
         let lid_bottom_on_lip = c.pair(Side::HeldOnFixture, circle(&id, r1, 0.0, n), lip);
         c.pair(Side::HeldOnFixture, circle(&id, r1, t, n), lip);
@@ -148,7 +192,12 @@ impl Lid {
         let lip_outer = c.pair(Side::FixtureOnHeld, circle(&id, outer, 0.0, n), lid);
         let seat_edge = c.pair(Side::FixtureOnHeld, circle(&id, rs, -hs, n), lid);
         Self {
-            sim: Insertion::new(HeldBody::new(in_port, &p.grasp), c, pan, p.substep_ms * 1e-3),
+            sim: Insertion::new(
+                HeldBody::new(in_port, &p.grasp),
+                c,
+                pan,
+                p.substep_ms * 1e-3,
+            ),
             start_port: *ctx.start_port.isometry(),
             r1,
             r2,
@@ -173,18 +222,30 @@ impl Lid {
         let centre = rel.translation.vector;
         let normal = rel.rotation * Vector3::z();
         let downhill = Vector3::new(normal.x, normal.y, 0.0);
-        let downhill = if downhill.norm() > 1e-12 { downhill.normalize() } else { Vector3::zeros() };
+        let downhill = if downhill.norm() > 1e-12 {
+            downhill.normalize()
+        } else {
+            Vector3::zeros()
+        };
         // The grasp wrench on the port is the contact load moved to the
         // port: shift it to the lid centre and turn it into pan axes.
         let port = self.sim.port(&self.start_port);
         let w = self.sim.last_load();
         let m_lid = w.torque + (port.translation.vector - lid.translation.vector).cross(&w.force);
         let m = pan.rotation.inverse() * m_lid;
-        (centre, axis_angle_between(&lid.rotation, &pan.rotation), downhill, m)
+        (
+            centre,
+            axis_angle_between(&lid.rotation, &pan.rotation),
+            downhill,
+            m,
+        )
     }
 
     fn load_on(&self, pairs: &[usize]) -> f64 {
-        pairs.iter().map(|&i| self.sim.contacts.summary(i).normal_n).sum()
+        pairs
+            .iter()
+            .map(|&i| self.sim.contacts.summary(i).normal_n)
+            .sum()
     }
 }
 
@@ -196,14 +257,23 @@ impl Scene for Lid {
     fn status(&self) -> SceneStatus {
         let (centre, tilt, downhill, m) = self.pose_and_moment();
         let d = centre.xy().norm();
-        let to_centre = if d > 1e-9 { -Vector3::new(centre.x, centre.y, 0.0) / d } else { Vector3::zeros() };
+        let to_centre = if d > 1e-9 {
+            -Vector3::new(centre.x, centre.y, 0.0) / d
+        } else {
+            Vector3::zeros()
+        };
         let m_h = Vector3::new(m.x, m.y, 0.0);
         // The offset direction the moment reveals: m × ẑ.
         let pointing = m_h.cross(&Vector3::z());
-        let pointing_cos = if pointing.norm() > 1e-9 && d > 1e-9 { pointing.normalize().dot(&to_centre) } else { 0.0 };
+        let pointing_cos = if pointing.norm() > 1e-9 && d > 1e-9 {
+            pointing.normalize().dot(&to_centre)
+        } else {
+            0.0
+        };
         let lip = self.load_on(&self.lip_pairs);
         let seat = self.load_on(&self.seat_pairs);
-        let seated = seat > 0.1 && (centre.z + self.seat_depth).abs() < 1e-3 && tilt < 1f64.to_radians();
+        let seated =
+            seat > 0.1 && (centre.z + self.seat_depth).abs() < 1e-3 && tilt < 1f64.to_radians();
         let state = if seated {
             "seated"
         } else if self.sim.contacts.total_normal() < 1e-3 {

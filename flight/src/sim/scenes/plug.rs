@@ -29,13 +29,14 @@ use std::path::Path;
 use nalgebra::{Isometry3, Matrix3, Translation3, Unit, UnitQuaternion, Vector2, Vector3};
 use ptwl_common::config::load::ConfigError;
 use ptwl_common::config::{Invalid, Validate, check_range};
-use ptwl_common::spatial::{Base, Joints, Pose, Port, Wrench};
+use ptwl_common::spatial::{Base, Joints, Port, Pose, Wrench};
 use serde::{Deserialize, Serialize};
 
 use super::Built;
 use super::insertion::{
-    ContactConfig, Contacts, GraspConfig, HeldBody, Insertion, Shape, Side, SlottedPlate, add_point, axis_angle_between,
-    check_placement, check_substep, circle, facing_port, nested, place_fixture, segment,
+    ContactConfig, Contacts, GraspConfig, HeldBody, Insertion, Shape, Side, SlottedPlate,
+    add_point, axis_angle_between, check_placement, check_substep, circle, facing_port, nested,
+    place_fixture, segment,
 };
 use crate::sim::contact::{FrictionState, StickSlip, StickSlipParams};
 use crate::sim::scene::{BuildContext, PortState, Scene, SceneStatus, prepare};
@@ -101,10 +102,25 @@ impl Validate for Params {
         check_range("blade_width_mm", self.blade_width_mm, 1.0, 20.0)?;
         check_range("blade_thickness_mm", self.blade_thickness_mm, 0.3, 5.0)?;
         check_range("blade_length_mm", self.blade_length_mm, 3.0, 40.0)?;
-        check_range("blade_spacing_mm", self.blade_spacing_mm, self.blade_thickness_mm + 2.0, 50.0)?;
+        check_range(
+            "blade_spacing_mm",
+            self.blade_spacing_mm,
+            self.blade_thickness_mm + 2.0,
+            50.0,
+        )?;
         check_range("ground_diameter_mm", self.ground_diameter_mm, 1.0, 15.0)?;
-        check_range("ground_length_mm", self.ground_length_mm, self.blade_length_mm, 50.0)?;
-        check_range("ground_offset_mm", self.ground_offset_mm, 0.5 * (self.ground_diameter_mm + self.blade_width_mm), 50.0)?;
+        check_range(
+            "ground_length_mm",
+            self.ground_length_mm,
+            self.blade_length_mm,
+            50.0,
+        )?;
+        check_range(
+            "ground_offset_mm",
+            self.ground_offset_mm,
+            0.5 * (self.ground_diameter_mm + self.blade_width_mm),
+            50.0,
+        )?;
         let slot = |key: &str, s: &[f64; 2], pin: [f64; 2]| -> Result<(), Invalid> {
             check_range(&format!("{key}[0]"), s[0], pin[0] + 0.01, pin[0] + 5.0)?;
             check_range(&format!("{key}[1]"), s[1], pin[1] + 0.01, pin[1] + 10.0)
@@ -112,21 +128,49 @@ impl Validate for Params {
         let blade = [self.blade_thickness_mm, self.blade_width_mm];
         slot("hot_slot_mm", &self.hot_slot_mm, blade)?;
         slot("neutral_slot_mm", &self.neutral_slot_mm, blade)?;
-        slot("ground_slot_mm", &self.ground_slot_mm, [self.ground_diameter_mm; 2])?;
+        slot(
+            "ground_slot_mm",
+            &self.ground_slot_mm,
+            [self.ground_diameter_mm; 2],
+        )?;
         let span = self.blade_spacing_mm + self.blade_thickness_mm;
         check_range("plug_face_mm[0]", self.plug_face_mm[0], span + 2.0, 100.0)?;
-        check_range("plug_face_mm[1]", self.plug_face_mm[1], 2.0 * self.ground_offset_mm + self.ground_diameter_mm, 120.0)?;
+        check_range(
+            "plug_face_mm[1]",
+            self.plug_face_mm[1],
+            2.0 * self.ground_offset_mm + self.ground_diameter_mm,
+            120.0,
+        )?;
         check_range("plate_mm[0]", self.plate_mm[0], self.plug_face_mm[0], 300.0)?;
         check_range("plate_mm[1]", self.plate_mm[1], self.plug_face_mm[1], 300.0)?;
-        check_range("contact_start_mm", self.contact_start_mm, 0.0, self.blade_length_mm)?;
-        check_range("contact_ramp_mm", self.contact_ramp_mm, 0.1, self.blade_length_mm - self.contact_start_mm)?;
+        check_range(
+            "contact_start_mm",
+            self.contact_start_mm,
+            0.0,
+            self.blade_length_mm,
+        )?;
+        check_range(
+            "contact_ramp_mm",
+            self.contact_ramp_mm,
+            0.1,
+            self.blade_length_mm - self.contact_start_mm,
+        )?;
         check_range("spread_force_n", self.spread_force_n, 0.0, 100.0)?;
         check_range("grip_normal_n", self.grip_normal_n, 0.0, 500.0)?;
         check_range("grip_friction", self.grip_friction, 0.0, 2.0)?;
-        check_range("inserted_margin_mm", self.inserted_margin_mm, 0.1, self.blade_length_mm - self.contact_start_mm)?;
+        check_range(
+            "inserted_margin_mm",
+            self.inserted_margin_mm,
+            0.1,
+            self.blade_length_mm - self.contact_start_mm,
+        )?;
         check_range("grip_length_mm", self.grip_length_mm, 0.0, 500.0)?;
         check_range("start_gap_mm", self.start_gap_mm, 0.0, 100.0)?;
-        check_placement(("outlet_offset_mm", &self.outlet_offset_mm), ("outlet_rotation_deg", &self.outlet_rotation_deg), 50.0)?;
+        check_placement(
+            ("outlet_offset_mm", &self.outlet_offset_mm),
+            ("outlet_rotation_deg", &self.outlet_rotation_deg),
+            50.0,
+        )?;
         check_substep("substep_ms", self.substep_ms)?;
         nested("grasp", &self.grasp)?;
         nested("contact", &self.contact)
@@ -134,9 +178,18 @@ impl Validate for Params {
 }
 
 /// Builds the scene from a scene file's text.
-pub fn build(text: &str, origin: &Path, seed: u64, port_of: &dyn Fn(&Joints) -> Pose<Base, Port>) -> Result<Built, ConfigError> {
+pub fn build(
+    text: &str,
+    origin: &Path,
+    seed: u64,
+    port_of: &dyn Fn(&Joints) -> Pose<Base, Port>,
+) -> Result<Built, ConfigError> {
     let (file, start, ctx) = prepare::<Params>(text, origin, seed, port_of)?;
-    Ok((file.description.clone(), start, Box::new(PlugScene::new(&file.params, &ctx))))
+    Ok((
+        file.description.clone(),
+        start,
+        Box::new(PlugScene::new(&file.params, &ctx)),
+    ))
 }
 
 /// Sample points on the four long edges and the tip of a blade of
@@ -146,7 +199,11 @@ fn blade_points(cx: f64, hx: f64, hy: f64, len: f64) -> Vec<Vector3<f64>> {
     let mut v = Vec::new();
     for (sx, sy) in [(-1.0, -1.0), (1.0, -1.0), (1.0, 1.0), (-1.0, 1.0)] {
         let (x, y) = (cx + sx * hx, sy * hy);
-        v.extend(segment(Vector3::new(x, y, -len), Vector3::new(x, y, -0.5), 8));
+        v.extend(segment(
+            Vector3::new(x, y, -len),
+            Vector3::new(x, y, -0.5),
+            8,
+        ));
     }
     for sx in [-1.0, 1.0] {
         let x = cx + sx * hx;
@@ -195,7 +252,8 @@ impl Blades {
         for (s, x) in self.slots.iter().zip(self.x) {
             let tip = (rel * nalgebra::Point3::new(x, 0.0, -self.len)).coords;
             depth -= 0.5 * tip.z;
-            inside &= (tip.x - s[0]).abs() + self.half.x <= s[2] + 2e-4 && (tip.y - s[1]).abs() + self.half.y <= s[3] + 2e-4;
+            inside &= (tip.x - s[0]).abs() + self.half.x <= s[2] + 2e-4
+                && (tip.y - s[1]).abs() + self.half.y <= s[3] + 2e-4;
         }
         (depth, inside)
     }
@@ -237,9 +295,24 @@ impl PlugScene {
             p.outlet_offset_mm,
             p.outlet_rotation_deg,
         );
-        let hot = [half_s, 0.0, 0.5 * p.hot_slot_mm[0] * mm, 0.5 * p.hot_slot_mm[1] * mm];
-        let neutral = [-half_s, 0.0, 0.5 * p.neutral_slot_mm[0] * mm, 0.5 * p.neutral_slot_mm[1] * mm];
-        let ground = [0.0, g_y, 0.5 * p.ground_slot_mm[0] * mm, 0.5 * p.ground_slot_mm[1] * mm];
+        let hot = [
+            half_s,
+            0.0,
+            0.5 * p.hot_slot_mm[0] * mm,
+            0.5 * p.hot_slot_mm[1] * mm,
+        ];
+        let neutral = [
+            -half_s,
+            0.0,
+            0.5 * p.neutral_slot_mm[0] * mm,
+            0.5 * p.neutral_slot_mm[1] * mm,
+        ];
+        let ground = [
+            0.0,
+            g_y,
+            0.5 * p.ground_slot_mm[0] * mm,
+            0.5 * p.ground_slot_mm[1] * mm,
+        ];
         let mut c = Contacts::new(&p.contact);
         let plate = c.fixture_shape(Shape::SlottedPlate(SlottedPlate::new(
             Isometry3::identity(),
@@ -251,15 +324,25 @@ impl PlugScene {
         pins.extend(blade_points(-half_s, blade_half.x, blade_half.y, len));
         let r_g = 0.5 * p.ground_diameter_mm * mm;
         for z in [g_len, 0.75 * g_len, 0.5 * g_len, 0.25 * g_len] {
-            let at = Isometry3::from_parts(Translation3::new(0.0, g_y, -z), UnitQuaternion::identity());
+            let at =
+                Isometry3::from_parts(Translation3::new(0.0, g_y, -z), UnitQuaternion::identity());
             pins.extend(circle(&at, r_g, 0.0, 12));
         }
         let pins = c.pair(Side::HeldOnFixture, pins, plate);
         let face_centre = Vector2::new(0.0, 0.5 * g_y);
         let face_half = Vector2::new(0.5 * p.plug_face_mm[0] * mm, 0.5 * p.plug_face_mm[1] * mm);
-        let face = c.pair(Side::HeldOnFixture, face_points(face_centre, face_half), plate);
+        let face = c.pair(
+            Side::HeldOnFixture,
+            face_points(face_centre, face_half),
+            plate,
+        );
         Self {
-            sim: Insertion::new(HeldBody::new(in_port, &p.grasp), c, outlet, p.substep_ms * 1e-3),
+            sim: Insertion::new(
+                HeldBody::new(in_port, &p.grasp),
+                c,
+                outlet,
+                p.substep_ms * 1e-3,
+            ),
             start_port: *ctx.start_port.isometry(),
             blades: Blades {
                 slots: [hot, neutral],
@@ -302,7 +385,8 @@ impl PlugScene {
 
 impl Scene for PlugScene {
     fn step(&mut self, dt: f64, port: &PortState) -> Wrench<Base> {
-        let (start, ramp, spread, normal) = (self.contact_start, self.ramp, self.spread, self.grip_normal);
+        let (start, ramp, spread, normal) =
+            (self.contact_start, self.ramp, self.spread, self.grip_normal);
         let mut state = (self.depth, self.in_slots, 0.0);
         let blades = self.blades;
         let grip = &mut self.grip;
@@ -318,10 +402,19 @@ impl Scene for PlugScene {
             let s = (into / ramp).min(1.0);
             // Spreading hump: up over the first half of the ramp, down over the second.
             let hump = spread * (1.0 - (2.0 * s - 1.0).abs());
-            let slope = if into < ramp { spread * 2.0 / ramp * if s < 0.5 { 1.0 } else { -1.0 } } else { 0.0 };
+            let slope = if into < ramp {
+                spread * 2.0 / ramp * if s < 0.5 { 1.0 } else { -1.0 }
+            } else {
+                0.0
+            };
             let f_n = normal * s;
             // Grip friction along the outlet axis: a 1-D stick-slip point.
-            let f_t = grip.update(Vector3::new(0.0, 0.0, -depth), Unit::new_unchecked(Vector3::x()), f_n, h);
+            let f_t = grip.update(
+                Vector3::new(0.0, 0.0, -depth),
+                Unit::new_unchecked(Vector3::x()),
+                f_n,
+                h,
+            );
             let axial = hump + f_t.z;
             state.2 = axial;
             let axis = rel.rotation.inverse() * Vector3::z();
@@ -350,9 +443,15 @@ impl Scene for PlugScene {
         put("blade_length_mm", self.blades.len * 1e3);
         put("in_slots", f64::from(u8::from(self.in_slots)));
         put("offset_mm", rel.translation.vector.xy().norm() * 1e3);
-        put("tilt_deg", axis_angle_between(&held.rotation, &self.sim.fixture.rotation).to_degrees());
+        put(
+            "tilt_deg",
+            axis_angle_between(&held.rotation, &self.sim.fixture.rotation).to_degrees(),
+        );
         put("pin_force_n", self.sim.contacts.summary(self.pins).normal_n);
-        put("face_force_n", self.sim.contacts.summary(self.face).normal_n);
+        put(
+            "face_force_n",
+            self.sim.contacts.summary(self.face).normal_n,
+        );
         put("grip_force_n", self.grip_force);
         put("axial_force_n", -f.z);
         put("lateral_force_n", f.xy().norm());

@@ -17,6 +17,7 @@
 //! - `x₀ < x ≤ x_s` (`snap_depth_mm`): linear from `F₀` to the peak `F_p`;
 //! - `x_s < x ≤ x_s + x_d`: falls linearly to `F_a` (`after_snap_force_n`,
 //!   the valve spring), and stays there up to the stop.
+//!
 //! The peak `F_p` is drawn (seeded) from `engage_force_n`, the paper's
 //! 25–30 N. Past `x_s + x_d/2` the balls are in the groove: the coupling is
 //! engaged, and from then on pulling back below `x_s + x_d` meets the latch
@@ -28,15 +29,16 @@ use std::path::Path;
 use nalgebra::{Isometry3, Matrix3, Vector3};
 use ptwl_common::config::load::ConfigError;
 use ptwl_common::config::{Invalid, Validate, check_range};
-use ptwl_common::spatial::{Base, Joints, Pose, Port, Wrench};
+use ptwl_common::spatial::{Base, Joints, Port, Pose, Wrench};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use super::Built;
 use super::insertion::{
-    ContactConfig, Contacts, GraspConfig, HeldBody, Insertion, Revolved, Shape, Side, add_point, axis_angle_between,
-    check_placement, check_samples, check_substep, circle, facing_port, nested, place_fixture,
+    ContactConfig, Contacts, GraspConfig, HeldBody, Insertion, Revolved, Shape, Side, add_point,
+    axis_angle_between, check_placement, check_samples, check_substep, circle, facing_port, nested,
+    place_fixture,
 };
 use crate::sim::scene::{BuildContext, PortState, Scene, SceneStatus, prepare};
 
@@ -96,23 +98,92 @@ impl Validate for Params {
     fn validate(&self) -> Result<(), Invalid> {
         check_range("nose_diameter_mm", self.nose_diameter_mm, 1.0, 50.0)?;
         check_range("nose_length_mm", self.nose_length_mm, 2.0, 100.0)?;
-        check_range("nose_chamfer_mm", self.nose_chamfer_mm, 0.0, 0.25 * self.nose_diameter_mm)?;
-        check_range("bore_diameter_mm", self.bore_diameter_mm, self.nose_diameter_mm + 1e-3, 1.2 * self.nose_diameter_mm)?;
-        check_range("shoulder_diameter_mm", self.shoulder_diameter_mm, self.bore_diameter_mm + 1.0, 100.0)?;
-        check_range("coupler_diameter_mm", self.coupler_diameter_mm, self.bore_diameter_mm + 2.0, 150.0)?;
-        check_range("bore_chamfer_mm", self.bore_chamfer_mm, 0.0, 0.25 * (self.coupler_diameter_mm - self.bore_diameter_mm))?;
-        check_range("coupler_depth_mm", self.coupler_depth_mm, self.nose_length_mm + 1.0, 200.0)?;
-        check_range("ramp_start_mm", self.ramp_start_mm, 0.0, self.nose_length_mm)?;
-        check_range("snap_depth_mm", self.snap_depth_mm, self.ramp_start_mm + 0.1, self.nose_length_mm)?;
-        check_range("snap_drop_mm", self.snap_drop_mm, 0.01, self.nose_length_mm - self.snap_depth_mm)?;
+        check_range(
+            "nose_chamfer_mm",
+            self.nose_chamfer_mm,
+            0.0,
+            0.25 * self.nose_diameter_mm,
+        )?;
+        check_range(
+            "bore_diameter_mm",
+            self.bore_diameter_mm,
+            self.nose_diameter_mm + 1e-3,
+            1.2 * self.nose_diameter_mm,
+        )?;
+        check_range(
+            "shoulder_diameter_mm",
+            self.shoulder_diameter_mm,
+            self.bore_diameter_mm + 1.0,
+            100.0,
+        )?;
+        check_range(
+            "coupler_diameter_mm",
+            self.coupler_diameter_mm,
+            self.bore_diameter_mm + 2.0,
+            150.0,
+        )?;
+        check_range(
+            "bore_chamfer_mm",
+            self.bore_chamfer_mm,
+            0.0,
+            0.25 * (self.coupler_diameter_mm - self.bore_diameter_mm),
+        )?;
+        check_range(
+            "coupler_depth_mm",
+            self.coupler_depth_mm,
+            self.nose_length_mm + 1.0,
+            200.0,
+        )?;
+        check_range(
+            "ramp_start_mm",
+            self.ramp_start_mm,
+            0.0,
+            self.nose_length_mm,
+        )?;
+        check_range(
+            "snap_depth_mm",
+            self.snap_depth_mm,
+            self.ramp_start_mm + 0.1,
+            self.nose_length_mm,
+        )?;
+        check_range(
+            "snap_drop_mm",
+            self.snap_drop_mm,
+            0.01,
+            self.nose_length_mm - self.snap_depth_mm,
+        )?;
         check_range("engage_force_n[0]", self.engage_force_n[0], 1.0, 200.0)?;
-        check_range("engage_force_n[1]", self.engage_force_n[1], self.engage_force_n[0], 200.0)?;
-        check_range("ramp_start_force_n", self.ramp_start_force_n, 0.0, self.engage_force_n[0])?;
-        check_range("after_snap_force_n", self.after_snap_force_n, 0.0, self.engage_force_n[0])?;
-        check_range("latch_stiffness_n_per_m", self.latch_stiffness_n_per_m, 1e2, 1e8)?;
+        check_range(
+            "engage_force_n[1]",
+            self.engage_force_n[1],
+            self.engage_force_n[0],
+            200.0,
+        )?;
+        check_range(
+            "ramp_start_force_n",
+            self.ramp_start_force_n,
+            0.0,
+            self.engage_force_n[0],
+        )?;
+        check_range(
+            "after_snap_force_n",
+            self.after_snap_force_n,
+            0.0,
+            self.engage_force_n[0],
+        )?;
+        check_range(
+            "latch_stiffness_n_per_m",
+            self.latch_stiffness_n_per_m,
+            1e2,
+            1e8,
+        )?;
         check_range("grip_length_mm", self.grip_length_mm, 0.0, 500.0)?;
         check_range("start_gap_mm", self.start_gap_mm, 0.0, 100.0)?;
-        check_placement(("coupler_offset_mm", &self.coupler_offset_mm), ("coupler_rotation_deg", &self.coupler_rotation_deg), 50.0)?;
+        check_placement(
+            ("coupler_offset_mm", &self.coupler_offset_mm),
+            ("coupler_rotation_deg", &self.coupler_rotation_deg),
+            50.0,
+        )?;
         check_samples("rim_samples", self.rim_samples, 12, 720)?;
         check_substep("substep_ms", self.substep_ms)?;
         nested("grasp", &self.grasp)?;
@@ -121,9 +192,18 @@ impl Validate for Params {
 }
 
 /// Builds the scene from a scene file's text.
-pub fn build(text: &str, origin: &Path, seed: u64, port_of: &dyn Fn(&Joints) -> Pose<Base, Port>) -> Result<Built, ConfigError> {
+pub fn build(
+    text: &str,
+    origin: &Path,
+    seed: u64,
+    port_of: &dyn Fn(&Joints) -> Pose<Base, Port>,
+) -> Result<Built, ConfigError> {
     let (file, start, ctx) = prepare::<Params>(text, origin, seed, port_of)?;
-    Ok((file.description.clone(), start, Box::new(QuickConnect::new(&file.params, &ctx))))
+    Ok((
+        file.description.clone(),
+        start,
+        Box::new(QuickConnect::new(&file.params, &ctx)),
+    ))
 }
 
 /// The latch's axial force law, metres and newtons.
@@ -200,17 +280,35 @@ impl QuickConnect {
         let outer = 0.5 * p.coupler_diameter_mm * mm;
         let depth = p.coupler_depth_mm * mm;
         let in_port = facing_port(p.grip_length_mm * mm);
-        let coupler = place_fixture(ctx, &in_port, p.start_gap_mm * mm, p.coupler_offset_mm, p.coupler_rotation_deg);
+        let coupler = place_fixture(
+            ctx,
+            &in_port,
+            p.start_gap_mm * mm,
+            p.coupler_offset_mm,
+            p.coupler_rotation_deg,
+        );
 
         let mut contacts = Contacts::new(&p.contact);
         let id = Isometry3::identity();
         let nose = contacts.held_shape(Shape::Revolved(Revolved::new(
             id,
-            &[(0.0, 0.0), (r - chn, 0.0), (r, chn), (r, len + 0.005), (0.0, len + 0.005)],
+            &[
+                (0.0, 0.0),
+                (r - chn, 0.0),
+                (r, chn),
+                (r, len + 0.005),
+                (0.0, len + 0.005),
+            ],
         )));
         let wall = contacts.fixture_shape(Shape::Revolved(Revolved::new(
             id,
-            &[(bore, -depth), (outer, -depth), (outer, 0.0), (bore + chb, 0.0), (bore, -chb)],
+            &[
+                (bore, -depth),
+                (outer, -depth),
+                (outer, 0.0),
+                (bore + chb, 0.0),
+                (bore, -chb),
+            ],
         )));
         let n = p.rim_samples;
         contacts.pair(Side::HeldOnFixture, circle(&id, r - chn, 0.0, n), wall);
@@ -222,9 +320,18 @@ impl QuickConnect {
 
         let mut rng = ChaCha8Rng::seed_from_u64(ctx.seed ^ 0x5170_c0ff_ee00_0001);
         let [lo, hi] = p.engage_force_n;
-        let peak = if hi > lo { rng.random_range(lo..=hi) } else { lo };
+        let peak = if hi > lo {
+            rng.random_range(lo..=hi)
+        } else {
+            lo
+        };
         Self {
-            sim: Insertion::new(HeldBody::new(in_port, &p.grasp), contacts, coupler, p.substep_ms * 1e-3),
+            sim: Insertion::new(
+                HeldBody::new(in_port, &p.grasp),
+                contacts,
+                coupler,
+                p.substep_ms * 1e-3,
+            ),
             start_port: *ctx.start_port.isometry(),
             profile: SnapProfile {
                 ramp_start: p.ramp_start_mm * mm,
@@ -321,7 +428,10 @@ impl Scene for QuickConnect {
         put("peak_force_n", self.sim.peak_force());
         put("axial_force_n", -self.sim.force().z);
         put("lateral_mm", rel.translation.vector.xy().norm() * 1e3);
-        put("tilt_deg", axis_angle_between(&held.rotation, &self.sim.fixture.rotation).to_degrees());
+        put(
+            "tilt_deg",
+            axis_angle_between(&held.rotation, &self.sim.fixture.rotation).to_degrees(),
+        );
         SceneStatus {
             success: self.engaged,
             state: self.state_name().to_owned(),

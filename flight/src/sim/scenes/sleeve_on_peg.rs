@@ -38,13 +38,14 @@ use std::path::Path;
 use nalgebra::{Isometry3, Vector3};
 use ptwl_common::config::load::ConfigError;
 use ptwl_common::config::{Invalid, Validate, check_range};
-use ptwl_common::spatial::{Base, Joints, Pose, Port, Wrench};
+use ptwl_common::spatial::{Base, Joints, Port, Pose, Wrench};
 use serde::{Deserialize, Serialize};
 
 use super::Built;
 use super::insertion::{
-    ContactConfig, Contacts, GraspConfig, HeldBody, INCH_M, Insertion, Revolved, Shape, Side, axis_angle_between,
-    check_placement, check_samples, check_substep, circle, facing_port, nested, place_fixture,
+    ContactConfig, Contacts, GraspConfig, HeldBody, INCH_M, Insertion, Revolved, Shape, Side,
+    axis_angle_between, check_placement, check_samples, check_substep, circle, facing_port, nested,
+    place_fixture,
 };
 use crate::sim::scene::{BuildContext, PortState, Scene, SceneStatus, prepare};
 
@@ -90,17 +91,46 @@ pub struct Params {
 impl Validate for Params {
     fn validate(&self) -> Result<(), Invalid> {
         check_range("bore_diameter_in", self.bore_diameter_in, 0.1, 4.0)?;
-        check_range("outer_diameter_in", self.outer_diameter_in, self.bore_diameter_in + 0.05, 6.0)?;
-        check_range("peg_diameter_in", self.peg_diameter_in, 0.1, self.bore_diameter_in - 1e-4)?;
+        check_range(
+            "outer_diameter_in",
+            self.outer_diameter_in,
+            self.bore_diameter_in + 0.05,
+            6.0,
+        )?;
+        check_range(
+            "peg_diameter_in",
+            self.peg_diameter_in,
+            0.1,
+            self.bore_diameter_in - 1e-4,
+        )?;
         check_range("bore_depth_mm", self.bore_depth_mm, 5.0, 200.0)?;
         let wall_mm = 0.5 * (self.outer_diameter_in - self.bore_diameter_in) * 25.4;
-        check_range("mouth_chamfer_mm", self.mouth_chamfer_mm, 0.0, 0.5 * wall_mm)?;
-        check_range("peg_chamfer_mm", self.peg_chamfer_mm, 0.0, 0.25 * self.peg_diameter_in * 25.4)?;
+        check_range(
+            "mouth_chamfer_mm",
+            self.mouth_chamfer_mm,
+            0.0,
+            0.5 * wall_mm,
+        )?;
+        check_range(
+            "peg_chamfer_mm",
+            self.peg_chamfer_mm,
+            0.0,
+            0.25 * self.peg_diameter_in * 25.4,
+        )?;
         check_range("peg_height_mm", self.peg_height_mm, 2.0, self.bore_depth_mm)?;
-        check_range("target_depth_mm", self.target_depth_mm, 1.0, self.peg_height_mm)?;
+        check_range(
+            "target_depth_mm",
+            self.target_depth_mm,
+            1.0,
+            self.peg_height_mm,
+        )?;
         check_range("grip_length_mm", self.grip_length_mm, 0.0, 500.0)?;
         check_range("start_gap_mm", self.start_gap_mm, 0.0, 100.0)?;
-        check_placement(("peg_offset_mm", &self.peg_offset_mm), ("peg_rotation_deg", &self.peg_rotation_deg), 50.0)?;
+        check_placement(
+            ("peg_offset_mm", &self.peg_offset_mm),
+            ("peg_rotation_deg", &self.peg_rotation_deg),
+            50.0,
+        )?;
         check_samples("rim_samples", self.rim_samples, 12, 720)?;
         check_substep("substep_ms", self.substep_ms)?;
         nested("grasp", &self.grasp)?;
@@ -109,9 +139,18 @@ impl Validate for Params {
 }
 
 /// Builds the scene from a scene file's text.
-pub fn build(text: &str, origin: &Path, seed: u64, port_of: &dyn Fn(&Joints) -> Pose<Base, Port>) -> Result<Built, ConfigError> {
+pub fn build(
+    text: &str,
+    origin: &Path,
+    seed: u64,
+    port_of: &dyn Fn(&Joints) -> Pose<Base, Port>,
+) -> Result<Built, ConfigError> {
     let (file, start, ctx) = prepare::<Params>(text, origin, seed, port_of)?;
-    Ok((file.description.clone(), start, Box::new(SleeveOnPeg::new(&file.params, &ctx))))
+    Ok((
+        file.description.clone(),
+        start,
+        Box::new(SleeveOnPeg::new(&file.params, &ctx)),
+    ))
 }
 
 /// Indices of the contact pairs the state judgement reads.
@@ -160,26 +199,53 @@ impl SleeveOnPeg {
         let bore = p.bore_depth_mm * mm;
         let height = p.peg_height_mm * mm;
         let in_port = facing_port(p.grip_length_mm * mm);
-        let peg = place_fixture(ctx, &in_port, p.start_gap_mm * mm, p.peg_offset_mm, p.peg_rotation_deg);
+        let peg = place_fixture(
+            ctx,
+            &in_port,
+            p.start_gap_mm * mm,
+            p.peg_offset_mm,
+            p.peg_rotation_deg,
+        );
 
         let mut contacts = Contacts::new(&p.contact);
         let wall = contacts.held_shape(Shape::Revolved(Revolved::new(
             Isometry3::identity(),
-            &[(big_r + chs, 0.0), (outer, 0.0), (outer, bore), (big_r, bore), (big_r, chs)],
+            &[
+                (big_r + chs, 0.0),
+                (outer, 0.0),
+                (outer, bore),
+                (big_r, bore),
+                (big_r, chs),
+            ],
         )));
         let peg_shape = contacts.fixture_shape(Shape::Revolved(Revolved::new(
             Isometry3::identity(),
-            &[(0.0, -height), (r, -height), (r, -chp), (r - chp, 0.0), (0.0, 0.0)],
+            &[
+                (0.0, -height),
+                (r, -height),
+                (r, -chp),
+                (r - chp, 0.0),
+                (0.0, 0.0),
+            ],
         )));
         let board_r = outer + 0.03;
         let board = contacts.fixture_shape(Shape::Revolved(Revolved::new(
             Isometry3::identity(),
-            &[(0.0, -height - 0.01), (board_r, -height - 0.01), (board_r, -height), (0.0, -height)],
+            &[
+                (0.0, -height - 0.01),
+                (board_r, -height - 0.01),
+                (board_r, -height),
+                (0.0, -height),
+            ],
         )));
         let n = p.rim_samples;
         let id = Isometry3::identity();
         let rim = contacts.pair(Side::HeldOnFixture, circle(&id, big_r, chs, n), peg_shape);
-        contacts.pair(Side::HeldOnFixture, circle(&id, big_r + chs, 0.0, n), peg_shape);
+        contacts.pair(
+            Side::HeldOnFixture,
+            circle(&id, big_r + chs, 0.0, n),
+            peg_shape,
+        );
         let peg_edge = contacts.pair(Side::FixtureOnHeld, circle(&id, r, -chp, n), wall);
         contacts.pair(Side::FixtureOnHeld, circle(&id, r - chp, 0.0, n), wall);
         contacts.pair(Side::HeldOnFixture, circle(&id, big_r + chs, 0.0, n), board);
@@ -187,7 +253,12 @@ impl SleeveOnPeg {
 
         let start_port = *ctx.start_port.isometry();
         let mut s = Self {
-            sim: Insertion::new(HeldBody::new(in_port, &p.grasp), contacts, peg, p.substep_ms * 1e-3),
+            sim: Insertion::new(
+                HeldBody::new(in_port, &p.grasp),
+                contacts,
+                peg,
+                p.substep_ms * 1e-3,
+            ),
             pairs: PairIds { rim, peg_edge },
             start_port,
             mu_static: p.contact.friction_static,
@@ -230,7 +301,11 @@ impl SleeveOnPeg {
         } else if self.sim.contacts.total_normal() < 1e-3 {
             "free"
         } else if self.two_point && self.stuck() {
-            if self.wedge_possible { "wedged" } else { "jammed" }
+            if self.wedge_possible {
+                "wedged"
+            } else {
+                "jammed"
+            }
         } else {
             "contact"
         }
@@ -313,7 +388,10 @@ impl Scene for SleeveOnPeg {
         put("contact_spacing_mm", self.spacing * 1e3);
         put("two_point_tilt_deg", self.two_point_tilt.to_degrees());
         put("clearance_ratio", self.clearance_ratio);
-        put("wedge_threshold_deg", self.wedge_threshold_rad().to_degrees());
+        put(
+            "wedge_threshold_deg",
+            self.wedge_threshold_rad().to_degrees(),
+        );
         put("ever_jammed", f64::from(u8::from(self.ever_jammed)));
         put("ever_wedged", f64::from(u8::from(self.ever_wedged)));
         SceneStatus {

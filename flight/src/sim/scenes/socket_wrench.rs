@@ -35,13 +35,14 @@ use std::path::Path;
 use nalgebra::{Isometry3, Matrix3, Translation3, UnitQuaternion, Vector3};
 use ptwl_common::config::load::ConfigError;
 use ptwl_common::config::{Invalid, Validate, check_range};
-use ptwl_common::spatial::{Base, Joints, Pose, Port, Wrench};
+use ptwl_common::spatial::{Base, Joints, Port, Pose, Wrench};
 use serde::{Deserialize, Serialize};
 
 use super::Built;
 use super::insertion::{
-    ContactConfig, Contacts, Cuboid, GraspConfig, HeldBody, Insertion, Shape, Side, add_point, axis_angle_between,
-    check_placement, check_samples, check_substep, facing_port, nested, place_fixture, segment,
+    ContactConfig, Contacts, Cuboid, GraspConfig, HeldBody, Insertion, Shape, Side, add_point,
+    axis_angle_between, check_placement, check_samples, check_substep, facing_port, nested,
+    place_fixture, segment,
 };
 use crate::sim::contact::HuntCrossley;
 use crate::sim::scene::{BuildContext, PortState, Scene, SceneStatus, prepare};
@@ -96,19 +97,53 @@ impl Validate for Params {
     fn validate(&self) -> Result<(), Invalid> {
         check_range("shank_width_mm", self.shank_width_mm, 2.0, 30.0)?;
         check_range("shank_length_mm", self.shank_length_mm, 2.0, 60.0)?;
-        check_range("socket_width_mm", self.socket_width_mm, self.shank_width_mm + 1e-3, self.shank_width_mm + 1.0)?;
-        check_range("socket_depth_mm", self.socket_depth_mm, 1.0, self.shank_length_mm)?;
-        check_range("ball_diameter_mm", self.ball_diameter_mm, 0.5, self.shank_width_mm)?;
+        check_range(
+            "socket_width_mm",
+            self.socket_width_mm,
+            self.shank_width_mm + 1e-3,
+            self.shank_width_mm + 1.0,
+        )?;
+        check_range(
+            "socket_depth_mm",
+            self.socket_depth_mm,
+            1.0,
+            self.shank_length_mm,
+        )?;
+        check_range(
+            "ball_diameter_mm",
+            self.ball_diameter_mm,
+            0.5,
+            self.shank_width_mm,
+        )?;
         let r = 0.5 * self.ball_diameter_mm;
         let clear = 0.5 * (self.socket_width_mm - self.shank_width_mm);
-        check_range("ball_protrusion_mm", self.ball_protrusion_mm, clear + 0.01, r)?;
-        check_range("ball_height_mm", self.ball_height_mm, r, self.shank_length_mm - r)?;
+        check_range(
+            "ball_protrusion_mm",
+            self.ball_protrusion_mm,
+            clear + 0.01,
+            r,
+        )?;
+        check_range(
+            "ball_height_mm",
+            self.ball_height_mm,
+            r,
+            self.shank_length_mm - r,
+        )?;
         check_range("ball_preload_n", self.ball_preload_n, 0.0, 500.0)?;
         check_range("ball_rate_n_per_mm", self.ball_rate_n_per_mm, 0.0, 500.0)?;
-        check_range("target_depth_mm", self.target_depth_mm, self.ball_height_mm, self.socket_depth_mm)?;
+        check_range(
+            "target_depth_mm",
+            self.target_depth_mm,
+            self.ball_height_mm,
+            self.socket_depth_mm,
+        )?;
         check_range("grip_length_mm", self.grip_length_mm, 0.0, 500.0)?;
         check_range("start_gap_mm", self.start_gap_mm, 0.0, 100.0)?;
-        check_placement(("socket_offset_mm", &self.socket_offset_mm), ("socket_rotation_deg", &self.socket_rotation_deg), 20.0)?;
+        check_placement(
+            ("socket_offset_mm", &self.socket_offset_mm),
+            ("socket_rotation_deg", &self.socket_rotation_deg),
+            20.0,
+        )?;
         check_samples("edge_samples", self.edge_samples, 3, 100)?;
         check_substep("substep_ms", self.substep_ms)?;
         nested("grasp", &self.grasp)?;
@@ -117,9 +152,18 @@ impl Validate for Params {
 }
 
 /// Builds the scene from a scene file's text.
-pub fn build(text: &str, origin: &Path, seed: u64, port_of: &dyn Fn(&Joints) -> Pose<Base, Port>) -> Result<Built, ConfigError> {
+pub fn build(
+    text: &str,
+    origin: &Path,
+    seed: u64,
+    port_of: &dyn Fn(&Joints) -> Pose<Base, Port>,
+) -> Result<Built, ConfigError> {
     let (file, start, ctx) = prepare::<Params>(text, origin, seed, port_of)?;
-    Ok((file.description.clone(), start, Box::new(SocketWrench::new(&file.params, &ctx))))
+    Ok((
+        file.description.clone(),
+        start,
+        Box::new(SocketWrench::new(&file.params, &ctx)),
+    ))
 }
 
 /// The spring-loaded detent ball, metres and newtons.
@@ -195,8 +239,16 @@ impl SocketWrench {
         let hw = 0.5 * p.socket_width_mm * mm;
         let depth = p.socket_depth_mm * mm;
         let in_port = facing_port(p.grip_length_mm * mm);
-        let socket = place_fixture(ctx, &in_port, p.start_gap_mm * mm, p.socket_offset_mm, p.socket_rotation_deg);
-        let at = |x: f64, y: f64, z: f64| Isometry3::from_parts(Translation3::new(x, y, z), UnitQuaternion::identity());
+        let socket = place_fixture(
+            ctx,
+            &in_port,
+            p.start_gap_mm * mm,
+            p.socket_offset_mm,
+            p.socket_rotation_deg,
+        );
+        let at = |x: f64, y: f64, z: f64| {
+            Isometry3::from_parts(Translation3::new(x, y, z), UnitQuaternion::identity())
+        };
         let span = hw + WALL_M;
         let side_x = Vector3::new(0.5 * WALL_M, span, 0.5 * depth);
         let side_y = Vector3::new(span, 0.5 * WALL_M, 0.5 * depth);
@@ -205,19 +257,36 @@ impl SocketWrench {
             Cuboid::new(at(-hw - 0.5 * WALL_M, 0.0, -0.5 * depth), side_x),
             Cuboid::new(at(0.0, hw + 0.5 * WALL_M, -0.5 * depth), side_y),
             Cuboid::new(at(0.0, -hw - 0.5 * WALL_M, -0.5 * depth), side_y),
-            Cuboid::new(at(0.0, 0.0, -depth - 0.5 * WALL_M), Vector3::new(span, span, 0.5 * WALL_M)),
+            Cuboid::new(
+                at(0.0, 0.0, -depth - 0.5 * WALL_M),
+                Vector3::new(span, span, 0.5 * WALL_M),
+            ),
         ];
         let mut c = Contacts::new(&p.contact);
-        let shank = c.held_shape(Shape::Cuboid(Cuboid::new(at(0.0, 0.0, 0.5 * len), Vector3::new(hs, hs, 0.5 * len))));
-        let wall_ids: Vec<usize> = walls.iter().map(|w| c.fixture_shape(Shape::Cuboid(w.clone()))).collect();
+        let shank = c.held_shape(Shape::Cuboid(Cuboid::new(
+            at(0.0, 0.0, 0.5 * len),
+            Vector3::new(hs, hs, 0.5 * len),
+        )));
+        let wall_ids: Vec<usize> = walls
+            .iter()
+            .map(|w| c.fixture_shape(Shape::Cuboid(w.clone())))
+            .collect();
         let n = p.edge_samples;
         let mut edges = Vec::new();
         let corners = [(-1.0, -1.0), (1.0, -1.0), (1.0, 1.0), (-1.0, 1.0)];
         for (i, &(sx, sy)) in corners.iter().enumerate() {
             let (x, y) = (sx * hs, sy * hs);
-            edges.extend(segment(Vector3::new(x, y, 0.0), Vector3::new(x, y, len), 2 * n));
+            edges.extend(segment(
+                Vector3::new(x, y, 0.0),
+                Vector3::new(x, y, len),
+                2 * n,
+            ));
             let (nx, ny) = corners[(i + 1) % 4];
-            let tip = segment(Vector3::new(x, y, 0.0), Vector3::new(nx * hs, ny * hs, 0.0), n);
+            let tip = segment(
+                Vector3::new(x, y, 0.0),
+                Vector3::new(nx * hs, ny * hs, 0.0),
+                n,
+            );
             edges.extend(tip.into_iter().skip(1).take(n.saturating_sub(2)));
         }
         for w in &wall_ids {
@@ -226,17 +295,34 @@ impl SocketWrench {
         let mut rim = Vec::new();
         for (i, &(sx, sy)) in corners.iter().enumerate() {
             let (nx, ny) = corners[(i + 1) % 4];
-            rim.extend(segment(Vector3::new(sx * hw, sy * hw, 0.0), Vector3::new(nx * hw, ny * hw, 0.0), n).into_iter().skip(1));
+            rim.extend(
+                segment(
+                    Vector3::new(sx * hw, sy * hw, 0.0),
+                    Vector3::new(nx * hw, ny * hw, 0.0),
+                    n,
+                )
+                .into_iter()
+                .skip(1),
+            );
         }
         c.pair(Side::FixtureOnHeld, rim, shank);
         let r = 0.5 * p.ball_diameter_mm * mm;
         Self {
-            sim: Insertion::new(HeldBody::new(in_port, &p.grasp), c, socket, p.substep_ms * 1e-3),
+            sim: Insertion::new(
+                HeldBody::new(in_port, &p.grasp),
+                c,
+                socket,
+                p.substep_ms * 1e-3,
+            ),
             start_port: *ctx.start_port.isometry(),
             detent: Detent {
                 radius: r,
                 protrusion: p.ball_protrusion_mm * mm,
-                centre: Vector3::new(hs + p.ball_protrusion_mm * mm - r, 0.0, p.ball_height_mm * mm),
+                centre: Vector3::new(
+                    hs + p.ball_protrusion_mm * mm - r,
+                    0.0,
+                    p.ball_height_mm * mm,
+                ),
                 preload: p.ball_preload_n,
                 rate: p.ball_rate_n_per_mm * 1e3,
             },
@@ -266,8 +352,15 @@ impl SocketWrench {
         let ball_in = self.depth > self.detent.centre.z;
         if self.depth >= self.target_depth {
             "seated"
-        } else if self.ball_force > 0.5 && !ball_in && self.depression < 0.5 * self.detent.protrusion {
-            if self.depth_rate.abs() < 1e-4 { "jammed" } else { "on-detent" }
+        } else if self.ball_force > 0.5
+            && !ball_in
+            && self.depression < 0.5 * self.detent.protrusion
+        {
+            if self.depth_rate.abs() < 1e-4 {
+                "jammed"
+            } else {
+                "on-detent"
+            }
         } else if ball_in {
             "sliding"
         } else if self.sim.contacts.total_normal() > 1e-3 || self.ball_force > 0.0 {
@@ -300,7 +393,11 @@ impl Scene for SocketWrench {
                 let (mut lo, mut hi) = (0.0, d.protrusion);
                 for _ in 0..40 {
                     let mid = 0.5 * (lo + hi);
-                    if inward(mid) > 0.0 { lo = mid } else { hi = mid }
+                    if inward(mid) > 0.0 {
+                        lo = mid
+                    } else {
+                        hi = mid
+                    }
                 }
                 0.5 * (lo + hi)
             };
@@ -343,7 +440,10 @@ impl Scene for SocketWrench {
         put("ball_protrusion_mm", self.detent.protrusion * 1e3);
         put("ball_force_n", self.ball_force);
         put("lean_deg", self.lean(&rel).to_degrees());
-        put("tilt_deg", axis_angle_between(&held.rotation, &self.sim.fixture.rotation).to_degrees());
+        put(
+            "tilt_deg",
+            axis_angle_between(&held.rotation, &self.sim.fixture.rotation).to_degrees(),
+        );
         put("axial_force_n", -self.sim.force().z);
         put("peak_force_n", self.sim.peak_force());
         let state = self.state_name();
