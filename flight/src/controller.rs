@@ -3,8 +3,20 @@
 //! Per cycle: forward kinematics and Jacobian at the port; wrench
 //! processing; the safety supervisor; the running behaviour moves the
 //! attractor; the admittance law turns spring and contact wrench into a port
-//! twist; resolved-rate control turns that into joint rates; the reference
-//! `q_ref = q_meas + q̇·dt` with `q̇` as speed reference goes back to the arm.
+//! twist; resolved-rate control turns that into joint rates `q̇`, sent as
+//! the speed reference together with an integrated position reference.
+//!
+//! The position reference is integrated (`q_ref ← q_ref + q̇·dt`, seeded with
+//! the measured joints on entry into `Compliant`) rather than rebuilt from
+//! the measurement each cycle. The IRC5 servo lags its reference by tens of
+//! milliseconds and corrects position with a proportional gain; a reference
+//! of `q_meas + q̇·dt` sits behind where a moving arm should be, so the
+//! position correction brakes the speed feed-forward and the arm delivers
+//! only about three quarters of the commanded rate (the admittance time
+//! constant stretches accordingly). The integrated reference leads the arm
+//! by exactly the servo lag, so the commanded rate is the delivered one.
+//! Its lead over the measurement is bounded per joint ([`MAX_LEAD_S`] of
+//! the joint's speed limit), so a blocked arm never winds it up.
 //!
 //! Modes: `Hold` (joints stand still at a latched position; the state after
 //! start, after a new controller session and after any trip that makes an
@@ -35,6 +47,12 @@ use crate::wrench::{WrenchFault, WrenchProcessor, WrenchSample};
 
 /// Nominal EGM cycle, seconds (250 Hz).
 pub const NOMINAL_DT_S: f64 = 0.004;
+
+/// How far the integrated position reference may lead the measured joints,
+/// as seconds of travel at each joint's speed limit. The IRC5 servo's lag
+/// (communication delay plus reference filter) is about 30 ms, so 50 ms
+/// leaves room without letting a stalled arm accumulate a large error.
+pub const MAX_LEAD_S: f64 = 0.05;
 
 /// A gain profile as the controller uses it.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -230,6 +248,8 @@ pub struct Controller {
     task: TaskFrame,
     mode: Mode,
     hold_at: Option<Joints>,
+    reference: Option<Joints>,
+    max_lead: Vector6<f64>,
     attractor: Pose<Base, Attractor>,
     behaviour: Option<Active>,
     progress: f64,
@@ -258,6 +278,7 @@ impl Controller {
                 robot.joints[i].max_speed_rad_s() * robot.speed_fraction
             }),
         };
+        let max_lead = bounds.max_speed * MAX_LEAD_S;
         let solver = RateSolver::new(
             bounds,
             control.dls_sigma_threshold,
@@ -283,6 +304,8 @@ impl Controller {
             task: TaskFrame::base(),
             mode: Mode::Hold,
             hold_at: None,
+            reference: None,
+            max_lead,
             attractor: Pose::identity(),
             behaviour: None,
             progress: 0.0,
@@ -418,6 +441,7 @@ impl Controller {
 
         if self.mode == Mode::Hold {
             self.attractor = port.relabel();
+            self.reference = None;
             out.command = self.hold_command();
             return out;
         }
@@ -465,8 +489,9 @@ impl Controller {
             .safety
             .limit_twist(&port.position(), &self.task.twist_to_base(&twist_task));
         let sol: RateSolution = self.solver.solve(&arm.jacobian, &twist, &q);
-        let position = Joints(q.0 + sol.rates.0 * dt);
+        let position = self.advance_reference(&q, &sol.rates, dt);
         if !position.is_finite() || !sol.rates.is_finite() {
+            self.reference = None;
             let cause = SafetyCause::NonFinite {
                 what: "joint reference".into(),
             };
@@ -496,7 +521,9 @@ impl Controller {
     ) {
         let behaviour = self.behaviour.as_ref().map(|b| (b.name(), self.progress));
         let (sigma_min, rate_scale) = sol.map_or((f64::NAN, 0.0), |s| (s.sigma_min, s.scale));
-        self.snapshot = Some(Snapshot {
+        // Filled in place: the strings are copied into the buffers the
+        // last snapshot already owns, so a steady cycle allocates nothing.
+        let s = self.snapshot.get_or_insert_with(|| Snapshot {
             now,
             joints: *q,
             port: *port,
@@ -505,12 +532,36 @@ impl Controller {
             wrench_port: *w_port,
             mode: self.mode,
             behaviour,
-            profile: self.profile.clone(),
-            safety: self.latched.clone(),
-            wrench_fault: fault,
+            profile: String::new(),
+            safety: None,
+            wrench_fault: None,
             sigma_min,
             rate_scale,
         });
+        s.now = now;
+        s.joints = *q;
+        s.port = *port;
+        s.attractor = self.attractor;
+        s.wrench = *w_task;
+        s.wrench_port = *w_port;
+        s.mode = self.mode;
+        s.behaviour = behaviour;
+        s.profile.clone_from(&self.profile);
+        s.safety.clone_from(&self.latched);
+        s.wrench_fault = fault;
+        s.sigma_min = sigma_min;
+        s.rate_scale = rate_scale;
+    }
+
+    /// Integrates the position reference by `rates·dt` from where it was
+    /// (the measurement on the first compliant cycle), after bounding its
+    /// lead over the measurement `q`.
+    fn advance_reference(&mut self, q: &Joints, rates: &JointRates, dt: f64) -> Joints {
+        let previous = self.reference.unwrap_or(*q);
+        let lead = (previous.0 - q.0).zip_map(&self.max_lead, |d, m| d.clamp(-m, m));
+        let next = Joints(q.0 + lead + rates.0 * dt);
+        self.reference = Some(next);
+        next
     }
 
     fn hold_command(&self) -> Option<JointCommand> {

@@ -82,7 +82,7 @@ impl Rig {
         let config = EgmServerConfig {
             listen: "127.0.0.1:0".parse().unwrap(),
             stale_after,
-            shutdown_hold: Duration::from_millis(100),
+            shutdown_hold: Duration::from_millis(300),
         };
         let (commands, command_rx) = mpsc::sync_channel(16);
         let (event_tx, events) = mpsc::sync_channel(100_000);
@@ -808,14 +808,12 @@ fn non_finite_feedback_is_answered_with_a_hold_at_the_last_good_joints() {
     assert_eq!(rig.counters().hold_replies, 2);
 }
 
-#[ignore = "in progress (issue 3): command-channel result timing not yet settled"]
 #[test]
 fn commands_flow_in_and_results_and_telemetry_flow_out() {
     let mut rig = Rig::patient(Box::new(FreshZero));
-    // Before any feedback, a command is refused, not lost.
+    // Before any feedback, a command is refused, not lost: the server
+    // serves its command channel while the robot is silent too.
     let id = rig.send(Command::Enable);
-    let mut peer = Peer::new(rig.addr());
-    peer.step();
     let e = rig.wait_event(
         "result",
         |e| matches!(e, EgmEvent::CommandResult { id: i, .. } if *i == id),
@@ -824,6 +822,8 @@ fn commands_flow_in_and_results_and_telemetry_flow_out() {
         matches!(&e, EgmEvent::CommandResult { result: Err(r), .. } if r.to_string() == "no robot feedback yet"),
         "{e:?}"
     );
+    let mut peer = Peer::new(rig.addr());
+    peer.step();
     peer.step();
     let t = rig.wait_telemetry("two replies", |t| t.counters.replies == 2);
     let s = t.snapshot.expect("snapshot");

@@ -7,7 +7,8 @@ use std::path::{Path, PathBuf};
 
 use nalgebra::Vector3;
 use ptwl_common::command::{
-    BehaviourCommand, Command, ExitCondition, GainSpec, PtwlParams, RweParams, TaskFrameSpec,
+    BehaviourCommand, Command, ExitCondition, ExitReason, GainSpec, PtwlParams, RweParams,
+    TaskFrameSpec,
 };
 use ptwl_common::config::FlightConfig;
 use ptwl_common::config::robot::RobotDescription;
@@ -25,6 +26,7 @@ fn repo(rel: &str) -> PathBuf {
 /// moves.
 struct Rig {
     ls: Lockstep,
+    start_port: Vector3<f64>,
 }
 
 impl Rig {
@@ -36,7 +38,8 @@ impl Rig {
         ls.run_for(0.2);
         ls.apply(&Command::Tare).unwrap();
         ls.run_for(0.3);
-        Self { ls }
+        let start_port = ls.output().port.pose.position();
+        Self { ls, start_port }
     }
 
     fn status(&self) -> SceneStatus {
@@ -146,15 +149,17 @@ fn ptwl(
         name: profile.into(),
     });
     p.task_frame = frame;
-    p.watchdog_s = 2.0;
+    // Rotations approach with B_r/K_r = 5 s: leave the port time to arrive.
+    p.watchdog_s = 25.0;
     BehaviourCommand::Ptwl(p)
+}
+
+fn is_threshold(e: &ExitCondition) -> bool {
+    matches!(e.reason, ExitReason::Threshold { .. })
 }
 
 #[test]
 fn every_hardware_scene_file_loads() {
-    // The other hardware scenes (berthing, tool stowage) join this list as
-    // they land (issue 3).
-    #[allow(clippy::single_element_loop)]
     for (rel, kind_state) in [("config/scenes/door.toml", "latched")] {
         let kin = Kinematics::new(&RobotDescription::irb120()).unwrap();
         let loaded = load_scene(&repo(rel), 7, &|q| kin.port(q)).unwrap();
@@ -169,46 +174,162 @@ fn every_hardware_scene_file_loads() {
 
 const DOOR: &str = "config/scenes/door.toml";
 
-/// Sign of the opening rotation about base z.
-fn opening(rig: &Rig) -> f64 {
-    rig.metric("opening_axis_z").signum()
+/// PTWL rotation about the hinge direction (base z), opening by `deg`.
+fn swing(rig: &Rig, deg: f64, duration_s: f64, profile: &str) -> BehaviourCommand {
+    let sense = rig.metric("opening_axis_z").signum();
+    ptwl(
+        TaskFrameSpec::Base,
+        [0.0; 3],
+        [0.0, 0.0, sense * deg.to_radians()],
+        duration_s,
+        profile,
+    )
+}
+
+/// PTWL rotation of the knob about its spindle (port z). The default
+/// profile: a pure rotation about the port, with the translational springs
+/// keeping the port on the spindle (and the reach test meaningful).
+fn turn_knob(deg: f64) -> BehaviourCommand {
+    ptwl(
+        TaskFrameSpec::Port,
+        [0.0; 3],
+        [0.0, 0.0, deg.to_radians()],
+        deg / 5.0,
+        "default",
+    )
 }
 
 #[test]
-fn explore_door() {
+fn a_latched_door_does_not_open_until_the_knob_turns_past_the_release() {
     let mut rig = rig(DOOR, &[], 1);
-    let s = opening(&rig);
-    println!("{:?}", rig.status());
-    rig.start(ptwl(
-        TaskFrameSpec::Base,
-        [0.0; 3],
-        [0.0, 0.0, s * 0.35],
-        10.0,
-        "door",
-    ));
-    let (e, f, m) = rig.run_to_exit(20.0);
-    println!(
-        "latched push: {} f={f:.1} m={m:.2} {:?}",
-        e.reason,
-        rig.status()
-    );
+    let release = rig.metric("release_deg");
+    let play = 0.5;
+    // Knob at rest: the swing meets the bolt and ends on the torque limit.
+    rig.start(swing(&rig, 20.0, 10.0, "door"));
+    let (e, _, m) = rig.run_to_exit(30.0);
+    assert!(is_threshold(&e), "{}", e.reason);
+    assert_eq!(rig.status().state, "latched");
+    let a0 = rig.metric("door_angle_deg");
+    assert!(a0 < play + 0.5, "door moved {a0}°");
     rig.rwe(3.0);
-    rig.start(ptwl(
-        TaskFrameSpec::Port,
-        [0.0; 3],
-        [0.0, 0.0, 40f64.to_radians()],
-        6.0,
-        "door",
-    ));
-    let (e, f, m) = rig.run_to_exit(20.0);
-    println!("handle: {} f={f:.1} m={m:.2} {:?}", e.reason, rig.status());
-    rig.start(ptwl(
-        TaskFrameSpec::Base,
-        [0.0; 3],
-        [0.0, 0.0, s * 35f64.to_radians()],
-        40.0,
-        "door",
-    ));
+    // Knob turned 60 % of the way to the release: still latched.
+    rig.start(turn_knob(0.6 * release));
+    let (e, _, _) = rig.run_to_exit(40.0);
+    assert_eq!(e.reason, ExitReason::Reached);
+    let knob = rig.metric("handle_angle_deg");
+    assert!((0.5 * release..release).contains(&knob), "knob at {knob}°");
+    rig.start(swing(&rig, 20.0, 10.0, "door"));
+    let (e, _, _) = rig.run_to_exit(30.0);
+    assert!(is_threshold(&e), "{}", e.reason);
+    let a1 = rig.metric("door_angle_deg");
+    assert_eq!(rig.status().state, "latched", "{:?}", rig.status());
+    assert!(a1 < play + 0.5, "door moved {a1}° with the knob at {knob}°");
+    rig.rwe(3.0);
+    // Past the release the bolt is drawn and the same swing opens the door.
+    // (RWE re-centres the attractor where the knob stands: it stays turned.)
+    let knob = rig.metric("handle_angle_deg");
+    rig.start(turn_knob(40.0 - knob));
+    let (e, _, _) = rig.run_to_exit(40.0);
+    assert_eq!(e.reason, ExitReason::Reached);
+    let knob = rig.metric("handle_angle_deg");
+    assert!(knob > release, "knob at {knob}°");
+    assert_eq!(rig.status().state, "unlatched");
+    rig.start(swing(&rig, 20.0, 10.0, "door"));
+    let n = rig.ls.exits().len();
+    let opened = rig.ls.run_until(30.0, |l| {
+        l.cell.scene_status().metrics["door_angle_deg"] > 10.0 || l.exits().len() > n
+    });
+    let a2 = rig.metric("door_angle_deg");
+    assert!(
+        opened.is_ok() && a2 > 10.0,
+        "door at {a2}°, exits {:?}",
+        rig.ls.exits().last()
+    );
+    println!(
+        "latched swing: door {a0:.2}° (peak torque {m:.2} N·m); knob at 60 %: door {a1:.2}°; knob {knob:.1}°: door {a2:.1}°"
+    );
+}
+
+/// Turns the knob past the release, then swings the door 40° about the
+/// hinge direction over 40 s with `profile`'s gains; returns the exit (if
+/// the door reached its target first, none) and the peak load on the tool
+/// during the swing.
+fn knob_then_swing(profile: &str, seed: u64) -> (Rig, Option<ExitCondition>, f64, f64) {
+    let mut rig = rig(DOOR, &[], seed);
+    rig.start(turn_knob(40.0));
+    let (e, _, _) = rig.run_to_exit(40.0);
+    assert_eq!(e.reason, ExitReason::Reached);
+    rig.start(swing(&rig, 40.0, 40.0, profile));
+    let n = rig.ls.exits().len();
+    let (mut f, mut m) = (0.0f64, 0.0f64);
+    for _ in 0..(70.0 / 0.004) as usize {
+        rig.ls.tick();
+        let load = rig.ls.output().load;
+        f = f.max(load.force.norm());
+        m = m.max(load.torque.norm());
+        if rig.ls.cell.scene_status().success || rig.ls.exits().len() > n {
+            break;
+        }
+    }
+    let exit = rig.ls.exits().get(n).cloned();
+    (rig, exit, f, m)
+}
+
+#[test]
+fn with_the_door_profile_the_arm_follows_the_arc_and_opens_the_door_gently() {
+    let (rig, exit, f, m) = knob_then_swing("door", 2);
+    let s = rig.status();
+    assert!(s.success, "{s:?}, exit {exit:?}");
+    assert_eq!(s.state, "open");
+    assert!(
+        exit.is_none(),
+        "the swing ended early: {}",
+        exit.unwrap().reason
+    );
+    let angle = rig.metric("door_angle_deg");
+    assert!(angle >= 30.0);
+    // The port went round the hinge: a 30° arc of 150 mm radius moves the
+    // knob 78 mm.
+    let moved = (rig.ls.output().port.pose.position() - rig.start_port).norm();
+    assert!(moved > 0.07, "port moved {moved} m");
+    assert!(f < 15.0 && m < 3.5, "peak load {f:.1} N, {m:.2} N·m");
+    println!(
+        "door profile: open {angle:.1}°, port moved {:.0} mm, peak {f:.1} N, {m:.2} N·m",
+        moved * 1e3
+    );
+}
+
+#[test]
+fn with_the_stiff_default_profile_the_same_swing_builds_large_efforts_and_stops() {
+    let (rig, exit, f, m) = knob_then_swing("default", 2);
+    let exit = exit.expect("the stiff swing must end on its own");
+    assert!(is_threshold(&exit), "{}", exit.reason);
+    let s = rig.status();
+    assert!(!s.success, "{s:?}");
+    let angle = rig.metric("door_angle_deg");
+    assert!(angle < 10.0, "door at {angle}°");
+    // The translational springs pin the port while the door wants it on
+    // the arc: the load grows until the 30 N / 4 N·m thresholds.
+    assert!(f > 18.0 && m > 3.5, "peak load {f:.1} N, {m:.2} N·m");
+    println!(
+        "default profile: {} at {angle:.1}° with peak {f:.1} N, {m:.2} N·m",
+        exit.reason
+    );
+}
+
+#[test]
+fn closing_pushes_the_door_over_the_bevel_until_it_latches() {
+    let mut rig = rig(
+        DOOR,
+        &[("task", "\"close\""), ("start_angle_deg", "25.0")],
+        3,
+    );
+    assert_eq!(rig.status().state, "ajar");
+    rig.start(swing(&rig, -30.0, 30.0, "door"));
     let (e, f, m) = rig.run_to_exit(60.0);
-    println!("open: {} f={f:.1} m={m:.2} {:?}", e.reason, rig.status());
+    let s = rig.status();
+    assert!(s.success, "{s:?} after {}", e.reason);
+    assert_eq!(s.state, "latched");
+    assert!(rig.metric("door_angle_deg").abs() < 0.6);
+    println!("closing: {} latched, peak {f:.1} N, {m:.2} N·m", e.reason);
 }

@@ -133,59 +133,124 @@ fn rig(rel: &str, edits: &[(&str, &str)], seed: u64) -> Rig {
     Rig::new(scene_from(rel, edits, seed), seed)
 }
 
-/// PTWL along the port's approach axis (task frame = port, +z).
-fn push(depth_m: f64, force_n: f64, profile: &str) -> BehaviourCommand {
-    let mut p = PtwlParams::new(Vector3::new(0.0, 0.0, depth_m), Vector3::zeros());
-    p.thresholds = Some(WrenchThresholds::uniform(force_n, 4.0));
-    p.gains = Some(GainSpec::Profile {
-        name: profile.into(),
-    });
+/// PTWL in the port frame (translation mm, rotation rad), with uniform
+/// force / torque limits and a named gain profile.
+fn ptwl(t_mm: [f64; 3], r_rad: [f64; 3], force_n: f64, torque_nm: f64, profile: &str) -> BehaviourCommand {
+    let mut p = PtwlParams::new(Vector3::from(t_mm) * 1e-3, Vector3::from(r_rad));
+    p.thresholds = Some(WrenchThresholds::uniform(force_n, torque_nm));
+    p.gains = Some(GainSpec::Profile { name: profile.into() });
     p.task_frame = TaskFrameSpec::Port;
     p.watchdog_s = 3.0;
     BehaviourCommand::Ptwl(p)
 }
 
+/// PTWL straight along the port's approach axis (+z).
+fn push(depth_mm: f64, force_n: f64, profile: &str) -> BehaviourCommand {
+    ptwl([0.0, 0.0, depth_mm], [0.0; 3], force_n, 4.0, profile)
+}
+
+fn rwe(duration_s: f64) -> BehaviourCommand {
+    BehaviourCommand::Rwe(RweParams::all(duration_s))
+}
+
+/// The lab's dither presets (paper §2.2.3): r = 5 mm, f = 0.5 Hz, push
+/// d = 10 mm (translational); ±0.5 rad, push 12 mm (torsional); 5 s.
+fn dither(mode: DitherMode) -> BehaviourCommand {
+    let torsional = mode.is_torsional();
+    BehaviourCommand::Dither(DitherParams {
+        mode,
+        axis: TaskAxis::Z,
+        radius_m: 0.005,
+        angle_rad: 0.5,
+        frequency_hz: 0.5,
+        depth_m: if torsional { 0.012 } else { 0.010 },
+        duration_s: 5.0,
+        thresholds: None,
+        progress_m: None,
+        gains: Some(GainSpec::Profile { name: "peg".into() }),
+        task_frame: TaskFrameSpec::Port,
+    })
+}
+
+fn is_threshold(e: &ExitCondition) -> bool {
+    matches!(e.reason, ExitReason::Threshold { .. })
+}
+
+fn show(rig: &Rig, what: &str) -> String {
+    let s = rig.status();
+    let m: Vec<String> = s.metrics.iter().map(|(k, v)| format!("{k}={v:.3}")).collect();
+    let w = rig.wrench();
+    format!(
+        "{what}: t={:.3} {} f=[{:.1} {:.1} {:.1}] m=[{:.2} {:.2} {:.2}] {}",
+        rig.t(),
+        s.state,
+        w.force.x,
+        w.force.y,
+        w.force.z,
+        w.torque.x,
+        w.torque.y,
+        w.torque.z,
+        m.join(" ")
+    )
+}
+
 const SLEEVE: &str = "config/scenes/sleeve-on-peg.toml";
+const QUICK: &str = "config/scenes/quick-connect.toml";
+const PLUG: &str = "config/scenes/plug.toml";
+const LID: &str = "config/scenes/lid.toml";
+const SOCKET: &str = "config/scenes/socket-wrench.toml";
 
 #[test]
-fn explore_sleeve() {
-    for tilt in ["[0.0, 0.0, 0.0]", "[2.0, 0.0, 0.0]"] {
-        let mut rig = rig(SLEEVE, &[("peg_rotation_deg", tilt)], 1);
-        rig.start(push(0.034, 30.0, "peg"));
-        for _ in 0..40 {
-            rig.run(0.25);
-            let s = rig.status();
-            let m = &s.metrics;
-            println!(
-                "t={:.2} {} depth={:.2} tilt={:.3} lat={:.3} ax={:.1} sq={:.1} peak={:.1} tp={} wp={} sp={:.2} ex={}",
-                rig.t(),
-                s.state,
-                m["depth_mm"],
-                m["tilt_deg"],
-                m["lateral_mm"],
-                m["axial_force_n"],
-                m["squeeze_n"],
-                m["peak_force_n"],
-                m["two_point"],
-                m["wedge_possible"],
-                m["contact_spacing_mm"],
-                rig.ls.exits().len()
-            );
-        }
-        println!(
-            "exits {:?}",
-            rig.ls
-                .exits()
-                .iter()
-                .map(|e| e.reason.to_string())
-                .collect::<Vec<_>>()
-        );
+fn explore() {
+    let which = std::env::var("EXPLORE").unwrap_or_default();
+    if which.is_empty() {
+        return;
     }
-    let _ = (
-        DitherMode::TorsionalPush,
-        TaskAxis::Z,
-        RweParams::all(1.0),
-        ExitReason::Reached,
-    );
-    let _: Option<DitherParams> = None;
+    let edits: Vec<(String, String)> = std::env::var("EDITS")
+        .unwrap_or_default()
+        .split(';')
+        .filter(|e| !e.is_empty())
+        .map(|e| {
+            let (k, v) = e.split_once('=').unwrap();
+            (k.to_owned(), v.to_owned())
+        })
+        .collect();
+    let e: Vec<(&str, &str)> = edits.iter().map(|(k, v)| (k.as_str(), v.as_str())).collect();
+    let file = match which.as_str() {
+        "sleeve" => SLEEVE,
+        "quick" => QUICK,
+        "plug" => PLUG,
+        "lid" => LID,
+        _ => SOCKET,
+    };
+    let mut rig = rig(file, &e, 1);
+    let script = std::env::var("SCRIPT").unwrap_or_default();
+    for cmd in script.split(';').filter(|c| !c.is_empty()) {
+        let parts: Vec<&str> = cmd.split(',').collect();
+        let num = |i: usize| parts.get(i).map(|v| v.parse::<f64>().unwrap()).unwrap_or(0.0);
+        let b = match parts[0] {
+            "push" => push(num(1), num(2), parts.get(3).copied().unwrap_or("peg")),
+            "ptwl" => ptwl([num(1), num(2), num(3)], [num(4), num(5), num(6)], num(7), num(8), parts.get(9).copied().unwrap_or("peg")),
+            "rwe" => rwe(num(1)),
+            "tp" => dither(DitherMode::TorsionalPush),
+            "tr" => dither(DitherMode::TranslationalPush),
+            "wait" => {
+                rig.run(num(1));
+                println!("{}", show(&rig, "wait"));
+                continue;
+            }
+            other => panic!("{other}"),
+        };
+        rig.start(b);
+        let dt: f64 = std::env::var("STEP").map(|v| v.parse().unwrap()).unwrap_or(0.25);
+        for _ in 0..(50.0 / dt) as usize {
+            let before = rig.ls.exits().len();
+            rig.run(dt);
+            println!("{}", show(&rig, parts[0]));
+            if rig.ls.exits().len() > before {
+                println!("EXIT {}", rig.ls.exits().last().unwrap().reason);
+                break;
+            }
+        }
+    }
 }

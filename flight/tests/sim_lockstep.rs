@@ -174,21 +174,6 @@ fn speed_over_f_over_b(params: &SimParams) -> f64 {
     speed / (force.y / b)
 }
 
-/// The steady fraction of a commanded joint speed the servo delivers when
-/// the reference is `q_meas + q̇·dt` (what the core sends): the reference
-/// arrives `(d + ½)` ticks late and is filtered (time constant τ), so the
-/// position correction `k (r − q)` brakes against the feed-forward:
-/// `v / v_cmd = (1 + k·dt) / (1 + k·((d + ½)·dt + τ))`.
-fn position_correction_speed_ratio(params: &SimParams) -> f64 {
-    let (k, dt, d) = (
-        params.servo.position_gain_per_s,
-        0.004,
-        f64::from(params.servo.delay_ticks),
-    );
-    let tau = 1.0 / (std::f64::consts::TAU * params.servo.lowpass_hz);
-    (1.0 + k * dt) / (1.0 + k * ((d + 0.5) * dt + tau))
-}
-
 #[test]
 fn a_constant_force_gives_port_velocity_f_over_b() {
     // Pure speed control (no position correction), realistic delay and filter:
@@ -198,18 +183,12 @@ fn a_constant_force_gives_port_velocity_f_over_b() {
     let ratio = speed_over_f_over_b(&speed_servo);
     assert!((ratio - 1.0).abs() < 0.02, "v / (F/B) = {ratio}");
 
-    // With the default position correction (k = 10/s) the core's reference
-    // q_ref = q_meas + q̇·dt arrives d ticks late, so the servo sees the arm
-    // ahead of its reference and brakes: 0.78 F/B in steady state. (A core
-    // that integrated its reference instead would get F/B here too.)
-    let params = sim_params();
-    let predicted = position_correction_speed_ratio(&params);
-    let ratio = speed_over_f_over_b(&params);
-    assert!(
-        (ratio - predicted).abs() < 0.03,
-        "v / (F/B) = {ratio}, predicted {predicted}"
-    );
-    assert!(ratio < 0.85, "{ratio}");
+    // With the default position correction (k = 10/s) too: the core
+    // integrates its position reference, so it leads the arm by the servo
+    // lag and the correction does not brake the feed-forward. (A reference
+    // rebuilt as q_meas + q̇·dt each cycle gave 0.78 F/B here.)
+    let ratio = speed_over_f_over_b(&sim_params());
+    assert!((ratio - 1.0).abs() < 0.02, "v / (F/B) = {ratio}");
 }
 
 #[test]
@@ -355,15 +334,13 @@ fn free_space_step_response_time_constant_on_the_real_servo() {
         (tau - b_over_k).abs() < 0.01 * b_over_k,
         "τ = {tau:.3} s vs B/K = {b_over_k:.3} s"
     );
-    // With the default position correction the servo delivers only a
-    // fraction of the commanded speed (see the F/B test), and the time
-    // constant stretches by its inverse: 3.4 s instead of 2.7 s.
-    let params = sim_params();
-    let tau_default = step_crossing_time(&params);
-    let expect = b_over_k / position_correction_speed_ratio(&params);
+    // With the default position correction the same: the integrated
+    // reference delivers the commanded speed (it was 3.4 s, not 2.7 s, with
+    // a reference rebuilt from the measurement each cycle).
+    let tau_default = step_crossing_time(&sim_params());
     assert!(
-        (tau_default - expect).abs() < 0.02 * expect,
-        "τ = {tau_default:.3} s vs {expect:.3} s"
+        (tau_default - b_over_k).abs() < 0.02 * b_over_k,
+        "τ = {tau_default:.3} s vs B/K = {b_over_k:.3} s"
     );
 }
 

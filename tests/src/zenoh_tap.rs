@@ -1,14 +1,18 @@
-//! A third party on the zenoh network, for attack tests: it dials flight
-//! like any console would, records every uplink frame it hears (a
-//! wiretap), and publishes frames of its choice (replays, forgeries). It
-//! holds no key; what it sends is either a copy of a genuine frame or
-//! sealed with the wrong key.
+//! A third party on the zenoh network, for attack tests: it records every
+//! uplink frame it hears (a wiretap) and publishes frames of its choice to
+//! flight (replays, forgeries). It holds no key; what it sends is either a
+//! copy of a genuine frame or sealed with the wrong key.
+//!
+//! Peers do not forward for each other, so to hear a console the tap must
+//! be one of its direct peers: it listens on its own endpoint, which the
+//! console under attack also dials (its `connect` list names flight and
+//! the tap), and it dials flight itself to inject. Every pair still has a
+//! single dialler: console → flight, console → tap, tap → flight.
 
 use std::net::TcpListener;
 use std::sync::{Arc, Mutex, PoisonError};
 
-use ptwl_common::link::transport::config::{Role, TransportConfig, session_config};
-use zenoh::Session;
+use zenoh::{Config, Session};
 use zenoh::pubsub::Subscriber;
 
 /// A free TCP port on 127.0.0.1 (free when asked; bind it soon).
@@ -28,9 +32,19 @@ pub struct Tap {
 }
 
 impl Tap {
-    /// Dials `transport`'s connect endpoints and records `key_expr`.
-    pub async fn connect(transport: &TransportConfig, key_expr: &str) -> Tap {
-        let config = session_config(transport, Role::Ground).expect("tap config");
+    /// Listens on `listen`, dials `flight`, and records `key_expr`.
+    pub async fn start(listen: &str, flight: &str, key_expr: &str) -> Tap {
+        let mut config = Config::default();
+        for (key, value) in [
+            ("mode", "\"peer\"".to_string()),
+            ("listen/endpoints", format!("[{listen:?}]")),
+            ("connect/endpoints", format!("[{flight:?}]")),
+            ("scouting/multicast/enabled", "false".to_string()),
+        ] {
+            config
+                .insert_json5(key, &value)
+                .unwrap_or_else(|e| panic!("tap config {key}: {e}"));
+        }
         let session = zenoh::open(config).await.expect("tap session");
         let frames: Arc<Mutex<Vec<Frame>>> = Arc::default();
         let sink = frames.clone();

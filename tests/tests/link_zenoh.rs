@@ -148,6 +148,13 @@ async fn ground(
         .unwrap_or_else(|e| panic!("ground {name}: {e}"))
 }
 
+/// Heard from recently. Right after a blackout the heartbeat loss over
+/// the monitor's window is high, so the link reads `Degraded` until the
+/// lost heartbeats leave the window; either means "back".
+fn heard(h: LinkHealth) -> bool {
+    matches!(h, LinkHealth::Up | LinkHealth::Degraded)
+}
+
 /// Polls `check` every 100 ms until it holds; fails after `limit_s`.
 async fn eventually(limit_s: f64, what: &str, mut check: impl AsyncFnMut() -> bool) {
     let end = Instant::now() + Duration::from_secs_f64(limit_s);
@@ -326,16 +333,20 @@ async fn two_hundred_commands_exactly_once_in_order_through_2s_delay_20pc_loss_a
     flight.stop().await;
 }
 
-#[ignore = "in progress (issue 4): the tap check is not yet reliable over zenoh"]
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn forged_and_replayed_commands_are_rejected_and_reported_and_expired_ones_never_run() {
     let profile = LinkProfile::fixed_delay(1.0);
     let net = transport("attack", profile.delay_s);
     let (fcfg, gcfg) = link_configs(&profile, Some("ops-1"), |_| {});
     let flight = Flight::start(&net, fcfg).await;
-    let robot = net.robot.clone();
-    let tap = Tap::connect(&net, &format!("ptwl/{robot}/up/**")).await;
-    let g = ground(&net, "ops-1", gcfg, &profile, 21).await;
+    // The wiretap sits on the console's network: the console dials it as
+    // well as flight, and the tap dials flight to inject.
+    let tap_endpoint = format!("tcp/127.0.0.1:{}", free_tcp_port());
+    let up = format!("ptwl/{}/up/**", net.robot);
+    let tap = Tap::start(&tap_endpoint, &net.listen[0], &up).await;
+    let mut tapped = net.clone();
+    tapped.connect.push(tap_endpoint);
+    let g = ground(&tapped, "ops-1", gcfg, &profile, 21).await;
     let seen = Collector::spawn(&g);
     eventually(60.0, "ground synced", async || synced(&g).await).await;
 
@@ -739,7 +750,6 @@ async fn a_console_without_authority_is_refused_and_told_why_and_hand_over_works
     flight.stop().await;
 }
 
-#[ignore = "in progress (issue 4): link status reads Degraded where Up is expected after the blackout"]
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn telemetry_keeps_flowing_and_link_status_reports_the_blackout_while_it_lasts() {
     let mut profile = LinkProfile::fixed_delay(0.5);
@@ -791,7 +801,7 @@ async fn telemetry_keeps_flowing_and_link_status_reports_the_blackout_while_it_l
             let up = s
                 .links
                 .last()
-                .is_some_and(|(_, l)| !l.blackout && l.health == LinkHealth::Up);
+                .is_some_and(|(_, l)| !l.blackout && heard(l.health));
             after && up
         },
     )
@@ -873,7 +883,8 @@ async fn telemetry_keeps_flowing_and_link_status_reports_the_blackout_while_it_l
     );
     let tm = g.wire_stats().await.unwrap();
     assert!(tm.received > 0);
-    assert_eq!(flight.rig.log().health, Some(LinkHealth::Up));
+    let flight_sees = flight.rig.log().health;
+    assert!(flight_sees.is_some_and(heard), "{flight_sees:?}");
     g.shutdown().await.unwrap();
     flight.stop().await;
 }

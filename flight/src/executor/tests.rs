@@ -187,14 +187,23 @@ struct Bench {
 }
 
 impl Bench {
+    /// A bench whose link is up from the first cycle.
     fn new(policy: LinkLossPolicy) -> Self {
+        Self::booting(policy, LinkHealth::Up)
+    }
+
+    /// A bench whose first cycle sees the link as `health`.
+    fn booting(policy: LinkLossPolicy, health: LinkHealth) -> Self {
         let mut cfg = ExecutorConfig::default();
         cfg.link_loss.policy = policy;
         cfg.link_loss.relieve_duration_s = 0.5;
         let mut b = Self {
             arm: Arm::new(),
             exec: Executor::new(cfg),
-            link: Script::default(),
+            link: Script {
+                health: Some(health),
+                ..Script::default()
+            },
         };
         b.step();
         b
@@ -386,11 +395,10 @@ fn finish_current_then_hold_lets_the_behaviour_end_and_starts_nothing_until_the_
     );
 }
 
-#[ignore = "in progress (issue 4): the relief-at-boot case still relieves once"]
 #[test]
 fn relieve_and_hold_aborts_relieves_once_per_outage_and_holds() {
-    let mut b = Bench::new(LinkLossPolicy::RelieveAndHold);
-    b.link.health = Some(LinkHealth::NeverHeard);
+    // Boot with no operator ever heard: there is nothing to relieve.
+    let mut b = Bench::booting(LinkLossPolicy::RelieveAndHold, LinkHealth::NeverHeard);
     b.run(0.5);
     assert_eq!(b.exec.stats().reliefs, 0, "no relief at boot");
     assert_eq!(b.exec.action(), LinkLossAction::HoldQueue);

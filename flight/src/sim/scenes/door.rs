@@ -21,7 +21,9 @@
 //! b_θ θ̇ = τ_θ − (τ_c + k_c θ) − τ_f + τ_stop + τ_bevel − τ_latch
 //! b_ψ ψ̇ = τ_ψ − (τ_h + k_h ψ) + τ_rest − τ_end
 //! ```
-//! with closer preload and rate `τ_c, k_c`; hinge friction `τ_f` from a
+//! with closer preload and rate `τ_c, k_c` and handle preload and rate
+//! `τ_h, k_h` (each preload builds up over the first 0.5° off its stop, so
+//! a door or handle at rest loads nothing); hinge friction `τ_f` from a
 //! stick–slip contact at the pin radius `r_p` under the pin load (door
 //! weight plus the grasp's force across the axis); frame stop (`θ < 0`),
 //! latch (`θ > θ_play` while latched), rest stop (`ψ < 0`) and end stop
@@ -436,9 +438,9 @@ impl Door {
         let h = &self.hinge;
         let play = self.latch.play_deg.to_radians();
         let k_stop = h.stop_stiffness_nm_per_rad;
-        let mut tau_th =
-            -(h.closer_preload_nm + h.closer_stiffness_nm_per_rad * th) + self.friction_torque;
-        let mut k_th = h.closer_stiffness_nm_per_rad;
+        let (pre, k_pre) = preload(h.closer_preload_nm, th);
+        let mut tau_th = -(pre + h.closer_stiffness_nm_per_rad * th) + self.friction_torque;
+        let mut k_th = h.closer_stiffness_nm_per_rad + k_pre;
         if self.friction.state() == FrictionState::Stick {
             let r = h.pin_radius_mm * 1e-3;
             k_th += h.stick_stiffness_n_per_m * r * r;
@@ -458,8 +460,9 @@ impl Door {
             k_th += slope;
         }
         let hd = &self.handle;
-        let mut tau_ps = -(hd.preload_nm + hd.stiffness_nm_per_rad * ps);
-        let mut k_ps = hd.stiffness_nm_per_rad;
+        let (pre, k_pre) = preload(hd.preload_nm, ps);
+        let mut tau_ps = -(pre + hd.stiffness_nm_per_rad * ps);
+        let mut k_ps = hd.stiffness_nm_per_rad + k_pre;
         if ps < 0.0 {
             tau_ps += self.stops.handle.force(-ps, -ps_dot);
             k_ps += hd.stop_stiffness_nm_per_rad;
@@ -470,6 +473,26 @@ impl Door {
             k_ps += hd.stop_stiffness_nm_per_rad;
         }
         (Vector2::new(tau_th, tau_ps), Vector2::new(k_th, k_ps))
+    }
+}
+
+/// Angle over which a spring's preload builds up off its stop, radians.
+///
+/// A preloaded spring resting on a stop puts no torque on anything else;
+/// letting the preload build over a small angle, rather than jump at the
+/// stop, keeps the stiff grasp from sharing it at rest and keeps the
+/// massless step smooth.
+const PRELOAD_RAMP_RAD: f64 = 0.5 * std::f64::consts::PI / 180.0;
+
+/// A preload `torque` ramped in over [`PRELOAD_RAMP_RAD`] off the stop at
+/// zero, and its slope.
+fn preload(torque: f64, angle: f64) -> (f64, f64) {
+    if angle <= 0.0 {
+        (0.0, 0.0)
+    } else if angle < PRELOAD_RAMP_RAD {
+        (torque * angle / PRELOAD_RAMP_RAD, torque / PRELOAD_RAMP_RAD)
+    } else {
+        (torque, 0.0)
     }
 }
 
