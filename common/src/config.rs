@@ -14,6 +14,7 @@
 //! - [`dither`]: named dither presets (`dither.toml`).
 //! - [`flight`]: `flight.toml`, which names the other files and holds
 //!   `[control]`; loads and cross-checks them all.
+//! - [`flight_link`]: `flight.toml`'s `[link]`, the zenoh command link.
 //!
 //! # Defaults
 //! The only defaults are [`control::ControlConfig::default`]'s (and an
@@ -24,6 +25,7 @@
 pub mod control;
 pub mod dither;
 pub mod flight;
+pub mod flight_link;
 pub mod load;
 pub mod profiles;
 pub mod robot;

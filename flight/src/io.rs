@@ -24,10 +24,13 @@
 //! - [`wrench_source`]: the wrench seam: Net F/T slot or EGM `measuredForce`.
 //! - [`egm_server`]: the EGM server loop, its counters and its channel types.
 //! - [`netft_client`]: the Net F/T RDT client thread and its counters.
+//! - [`linked`]: the zenoh command link: driver runtime and the executor
+//!   as the EGM server's supervisor.
 
 pub mod clock;
 pub mod egm_server;
 pub mod latest;
+pub mod linked;
 pub mod netft_client;
 pub mod session;
 pub mod wrench_source;

@@ -46,7 +46,7 @@ use crate::controller::Controller;
 use crate::io::FlightClock;
 use crate::io::egm_server::{
     CommandRequest, EgmCounters, EgmEvent, EgmServer, EgmServerConfig, EgmServerHandle, EgmStats,
-    Telemetry,
+    Supervisor, Telemetry,
 };
 use crate::io::latest::{self, Latest};
 use crate::io::netft_client::{NetFtClient, NetFtClientConfig, NetFtCounters, NetFtStats};
@@ -247,6 +247,19 @@ impl Runtime {
         controller: Controller,
         clock: FlightClock,
     ) -> Result<Self, RuntimeError> {
+        Self::start_supervised(settings, controller, clock, None)
+    }
+
+    /// Starts with a [`Supervisor`] on the EGM thread (on the robot: the
+    /// executor and its zenoh link, [`crate::io::linked`]). While one is
+    /// attached it sequences the core; the command channel is then for the
+    /// program's own immediate commands only.
+    pub fn start_supervised(
+        settings: RuntimeSettings,
+        controller: Controller,
+        clock: FlightClock,
+        supervisor: Option<Box<dyn Supervisor>>,
+    ) -> Result<Self, RuntimeError> {
         let (netft, wrench): (Option<NetFtClient>, Box<dyn WrenchSource>) = match settings.wrench {
             WrenchSettings::NetFt(cfg) => {
                 let addr = cfg.sensor;
@@ -263,9 +276,14 @@ impl Runtime {
         let addr = settings.egm.listen;
         let egm = EgmServer::bind(settings.egm, controller, wrench, clock)
             .map(|s| {
-                s.with_commands(command_rx)
+                let s = s
+                    .with_commands(command_rx)
                     .with_events(event_tx)
-                    .with_telemetry(telemetry_tx)
+                    .with_telemetry(telemetry_tx);
+                match supervisor {
+                    Some(sup) => s.with_supervisor(sup),
+                    None => s,
+                }
             })
             .and_then(EgmServer::spawn)
             .map_err(|source| RuntimeError::Egm { addr, source })?;

@@ -17,6 +17,7 @@ use serde::{Deserialize, Serialize};
 
 use super::control::ControlConfig;
 use super::dither::DitherPresets;
+use super::flight_link::FlightLinkSection;
 use super::load::{ConfigError, SourceMap, join_key, parse_toml_spanned, read_config_file};
 use super::profiles::{GainProfile, ProfileSet};
 use super::robot::RobotDescription;
@@ -49,6 +50,10 @@ pub struct FlightConfig {
     /// [`NetFtConfig::default`].
     #[serde(default)]
     pub netft: NetFtConfig,
+    /// The zenoh command link to ground; absent, the program runs without
+    /// one (see [`FlightLinkSection`]).
+    #[serde(default)]
+    pub link: Option<FlightLinkSection>,
 }
 
 /// Which F/T measurement the control loop uses.
@@ -164,6 +169,10 @@ impl Validate for FlightConfig {
         self.netft
             .validate()
             .map_err(|e| Invalid::new(format!("netft.{}", e.key), e.message))?;
+        if let Some(link) = &self.link {
+            link.validate()
+                .map_err(|e| Invalid::new(format!("link.{}", e.key), e.message))?;
+        }
         if self.netft.restart_after_s < self.control.wrench_stale_s {
             return Err(Invalid::new(
                 "netft.restart_after_s",

@@ -61,8 +61,9 @@ pub struct FlightLinkConfig {
     pub monitor: MonitorConfig,
     /// Command authority.
     pub authority: AuthorityConfig,
-    /// Telemetry rate to ground, Hz (decimated from the control rate):
-    /// enough for a plot, small on a slow link.
+    /// Telemetry rate to ground, Hz (decimated from the control rate;
+    /// default 50 Hz): smooth plots of contact transients, about 12 kB/s;
+    /// lower it on a slow link.
     pub telemetry_rate_hz: f64,
     /// Events kept for consoles that missed them.
     pub event_log_capacity: usize,
@@ -74,7 +75,7 @@ impl Default for FlightLinkConfig {
             cop: CopConfig::default(),
             monitor: MonitorConfig::default(),
             authority: AuthorityConfig::default(),
-            telemetry_rate_hz: 5.0,
+            telemetry_rate_hz: 50.0,
             event_log_capacity: 1024,
         }
     }
@@ -569,7 +570,10 @@ mod tests {
             LinkTime(0.0),
             FlightEpoch(1),
             auth.clone(),
-            FlightLinkConfig::default(),
+            FlightLinkConfig {
+                telemetry_rate_hz: 5.0,
+                ..FlightLinkConfig::default()
+            },
         );
         let mut frames = Vec::new();
         for i in 0..=250 {

@@ -39,6 +39,14 @@
 //!    [`JointCommand`], or — if the core has nothing trustworthy to send —
 //!    the measured joints with zero speed.
 //!
+//! # Supervisor
+//! A [`Supervisor`] attached with [`EgmServer::with_supervisor`] (on the
+//! robot: the executor with its zenoh link port, [`crate::io::linked`])
+//! runs right after every control step, on this thread, and is told of
+//! every behaviour exit the server causes outside the step (session
+//! restart, robot fault, shutdown hold, direct commands), so the command
+//! that was running is always reported. It must return at once.
+//!
 //! # Between datagrams
 //! After every receive or read timeout (the staleness limit
 //! `control.robot_stale_s`, capped at 100 ms) the server checks how long
@@ -74,7 +82,7 @@ use ptwl_common::command::{Command, ExitCondition, FlightTime, SafetyCause};
 use ptwl_common::spatial::{JointRates, Joints};
 
 use crate::controller::{
-    Controller, JointCommand, Mode, Refusal as CommandRefusal, Snapshot, StepInput,
+    Controller, JointCommand, Mode, Refusal as CommandRefusal, Snapshot, StepInput, StepOutput,
 };
 use crate::egm::{
     EgmDecodeError, MciState, MotorState, RapidState, RobotMessage, SensorMessage, SensorTarget,
@@ -495,14 +503,26 @@ impl NotReady {
     }
 }
 
+/// What sequences the core from outside: called on the EGM thread after
+/// every control step, and for every behaviour exit the server causes
+/// outside a step. Both calls must return at once (no blocking I/O).
+pub trait Supervisor: Send {
+    /// Right after [`Controller::step`], with its output.
+    fn after_step(&mut self, now: FlightTime, controller: &mut Controller, out: &StepOutput);
+    /// A behaviour ended outside a step (session restart, robot fault,
+    /// shutdown hold, a direct command).
+    fn on_exit(&mut self, now: FlightTime, exit: ExitCondition);
+}
+
 /// The channels a server may be connected to; each is optional so tests
 /// and benches attach only what they watch.
-#[derive(Debug, Default)]
+#[derive(Default)]
 struct Links {
     commands: Option<Receiver<CommandRequest>>,
     events: Option<SyncSender<EgmEvent>>,
     telemetry: Option<Publisher<Telemetry>>,
     timing: Option<SyncSender<CycleTiming>>,
+    supervisor: Option<Box<dyn Supervisor>>,
 }
 
 /// The EGM server: socket, core, wrench source, counters. Run it on its own
@@ -590,6 +610,12 @@ impl EgmServer {
         self
     }
 
+    /// Runs `supervisor` after every control step (see [`Supervisor`]).
+    pub fn with_supervisor(mut self, supervisor: Box<dyn Supervisor>) -> Self {
+        self.links.supervisor = Some(supervisor);
+        self
+    }
+
     /// Sends per-cycle timings to this channel (`try_send`), for benches.
     pub fn with_timing(mut self, tx: SyncSender<CycleTiming>) -> Self {
         self.links.timing = Some(tx);
@@ -648,7 +674,7 @@ impl EgmServer {
                 let now = self.clock.now();
                 self.event(EgmEvent::ShuttingDown { at: now });
                 if let Some(exit) = self.controller.hold(now) {
-                    self.event(EgmEvent::BehaviourExit(exit));
+                    self.exit_outside_step(now, exit);
                 }
                 draining = Some(Instant::now() + self.config.shutdown_hold);
             }
@@ -772,6 +798,11 @@ impl EgmServer {
         if replied {
             self.record_timing(msg.seqno, received, step);
         }
+        // After the reply has left: the supervisor's work (link hand-off,
+        // telemetry) never delays it.
+        if let Some(sup) = self.links.supervisor.as_mut() {
+            sup.after_step(now, &mut self.controller, &out);
+        }
         if let Some(cause) = out.tripped {
             self.event(EgmEvent::Tripped { at: now, cause });
         }
@@ -819,7 +850,7 @@ impl EgmServer {
 
     fn new_session(&mut self, now: FlightTime, why: SessionStart, peer: SocketAddr) {
         if let Some(exit) = self.controller.reset_session(now) {
-            self.event(EgmEvent::BehaviourExit(exit));
+            self.exit_outside_step(now, exit);
         }
         self.reply_seqno = 0;
         self.last_good = None;
@@ -878,7 +909,7 @@ impl EgmServer {
         let exit = self.controller.robot_fault(now, cause.clone());
         self.event(EgmEvent::RobotFault { at: now, cause });
         if let Some(exit) = exit {
-            self.event(EgmEvent::BehaviourExit(exit));
+            self.exit_outside_step(now, exit);
         }
     }
 
@@ -964,7 +995,7 @@ impl EgmServer {
                 Ok(exit) => {
                     bump(&self.stats.commands_applied);
                     if let Some(exit) = exit {
-                        self.event(EgmEvent::BehaviourExit(exit));
+                        self.exit_outside_step(now, exit);
                     }
                     Ok(())
                 }
@@ -999,6 +1030,14 @@ impl EgmServer {
             t.counters = counters;
             t.wrench_source = wrench_source;
         });
+    }
+
+    /// Reports an exit the server caused outside a control step.
+    fn exit_outside_step(&mut self, now: FlightTime, exit: ExitCondition) {
+        if let Some(sup) = self.links.supervisor.as_mut() {
+            sup.on_exit(now, exit.clone());
+        }
+        self.event(EgmEvent::BehaviourExit(exit));
     }
 
     fn event(&self, e: EgmEvent) {

@@ -1,0 +1,181 @@
+//! The zenoh command link on the robot: the link driver on a small tokio
+//! runtime of its own, and the executor on the EGM thread talking to it
+//! through the driver's non-blocking [`ExecutorPort`].
+//!
+//! [`LinkService::start`] opens flight's zenoh session (flight listens;
+//! consoles dial), loads the shared key, and returns the service (which
+//! keeps the driver running) and a [`LinkedExecutor`], the
+//! [`Supervisor`] to hand to the EGM server. The executor then takes its
+//! commands, reports every stage, logs events and offers telemetry, all
+//! from the 250 Hz loop without ever waiting on the network.
+//!
+//! Authentication is explicit: a key file, or development mode, which is
+//! logged as a warning at start and reported to every console as an event
+//! by the link itself.
+
+use std::path::Path;
+
+use ptwl_common::command::{ExitCondition, FlightTime};
+use ptwl_common::config::flight_link::{FlightLinkSection, LinkAuth};
+use ptwl_common::link::auth::{Authenticator, DevelopmentMode, KeyError, LinkKey};
+use ptwl_common::link::transport::{
+    ExecutorPort, FlightHandle, FlightSettings, TransportError, WallClock,
+};
+
+use crate::controller::{Controller, StepOutput};
+use crate::executor::{Clocks, Executor, ExecutorConfig, ExecutorStats};
+use crate::io::egm_server::Supervisor;
+
+/// Worker threads of the link's tokio runtime: the driver is one task
+/// plus zenoh's own; the control loop runs on its own OS thread.
+const LINK_WORKERS: usize = 2;
+
+/// Why the link could not start.
+#[derive(Debug, thiserror::Error)]
+pub enum LinkStartError {
+    /// The key file is missing or malformed.
+    #[error("link key: {0}")]
+    Key(#[from] KeyError),
+    /// The tokio runtime could not be built.
+    #[error("link runtime: {0}")]
+    Runtime(std::io::Error),
+    /// Zenoh or the transport settings refused.
+    #[error("link: {0}")]
+    Transport(#[from] TransportError),
+}
+
+/// The executor as the EGM server's [`Supervisor`].
+pub struct LinkedExecutor {
+    executor: Executor,
+    port: ExecutorPort,
+    clock: WallClock,
+}
+
+impl std::fmt::Debug for LinkedExecutor {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("LinkedExecutor")
+            .field("executor", &self.executor)
+            .finish_non_exhaustive()
+    }
+}
+
+impl LinkedExecutor {
+    /// An executor driving `port`, stamping link time from `clock` (the
+    /// driver's own clock, so expiry and reports agree with the link).
+    pub fn new(cfg: ExecutorConfig, port: ExecutorPort, clock: WallClock) -> Self {
+        Self {
+            executor: Executor::new(cfg),
+            port,
+            clock,
+        }
+    }
+
+    /// The executor's counters.
+    pub fn stats(&self) -> ExecutorStats {
+        self.executor.stats()
+    }
+
+    fn clocks(&self, flight: FlightTime) -> Clocks {
+        Clocks {
+            link: self.clock.now(),
+            flight,
+        }
+    }
+}
+
+impl Supervisor for LinkedExecutor {
+    fn after_step(&mut self, now: FlightTime, controller: &mut Controller, out: &StepOutput) {
+        let clocks = self.clocks(now);
+        self.executor.step(clocks, controller, out, &mut self.port);
+    }
+
+    fn on_exit(&mut self, now: FlightTime, exit: ExitCondition) {
+        let clocks = self.clocks(now);
+        self.executor.on_exit(clocks, exit, &mut self.port);
+    }
+}
+
+/// The running link driver and the runtime it runs on.
+#[derive(Debug)]
+pub struct LinkService {
+    runtime: tokio::runtime::Runtime,
+    handle: FlightHandle,
+    authenticated: bool,
+}
+
+/// The authenticator a `[link]` section asks for.
+pub fn authenticator(section: &FlightLinkSection, config_dir: &Path) -> Result<Authenticator, KeyError> {
+    Ok(match section.auth(config_dir) {
+        LinkAuth::KeyFile(path) => Authenticator::keyed(LinkKey::load(&path)?),
+        LinkAuth::Unauthenticated => {
+            Authenticator::development(DevelopmentMode::accept_unauthenticated_link())
+        }
+    })
+}
+
+impl LinkService {
+    /// Opens the session described by `section` (key path relative to
+    /// `config_dir`) and starts the driver; returns the service and the
+    /// executor to attach to the EGM server.
+    pub fn start(
+        section: &FlightLinkSection,
+        config_dir: &Path,
+    ) -> Result<(Self, LinkedExecutor), LinkStartError> {
+        let auth = authenticator(section, config_dir)?;
+        let authenticated = auth.is_authenticated();
+        if !authenticated {
+            tracing::warn!("{}", DevelopmentMode::WARNING);
+        }
+        let runtime = tokio::runtime::Builder::new_multi_thread()
+            .worker_threads(LINK_WORKERS)
+            .thread_name("link")
+            .enable_all()
+            .build()
+            .map_err(LinkStartError::Runtime)?;
+        let mut settings = FlightSettings::new(section.transport.clone());
+        settings.link = section.protocol.clone();
+        let (handle, port) = runtime.block_on(FlightHandle::start(settings, auth))?;
+        let executor = LinkedExecutor::new(
+            ExecutorConfig {
+                link_loss: section.loss.clone(),
+                telemetry_rate_hz: section.protocol.telemetry_rate_hz,
+            },
+            port,
+            handle.clock(),
+        );
+        Ok((
+            Self {
+                runtime,
+                handle,
+                authenticated,
+            },
+            executor,
+        ))
+    }
+
+    /// The driver's handle (queue snapshots, events, emulation, counters).
+    pub fn handle(&self) -> &FlightHandle {
+        &self.handle
+    }
+
+    /// Runs a future on the link's runtime (for the program's own calls
+    /// on [`handle`](Self::handle)).
+    pub fn block_on<F: std::future::Future>(&self, f: F) -> F::Output {
+        self.runtime.block_on(f)
+    }
+
+    /// False in development mode.
+    pub fn is_authenticated(&self) -> bool {
+        self.authenticated
+    }
+
+    /// Closes the session: consoles see flight go silent.
+    pub fn shutdown(self) -> Result<(), TransportError> {
+        let Self {
+            runtime, handle, ..
+        } = self;
+        let r = runtime.block_on(handle.shutdown());
+        runtime.shutdown_timeout(std::time::Duration::from_secs(2));
+        r
+    }
+}
