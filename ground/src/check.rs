@@ -9,7 +9,7 @@
 //! them, and the exit status is then [`Status::Invalid`] (2).
 
 use std::io::{self, Write};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use ptwl_common::config::profiles::ProfileSet;
 use ptwl_common::config::{DitherPresets, load_toml};
@@ -45,7 +45,7 @@ impl Status {
 /// Runs the check, writing results to `out` and mistakes to `err`. Only an
 /// I/O error on `out` or `err` themselves is an `Err`.
 pub fn run(args: &CheckArgs, out: &mut dyn Write, err: &mut dyn Write) -> io::Result<Status> {
-    let ctx = match context(args) {
+    let ctx = match language_context(args.dither.as_deref(), args.profiles.as_deref()) {
         Ok(ctx) => ctx,
         Err(message) => {
             writeln!(err, "ptwl-ground check: {message}")?;
@@ -97,9 +97,12 @@ fn print_line(out: &mut dyn Write, line: &ScriptLine, json: bool) -> io::Result<
 
 /// The language context from `--dither` (or its default) and `--profiles`;
 /// the error says which file and why, and how to fix a missing default.
-fn context(args: &CheckArgs) -> Result<LanguageContext, String> {
-    let (dither_path, defaulted) = match &args.dither {
-        Some(p) => (p.clone(), false),
+pub fn language_context(
+    dither: Option<&Path>,
+    profiles: Option<&Path>,
+) -> Result<LanguageContext, String> {
+    let (dither_path, defaulted) = match dither {
+        Some(p) => (p.to_path_buf(), false),
         None => (PathBuf::from(DEFAULT_DITHER_PATH), true),
     };
     let dither = load_toml::<DitherPresets>(&dither_path).map_err(|e| {
@@ -111,7 +114,7 @@ fn context(args: &CheckArgs) -> Result<LanguageContext, String> {
         format!("dither presets: {e}{hint}")
     })?;
     let mut ctx = LanguageContext::new(dither);
-    if let Some(path) = &args.profiles {
+    if let Some(path) = profiles {
         let set = ProfileSet::load(path).map_err(|e| format!("gain profiles: {e}"))?;
         ctx = ctx.with_profiles(set.names());
     }

@@ -20,6 +20,11 @@ pub enum Command {
     /// Parse and validate a command script without sending anything; print
     /// each command as one canonical line, prefixed by its line number.
     Check(CheckArgs),
+    /// Run a command script headless over the link: validate it whole,
+    /// dial flight, take command authority, queue every command and print
+    /// each verified stage; exit 0 when all completed, 1 when not, 2 when
+    /// the script or the arguments are unusable (nothing sent).
+    Run(RunArgs),
 }
 
 /// Arguments of `ptwl-ground check`.
@@ -38,4 +43,48 @@ pub struct CheckArgs {
     /// instead of text.
     #[arg(long)]
     pub json: bool,
+}
+
+/// Arguments of `ptwl-ground run`.
+#[derive(Debug, Args)]
+pub struct RunArgs {
+    /// The script to run (`.ptwl`, one command per line).
+    pub file: PathBuf,
+    /// Flight's zenoh endpoint.
+    #[arg(long, value_name = "ENDPOINT", default_value = "tcp/127.0.0.1:7447")]
+    pub connect: String,
+    /// Robot id (key expressions are `ptwl/<robot>/…`).
+    #[arg(long, default_value = "irb120")]
+    pub robot: String,
+    /// This console's name (letters, digits, `-`, `_`).
+    #[arg(long, default_value = "ops")]
+    pub console: String,
+    /// The link's shared key file (64 hex characters).
+    #[arg(long, value_name = "FILE", conflicts_with = "insecure_dev")]
+    pub key: Option<PathBuf>,
+    /// Run the link unauthenticated (development only; flight must agree).
+    #[arg(long)]
+    pub insecure_dev: bool,
+    /// Emulate this link preset at this console, both directions.
+    #[arg(long, value_name = "PRESET")]
+    pub link: Option<String>,
+    /// Link presets file.
+    #[arg(long, value_name = "FILE", default_value = "config/links.toml")]
+    pub links: PathBuf,
+    /// The real link's one-way delay, seconds (zenoh's timeouts grow with it).
+    #[arg(long, value_name = "S", default_value_t = 0.0)]
+    pub delay: f64,
+    /// Seed of the link emulator.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Give up after this long, seconds.
+    #[arg(long, value_name = "S", default_value_t = 600.0)]
+    pub timeout: f64,
+    /// Dither presets giving `dither NAME` its defaults
+    /// [default: config/dither.toml].
+    #[arg(long, value_name = "CONFIG")]
+    pub dither: Option<PathBuf>,
+    /// Gain profiles; when given, profile names are checked against it.
+    #[arg(long, value_name = "CONFIG")]
+    pub profiles: Option<PathBuf>,
 }

@@ -10,6 +10,9 @@
 //!   such as the console and `run` hang off the same enum).
 //! - [`check`]: `ptwl-ground check`: parse a script, print its commands in
 //!   canonical form or every error as `FILE:LINE:COL: message`.
+//! - [`run`]: `ptwl-ground run`: run a script headless over the zenoh
+//!   link, printing every verified stage.
 
 pub mod check;
 pub mod cli;
+pub mod run;

@@ -12,6 +12,7 @@
 //! console asked is reported to it as lost, never silently skipped.
 
 use std::collections::{BTreeMap, VecDeque};
+use std::fmt;
 
 use serde::{Deserialize, Serialize};
 
@@ -117,6 +118,65 @@ pub enum EventKind {
         /// The text.
         text: String,
     },
+}
+
+/// One line for an operator's log.
+impl fmt::Display for EventKind {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let cmd = |c: &Option<CommandId>| c.map_or_else(String::new, |c| format!(" (command {c})"));
+        match self {
+            EventKind::BehaviourStarted { command, name } => {
+                write!(f, "{name} started{}", cmd(command))
+            }
+            EventKind::BehaviourExited { command, exit } => write!(
+                f,
+                "behaviour ended{}: {} after {:.2} s",
+                cmd(command),
+                exit.reason,
+                exit.elapsed_s
+            ),
+            EventKind::SafetyStop { cause } => write!(f, "SAFETY STOP: {cause}"),
+            EventKind::SafetyCleared => f.write_str("safety stop cleared"),
+            EventKind::LinkPolicy { action } => write!(f, "link-loss policy: {action:?}"),
+            EventKind::FrameRejected {
+                claimed_console,
+                reason,
+            } => match claimed_console {
+                Some(c) => write!(f, "frame claiming to be from {c} rejected: {reason}"),
+                None => write!(f, "undecodable frame rejected: {reason}"),
+            },
+            EventKind::ReplayRejected {
+                console,
+                command,
+                reason,
+            } => write!(f, "replay from {console}{} rejected: {reason}", cmd(command)),
+            EventKind::CommandExpired { console, command } => {
+                write!(f, "command {command} from {console} expired before it could start")
+            }
+            EventKind::CommandRejected {
+                console,
+                command,
+                reason,
+            } => write!(f, "command {command} from {console} rejected: {reason}"),
+            EventKind::AuthorityChanged { holder, .. } => match holder {
+                Some(h) => write!(f, "command authority: {h}"),
+                None => f.write_str("command authority: nobody"),
+            },
+            EventKind::ConsoleResynced {
+                console,
+                next_expected,
+                discarded,
+                ..
+            } => write!(
+                f,
+                "console {console} resynchronised (next {next_expected}, {discarded} stale dropped)"
+            ),
+            EventKind::ConsoleLinkLost { console } => write!(f, "link to {console} lost"),
+            EventKind::ConsoleLinkRestored { console } => write!(f, "link to {console} restored"),
+            EventKind::Unauthenticated => f.write_str("flight link runs UNAUTHENTICATED"),
+            EventKind::Note { text } => f.write_str(text),
+        }
+    }
 }
 
 /// One numbered event.

@@ -59,6 +59,52 @@ pub enum GroundNotice {
     LinkRestored,
 }
 
+/// One line for an operator's log.
+impl std::fmt::Display for GroundNotice {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            GroundNotice::Sender(SenderNotice::FlightRestarted { from, to, failed }) => write!(
+                f,
+                "flight restarted ({from} → {to}); {failed} command(s) of unknown outcome failed"
+            ),
+            GroundNotice::Sender(SenderNotice::Resynced {
+                next_expected,
+                inherited,
+            }) => write!(
+                f,
+                "resynchronised with flight: next {next_expected}, {inherited} command(s) learned from flight"
+            ),
+            GroundNotice::Sender(SenderNotice::Superseded { by }) => {
+                write!(f, "flight follows a newer run of this console ({by}): this one is stale")
+            }
+            GroundNotice::Authority(AuthorityNotice::Offered { current_holder }) => {
+                match current_holder {
+                    Some(h) => write!(f, "authority offered (held by {h})"),
+                    None => f.write_str("authority offered"),
+                }
+            }
+            GroundNotice::Authority(AuthorityNotice::Granted) => {
+                f.write_str("command authority granted")
+            }
+            GroundNotice::Authority(AuthorityNotice::Released) => {
+                f.write_str("command authority released")
+            }
+            GroundNotice::Authority(AuthorityNotice::Revoked { by }) => {
+                write!(f, "command authority taken over by {by}")
+            }
+            GroundNotice::Authority(AuthorityNotice::Refused(why)) => {
+                write!(f, "authority request refused: {why}")
+            }
+            GroundNotice::FrameRejected(why) => write!(f, "frame from flight refused: {why}"),
+            GroundNotice::FlightUnauthenticated => {
+                f.write_str("flight runs its link UNAUTHENTICATED")
+            }
+            GroundNotice::LinkLost => f.write_str("link to flight lost"),
+            GroundNotice::LinkRestored => f.write_str("link to flight restored"),
+        }
+    }
+}
+
 /// The newest telemetry frame and when it arrived.
 #[derive(Clone, Debug, PartialEq)]
 pub struct ReceivedTelemetry {

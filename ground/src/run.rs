@@ -1,0 +1,349 @@
+//! `ptwl-ground run FILE`: run a command script headless over the link.
+//!
+//! For scripted operation and soak tests: the script is parsed and
+//! validated in full first (one mistake and nothing is sent, exit 2), then
+//! the console dials flight, waits to be in sync with it, takes command
+//! authority (two-phase, confirmed) and queues every command at once — the
+//! supervisory way across a delayed link: flight runs them in order as
+//! each one's exit condition arrives, and no round trip is spent between
+//! them. Every stage change is printed as it is verified
+//! (`LINE  NAME  STAGE`, with ground's elapsed time), link health changes
+//! and flight's events as they arrive. It ends when every command is in a
+//! final stage: exit 0 when all completed, 1 when any was rejected,
+//! failed, aborted or expired, or the run timed out (then the queue is
+//! left to flight, which is told nothing more).
+//!
+//! Link emulation (`--link PRESET` from `config/links.toml`) runs at this
+//! console on both directions, as in the delayed-link tests.
+
+use std::collections::BTreeMap;
+use std::io::{self, Write};
+use std::time::{Duration, Instant};
+
+use ptwl_common::language::{ScriptLine, format_command, parse_script};
+use ptwl_common::link::auth::{Authenticator, DevelopmentMode, LinkKey};
+use ptwl_common::link::cop::Stage;
+use ptwl_common::link::envelope::ConsoleId;
+use ptwl_common::link::LinkTime;
+use ptwl_common::link::ground::{GroundLink, GroundLinkConfig};
+use ptwl_common::link::profile::{LinkPresets, LinkProfile};
+use ptwl_common::link::sender::Ticket;
+use ptwl_common::link::status::LinkHealth;
+use ptwl_common::link::transport::{
+    EmulationConfig, GroundHandle, GroundSettings, GroundUpdate, TransportConfig,
+};
+use tokio::sync::broadcast::error::RecvError;
+
+use crate::check::language_context;
+use crate::cli::RunArgs;
+
+/// How a run ended.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Outcome {
+    /// Every command completed.
+    Completed,
+    /// Something did not complete, or the run timed out.
+    NotCompleted,
+    /// The script or the arguments were unusable; nothing was sent.
+    Invalid,
+}
+
+impl Outcome {
+    /// The process exit code: 0 completed, 1 not, 2 invalid.
+    pub fn code(self) -> u8 {
+        match self {
+            Outcome::Completed => 0,
+            Outcome::NotCompleted => 1,
+            Outcome::Invalid => 2,
+        }
+    }
+}
+
+/// Runs the script, printing progress to `out` and problems to `err`.
+pub fn run(args: &RunArgs, out: &mut dyn Write, err: &mut dyn Write) -> io::Result<Outcome> {
+    let prepared = match prepare(args) {
+        Ok(p) => p,
+        Err(message) => {
+            writeln!(err, "ptwl-ground run: {message}")?;
+            return Ok(Outcome::Invalid);
+        }
+    };
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()?;
+    runtime.block_on(session(args, prepared, out, err))
+}
+
+/// Everything checked before the link is touched.
+struct Prepared {
+    lines: Vec<ScriptLine>,
+    settings: GroundSettings,
+    auth: Authenticator,
+}
+
+fn prepare(args: &RunArgs) -> Result<Prepared, String> {
+    let ctx = language_context(args.dither.as_deref(), args.profiles.as_deref())?;
+    let text = std::fs::read_to_string(&args.file)
+        .map_err(|e| format!("cannot read script {}: {e}", args.file.display()))?;
+    let lines = parse_script(&text, &args.file, &ctx).map_err(|errors| {
+        let list: Vec<String> = errors.iter().map(ToString::to_string).collect();
+        format!(
+            "{}\n{} error{} in {}; nothing was sent",
+            list.join("\n"),
+            errors.len(),
+            if errors.len() == 1 { "" } else { "s" },
+            args.file.display()
+        )
+    })?;
+    if lines.is_empty() {
+        return Err(format!("{} holds no command", args.file.display()));
+    }
+    let auth = match (&args.key, args.insecure_dev) {
+        (Some(path), false) => Authenticator::keyed(LinkKey::load(path).map_err(|e| e.to_string())?),
+        (None, true) => Authenticator::development(DevelopmentMode::accept_unauthenticated_link()),
+        _ => return Err("give --key FILE (the link's shared key) or --insecure-dev".into()),
+    };
+    let profile = link_profile(args)?;
+    let console = ConsoleId::new(args.console.clone()).map_err(|e| format!("--console: {e}"))?;
+    let transport = TransportConfig {
+        robot: args.robot.clone(),
+        listen: Vec::new(),
+        connect: vec![args.connect.clone()],
+        one_way_delay_s: args.delay,
+        ..TransportConfig::default()
+    };
+    let mut link = GroundLinkConfig::default();
+    if let Some(p) = &profile {
+        link.cop.initial_rtt_s = p.nominal_rtt_s().max(link.cop.initial_rtt_s);
+    }
+    link.cop.initial_rtt_s = link.cop.initial_rtt_s.max(2.0 * args.delay);
+    let settings = GroundSettings {
+        link,
+        emulation: profile.map(|profile| EmulationConfig {
+            profile,
+            seed: args.seed,
+        }),
+        ..GroundSettings::new(transport, console)
+    };
+    Ok(Prepared {
+        lines,
+        settings,
+        auth,
+    })
+}
+
+fn link_profile(args: &RunArgs) -> Result<Option<LinkProfile>, String> {
+    let Some(name) = &args.link else {
+        return Ok(None);
+    };
+    let presets = LinkPresets::load(&args.links).map_err(|e| format!("link presets: {e}"))?;
+    presets.get(name).cloned().map(Some).ok_or_else(|| {
+        format!(
+            "--link {name:?}: no such preset in {} (known: {})",
+            args.links.display(),
+            presets.names().collect::<Vec<_>>().join(", ")
+        )
+    })
+}
+
+/// Ground's elapsed time, for the log.
+struct Log<'a> {
+    start: Instant,
+    out: &'a mut dyn Write,
+}
+
+impl Log<'_> {
+    fn line(&mut self, text: &str) -> io::Result<()> {
+        writeln!(self.out, "{:8.3}  {text}", self.start.elapsed().as_secs_f64())?;
+        self.out.flush()
+    }
+}
+
+async fn session(
+    args: &RunArgs,
+    p: Prepared,
+    out: &mut dyn Write,
+    err: &mut dyn Write,
+) -> io::Result<Outcome> {
+    let deadline = Instant::now() + Duration::from_secs_f64(args.timeout);
+    let mut log = Log {
+        start: Instant::now(),
+        out,
+    };
+    if !p.auth.is_authenticated() {
+        writeln!(err, "ptwl-ground run: {}", DevelopmentMode::WARNING)?;
+    }
+    let g = match GroundHandle::start(p.settings, p.auth).await {
+        Ok(g) => g,
+        Err(e) => {
+            writeln!(err, "ptwl-ground run: {e}")?;
+            return Ok(Outcome::NotCompleted);
+        }
+    };
+    let mut updates = g.subscribe();
+    log.line(&format!(
+        "console {} dialling {} (robot {})",
+        g.console(),
+        args.connect,
+        args.robot
+    ))?;
+    let result = drive(&g, &mut updates, &p.lines, deadline, &mut log).await;
+    let outcome = match result {
+        Ok(o) => o,
+        Err(e) => {
+            writeln!(err, "ptwl-ground run: {e}")?;
+            Outcome::NotCompleted
+        }
+    };
+    if g.with(|l, _| l.authority().holds_authority()).await.unwrap_or(false) {
+        let _ = g.release_authority().await;
+        // Give the release a moment to leave before the session closes.
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    let _ = g.shutdown().await;
+    Ok(outcome)
+}
+
+/// Why a run stopped early.
+#[derive(Debug, thiserror::Error)]
+enum RunError {
+    #[error("timed out {0}")]
+    Timeout(&'static str),
+    #[error("{0}")]
+    Link(#[from] ptwl_common::link::transport::TransportError),
+    #[error("{0}")]
+    Io(#[from] io::Error),
+}
+
+/// Polls `check` every 50 ms, printing updates meanwhile, until it holds
+/// or `deadline` passes.
+async fn wait_for(
+    g: &GroundHandle,
+    updates: &mut tokio::sync::broadcast::Receiver<GroundUpdate>,
+    deadline: Instant,
+    what: &'static str,
+    log: &mut Log<'_>,
+    tickets: &BTreeMap<Ticket, (usize, String)>,
+    check: impl Fn(&GroundLink, LinkTime) -> bool + Send + Sync + Clone + 'static,
+) -> Result<(), RunError> {
+    loop {
+        let c = check.clone();
+        if g.with(move |l, now| c(l, now)).await? {
+            return Ok(());
+        }
+        if Instant::now() >= deadline {
+            return Err(RunError::Timeout(what));
+        }
+        let tick = tokio::time::sleep(Duration::from_millis(50));
+        tokio::select! {
+            u = updates.recv() => report(u, log, tickets)?,
+            () = tick => {}
+        }
+    }
+}
+
+async fn drive(
+    g: &GroundHandle,
+    updates: &mut tokio::sync::broadcast::Receiver<GroundUpdate>,
+    lines: &[ScriptLine],
+    deadline: Instant,
+    log: &mut Log<'_>,
+) -> Result<Outcome, RunError> {
+    let none = BTreeMap::new();
+    wait_for(g, updates, deadline, "waiting for flight", log, &none, |l, _| {
+        l.flight_epoch().is_some() && l.sender().is_synced()
+    })
+    .await?;
+    if g.with(|l, _| l.flight_authenticated()).await? == Some(false) {
+        log.line("WARNING: flight runs its link UNAUTHENTICATED (development mode)")?;
+    }
+    if !g.with(|l, _| l.authority().holds_authority()).await? {
+        log.line("asking for command authority")?;
+        g.take_authority(false).await?;
+        wait_for(g, updates, deadline, "waiting for an authority offer", log, &none, |l, now| {
+            l.authority().holds_authority() || l.authority().has_offer(now)
+        })
+        .await?;
+        if !g.with(|l, _| l.authority().holds_authority()).await? {
+            g.confirm_authority().await?;
+        }
+        wait_for(g, updates, deadline, "waiting for command authority", log, &none, |l, _| {
+            l.authority().holds_authority()
+        })
+        .await?;
+    }
+    log.line("holding command authority")?;
+
+    let mut tickets = BTreeMap::new();
+    for line in lines {
+        let t = g.enqueue(line.command.clone()).await?;
+        log.line(&format!(
+            "line {:>3}  queued   {}",
+            line.line,
+            format_command(&line.command)
+        ))?;
+        tickets.insert(t, (line.line, line.command.name().to_string()));
+    }
+    let watched: Vec<Ticket> = tickets.keys().copied().collect();
+    let all = watched.clone();
+    wait_for(g, updates, deadline, "waiting for every command to end", log, &tickets, move |l, _| {
+        all.iter()
+            .all(|t| l.sender().entry(*t).is_some_and(|e| e.stage.is_final()))
+    })
+    .await?;
+    // Drain the updates already published so the last stages are printed.
+    while let Ok(u) = updates.try_recv() {
+        report(Ok(u), log, &tickets)?;
+    }
+    let mut completed = 0;
+    for t in &watched {
+        if matches!(g.stage(*t).await?, Some(Stage::Completed(_))) {
+            completed += 1;
+        }
+    }
+    log.line(&format!(
+        "{completed} of {} commands completed",
+        watched.len()
+    ))?;
+    Ok(if completed == watched.len() {
+        Outcome::Completed
+    } else {
+        Outcome::NotCompleted
+    })
+}
+
+fn report(
+    u: Result<GroundUpdate, RecvError>,
+    log: &mut Log<'_>,
+    tickets: &BTreeMap<Ticket, (usize, String)>,
+) -> io::Result<()> {
+    match u {
+        Ok(GroundUpdate::Stage(s)) => {
+            let Some((line, name)) = tickets.get(&s.ticket) else {
+                return Ok(());
+            };
+            let detail = match &s.stage {
+                Stage::Completed(exit) => format!(
+                    "{} after {:.2} s, final force [{:.1} {:.1} {:.1}] N",
+                    s.stage,
+                    exit.elapsed_s,
+                    exit.final_wrench.force.x,
+                    exit.final_wrench.force.y,
+                    exit.final_wrench.force.z
+                ),
+                other => other.to_string(),
+            };
+            log.line(&format!("line {line:>3}  {name:<8} {detail}"))
+        }
+        Ok(GroundUpdate::Event(e)) => log.line(&format!("event    {}", e.kind)),
+        Ok(GroundUpdate::Notice(n)) => log.line(&format!("notice   {n}")),
+        Ok(GroundUpdate::Link(s)) if s.health != LinkHealth::Up || s.blackout => {
+            log.line(&format!("link     {s}"))
+        }
+        Ok(GroundUpdate::Link(_) | GroundUpdate::Telemetry(_)) => Ok(()),
+        Err(RecvError::Lagged(n)) => log.line(&format!("(missed {n} updates)")),
+        Err(RecvError::Closed) => Ok(()),
+    }
+}
+
