@@ -21,10 +21,10 @@ use std::io::{self, Write};
 use std::time::{Duration, Instant};
 
 use ptwl_common::language::{ScriptLine, format_command, parse_script};
+use ptwl_common::link::LinkTime;
 use ptwl_common::link::auth::{Authenticator, DevelopmentMode, LinkKey};
 use ptwl_common::link::cop::Stage;
 use ptwl_common::link::envelope::ConsoleId;
-use ptwl_common::link::LinkTime;
 use ptwl_common::link::ground::{GroundLink, GroundLinkConfig};
 use ptwl_common::link::profile::{LinkPresets, LinkProfile};
 use ptwl_common::link::sender::Ticket;
@@ -100,7 +100,9 @@ fn prepare(args: &RunArgs) -> Result<Prepared, String> {
         return Err(format!("{} holds no command", args.file.display()));
     }
     let auth = match (&args.key, args.insecure_dev) {
-        (Some(path), false) => Authenticator::keyed(LinkKey::load(path).map_err(|e| e.to_string())?),
+        (Some(path), false) => {
+            Authenticator::keyed(LinkKey::load(path).map_err(|e| e.to_string())?)
+        }
         (None, true) => Authenticator::development(DevelopmentMode::accept_unauthenticated_link()),
         _ => return Err("give --key FILE (the link's shared key) or --insecure-dev".into()),
     };
@@ -155,7 +157,11 @@ struct Log<'a> {
 
 impl Log<'_> {
     fn line(&mut self, text: &str) -> io::Result<()> {
-        writeln!(self.out, "{:8.3}  {text}", self.start.elapsed().as_secs_f64())?;
+        writeln!(
+            self.out,
+            "{:8.3}  {text}",
+            self.start.elapsed().as_secs_f64()
+        )?;
         self.out.flush()
     }
 }
@@ -196,7 +202,10 @@ async fn session(
             Outcome::NotCompleted
         }
     };
-    if g.with(|l, _| l.authority().holds_authority()).await.unwrap_or(false) {
+    if g.with(|l, _| l.authority().holds_authority())
+        .await
+        .unwrap_or(false)
+    {
         let _ = g.release_authority().await;
         // Give the release a moment to leave before the session closes.
         tokio::time::sleep(Duration::from_millis(50)).await;
@@ -251,9 +260,15 @@ async fn drive(
     log: &mut Log<'_>,
 ) -> Result<Outcome, RunError> {
     let none = BTreeMap::new();
-    wait_for(g, updates, deadline, "waiting for flight", log, &none, |l, _| {
-        l.flight_epoch().is_some() && l.sender().is_synced()
-    })
+    wait_for(
+        g,
+        updates,
+        deadline,
+        "waiting for flight",
+        log,
+        &none,
+        |l, _| l.flight_epoch().is_some() && l.sender().is_synced(),
+    )
     .await?;
     if g.with(|l, _| l.flight_authenticated()).await? == Some(false) {
         log.line("WARNING: flight runs its link UNAUTHENTICATED (development mode)")?;
@@ -261,16 +276,28 @@ async fn drive(
     if !g.with(|l, _| l.authority().holds_authority()).await? {
         log.line("asking for command authority")?;
         g.take_authority(false).await?;
-        wait_for(g, updates, deadline, "waiting for an authority offer", log, &none, |l, now| {
-            l.authority().holds_authority() || l.authority().has_offer(now)
-        })
+        wait_for(
+            g,
+            updates,
+            deadline,
+            "waiting for an authority offer",
+            log,
+            &none,
+            |l, now| l.authority().holds_authority() || l.authority().has_offer(now),
+        )
         .await?;
         if !g.with(|l, _| l.authority().holds_authority()).await? {
             g.confirm_authority().await?;
         }
-        wait_for(g, updates, deadline, "waiting for command authority", log, &none, |l, _| {
-            l.authority().holds_authority()
-        })
+        wait_for(
+            g,
+            updates,
+            deadline,
+            "waiting for command authority",
+            log,
+            &none,
+            |l, _| l.authority().holds_authority(),
+        )
         .await?;
     }
     log.line("holding command authority")?;
@@ -287,10 +314,18 @@ async fn drive(
     }
     let watched: Vec<Ticket> = tickets.keys().copied().collect();
     let all = watched.clone();
-    wait_for(g, updates, deadline, "waiting for every command to end", log, &tickets, move |l, _| {
-        all.iter()
-            .all(|t| l.sender().entry(*t).is_some_and(|e| e.stage.is_final()))
-    })
+    wait_for(
+        g,
+        updates,
+        deadline,
+        "waiting for every command to end",
+        log,
+        &tickets,
+        move |l, _| {
+            all.iter()
+                .all(|t| l.sender().entry(*t).is_some_and(|e| e.stage.is_final()))
+        },
+    )
     .await?;
     // Drain the updates already published so the last stages are printed.
     while let Ok(u) = updates.try_recv() {
@@ -346,4 +381,3 @@ fn report(
         Err(RecvError::Closed) => Ok(()),
     }
 }
-

@@ -149,9 +149,16 @@ impl fmt::Display for EventKind {
                 console,
                 command,
                 reason,
-            } => write!(f, "replay from {console}{} rejected: {reason}", cmd(command)),
+            } => write!(
+                f,
+                "replay from {console}{} rejected: {reason}",
+                cmd(command)
+            ),
             EventKind::CommandExpired { console, command } => {
-                write!(f, "command {command} from {console} expired before it could start")
+                write!(
+                    f,
+                    "command {command} from {console} expired before it could start"
+                )
             }
             EventKind::CommandRejected {
                 console,

@@ -75,7 +75,10 @@ impl std::fmt::Display for GroundNotice {
                 "resynchronised with flight: next {next_expected}, {inherited} command(s) learned from flight"
             ),
             GroundNotice::Sender(SenderNotice::Superseded { by }) => {
-                write!(f, "flight follows a newer run of this console ({by}): this one is stale")
+                write!(
+                    f,
+                    "flight follows a newer run of this console ({by}): this one is stale"
+                )
             }
             GroundNotice::Authority(AuthorityNotice::Offered { current_holder }) => {
                 match current_holder {

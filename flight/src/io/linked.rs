@@ -104,7 +104,10 @@ pub struct LinkService {
 }
 
 /// The authenticator a `[link]` section asks for.
-pub fn authenticator(section: &FlightLinkSection, config_dir: &Path) -> Result<Authenticator, KeyError> {
+pub fn authenticator(
+    section: &FlightLinkSection,
+    config_dir: &Path,
+) -> Result<Authenticator, KeyError> {
     Ok(match section.auth(config_dir) {
         LinkAuth::KeyFile(path) => Authenticator::keyed(LinkKey::load(&path)?),
         LinkAuth::Unauthenticated => {
