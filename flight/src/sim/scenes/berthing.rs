@@ -58,21 +58,29 @@
 //! posts' midpoint) and by the seeded misalignment, which must be planar
 //! (base x, y offsets and a rotation about base z).
 //!
-//! Success: berthed — each post within `seat_tolerance_mm` of its seat
-//! corner.
+//! # Capture
+//! The clamp tip lands on its own post while the lateral error stays below
+//! `w + 2r + c/2` (metric `capture_mm`). Beyond it the clamp passes outside
+//! its post and the body front lands on a post inboard of its clamp: no
+//! slide brings the clamp's outer face onto it (state `missed`), and the
+//! first-contact torque no longer points the way.
+//!
+//! States: `free`, `contact`, `canted` (both posts touching, sled yawed),
+//! `missed`, `berthed`. Success: berthed — each post within
+//! `seat_tolerance_mm` of its seat corner.
 
-use std::collections::BTreeMap;
 use std::path::Path;
 
-use nalgebra::{Matrix3, Rotation3, Unit, UnitQuaternion, Vector2, Vector3};
+use nalgebra::{Rotation3, Unit, UnitQuaternion, Vector2, Vector3};
 use ptwl_common::config::load::ConfigError;
 use ptwl_common::config::{Invalid, Validate, check_finite, check_range};
-use ptwl_common::spatial::{Base, Joints, Pose, Port, Wrench};
+use ptwl_common::spatial::{Base, Joints, Port, Pose, Wrench};
 use serde::{Deserialize, Serialize};
 
-use super::Built;
-use super::insertion::nested;
-use crate::sim::contact::{HuntCrossley, StickSlip, StickSlipParams};
+use super::geometry::{horizontal_frame, reaction_at_port};
+use super::insertion::{ContactConfig, nested};
+use super::{Built, Metrics};
+use crate::sim::contact::{HuntCrossley, StickSlip};
 use crate::sim::scene::{BuildContext, PortState, Scene, SceneStatus, prepare};
 
 /// The sled (`[params.sled]`).
@@ -147,36 +155,12 @@ impl Validate for BerthGraspConfig {
         check_range("normal_n_per_m", self.normal_n_per_m, 1e3, 1e8)?;
         check_range("tilt_nm_per_rad", self.tilt_nm_per_rad, 10.0, 1e6)?;
         check_range("damping_ratio", self.damping_ratio, 0.0, 2.0)?;
-        check_range("normal_time_constant_ms", self.normal_time_constant_ms, 0.0, 100.0)
-    }
-}
-
-/// Post-on-sled contact law (`[params.contact]`).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct BerthContactConfig {
-    /// Hunt–Crossley stiffness, N/m (linear).
-    pub stiffness_n_per_m: f64,
-    /// Hunt–Crossley damping factor `α`, s/m.
-    pub damping_s_per_m: f64,
-    /// Static friction coefficient.
-    pub friction_static: f64,
-    /// Kinetic friction coefficient (≤ static).
-    pub friction_kinetic: f64,
-    /// Tangential stick stiffness, N/m.
-    pub tangential_stiffness_n_per_m: f64,
-    /// Tangential stick damping, N·s/m.
-    pub tangential_damping_ns_per_m: f64,
-}
-
-impl Validate for BerthContactConfig {
-    fn validate(&self) -> Result<(), Invalid> {
-        check_range("stiffness_n_per_m", self.stiffness_n_per_m, 1e3, 1e8)?;
-        check_range("damping_s_per_m", self.damping_s_per_m, 0.0, 10.0)?;
-        check_range("friction_static", self.friction_static, 0.0, 2.0)?;
-        check_range("friction_kinetic", self.friction_kinetic, 0.0, self.friction_static)?;
-        check_range("tangential_stiffness_n_per_m", self.tangential_stiffness_n_per_m, 1e2, 1e9)?;
-        check_range("tangential_damping_ns_per_m", self.tangential_damping_ns_per_m, 0.0, 1e4)
+        check_range(
+            "normal_time_constant_ms",
+            self.normal_time_constant_ms,
+            0.0,
+            100.0,
+        )
     }
 }
 
@@ -203,8 +187,8 @@ pub struct Params {
     pub sled: SledConfig,
     /// The grasp.
     pub grasp: BerthGraspConfig,
-    /// Post contacts.
-    pub contact: BerthContactConfig,
+    /// Post-on-sled contact law (linear: `exponent = 1`).
+    pub contact: ContactConfig,
 }
 
 impl Validate for Params {
@@ -212,7 +196,10 @@ impl Validate for Params {
         check_finite("forward", &self.forward)?;
         let f = Vector3::from(self.forward);
         if f.norm() < 1e-9 || f.z.abs() > 0.1 * f.norm() {
-            return Err(Invalid::new("forward", "must be a horizontal direction (base z within 0.1 of zero)"));
+            return Err(Invalid::new(
+                "forward",
+                "must be a horizontal direction (base z within 0.1 of zero)",
+            ));
         }
         check_range("approach_mm", self.approach_mm, 0.0, 200.0)?;
         check_range("post_radius_mm", self.post_radius_mm, 1.0, 100.0)?;
@@ -221,12 +208,22 @@ impl Validate for Params {
             check_range(&format!("post_offset_mm[{i}]"), *v, -100.0, 100.0)?;
         }
         check_range("post_yaw_deg", self.post_yaw_deg, -10.0, 10.0)?;
-        check_range("seat_tolerance_mm", self.seat_tolerance_mm, self.sled.clearance_mm + 0.05, 20.0)?;
+        check_range(
+            "seat_tolerance_mm",
+            self.seat_tolerance_mm,
+            self.sled.clearance_mm + 0.05,
+            20.0,
+        )?;
         nested("sled", &self.sled)?;
         let s = &self.sled;
         let outer = 0.5 * self.post_spacing_mm - self.post_radius_mm - 0.5 * s.clearance_mm;
         check_range("sled.clamp_width_mm", s.clamp_width_mm, 2.0, outer - 5.0)?;
-        check_range("sled.half_width_mm", s.half_width_mm, 0.5 * self.post_spacing_mm + 2.0 * self.post_radius_mm, 1000.0)?;
+        check_range(
+            "sled.half_width_mm",
+            s.half_width_mm,
+            0.5 * self.post_spacing_mm + 2.0 * self.post_radius_mm,
+            1000.0,
+        )?;
         nested("grasp", &self.grasp)?;
         nested("contact", &self.contact)
     }
@@ -247,7 +244,11 @@ pub fn build(
             "misalignment: berthing is planar: only position_mm[0], position_mm[1] and rotation_deg[2] may be non-zero",
         ));
     }
-    Ok((file.description.clone(), start, Box::new(Berthing::new(&file.params, &ctx))))
+    Ok((
+        file.description.clone(),
+        start,
+        Box::new(Berthing::new(&file.params, &ctx)),
+    ))
 }
 
 /// An axis-aligned rectangle in sled axes, metres.
@@ -261,7 +262,10 @@ impl Rect {
     /// Signed distance from `q` to the rectangle and the outward direction
     /// from its surface toward `q`, with the surface point nearest `q`.
     fn query(&self, q: &Vector2<f64>) -> (f64, Vector2<f64>, Vector2<f64>) {
-        let c = Vector2::new(q.x.clamp(self.min.x, self.max.x), q.y.clamp(self.min.y, self.max.y));
+        let c = Vector2::new(
+            q.x.clamp(self.min.x, self.max.x),
+            q.y.clamp(self.min.y, self.max.y),
+        );
         let d = q - c;
         let n = d.norm();
         if n > 1e-12 {
@@ -274,7 +278,9 @@ impl Rect {
             (q.y - self.min.y, Vector2::new(0.0, -1.0)),
             (self.max.y - q.y, Vector2::new(0.0, 1.0)),
         ];
-        let (depth, normal) = faces.iter().fold(faces[0], |best, f| if f.0 < best.0 { *f } else { best });
+        let (depth, normal) = faces
+            .iter()
+            .fold(faces[0], |best, f| if f.0 < best.0 { *f } else { best });
         (-depth, normal, q - normal * depth)
     }
 }
@@ -304,6 +310,7 @@ pub struct Berthing {
     post_radius: f64,
     seats: [Vector2<f64>; POSTS],
     seat_tolerance: f64,
+    capture: f64,
     berth_origin: Vector3<f64>,
     cg_in_sled: Vector2<f64>,
     // Laws.
@@ -338,11 +345,8 @@ impl Berthing {
         let mm = 1e-3;
         let s = &p.sled;
         let start = ctx.start_port;
-        let fwd = Vector3::from(p.forward);
-        let y = Vector3::new(fwd.x, fwd.y, 0.0).normalize();
-        let z = Vector3::z();
-        let x = y.cross(&z);
-        let sled0_rot = Rotation3::from_matrix_unchecked(Matrix3::from_columns(&[x, y, z]));
+        let sled0_rot = horizontal_frame(&Vector3::from(p.forward));
+        let (x, y) = (sled0_rot * Vector3::x(), sled0_rot * Vector3::y());
         let r = p.post_radius_mm * mm;
         let big_s = p.post_spacing_mm * mm;
         let c = s.clearance_mm * mm;
@@ -392,12 +396,7 @@ impl Berthing {
         let lever2 = cg_in_sled.norm_squared();
         let inertia_grip = s.inertia_kgm2 + s.mass_kg * lever2;
         let ct = &p.contact;
-        let friction = StickSlipParams {
-            mu_static: ct.friction_static,
-            mu_kinetic: ct.friction_kinetic,
-            stiffness: ct.tangential_stiffness_n_per_m,
-            damping: ct.tangential_damping_ns_per_m,
-        };
+        let friction = ct.friction();
         let pair = || PairState {
             friction: StickSlip::new(friction),
             depth: 0.0,
@@ -412,6 +411,7 @@ impl Berthing {
             post_radius: r,
             seats,
             seat_tolerance: p.seat_tolerance_mm * mm,
+            capture: w + 2.0 * r + 0.5 * c,
             berth_origin: grip0 + y * travel,
             cg_in_sled,
             mass: s.mass_kg,
@@ -425,7 +425,7 @@ impl Berthing {
             d_planar: 2.0 * g.damping_ratio * (g.planar_n_per_m * s.mass_kg).sqrt(),
             d_yaw: 2.0 * g.damping_ratio * (g.yaw_nm_per_rad * inertia_grip).sqrt(),
             tau_normal: g.normal_time_constant_ms * 1e-3,
-            normal_law: HuntCrossley::linear(ct.stiffness_n_per_m, ct.damping_s_per_m),
+            normal_law: ct.normal_law(),
             cg,
             velocity: Vector3::zeros(),
             yaw: 0.0,
@@ -461,6 +461,18 @@ impl Berthing {
         [0, 1].map(|i| (q[i] - self.seats[i]).norm() <= self.seat_tolerance)
     }
 
+    /// Whether each post sits inboard of its clamp (between the clamps, by
+    /// more than its radius): a lateral error beyond the capture, where no
+    /// slide brings the clamp's outer face onto the post.
+    fn inboard(&self) -> [bool; POSTS] {
+        let q = self.posts_in_sled();
+        let r = self.post_radius;
+        [
+            q[0].x < self.pieces[1].min.x - r,
+            q[1].x > self.pieces[2].max.x + r,
+        ]
+    }
+
     /// The sled's offset from its berthed pose, `[lateral, forward]` m (sled
     /// axes), and yaw, radians, judged from the two posts.
     fn berth_error(&self) -> (Vector2<f64>, f64) {
@@ -484,7 +496,8 @@ impl Scene for Berthing {
         let grip_velocity = self.velocity + omega.cross(&(grip - self.cg));
 
         // Grasp: port against the grip frame, in sled axes.
-        let grip_rot = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), self.yaw) * self.grip0_rot;
+        let grip_rot =
+            UnitQuaternion::from_axis_angle(&Vector3::z_axis(), self.yaw) * self.grip0_rot;
         let dp = rs_inv * (port.pose.position() - Vector3::new(grip.x, grip.y, self.plane_z));
         let dv = rs_inv * (port.twist.linear - grip_velocity);
         let phi = rs_inv * (port.pose.rotation() * grip_rot.inverse()).scaled_axis();
@@ -520,7 +533,9 @@ impl Scene for Berthing {
                 pair.normal_n = f_n;
                 let n3 = Unit::new_unchecked(Vector3::new(n.x, n.y, 0.0));
                 // Friction on the post as it moves over the sled surface.
-                let f_t = pair.friction.update(Vector3::new(q.x, q.y, 0.0), n3, f_n, dt);
+                let f_t = pair
+                    .friction
+                    .update(Vector3::new(q.x, q.y, 0.0), n3, f_n, dt);
                 let on_post = n * f_n + f_t.xy();
                 let on_sled = -on_post;
                 f_contact += on_sled;
@@ -547,7 +562,10 @@ impl Scene for Berthing {
         // Moments about the c.g.: grasp at the grip, contacts as computed
         // about the grip, shifted.
         let grasp_at_grip = Vector3::new(f_grasp.x, f_grasp.y, 0.0);
-        let torque = m_grasp.z + (-cg_from_grip).cross(&grasp_at_grip).z + m_contact + (-cg_from_grip).cross(&f_c).z
+        let torque = m_grasp.z
+            + (-cg_from_grip).cross(&grasp_at_grip).z
+            + m_contact
+            + (-cg_from_grip).cross(&f_c).z
             - self.drag_yaw * self.yaw_rate;
         self.velocity += force / self.mass * dt;
         self.velocity.z = 0.0;
@@ -557,7 +575,7 @@ impl Scene for Berthing {
 
         // The robot gets the grasp's opposite, moved to the port.
         let p_grip = Vector3::new(grip.x, grip.y, self.plane_z);
-        self.load = Wrench::new(-f_grasp, -m_grasp - (p_grip - port.pose.position()).cross(&f_grasp));
+        self.load = reaction_at_port(&f_grasp, &m_grasp, &p_grip, &port.pose.position());
         self.peak_force = self.peak_force.max(self.load.force.norm());
         self.load
     }
@@ -567,8 +585,12 @@ impl Scene for Berthing {
         let berthed = seated[0] && seated[1];
         let (err, yaw) = self.berth_error();
         let touching = [self.post_force[0] > 0.0, self.post_force[1] > 0.0];
+        let inboard = self.inboard();
+        let missed = (touching[0] && inboard[0]) || (touching[1] && inboard[1]);
         let state = if berthed {
             "berthed"
+        } else if missed {
+            "missed"
         } else {
             match touching {
                 [false, false] => "free",
@@ -576,26 +598,22 @@ impl Scene for Berthing {
                 _ => "contact",
             }
         };
-        let mut metrics = BTreeMap::new();
-        let mut put = |k: &str, v: f64| {
-            metrics.insert(k.to_owned(), v);
-        };
-        put("lateral_error_mm", err.x * 1e3);
-        put("forward_error_mm", err.y * 1e3);
-        put("yaw_deg", yaw.to_degrees());
-        put("post_pos_force_n", self.post_force[0]);
-        put("post_neg_force_n", self.post_force[1]);
-        put("seated_pos", f64::from(u8::from(seated[0])));
-        put("seated_neg", f64::from(u8::from(seated[1])));
-        put("first_contact_side", self.first_contact_side);
-        put("peak_force_n", self.peak_force);
-        put("speed_mm_s", self.velocity.norm() * 1e3);
+        let mut m = Metrics::default();
+        m.put("lateral_error_mm", err.x * 1e3);
+        m.put("forward_error_mm", err.y * 1e3);
+        m.put("yaw_deg", yaw.to_degrees());
+        m.put("capture_mm", self.capture * 1e3);
+        m.put("post_pos_force_n", self.post_force[0]);
+        m.put("post_neg_force_n", self.post_force[1]);
+        m.flag("seated_pos", seated[0]);
+        m.flag("seated_neg", seated[1]);
+        m.flag("inboard_pos", inboard[0]);
+        m.flag("inboard_neg", inboard[1]);
+        m.put("first_contact_side", self.first_contact_side);
+        m.put("peak_force_n", self.peak_force);
+        m.put("speed_mm_s", self.velocity.norm() * 1e3);
         let to_berth = self.berth_origin - self.grip();
-        put("travel_left_mm", to_berth.norm() * 1e3);
-        SceneStatus {
-            success: berthed,
-            state: state.to_owned(),
-            metrics,
-        }
+        m.put("travel_left_mm", to_berth.norm() * 1e3);
+        m.status(berthed, state)
     }
 }

@@ -50,7 +50,6 @@
 //! Success: `task = "open"`, the door past `target_angle_deg`;
 //! `task = "close"`, latched shut.
 
-use std::collections::BTreeMap;
 use std::path::Path;
 
 use nalgebra::{Matrix2, Matrix3, Unit, UnitQuaternion, Vector2, Vector3};
@@ -59,8 +58,9 @@ use ptwl_common::config::{Invalid, Validate, check_finite, check_range};
 use ptwl_common::spatial::{Base, Joints, Port, Pose, Wrench};
 use serde::{Deserialize, Serialize};
 
-use super::Built;
+use super::geometry::{reaction_at_port, rotated_diagonal};
 use super::insertion::{GraspConfig, nested};
+use super::{Built, Metrics};
 use crate::sim::contact::{FrictionState, HuntCrossley, StickSlip, StickSlipParams};
 use crate::sim::scene::{BuildContext, PortState, Scene, SceneStatus, prepare};
 
@@ -496,11 +496,6 @@ fn preload(torque: f64, angle: f64) -> (f64, f64) {
     }
 }
 
-/// `R diag(k) Rᵀ`.
-fn rotated_diagonal(r: &Matrix3<f64>, k: &Vector3<f64>) -> Matrix3<f64> {
-    r * Matrix3::from_diagonal(k) * r.transpose()
-}
-
 impl Scene for Door {
     fn step(&mut self, dt: f64, port: &PortState) -> Wrench<Base> {
         if !(dt > 0.0 && dt.is_finite()) {
@@ -571,7 +566,7 @@ impl Scene for Door {
         let f_h = kt * ((pp - hs.pos) + (vp - vh) * self.tau_g);
         let m_h = kr * (phi + (wp - wh) * self.tau_g);
         self.grasp_force = f_h;
-        self.load = Wrench::new(-f_h, -m_h - (hs.pos - pp).cross(&f_h));
+        self.load = reaction_at_port(&f_h, &m_h, &hs.pos, &pp);
 
         // The bolt.
         if self.latched && !self.bolt_out() {
@@ -596,27 +591,20 @@ impl Scene for Door {
         } else {
             "unlatched"
         };
-        let mut metrics = BTreeMap::new();
-        let mut put = |k: &str, v: f64| {
-            metrics.insert(k.to_owned(), v);
-        };
-        put("door_angle_deg", self.theta.to_degrees());
-        put("max_door_angle_deg", self.max_theta.to_degrees());
-        put("target_angle_deg", self.target.to_degrees());
-        put("handle_angle_deg", self.psi.to_degrees());
-        put("release_deg", self.latch.release_deg);
-        put("latched", f64::from(u8::from(self.latched)));
-        put("bolt_out", f64::from(u8::from(self.bolt_out())));
-        put("force_n", self.load.force.norm());
-        put("torque_nm", self.load.torque.norm());
-        put("peak_force_n", self.peak_force);
-        put("peak_torque_nm", self.peak_torque);
-        put("hinge_friction_nm", self.friction_torque);
-        put("opening_axis_z", self.axis.z);
-        SceneStatus {
-            success: self.success(),
-            state: state.to_owned(),
-            metrics,
-        }
+        let mut m = Metrics::default();
+        m.put("door_angle_deg", self.theta.to_degrees());
+        m.put("max_door_angle_deg", self.max_theta.to_degrees());
+        m.put("target_angle_deg", self.target.to_degrees());
+        m.put("handle_angle_deg", self.psi.to_degrees());
+        m.put("release_deg", self.latch.release_deg);
+        m.flag("latched", self.latched);
+        m.flag("bolt_out", self.bolt_out());
+        m.put("force_n", self.load.force.norm());
+        m.put("torque_nm", self.load.torque.norm());
+        m.put("peak_force_n", self.peak_force);
+        m.put("peak_torque_nm", self.peak_torque);
+        m.put("hinge_friction_nm", self.friction_torque);
+        m.put("opening_axis_z", self.axis.z);
+        m.status(self.success(), state)
     }
 }

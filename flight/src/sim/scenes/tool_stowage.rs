@@ -18,10 +18,18 @@
 //!   point inside the wall leaves through the nearest of the wall's faces
 //!   (bore, chamfer, rim top). Hunt–Crossley normal force, stick–slip
 //!   friction.
+//! - Legs: the bore has a vertical slot per leg down to the lock level,
+//!   where a groove lets the legs turn with the locks; legs meet nothing
+//!   above it.
 //! - Upper stop: the closed locks' top faces at depth 0. A leg above them
 //!   rests on its lock unless that lock is clear (`β_i ≥ β_clear`).
 //! - Pawls: a leg below a lock that is not clear is held down by the
 //!   lock's underside at depth `t_p` — the lock holding its leg.
+//! - Lock edge: a leg that passed into the lock's thickness (`0 < d < t_p`)
+//!   while the lock was clear blocks it from closing: the lock's edge on
+//!   the leg's side is an angular stop at `β_clear`, so closing the locks
+//!   before the tool is down ends on a torque, not on a crushed leg. Once
+//!   the leg is out of the way (above or below), the lock passes.
 //! - Bottom: at depth `d_b`, under every leg, with stick–slip friction.
 //!
 //! # Locks
@@ -48,22 +56,30 @@
 //! # Tasks and placement
 //! `task = "stow"`: the legs start `start_gap_mm` above the upper stop;
 //! success once stowed — every leg below its pawl, on the bottom, and every
-//! lock closed. `task = "retrieve"`: the tool starts stowed (legs on the
+//! lock closed over it (latched). `task = "retrieve"`: the tool starts stowed (legs on the
 //! bottom, locks closed, no load); success once its tip is `clear_mm` above
 //! the rim. The bay is coaxial with the tool at the start, then moved by the
 //! deliberate `bay_offset_mm` (start-port axes) and the seeded misalignment.
+//! The seeded bounds must stay within the bay's capture (bore clearance
+//! plus chamfer; the clearance alone for `retrieve`), checked on load; a
+//! deliberate offset may go beyond it — a wrong approach, whose tip lands
+//! on the rim's top face (state `on-rim`) and stops on the force limit.
+//!
+//! States: `free`, `on-rim`, `on-stop`, `unlocking`, `unlocked`, `in-bay`,
+//! `bottomed`, `latched` (legs held under closed locks, off the bottom),
+//! `stowed`, `retrieved`.
 
-use std::collections::BTreeMap;
 use std::path::Path;
 
 use nalgebra::{Isometry3, Point3, Unit, Vector3};
 use ptwl_common::config::load::ConfigError;
 use ptwl_common::config::{Invalid, Validate, check_range};
-use ptwl_common::spatial::{Base, Joints, Pose, Port, Wrench};
+use ptwl_common::spatial::{Base, Joints, Port, Pose, Wrench};
 use serde::{Deserialize, Serialize};
 
-use super::Built;
-use super::insertion::{facing_port, nested, place_fixture};
+use super::geometry::twist_about_z;
+use super::insertion::{ContactConfig, facing_port, nested, place_fixture};
+use super::{Built, Metrics};
 use crate::sim::contact::{HuntCrossley, StickSlip, StickSlipParams};
 use crate::sim::scene::{BuildContext, PortState, Scene, SceneStatus, prepare};
 
@@ -96,7 +112,12 @@ impl Validate for ToolConfig {
         check_range("grip_length_mm", self.grip_length_mm, 0.0, 500.0)?;
         check_range("body_radius_mm", self.body_radius_mm, 2.0, 100.0)?;
         check_range("tip_length_mm", self.tip_length_mm, 1.0, 200.0)?;
-        check_range("leg_radius_mm", self.leg_radius_mm, self.body_radius_mm, 200.0)
+        check_range(
+            "leg_radius_mm",
+            self.leg_radius_mm,
+            self.body_radius_mm,
+            200.0,
+        )
     }
 }
 
@@ -116,34 +137,31 @@ pub struct BayConfig {
     pub bottom_depth_mm: f64,
     /// Axial stiffness per leg (stop, pawl, bottom), N/m.
     pub leg_stiffness_n_per_m: f64,
-    /// Radial stiffness of the bore per ring, N/m.
-    pub bore_stiffness_n_per_m: f64,
-    /// Hunt–Crossley damping factor of these contacts, s/m.
-    pub damping_s_per_m: f64,
-    /// Static friction coefficient.
-    pub friction_static: f64,
-    /// Kinetic friction coefficient (≤ static).
-    pub friction_kinetic: f64,
-    /// Tangential stick stiffness, N/m.
-    pub tangential_stiffness_n_per_m: f64,
-    /// Tangential stick damping, N·s/m.
-    pub tangential_damping_ns_per_m: f64,
 }
 
 impl Validate for BayConfig {
     fn validate(&self) -> Result<(), Invalid> {
         check_range("bore_radius_mm", self.bore_radius_mm, 2.0, 100.0)?;
         check_range("chamfer_mm", self.chamfer_mm, 0.0, 20.0)?;
-        check_range("rim_above_stop_mm", self.rim_above_stop_mm, self.chamfer_mm + 1.0, 200.0)?;
+        check_range(
+            "rim_above_stop_mm",
+            self.rim_above_stop_mm,
+            self.chamfer_mm + 1.0,
+            200.0,
+        )?;
         check_range("pawl_thickness_mm", self.pawl_thickness_mm, 1.0, 50.0)?;
-        check_range("bottom_depth_mm", self.bottom_depth_mm, self.pawl_thickness_mm + 1.0, 200.0)?;
-        check_range("leg_stiffness_n_per_m", self.leg_stiffness_n_per_m, 1e2, 1e8)?;
-        check_range("bore_stiffness_n_per_m", self.bore_stiffness_n_per_m, 1e2, 1e8)?;
-        check_range("damping_s_per_m", self.damping_s_per_m, 0.0, 10.0)?;
-        check_range("friction_static", self.friction_static, 0.0, 2.0)?;
-        check_range("friction_kinetic", self.friction_kinetic, 0.0, self.friction_static)?;
-        check_range("tangential_stiffness_n_per_m", self.tangential_stiffness_n_per_m, 1e2, 1e9)?;
-        check_range("tangential_damping_ns_per_m", self.tangential_damping_ns_per_m, 0.0, 1e4)
+        check_range(
+            "bottom_depth_mm",
+            self.bottom_depth_mm,
+            self.pawl_thickness_mm + 1.0,
+            200.0,
+        )?;
+        check_range(
+            "leg_stiffness_n_per_m",
+            self.leg_stiffness_n_per_m,
+            1e2,
+            1e8,
+        )
     }
 }
 
@@ -186,8 +204,18 @@ impl Validate for LockConfig {
         check_range("stiffness_nm_per_rad", self.stiffness_nm_per_rad, 0.0, 50.0)?;
         check_range("detent_nm", self.detent_nm, 0.0, 10.0)?;
         check_range("detent_deg", self.detent_deg, 0.5, self.clear_deg)?;
-        check_range("stop_stiffness_nm_per_rad", self.stop_stiffness_nm_per_rad, 10.0, 1e5)?;
-        check_range("stop_damping_s_per_rad", self.stop_damping_s_per_rad, 0.0, 10.0)?;
+        check_range(
+            "stop_stiffness_nm_per_rad",
+            self.stop_stiffness_nm_per_rad,
+            10.0,
+            1e5,
+        )?;
+        check_range(
+            "stop_damping_s_per_rad",
+            self.stop_damping_s_per_rad,
+            0.0,
+            10.0,
+        )?;
         check_range("pivot_friction", self.pivot_friction, 0.0, 2.0)?;
         check_range("slot_entry_mm", self.slot_entry_mm, 0.0, 50.0)?;
         check_range("slot_ramp_mm", self.slot_ramp_mm, 0.01, 50.0)
@@ -212,6 +240,10 @@ pub struct Params {
     pub bay: BayConfig,
     /// The locks.
     pub locks: LockConfig,
+    /// Contact law of the tool on the bay: `stiffness` is the bore's
+    /// radial stiffness per ring; its damping factor and friction also
+    /// serve the legs' contacts.
+    pub contact: ContactConfig,
 }
 
 impl Validate for Params {
@@ -219,9 +251,14 @@ impl Validate for Params {
         nested("tool", &self.tool)?;
         nested("bay", &self.bay)?;
         nested("locks", &self.locks)?;
+        nested("contact", &self.contact)?;
         let clearance = self.bay.bore_radius_mm - self.tool.body_radius_mm;
-        check_range("bay.bore_radius_mm", clearance, 0.01, 20.0)
-            .map_err(|e| Invalid::new(e.key, format!("must exceed tool.body_radius_mm: {}", e.message)))?;
+        check_range("bay.bore_radius_mm", clearance, 0.01, 20.0).map_err(|e| {
+            Invalid::new(
+                e.key,
+                format!("must exceed tool.body_radius_mm: {}", e.message),
+            )
+        })?;
         let lowest = self.tool.tip_length_mm + self.bay.rim_above_stop_mm + 1.0;
         check_range("start_gap_mm", self.start_gap_mm, lowest, 500.0)?;
         check_range("clear_mm", self.clear_mm, 0.0, 200.0)?;
@@ -242,12 +279,23 @@ pub fn build(
     let (file, start, ctx) = prepare::<Params>(text, origin, seed, port_of)?;
     let p = &file.params;
     let m = &file.misalignment;
-    let lateral = (m.position_mm[0].powi(2) + m.position_mm[1].powi(2)).sqrt()
-        + (p.bay_offset_mm[0].powi(2) + p.bay_offset_mm[1].powi(2)).sqrt();
+    let drawn = m.position_mm[0].hypot(m.position_mm[1]);
+    let deliberate = p.bay_offset_mm[0].hypot(p.bay_offset_mm[1]);
     let clearance = p.bay.bore_radius_mm - p.tool.body_radius_mm;
-    let (limit, why) = match p.task {
-        StowageTask::Stow => (clearance + p.bay.chamfer_mm, "the chamfer's capture (clearance + chamfer)"),
-        StowageTask::Retrieve => (clearance, "the bore clearance (the tool starts in the bay)"),
+    // The seeded draw must stay within what the bay captures; a deliberate
+    // offset may go beyond (a wrong approach), except for a tool that
+    // starts in the bay.
+    let (lateral, limit, why) = match p.task {
+        StowageTask::Stow => (
+            drawn,
+            clearance + p.bay.chamfer_mm,
+            "the chamfer's capture (clearance + chamfer)",
+        ),
+        StowageTask::Retrieve => (
+            drawn + deliberate,
+            clearance,
+            "the bore clearance (the tool starts in the bay)",
+        ),
     };
     if lateral > limit || m.rotation_deg.iter().any(|r| r.abs() > 1.0) {
         return Err(ConfigError::about_file(
@@ -257,7 +305,11 @@ pub fn build(
             ),
         ));
     }
-    Ok((file.description.clone(), start, Box::new(ToolStowage::new(p, &ctx))))
+    Ok((
+        file.description.clone(),
+        start,
+        Box::new(ToolStowage::new(p, &ctx)),
+    ))
 }
 
 /// Legs and locks.
@@ -276,12 +328,17 @@ struct Face {
     n_z: f64,
 }
 
+/// Index of the rim's top face in [`ToolStowage`]'s faces.
+const RIM_TOP: usize = 2;
+
 /// One contact point with its friction anchor.
 #[derive(Clone, Debug)]
 struct Point {
     friction: StickSlip,
     depth: f64,
     normal_n: f64,
+    /// Touching the rim's top face (outside the bore and its chamfer).
+    on_rim: bool,
 }
 
 impl Point {
@@ -290,8 +347,21 @@ impl Point {
             friction: StickSlip::new(p),
             depth: 0.0,
             normal_n: 0.0,
+            on_rim: false,
         }
     }
+}
+
+/// Where a leg is against its lock's level.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Level {
+    /// Above the lock: a closed lock is its upper stop.
+    Above,
+    /// Within the lock's thickness (passed while the lock was open): a
+    /// closing lock meets the leg's side.
+    Within,
+    /// Below the lock: a closed lock holds it down.
+    Below,
 }
 
 /// One lock.
@@ -300,8 +370,15 @@ struct Lock {
     angle: f64,
     angle_rate: f64,
     pivot: StickSlip,
-    leg_below: bool,
+    level: Level,
     torque: f64,
+}
+
+impl Lock {
+    /// Closed over a leg below it: the leg is held.
+    fn latched(&self) -> bool {
+        self.level == Level::Below && self.angle <= 1e-9
+    }
 }
 
 /// The tool-stowage model.
@@ -380,20 +457,19 @@ impl ToolStowage {
                 n_z: 1.0,
             },
         ];
-        let b = &p.bay;
-        let friction = StickSlipParams {
-            mu_static: b.friction_static,
-            mu_kinetic: b.friction_kinetic,
-            stiffness: b.tangential_stiffness_n_per_m,
-            damping: b.tangential_damping_ns_per_m,
-        };
-        let pivot = StickSlipParams::coulomb(p.locks.pivot_friction, b.tangential_stiffness_n_per_m, b.tangential_damping_ns_per_m);
+        let ct = &p.contact;
+        let friction = ct.friction();
+        let pivot = StickSlipParams::coulomb(
+            p.locks.pivot_friction,
+            ct.tangential_stiffness_n_per_m,
+            ct.tangential_damping_ns_per_m,
+        );
         let stowed = p.task == StowageTask::Retrieve;
         let lock = || Lock {
             angle: 0.0,
             angle_rate: 0.0,
             pivot: StickSlip::new(pivot),
-            leg_below: stowed,
+            level: if stowed { Level::Below } else { Level::Above },
             torque: 0.0,
         };
         let mut s = Self {
@@ -408,13 +484,24 @@ impl ToolStowage {
             bottom: p.bay.bottom_depth_mm * mm,
             clear: p.clear_mm * mm,
             faces,
-            leg_law: HuntCrossley::linear(b.leg_stiffness_n_per_m, b.damping_s_per_m),
-            bore_law: HuntCrossley::linear(b.bore_stiffness_n_per_m, b.damping_s_per_m),
-            stop_law: HuntCrossley::linear(p.locks.stop_stiffness_nm_per_rad, p.locks.stop_damping_s_per_rad),
+            leg_law: HuntCrossley::linear(p.bay.leg_stiffness_n_per_m, ct.damping_s_per_m),
+            bore_law: ct.normal_law(),
+            stop_law: HuntCrossley::linear(
+                p.locks.stop_stiffness_nm_per_rad,
+                p.locks.stop_damping_s_per_rad,
+            ),
             lock: p.locks.clone(),
             rings: [Point::new(friction), Point::new(friction)],
-            bottoms: [Point::new(friction), Point::new(friction), Point::new(friction)],
-            stops: [Point::new(friction), Point::new(friction), Point::new(friction)],
+            bottoms: [
+                Point::new(friction),
+                Point::new(friction),
+                Point::new(friction),
+            ],
+            stops: [
+                Point::new(friction),
+                Point::new(friction),
+                Point::new(friction),
+            ],
             locks: [lock(), lock(), lock()],
             twist: 0.0,
             twist_rate: 0.0,
@@ -447,8 +534,7 @@ impl ToolStowage {
         for (d, leg) in self.leg_depths.iter_mut().zip(&self.legs) {
             *d = -(rel * Point3::from(*leg)).z;
         }
-        let x = rel.rotation * Vector3::x();
-        self.twist = x.y.atan2(x.x);
+        self.twist = twist_about_z(&rel.rotation);
     }
 
     fn clear_angle(&self) -> f64 {
@@ -461,11 +547,13 @@ impl ToolStowage {
 
     /// Locks open to their end stop (within 0.5°).
     fn fully_unlocked(&self) -> bool {
-        self.locks.iter().all(|l| l.angle >= self.open_angle() - 0.5f64.to_radians())
+        self.locks
+            .iter()
+            .all(|l| l.angle >= self.open_angle() - 0.5f64.to_radians())
     }
 
     fn stowed(&self) -> bool {
-        self.locks.iter().all(|l| l.leg_below && l.angle <= 1e-9)
+        self.locks.iter().all(Lock::latched)
             && self.leg_depths.iter().all(|d| *d >= self.bottom - 1e-3)
     }
 
@@ -524,25 +612,36 @@ impl Scene for ToolStowage {
             let c = rel * Point3::new(0.0, 0.0, along);
             let radial = c.coords.xy();
             let rho = radial.norm();
-            let u = if rho > 1e-12 { radial / rho } else { nalgebra::Vector2::x() };
+            let u = if rho > 1e-12 {
+                radial / rho
+            } else {
+                nalgebra::Vector2::x()
+            };
             let s = -c.z - (-self.rim);
             let reach = rho + self.body_radius;
             let mut depth = f64::INFINITY;
             let mut normal = (0.0, 0.0);
-            for f in &self.faces {
+            let mut face = 0;
+            for (j, f) in self.faces.iter().enumerate() {
                 let d = f.a * reach + f.b * s + f.c;
                 if d < depth {
                     depth = d;
                     normal = (f.n_r, f.n_z);
+                    face = j;
                 }
             }
             let point = &mut self.rings[k];
-            let at = Vector3::new(c.x + u.x * self.body_radius, c.y + u.y * self.body_radius, c.z);
+            let at = Vector3::new(
+                c.x + u.x * self.body_radius,
+                c.y + u.y * self.body_radius,
+                c.z,
+            );
             let n = Unit::new_normalize(Vector3::new(u.x * normal.0, u.y * normal.0, normal.1));
             let rate = (depth - point.depth) / dt;
             point.depth = depth;
             let f_n = self.bore_law.force(depth, rate);
             point.normal_n = f_n;
+            point.on_rim = face == RIM_TOP && f_n > 0.0;
             let f_t = point.friction.update(at, n, f_n, dt);
             if f_n > 0.0 || f_t != Vector3::zeros() {
                 apply(n.into_inner() * f_n + f_t, at);
@@ -573,20 +672,37 @@ impl Scene for ToolStowage {
             if f_n > 0.0 || f_t != Vector3::zeros() {
                 apply(Vector3::z() * f_n + f_t, q.coords);
             }
-            // The lock this leg drives.
+            // Where the leg is against its lock. An open lock lets the leg
+            // through; a closing lock meets the leg's side while the leg is
+            // within the lock's thickness, and passes over or under it
+            // once the leg is out of the way.
             let lock_clear = self.locks[i].angle >= clear;
+            let level = &mut self.locks[i].level;
             if lock_clear {
-                self.locks[i].leg_below = d > 0.5 * self.pawl;
+                *level = if d <= 0.0 {
+                    Level::Above
+                } else if d >= self.pawl {
+                    Level::Below
+                } else {
+                    Level::Within
+                };
+            } else if *level == Level::Within && d <= 0.0 {
+                *level = Level::Above;
+            } else if *level == Level::Within && d >= self.pawl {
+                *level = Level::Below;
             }
-            let (depth, up) = if lock_clear {
-                (f64::NEG_INFINITY, 1.0)
-            } else if self.locks[i].leg_below {
-                (self.pawl - d, -1.0)
-            } else {
-                (d, 1.0)
+            let level = *level;
+            let (depth, up) = match (lock_clear, level) {
+                (false, Level::Above) => (d, 1.0),
+                (false, Level::Below) => (self.pawl - d, -1.0),
+                _ => (f64::NEG_INFINITY, 1.0),
             };
             let st = &mut self.stops[i];
-            let rate = if depth.is_finite() && st.depth.is_finite() { (depth - st.depth) / dt } else { 0.0 };
+            let rate = if depth.is_finite() && st.depth.is_finite() {
+                (depth - st.depth) / dt
+            } else {
+                0.0
+            };
             st.depth = depth;
             let f_stop = self.leg_law.force(depth, rate);
             st.normal_n = f_stop;
@@ -596,18 +712,32 @@ impl Scene for ToolStowage {
             axial += up * f_stop;
             // Engagement with the lock's slot, and the lock's reaction.
             let engaged = ((d + entry) / ramp).clamp(0.0, 1.0);
-            let beta = if engaged > 0.0 { (self.twist - play).max(0.0) } else { 0.0 };
+            let beta = if engaged > 0.0 {
+                (self.twist - play).max(0.0)
+            } else {
+                0.0
+            };
             let beta_rate = (beta - self.locks[i].angle) / dt;
             let mut resist = 0.0;
             if engaged > 0.0 {
                 if self.twist > play {
-                    resist += self.lock_spring(beta) + self.stop_law.force(beta - open, self.twist_rate);
+                    resist +=
+                        self.lock_spring(beta) + self.stop_law.force(beta - open, self.twist_rate);
                 } else if self.twist < -play {
                     resist -= self.stop_law.force(-play - self.twist, -self.twist_rate);
                 }
+                if level == Level::Within {
+                    // The lock's edge on the leg's side holds it open.
+                    resist -= self.stop_law.force(clear - beta, -beta_rate);
+                }
             }
             // Pivot friction under the leg's load on the lock.
-            let pivot = self.locks[i].pivot.update(Vector3::new(r_leg * beta, 0.0, 0.0), Vector3::y_axis(), f_stop, dt);
+            let pivot = self.locks[i].pivot.update(
+                Vector3::new(r_leg * beta, 0.0, 0.0),
+                Vector3::y_axis(),
+                f_stop,
+                dt,
+            );
             let on_tool = -(resist * engaged) + pivot.x * r_leg * engaged;
             let lock = &mut self.locks[i];
             lock.angle = beta;
@@ -630,21 +760,35 @@ impl Scene for ToolStowage {
     }
 
     fn status(&self) -> SceneStatus {
-        let below = self.locks.iter().filter(|l| l.leg_below).count();
-        let clear = self.locks.iter().filter(|l| l.angle >= self.clear_angle()).count();
+        let below = self
+            .locks
+            .iter()
+            .filter(|l| l.level == Level::Below)
+            .count();
+        let latched = self.locks.iter().filter(|l| l.latched()).count();
+        let clear = self
+            .locks
+            .iter()
+            .filter(|l| l.angle >= self.clear_angle())
+            .count();
         let closed = self.locks.iter().filter(|l| l.angle <= 1e-9).count();
         let depth = self.leg_depths.iter().sum::<f64>() / LEGS as f64;
         let on_stop = self.stops.iter().any(|s| s.normal_n > 0.0);
-        let state = if self.task == StowageTask::Stow && self.stowed() {
+        let on_rim = self.rings.iter().any(|r| r.on_rim);
+        let state = if self.stowed() {
             "stowed"
         } else if self.task == StowageTask::Retrieve && self.retrieved() {
             "retrieved"
+        } else if on_rim {
+            "on-rim"
         } else if self.fully_unlocked() {
             "unlocked"
         } else if clear < LEGS && self.locks.iter().any(|l| l.angle > 0.0) {
             "unlocking"
         } else if below == LEGS && self.leg_depths.iter().all(|d| *d >= self.bottom - 1e-3) {
             "bottomed"
+        } else if latched == LEGS {
+            "latched"
         } else if on_stop && below == 0 {
             "on-stop"
         } else if below > 0 {
@@ -652,31 +796,29 @@ impl Scene for ToolStowage {
         } else {
             "free"
         };
-        let mut metrics = BTreeMap::new();
-        let mut put = |k: &str, v: f64| {
-            metrics.insert(k.to_owned(), v);
-        };
-        put("depth_mm", depth * 1e3);
-        put("bottom_depth_mm", self.bottom * 1e3);
-        put("twist_deg", self.twist.to_degrees());
+        let mut m = Metrics::default();
+        m.put("depth_mm", depth * 1e3);
+        m.put("bottom_depth_mm", self.bottom * 1e3);
+        m.put("twist_deg", self.twist.to_degrees());
         for (i, l) in self.locks.iter().enumerate() {
-            put(&format!("lock_{}_deg", i + 1), l.angle.to_degrees());
-            put(&format!("lock_{}_max_deg", i + 1), self.max_open[i].to_degrees());
+            m.put(&format!("lock_{}_deg", i + 1), l.angle.to_degrees());
+            m.put(
+                &format!("lock_{}_max_deg", i + 1),
+                self.max_open[i].to_degrees(),
+            );
         }
-        put("open_deg", self.lock.open_deg);
-        put("locks_clear", clear as f64);
-        put("locks_closed", closed as f64);
-        put("legs_below", below as f64);
-        put("fully_unlocked", f64::from(u8::from(self.fully_unlocked())));
-        put("axial_force_n", self.axial_n);
-        put("lock_torque_nm", self.lock_torque);
-        put("bore_force_n", self.rings.iter().map(|r| r.normal_n).sum());
-        put("peak_force_n", self.peak_force);
-        put("peak_torque_nm", self.peak_torque);
-        SceneStatus {
-            success: self.success(),
-            state: state.to_owned(),
-            metrics,
-        }
+        m.put("open_deg", self.lock.open_deg);
+        m.put("locks_clear", clear as f64);
+        m.put("locks_closed", closed as f64);
+        m.put("legs_below", below as f64);
+        m.put("locks_latched", latched as f64);
+        m.flag("on_rim", on_rim);
+        m.flag("fully_unlocked", self.fully_unlocked());
+        m.put("axial_force_n", self.axial_n);
+        m.put("lock_torque_nm", self.lock_torque);
+        m.put("bore_force_n", self.rings.iter().map(|r| r.normal_n).sum());
+        m.put("peak_force_n", self.peak_force);
+        m.put("peak_torque_nm", self.peak_torque);
+        m.status(self.success(), state)
     }
 }
