@@ -794,4 +794,9 @@ fn the_same_seed_gives_the_same_run_bit_for_bit() {
         );
         assert!(sa.state != "free", "{rel}: {sa:?}");
     }
+    // A whole berthing run, every decision included, ends the same way.
+    let (a, b) = (berth(&[], 2, None), berth(&[], 2, None));
+    assert_eq!(a.rig.status(), b.rig.status());
+    assert_eq!(a.exits, b.exits);
+    assert_eq!(a.first_contact_tz.to_bits(), b.first_contact_tz.to_bits());
 }
