@@ -15,6 +15,19 @@
 //! stiffness. What the port (and the F/T sensor behind it) feels is the
 //! grasp's wrench `K δ + D δ̇`.
 //!
+//! One Newton step is exact only while the contact set does not change
+//! within it. A Hertzian point has no stiffness at zero depth, so a body
+//! springing free of one contact (a sleeve rim slipping off a chamfer onto
+//! the bore) is predicted to travel as if nothing were in the way and lands
+//! deep inside the opposite wall — tens of µm at these clearances, kN of
+//! force the next substep, then a rebound just as far: chatter with
+//! hundreds of newtons through the grasp damper, nothing a real sleeve
+//! (which has mass, so it cannot cross a 0.1 mm gap within a substep) would
+//! do. Each substep's motion is therefore limited so no point of the body
+//! moves more than [`MAX_POINT_STEP_M`] relative to the port (a damped
+//! Newton step): equilibria are unchanged, a snap takes a few substeps
+//! instead of one, and any newly touched wall is met at most that deep.
+//!
 //! # Contacts
 //! Shapes are convex and exact: solids of revolution whose meridian section
 //! is a convex polygon (a peg with its chamfer, a bore wall, a lid), boxes,
@@ -43,6 +56,13 @@ use crate::sim::scene::BuildContext;
 
 /// One inch, metres: the paper gives the sleeve and pegs in inches.
 pub const INCH_M: f64 = 0.0254;
+
+/// Largest motion of any point of a held body relative to the port in one
+/// substep, m: 2 µm per 0.25 ms is 8 mm/s, above the speeds at which the
+/// admittance pushes the port into contact (the PTWL default cap is
+/// 7 mm/s) and small against the tightest clearance here (44 µm radial in
+/// the sleeve), so a snapping body meets a wall at most this deep.
+pub const MAX_POINT_STEP_M: f64 = 2e-6;
 
 /// Grasp and sensor compliance between the port and the held object
 /// (`[params.grasp]` of a scene file).
@@ -158,6 +178,9 @@ pub struct HeldBody {
     d: Vector6<f64>,
     deflection: Vector6<f64>,
     transmitted: Vector6<f64>,
+    /// Bounding spheres (centre in the port frame, radius) of the body's
+    /// shapes, for the step limit.
+    extent: Vec<(Vector3<f64>, f64)>,
 }
 
 impl HeldBody {
@@ -181,7 +204,35 @@ impl HeldBody {
             d: k * (grasp.time_constant_ms * 1e-3),
             deflection: Vector6::zeros(),
             transmitted: Vector6::zeros(),
+            extent: vec![(in_port.translation.vector, 0.0)],
         }
+    }
+
+    /// Sets where the body's material is — bounding spheres, centre and
+    /// radius in the body frame — which turns a rotation step into point
+    /// motion for the step limit ([`MAX_POINT_STEP_M`]); by default only
+    /// the body origin counts.
+    pub fn with_extent(mut self, spheres: impl IntoIterator<Item = (Vector3<f64>, f64)>) -> Self {
+        let in_port = self.in_port;
+        self.extent.extend(
+            spheres
+                .into_iter()
+                .map(|(c, r)| ((in_port * Point3::from(c)).coords, r)),
+        );
+        self
+    }
+
+    /// Largest motion of any point of the body (within its bounding
+    /// spheres) for a port-frame step `[dp; dφ]`, m.
+    fn point_motion(&self, step: &Vector6<f64>) -> f64 {
+        let dp = Vector3::new(step[0], step[1], step[2]);
+        let dphi = Vector3::new(step[3], step[4], step[5]);
+        let turn = self
+            .extent
+            .iter()
+            .map(|(c, r)| dphi.cross(c).norm() + dphi.norm() * r)
+            .fold(0.0, f64::max);
+        dp.norm() + turn
     }
 
     /// The body's pose in base with the port at `port`.
@@ -212,13 +263,17 @@ impl HeldBody {
             a[(i, i)] += self.d[i] / h + self.k[i];
         }
         let rhs = w - self.k.component_mul(&self.deflection);
-        let step = match a.cholesky() {
+        let mut step = match a.cholesky() {
             Some(c) => c.solve(&rhs),
             None => a
                 .lu()
                 .solve(&rhs)
                 .unwrap_or_else(|| rhs.component_div(&(self.d / h + self.k))),
         };
+        let motion = self.point_motion(&step);
+        if motion > MAX_POINT_STEP_M {
+            step *= MAX_POINT_STEP_M / motion;
+        }
         self.deflection += step;
         self.transmitted = self.k.component_mul(&self.deflection) + self.d.component_mul(&step) / h;
     }
@@ -907,8 +962,9 @@ pub struct Insertion {
 impl Insertion {
     /// Assembles the pieces; `max_h` is the largest substep, seconds.
     pub fn new(body: HeldBody, contacts: Contacts, fixture: Isometry3<f64>, max_h: f64) -> Self {
+        let extent: Vec<_> = contacts.held_shapes.iter().map(Shape::bound).collect();
         Self {
-            body,
+            body: body.with_extent(extent),
             contacts,
             fixture,
             track: PortTrack::default(),

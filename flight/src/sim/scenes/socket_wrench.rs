@@ -348,6 +348,15 @@ impl SocketWrench {
         axis.dot(&side).atan2(axis.z)
     }
 
+    /// How far the shank's flats are turned from the hole's about the hole
+    /// axis, radians, folded into `(−45°, 45°]` (a square fits every 90°).
+    fn flats_angle(rel: &Isometry3<f64>) -> f64 {
+        let x = rel.rotation * Vector3::x();
+        let quarter = std::f64::consts::FRAC_PI_2;
+        let a = x.y.atan2(x.x);
+        a - quarter * (a / quarter).round()
+    }
+
     fn state_name(&self) -> &'static str {
         let ball_in = self.depth > self.detent.centre.z;
         if self.depth >= self.target_depth {
@@ -440,6 +449,8 @@ impl Scene for SocketWrench {
         put("ball_protrusion_mm", self.detent.protrusion * 1e3);
         put("ball_force_n", self.ball_force);
         put("lean_deg", self.lean(&rel).to_degrees());
+        put("flats_deg", Self::flats_angle(&rel).to_degrees());
+        put("lateral_mm", rel.translation.vector.xy().norm() * 1e3);
         put(
             "tilt_deg",
             axis_angle_between(&held.rotation, &self.sim.fixture.rotation).to_degrees(),
