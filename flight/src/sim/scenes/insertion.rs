@@ -41,18 +41,22 @@
 //! force and stick–slip friction anchor ([`crate::sim::contact`]), kept in
 //! the frame of the surface it touches.
 
-use std::ops::Range;
-
 use nalgebra::{
     Isometry3, Matrix3, Matrix6, Point3, Translation3, Unit, UnitQuaternion, Vector2, Vector3,
     Vector6,
 };
+use std::ops::Range;
+use std::path::Path;
+
+use ptwl_common::config::load::ConfigError;
 use ptwl_common::config::{Invalid, Validate, check_range};
-use ptwl_common::spatial::{Base, Port, Pose, Wrench};
+use ptwl_common::spatial::{Base, Joints, Port, Pose, Wrench};
+use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
+use super::Built;
 use crate::sim::contact::{FrictionState, HuntCrossley, StickSlip, StickSlipParams};
-use crate::sim::scene::BuildContext;
+use crate::sim::scene::{BuildContext, Scene, prepare};
 
 /// One inch, metres: the paper gives the sleeve and pegs in inches.
 pub const INCH_M: f64 = 0.0254;
@@ -926,6 +930,62 @@ pub fn check_placement(
         check_range(&format!("{}[{i}]", rotation.0), *v, -20.0, 20.0)?;
     }
     Ok(())
+}
+
+/// The keys every insertion scene's `[params]` shares — where the held
+/// object sits on the port, where the fixture starts, the substep, the grasp
+/// and the contact law — checked in one place.
+#[derive(Clone, Copy, Debug)]
+pub struct Mounting<'a> {
+    /// `grip_length_mm`: object origin from the port along its z, mm.
+    pub grip_length_mm: f64,
+    /// `start_gap_mm`: free gap to the fixture at the start, mm.
+    pub start_gap_mm: f64,
+    /// The deliberate fixture offset: key and value, mm.
+    pub offset: (&'a str, &'a [f64; 3]),
+    /// The deliberate fixture rotation: key and value, degrees.
+    pub rotation: (&'a str, &'a [f64; 3]),
+    /// Largest deliberate offset per axis, mm.
+    pub max_offset_mm: f64,
+    /// `substep_ms`: largest physics substep, ms.
+    pub substep_ms: f64,
+    /// `[params.grasp]`.
+    pub grasp: &'a GraspConfig,
+    /// `[params.contact]`.
+    pub contact: &'a ContactConfig,
+}
+
+impl Mounting<'_> {
+    /// Checks every shared key, naming it in the error.
+    pub fn check(&self) -> Result<(), Invalid> {
+        check_range("grip_length_mm", self.grip_length_mm, 0.0, 500.0)?;
+        check_range("start_gap_mm", self.start_gap_mm, 0.0, 100.0)?;
+        check_placement(self.offset, self.rotation, self.max_offset_mm)?;
+        check_substep("substep_ms", self.substep_ms)?;
+        nested("grasp", self.grasp)?;
+        nested("contact", self.contact)
+    }
+}
+
+/// The `build` of every insertion scene: parse and validate the file, sample
+/// the misalignment, and hand the parameters and context to `make`.
+pub fn build_scene<P, S>(
+    text: &str,
+    origin: &Path,
+    seed: u64,
+    port_of: &dyn Fn(&Joints) -> Pose<Base, Port>,
+    make: fn(&P, &BuildContext) -> S,
+) -> Result<Built, ConfigError>
+where
+    P: DeserializeOwned + Validate,
+    S: Scene + 'static,
+{
+    let (file, start, ctx) = prepare::<P>(text, origin, seed, port_of)?;
+    Ok((
+        file.description.clone(),
+        start,
+        Box::new(make(&file.params, &ctx)),
+    ))
 }
 
 /// Checks a sample count.

@@ -37,11 +37,10 @@ use serde::{Deserialize, Serialize};
 
 use super::Built;
 use super::insertion::{
-    ContactConfig, Contacts, GraspConfig, HeldBody, Insertion, Revolved, Shape, Side,
-    axis_angle_between, check_placement, check_samples, check_substep, circle, facing_port, nested,
-    place_fixture,
+    ContactConfig, Contacts, GraspConfig, HeldBody, Insertion, Mounting, Revolved, Shape, Side,
+    axis_angle_between, build_scene, check_samples, circle, facing_port, place_fixture,
 };
-use crate::sim::scene::{BuildContext, PortState, Scene, SceneStatus, prepare};
+use crate::sim::scene::{BuildContext, PortState, Scene, SceneStatus};
 
 /// The scene file's `[params]`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -104,17 +103,18 @@ impl Validate for Params {
             1.0,
             self.lid_radius_mm - 1.0,
         )?;
-        check_range("grip_length_mm", self.grip_length_mm, 0.0, 500.0)?;
-        check_range("start_gap_mm", self.start_gap_mm, 0.0, 100.0)?;
-        check_placement(
-            ("pan_offset_mm", &self.pan_offset_mm),
-            ("pan_rotation_deg", &self.pan_rotation_deg),
-            100.0,
-        )?;
         check_samples("rim_samples", self.rim_samples, 36, 2000)?;
-        check_substep("substep_ms", self.substep_ms)?;
-        nested("grasp", &self.grasp)?;
-        nested("contact", &self.contact)
+        Mounting {
+            grip_length_mm: self.grip_length_mm,
+            start_gap_mm: self.start_gap_mm,
+            offset: ("pan_offset_mm", &self.pan_offset_mm),
+            rotation: ("pan_rotation_deg", &self.pan_rotation_deg),
+            max_offset_mm: 100.0,
+            substep_ms: self.substep_ms,
+            grasp: &self.grasp,
+            contact: &self.contact,
+        }
+        .check()
     }
 }
 
@@ -125,12 +125,7 @@ pub fn build(
     seed: u64,
     port_of: &dyn Fn(&Joints) -> Pose<Base, Port>,
 ) -> Result<Built, ConfigError> {
-    let (file, start, ctx) = prepare::<Params>(text, origin, seed, port_of)?;
-    Ok((
-        file.description.clone(),
-        start,
-        Box::new(Lid::new(&file.params, &ctx)),
-    ))
+    build_scene(text, origin, seed, port_of, Lid::new)
 }
 
 /// The lid-and-saucepan model.

@@ -34,12 +34,11 @@ use serde::{Deserialize, Serialize};
 
 use super::Built;
 use super::insertion::{
-    ContactConfig, Contacts, GraspConfig, HeldBody, Insertion, Shape, Side, SlottedPlate,
-    add_point, axis_angle_between, check_placement, check_substep, circle, facing_port, nested,
-    place_fixture, segment,
+    ContactConfig, Contacts, GraspConfig, HeldBody, Insertion, Mounting, Shape, Side, SlottedPlate,
+    add_point, axis_angle_between, build_scene, circle, facing_port, place_fixture, segment,
 };
 use crate::sim::contact::{FrictionState, StickSlip, StickSlipParams};
-use crate::sim::scene::{BuildContext, PortState, Scene, SceneStatus, prepare};
+use crate::sim::scene::{BuildContext, PortState, Scene, SceneStatus};
 
 /// The scene file's `[params]`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -164,16 +163,17 @@ impl Validate for Params {
             0.1,
             self.blade_length_mm - self.contact_start_mm,
         )?;
-        check_range("grip_length_mm", self.grip_length_mm, 0.0, 500.0)?;
-        check_range("start_gap_mm", self.start_gap_mm, 0.0, 100.0)?;
-        check_placement(
-            ("outlet_offset_mm", &self.outlet_offset_mm),
-            ("outlet_rotation_deg", &self.outlet_rotation_deg),
-            50.0,
-        )?;
-        check_substep("substep_ms", self.substep_ms)?;
-        nested("grasp", &self.grasp)?;
-        nested("contact", &self.contact)
+        Mounting {
+            grip_length_mm: self.grip_length_mm,
+            start_gap_mm: self.start_gap_mm,
+            offset: ("outlet_offset_mm", &self.outlet_offset_mm),
+            rotation: ("outlet_rotation_deg", &self.outlet_rotation_deg),
+            max_offset_mm: 50.0,
+            substep_ms: self.substep_ms,
+            grasp: &self.grasp,
+            contact: &self.contact,
+        }
+        .check()
     }
 }
 
@@ -184,12 +184,7 @@ pub fn build(
     seed: u64,
     port_of: &dyn Fn(&Joints) -> Pose<Base, Port>,
 ) -> Result<Built, ConfigError> {
-    let (file, start, ctx) = prepare::<Params>(text, origin, seed, port_of)?;
-    Ok((
-        file.description.clone(),
-        start,
-        Box::new(PlugScene::new(&file.params, &ctx)),
-    ))
+    build_scene(text, origin, seed, port_of, PlugScene::new)
 }
 
 /// Sample points on the four long edges and the tip of a blade of

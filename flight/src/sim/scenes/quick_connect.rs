@@ -36,11 +36,10 @@ use serde::{Deserialize, Serialize};
 
 use super::Built;
 use super::insertion::{
-    ContactConfig, Contacts, GraspConfig, HeldBody, Insertion, Revolved, Shape, Side, add_point,
-    axis_angle_between, check_placement, check_samples, check_substep, circle, facing_port, nested,
-    place_fixture,
+    ContactConfig, Contacts, GraspConfig, HeldBody, Insertion, Mounting, Revolved, Shape, Side,
+    add_point, axis_angle_between, build_scene, check_samples, circle, facing_port, place_fixture,
 };
-use crate::sim::scene::{BuildContext, PortState, Scene, SceneStatus, prepare};
+use crate::sim::scene::{BuildContext, PortState, Scene, SceneStatus};
 
 /// The scene file's `[params]`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -177,17 +176,18 @@ impl Validate for Params {
             1e2,
             1e8,
         )?;
-        check_range("grip_length_mm", self.grip_length_mm, 0.0, 500.0)?;
-        check_range("start_gap_mm", self.start_gap_mm, 0.0, 100.0)?;
-        check_placement(
-            ("coupler_offset_mm", &self.coupler_offset_mm),
-            ("coupler_rotation_deg", &self.coupler_rotation_deg),
-            50.0,
-        )?;
         check_samples("rim_samples", self.rim_samples, 12, 720)?;
-        check_substep("substep_ms", self.substep_ms)?;
-        nested("grasp", &self.grasp)?;
-        nested("contact", &self.contact)
+        Mounting {
+            grip_length_mm: self.grip_length_mm,
+            start_gap_mm: self.start_gap_mm,
+            offset: ("coupler_offset_mm", &self.coupler_offset_mm),
+            rotation: ("coupler_rotation_deg", &self.coupler_rotation_deg),
+            max_offset_mm: 50.0,
+            substep_ms: self.substep_ms,
+            grasp: &self.grasp,
+            contact: &self.contact,
+        }
+        .check()
     }
 }
 
@@ -198,12 +198,7 @@ pub fn build(
     seed: u64,
     port_of: &dyn Fn(&Joints) -> Pose<Base, Port>,
 ) -> Result<Built, ConfigError> {
-    let (file, start, ctx) = prepare::<Params>(text, origin, seed, port_of)?;
-    Ok((
-        file.description.clone(),
-        start,
-        Box::new(QuickConnect::new(&file.params, &ctx)),
-    ))
+    build_scene(text, origin, seed, port_of, QuickConnect::new)
 }
 
 /// The latch's axial force law, metres and newtons.

@@ -43,11 +43,10 @@ use serde::{Deserialize, Serialize};
 
 use super::Built;
 use super::insertion::{
-    ContactConfig, Contacts, GraspConfig, HeldBody, INCH_M, Insertion, Revolved, Shape, Side,
-    axis_angle_between, check_placement, check_samples, check_substep, circle, facing_port, nested,
-    place_fixture,
+    ContactConfig, Contacts, GraspConfig, HeldBody, INCH_M, Insertion, Mounting, Revolved, Shape,
+    Side, axis_angle_between, build_scene, check_samples, circle, facing_port, place_fixture,
 };
-use crate::sim::scene::{BuildContext, PortState, Scene, SceneStatus, prepare};
+use crate::sim::scene::{BuildContext, PortState, Scene, SceneStatus};
 
 /// The scene file's `[params]`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -124,17 +123,18 @@ impl Validate for Params {
             1.0,
             self.peg_height_mm,
         )?;
-        check_range("grip_length_mm", self.grip_length_mm, 0.0, 500.0)?;
-        check_range("start_gap_mm", self.start_gap_mm, 0.0, 100.0)?;
-        check_placement(
-            ("peg_offset_mm", &self.peg_offset_mm),
-            ("peg_rotation_deg", &self.peg_rotation_deg),
-            50.0,
-        )?;
         check_samples("rim_samples", self.rim_samples, 12, 720)?;
-        check_substep("substep_ms", self.substep_ms)?;
-        nested("grasp", &self.grasp)?;
-        nested("contact", &self.contact)
+        Mounting {
+            grip_length_mm: self.grip_length_mm,
+            start_gap_mm: self.start_gap_mm,
+            offset: ("peg_offset_mm", &self.peg_offset_mm),
+            rotation: ("peg_rotation_deg", &self.peg_rotation_deg),
+            max_offset_mm: 50.0,
+            substep_ms: self.substep_ms,
+            grasp: &self.grasp,
+            contact: &self.contact,
+        }
+        .check()
     }
 }
 
@@ -145,12 +145,7 @@ pub fn build(
     seed: u64,
     port_of: &dyn Fn(&Joints) -> Pose<Base, Port>,
 ) -> Result<Built, ConfigError> {
-    let (file, start, ctx) = prepare::<Params>(text, origin, seed, port_of)?;
-    Ok((
-        file.description.clone(),
-        start,
-        Box::new(SleeveOnPeg::new(&file.params, &ctx)),
-    ))
+    build_scene(text, origin, seed, port_of, SleeveOnPeg::new)
 }
 
 /// Indices of the contact pairs the state judgement reads.

@@ -40,12 +40,11 @@ use serde::{Deserialize, Serialize};
 
 use super::Built;
 use super::insertion::{
-    ContactConfig, Contacts, Cuboid, GraspConfig, HeldBody, Insertion, Shape, Side, add_point,
-    axis_angle_between, check_placement, check_samples, check_substep, facing_port, nested,
-    place_fixture, segment,
+    ContactConfig, Contacts, Cuboid, GraspConfig, HeldBody, Insertion, Mounting, Shape, Side,
+    add_point, axis_angle_between, build_scene, check_samples, facing_port, place_fixture, segment,
 };
 use crate::sim::contact::HuntCrossley;
-use crate::sim::scene::{BuildContext, PortState, Scene, SceneStatus, prepare};
+use crate::sim::scene::{BuildContext, PortState, Scene, SceneStatus};
 
 /// Wall thickness of the socket around the hole, m (only its inner faces
 /// and the rim matter).
@@ -137,17 +136,18 @@ impl Validate for Params {
             self.ball_height_mm,
             self.socket_depth_mm,
         )?;
-        check_range("grip_length_mm", self.grip_length_mm, 0.0, 500.0)?;
-        check_range("start_gap_mm", self.start_gap_mm, 0.0, 100.0)?;
-        check_placement(
-            ("socket_offset_mm", &self.socket_offset_mm),
-            ("socket_rotation_deg", &self.socket_rotation_deg),
-            20.0,
-        )?;
         check_samples("edge_samples", self.edge_samples, 3, 100)?;
-        check_substep("substep_ms", self.substep_ms)?;
-        nested("grasp", &self.grasp)?;
-        nested("contact", &self.contact)
+        Mounting {
+            grip_length_mm: self.grip_length_mm,
+            start_gap_mm: self.start_gap_mm,
+            offset: ("socket_offset_mm", &self.socket_offset_mm),
+            rotation: ("socket_rotation_deg", &self.socket_rotation_deg),
+            max_offset_mm: 20.0,
+            substep_ms: self.substep_ms,
+            grasp: &self.grasp,
+            contact: &self.contact,
+        }
+        .check()
     }
 }
 
@@ -158,12 +158,7 @@ pub fn build(
     seed: u64,
     port_of: &dyn Fn(&Joints) -> Pose<Base, Port>,
 ) -> Result<Built, ConfigError> {
-    let (file, start, ctx) = prepare::<Params>(text, origin, seed, port_of)?;
-    Ok((
-        file.description.clone(),
-        start,
-        Box::new(SocketWrench::new(&file.params, &ctx)),
-    ))
+    build_scene(text, origin, seed, port_of, SocketWrench::new)
 }
 
 /// The spring-loaded detent ball, metres and newtons.
