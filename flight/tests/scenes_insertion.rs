@@ -239,7 +239,7 @@ fn sleeve_aligned_ptwl_seats_with_low_force_over_seeds() {
         assert_eq!(s.state, "seated", "seed {seed}");
         let depth = rig.metric("depth_mm");
         assert!(
-            depth >= 25.0 && depth <= 30.0 + 1e-3,
+            (25.0..=30.0 + 1e-3).contains(&depth),
             "seed {seed}: {depth} mm"
         );
         // The chamfers guide it in: the largest force the grasp ever
@@ -445,7 +445,8 @@ fn socket_wrench_stalls_on_the_detent_within_the_peg_limit() {
 
     // Above the detent's ≈36 N axial cost the ball gives and the shank seats.
     let mut rig = self::rig(SOCKET, &[], 1);
-    rig.run_behaviour(push(40.0, 45.0, "peg"), 20.0);
+    let (_, measured) = rig.run_behaviour(push(60.0, 45.0, "peg"), 20.0);
+    assert!(measured > 30.0, "{measured}");
     let s = rig.status();
     assert!(s.success, "{s:?}");
     assert_eq!(s.state, "seated");
@@ -453,13 +454,45 @@ fn socket_wrench_stalls_on_the_detent_within_the_peg_limit() {
 }
 
 #[test]
-fn socket_wrench_with_misaligned_flats_stands_on_the_rim() {
-    let mut rig = rig(SOCKET, &[("socket_rotation_deg", "[0.0, 0.0, 3.0]")], 1);
-    assert!(rig.metric("flats_deg").abs() > 2.5);
-    rig.run_behaviour(push(30.0, 30.0, "peg"), 20.0);
+fn socket_wrench_with_turned_flats_needs_a_twist() {
+    // Turned 10° about the hole axis the shank's corners stand 0.8 mm
+    // beyond the hole, past the 0.5 mm lead-in: it rests on the face.
+    let mut rig = rig(SOCKET, &[("socket_rotation_deg", "[0.0, 0.0, 10.0]")], 1);
+    assert!(rig.metric("flats_deg") > 9.0);
+    rig.run_behaviour(push(60.0, 45.0, "peg"), 20.0);
     assert!(!rig.status().success);
     assert!(rig.metric("depth_mm") < 0.05, "{}", rig.metric("depth_mm"));
-    assert!(rig.wrench().force.z.abs() > 20.0);
+    assert!(
+        rig.wrench().force.z.abs() > 40.0,
+        "it pushed hard on the face"
+    );
+    rig.run_behaviour(rwe(1.0), 5.0);
+
+    // Twist (PTWL about the approach axis, a light push to stay on the
+    // face): once the flats come within the lead-in the shank drops in and
+    // the hole squares it up.
+    let (exit, _) = rig.run_behaviour(
+        ptwl([0.0, 0.0, 8.0], [0.0, 0.0, 0.21], 30.0, 4.0, "peg"),
+        20.0,
+    );
+    assert!(
+        !matches!(exit.reason, ExitReason::SafetyStop { .. }),
+        "{}",
+        exit.reason
+    );
+    // The attractor stays at the twisted target; the arm settles onto it.
+    rig.run(2.0);
+    assert!(rig.ls.trips().is_empty(), "{:?}", rig.ls.trips());
+    let flats = rig.metric("flats_deg");
+    // In the hole the 0.05 mm side clearance leaves it at most ≈1° of turn.
+    assert!(flats.abs() < 1.0, "{flats}°");
+    assert!(rig.metric("depth_mm") > 1.0, "{}", rig.metric("depth_mm"));
+
+    // Then the push past the detent seats it.
+    rig.run_behaviour(push(60.0, 45.0, "peg"), 20.0);
+    let s = rig.status();
+    assert!(s.success, "{s:?}");
+    assert_eq!(s.state, "seated");
 }
 
 /// Runs the tilted sleeve's first PTWL with a trace and returns it and the

@@ -478,6 +478,114 @@ impl Cuboid {
     }
 }
 
+/// A straight prism along its local x axis (`|x| ≤ half_length`) whose
+/// section in the local `(y, z)` plane is a convex polygon: a wall with a
+/// chamfered edge, which a box cannot be.
+#[derive(Clone, Debug)]
+pub struct Prism {
+    in_body: Isometry3<f64>,
+    half_length: f64,
+    /// Section vertices `(y, z)`, counter-clockwise.
+    vertices: Vec<Vector2<f64>>,
+    /// Faces `a y + b z ≤ c` with `(a, b)` the unit outward normal.
+    faces: Vec<[f64; 3]>,
+}
+
+impl Prism {
+    /// From the section's vertices `(y, z)` in counter-clockwise order.
+    pub fn new(in_body: Isometry3<f64>, half_length: f64, vertices: &[(f64, f64)]) -> Self {
+        let vertices: Vec<Vector2<f64>> =
+            vertices.iter().map(|&(y, z)| Vector2::new(y, z)).collect();
+        let faces = vertices
+            .iter()
+            .zip(vertices.iter().cycle().skip(1))
+            .map(|(a, b)| {
+                let n = Vector2::new(b.y - a.y, -(b.x - a.x)).normalize();
+                [n.x, n.y, n.dot(a)]
+            })
+            .collect();
+        Self {
+            in_body,
+            half_length,
+            vertices,
+            faces,
+        }
+    }
+
+    fn local(&self, p: &Vector3<f64>) -> Vector3<f64> {
+        self.in_body
+            .inverse_transform_point(&Point3::from(*p))
+            .coords
+    }
+
+    fn penetration(&self, p: &Vector3<f64>) -> Option<Penetration> {
+        let q = self.local(p);
+        let mut best = q.x.abs() - self.half_length;
+        if best >= 0.0 {
+            return None;
+        }
+        let mut n = Vector3::new(q.x.signum(), 0.0, 0.0);
+        for f in &self.faces {
+            let s = f[0] * q.y + f[1] * q.z - f[2];
+            if s >= 0.0 {
+                return None;
+            }
+            if s > best {
+                best = s;
+                n = Vector3::new(0.0, f[0], f[1]);
+            }
+        }
+        Some(Penetration {
+            depth: -best,
+            normal: self.in_body.rotation * n,
+        })
+    }
+
+    /// The point of the prism nearest to `p` (both in the body frame) and
+    /// the distance to it (zero inside): sphere-against-prism contact.
+    pub fn closest(&self, p: &Vector3<f64>) -> (Vector3<f64>, f64) {
+        let q = self.local(p);
+        let yz = Vector2::new(q.y, q.z);
+        let inside = self
+            .faces
+            .iter()
+            .all(|f| f[0] * yz.x + f[1] * yz.y - f[2] < 0.0);
+        let near = if inside {
+            yz
+        } else {
+            self.vertices
+                .iter()
+                .zip(self.vertices.iter().cycle().skip(1))
+                .map(|(a, b)| {
+                    let ab = b - a;
+                    let t = ((yz - a).dot(&ab) / ab.norm_squared()).clamp(0.0, 1.0);
+                    a + ab * t
+                })
+                .min_by(|u, v| (u - yz).norm().total_cmp(&(v - yz).norm()))
+                .unwrap_or(yz)
+        };
+        let c = Vector3::new(
+            q.x.clamp(-self.half_length, self.half_length),
+            near.x,
+            near.y,
+        );
+        ((self.in_body * Point3::from(c)).coords, (q - c).norm())
+    }
+
+    fn bound(&self) -> (Vector3<f64>, f64) {
+        let centre = self.vertices.iter().sum::<Vector2<f64>>() / self.vertices.len().max(1) as f64;
+        let r = self
+            .vertices
+            .iter()
+            .map(|v| (v - centre).norm_squared())
+            .fold(0.0, f64::max);
+        (
+            (self.in_body * Point3::new(0.0, centre.x, centre.y)).coords,
+            (r + self.half_length * self.half_length).sqrt(),
+        )
+    }
+}
+
 /// A face plate `−thickness ≤ z ≤ 0` (local axes) pierced by rectangular
 /// slots `[centre x, centre y, half-width x, half-width y]`: the front of
 /// an outlet. Inside the material a point leaves through the face or
@@ -555,6 +663,8 @@ pub enum Shape {
     Revolved(Revolved),
     /// Box.
     Cuboid(Cuboid),
+    /// Prism with a convex section.
+    Prism(Prism),
     /// Plate with slots.
     SlottedPlate(SlottedPlate),
 }
@@ -565,6 +675,7 @@ impl Shape {
         match self {
             Shape::Revolved(s) => s.penetration(p),
             Shape::Cuboid(s) => s.penetration(p),
+            Shape::Prism(s) => s.penetration(p),
             Shape::SlottedPlate(s) => s.penetration(p),
         }
     }
@@ -575,6 +686,7 @@ impl Shape {
         match self {
             Shape::Revolved(s) => s.bound,
             Shape::Cuboid(s) => (s.in_body.translation.vector, s.half.norm()),
+            Shape::Prism(s) => s.bound(),
             Shape::SlottedPlate(s) => (
                 (s.in_body * Point3::new(0.0, 0.0, -0.5 * s.thickness)).coords,
                 (s.half_extent.norm_squared() + 0.25 * s.thickness * s.thickness).sqrt(),

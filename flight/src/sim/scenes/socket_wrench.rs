@@ -4,9 +4,18 @@
 //!
 //! # Model
 //! The shank is a box on the grasp spring-damper; the socket is four wall
-//! boxes around the square hole and a bottom. Sampled points on the shank's
-//! edges meet the walls, sampled points on the hole's rim edges meet the
-//! shank, each with Hunt–Crossley normal force and stick–slip friction.
+//! prisms around the square hole, each with a 45° lead-in chamfer at its
+//! mouth (`hole_chamfer_mm`), and a bottom. Sampled points on the shank's
+//! edges meet the walls, sampled points on the hole's sharp edges (both
+//! edges of the chamfer) meet the shank, each with Hunt–Crossley normal
+//! force and stick–slip friction.
+//!
+//! The lead-in matters: without it the hole captures only the 0.05 mm of
+//! side clearance, less than the port drifts sideways while the arm turns
+//! the shank, so no rotation could ever bring a mis-turned shank in. With
+//! it a shank whose flats are within a few degrees is guided in (its
+//! corners slide down the chamfer, which turns it square), while one turned
+//! further stands on the socket's face until it is rotated.
 //!
 //! The ball (radius `r_b`) sits in the shank's +x face, its centre
 //! `ball_height_mm` above the tip, protruding `p` when free and pushed back
@@ -40,8 +49,9 @@ use serde::{Deserialize, Serialize};
 
 use super::Built;
 use super::insertion::{
-    ContactConfig, Contacts, Cuboid, GraspConfig, HeldBody, Insertion, Mounting, Shape, Side,
-    add_point, axis_angle_between, build_scene, check_samples, facing_port, place_fixture, segment,
+    ContactConfig, Contacts, Cuboid, GraspConfig, HeldBody, Insertion, Mounting, Prism, Shape,
+    Side, add_point, axis_angle_between, build_scene, check_samples, facing_port, place_fixture,
+    segment,
 };
 use crate::sim::contact::HuntCrossley;
 use crate::sim::scene::{BuildContext, PortState, Scene, SceneStatus};
@@ -62,6 +72,8 @@ pub struct Params {
     pub socket_width_mm: f64,
     /// Socket hole depth, mm: the tip bottoms out there.
     pub socket_depth_mm: f64,
+    /// 45° lead-in chamfer round the hole's mouth, mm (0: a sharp edge).
+    pub hole_chamfer_mm: f64,
     /// Detent ball diameter, mm.
     pub ball_diameter_mm: f64,
     /// How far the free ball stands out of the shank face, mm.
@@ -107,6 +119,12 @@ impl Validate for Params {
             self.socket_depth_mm,
             1.0,
             self.shank_length_mm,
+        )?;
+        check_range(
+            "hole_chamfer_mm",
+            self.hole_chamfer_mm,
+            0.0,
+            (0.5 * WALL_M * 1e3).min(0.5 * self.socket_depth_mm),
         )?;
         check_range(
             "ball_diameter_mm",
@@ -180,7 +198,7 @@ pub struct Detent {
 /// on the ball (shank axes) and the stiffest normal it meets.
 fn ball_contact(
     d: &Detent,
-    walls: &[Cuboid; 5],
+    walls: &[Prism; 4],
     in_socket: &Isometry3<f64>,
     law: &HuntCrossley,
     u: f64,
@@ -215,7 +233,7 @@ pub struct SocketWrench {
     sim: Insertion,
     start_port: Isometry3<f64>,
     detent: Detent,
-    walls: [Cuboid; 5],
+    walls: [Prism; 4],
     law: HuntCrossley,
     target_depth: f64,
     depression: f64,
@@ -245,27 +263,44 @@ impl SocketWrench {
             Isometry3::from_parts(Translation3::new(x, y, z), UnitQuaternion::identity())
         };
         let span = hw + WALL_M;
-        let side_x = Vector3::new(0.5 * WALL_M, span, 0.5 * depth);
-        let side_y = Vector3::new(span, 0.5 * WALL_M, 0.5 * depth);
-        let walls = [
-            Cuboid::new(at(hw + 0.5 * WALL_M, 0.0, -0.5 * depth), side_x),
-            Cuboid::new(at(-hw - 0.5 * WALL_M, 0.0, -0.5 * depth), side_x),
-            Cuboid::new(at(0.0, hw + 0.5 * WALL_M, -0.5 * depth), side_y),
-            Cuboid::new(at(0.0, -hw - 0.5 * WALL_M, -0.5 * depth), side_y),
-            Cuboid::new(
-                at(0.0, 0.0, -depth - 0.5 * WALL_M),
-                Vector3::new(span, span, 0.5 * WALL_M),
-            ),
-        ];
+        let ch = p.hole_chamfer_mm * mm;
+        // One wall's section, outward distance from the hole axis against
+        // height, counter-clockwise, with the lead-in chamfer at its top
+        // inner edge.
+        let mut section = vec![(hw, -depth), (span, -depth), (span, 0.0)];
+        if ch > 0.0 {
+            section.extend([(hw + ch, 0.0), (hw, -ch)]);
+        } else {
+            section.push((hw, 0.0));
+        }
+        // Wall k faces outward at k·90° about the hole axis; its prism
+        // runs along the wall (local x), local y pointing outward.
+        let walls: [Prism; 4] = std::array::from_fn(|k| {
+            let outward = std::f64::consts::FRAC_PI_2 * k as f64;
+            let turn = UnitQuaternion::from_axis_angle(
+                &Vector3::z_axis(),
+                outward - std::f64::consts::FRAC_PI_2,
+            );
+            Prism::new(
+                Isometry3::from_parts(Translation3::identity(), turn),
+                span,
+                &section,
+            )
+        });
+        let bottom = Cuboid::new(
+            at(0.0, 0.0, -depth - 0.5 * WALL_M),
+            Vector3::new(span, span, 0.5 * WALL_M),
+        );
         let mut c = Contacts::new(&p.contact);
         let shank = c.held_shape(Shape::Cuboid(Cuboid::new(
             at(0.0, 0.0, 0.5 * len),
             Vector3::new(hs, hs, 0.5 * len),
         )));
-        let wall_ids: Vec<usize> = walls
+        let mut wall_ids: Vec<usize> = walls
             .iter()
-            .map(|w| c.fixture_shape(Shape::Cuboid(w.clone())))
+            .map(|w| c.fixture_shape(Shape::Prism(w.clone())))
             .collect();
+        wall_ids.push(c.fixture_shape(Shape::Cuboid(bottom)));
         let n = p.edge_samples;
         let mut edges = Vec::new();
         let corners = [(-1.0, -1.0), (1.0, -1.0), (1.0, 1.0), (-1.0, 1.0)];
@@ -287,18 +322,27 @@ impl SocketWrench {
         for w in &wall_ids {
             c.pair(Side::HeldOnFixture, edges.clone(), *w);
         }
+        // The hole's sharp edges: the chamfer's outer edge on the face and
+        // its inner edge down the hole (one square when there is none).
         let mut rim = Vec::new();
-        for (i, &(sx, sy)) in corners.iter().enumerate() {
-            let (nx, ny) = corners[(i + 1) % 4];
-            rim.extend(
-                segment(
-                    Vector3::new(sx * hw, sy * hw, 0.0),
-                    Vector3::new(nx * hw, ny * hw, 0.0),
-                    n,
-                )
-                .into_iter()
-                .skip(1),
-            );
+        let edges_at: &[(f64, f64)] = if ch > 0.0 {
+            &[(hw + ch, 0.0), (hw, -ch)]
+        } else {
+            &[(hw, 0.0)]
+        };
+        for &(half, z) in edges_at {
+            for (i, &(sx, sy)) in corners.iter().enumerate() {
+                let (nx, ny) = corners[(i + 1) % 4];
+                rim.extend(
+                    segment(
+                        Vector3::new(sx * half, sy * half, z),
+                        Vector3::new(nx * half, ny * half, z),
+                        n,
+                    )
+                    .into_iter()
+                    .skip(1),
+                );
+            }
         }
         c.pair(Side::FixtureOnHeld, rim, shank);
         let r = 0.5 * p.ball_diameter_mm * mm;
