@@ -31,7 +31,8 @@
 //! # Contacts
 //! Shapes are convex and exact: solids of revolution whose meridian section
 //! is a convex polygon (a peg with its chamfer, a bore wall, a lid), boxes,
-//! and a face plate with slots. A point inside a convex shape is pushed out
+//! straight prisms of convex section (a chamfered wall), and a face plate
+//! with slots. A point inside a convex shape is pushed out
 //! through the nearest face (the largest of the face distances), which is
 //! the exact signed distance for interior points. Feature points — corner
 //! circles of the revolved sections, box corners and edges — are sampled on
@@ -354,6 +355,11 @@ pub struct Penetration {
     pub normal: Vector3<f64>,
 }
 
+/// A point of a body's frame in the frame of a shape placed at `in_body`.
+fn local(in_body: &Isometry3<f64>, p: &Vector3<f64>) -> Vector3<f64> {
+    in_body.inverse_transform_point(&Point3::from(*p)).coords
+}
+
 /// A solid of revolution about its local z axis whose meridian section
 /// (`ρ ≥ 0`, `z`) is a convex polygon.
 #[derive(Clone, Debug)]
@@ -395,10 +401,7 @@ impl Revolved {
     }
 
     fn penetration(&self, p: &Vector3<f64>) -> Option<Penetration> {
-        let q = self
-            .in_body
-            .inverse_transform_point(&Point3::from(*p))
-            .coords;
+        let q = local(&self.in_body, p);
         let rho = (q.x * q.x + q.y * q.y).sqrt();
         let mut best = f64::NEG_INFINITY;
         let mut face = [0.0; 3];
@@ -437,14 +440,8 @@ impl Cuboid {
         Self { in_body, half }
     }
 
-    fn local(&self, p: &Vector3<f64>) -> Vector3<f64> {
-        self.in_body
-            .inverse_transform_point(&Point3::from(*p))
-            .coords
-    }
-
     fn penetration(&self, p: &Vector3<f64>) -> Option<Penetration> {
-        let q = self.local(p);
+        let q = local(&self.in_body, p);
         let mut best = f64::NEG_INFINITY;
         let mut axis = 0;
         for i in 0..3 {
@@ -468,7 +465,7 @@ impl Cuboid {
     /// The point of the box nearest to `p` (both in the body frame) and the
     /// distance to it (zero inside): sphere-against-box contact.
     pub fn closest(&self, p: &Vector3<f64>) -> (Vector3<f64>, f64) {
-        let q = self.local(p);
+        let q = local(&self.in_body, p);
         let c = Vector3::new(
             q.x.clamp(-self.half.x, self.half.x),
             q.y.clamp(-self.half.y, self.half.y),
@@ -512,14 +509,8 @@ impl Prism {
         }
     }
 
-    fn local(&self, p: &Vector3<f64>) -> Vector3<f64> {
-        self.in_body
-            .inverse_transform_point(&Point3::from(*p))
-            .coords
-    }
-
     fn penetration(&self, p: &Vector3<f64>) -> Option<Penetration> {
-        let q = self.local(p);
+        let q = local(&self.in_body, p);
         let mut best = q.x.abs() - self.half_length;
         if best >= 0.0 {
             return None;
@@ -544,7 +535,7 @@ impl Prism {
     /// The point of the prism nearest to `p` (both in the body frame) and
     /// the distance to it (zero inside): sphere-against-prism contact.
     pub fn closest(&self, p: &Vector3<f64>) -> (Vector3<f64>, f64) {
-        let q = self.local(p);
+        let q = local(&self.in_body, p);
         let yz = Vector2::new(q.y, q.z);
         let inside = self
             .faces
@@ -616,10 +607,7 @@ impl SlottedPlate {
     }
 
     fn penetration(&self, p: &Vector3<f64>) -> Option<Penetration> {
-        let q = self
-            .in_body
-            .inverse_transform_point(&Point3::from(*p))
-            .coords;
+        let q = local(&self.in_body, p);
         if q.z >= 0.0
             || q.z <= -self.thickness
             || q.x.abs() >= self.half_extent.x
