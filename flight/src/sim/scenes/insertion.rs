@@ -489,7 +489,8 @@ pub struct Prism {
 }
 
 impl Prism {
-    /// From the section's vertices `(y, z)` in counter-clockwise order.
+    /// From the section's vertices `(y, z)`, distinct and in
+    /// counter-clockwise order.
     pub fn new(in_body: Isometry3<f64>, half_length: f64, vertices: &[(f64, f64)]) -> Self {
         let vertices: Vec<Vector2<f64>> =
             vertices.iter().map(|&(y, z)| Vector2::new(y, z)).collect();
