@@ -15,10 +15,24 @@
 //! stiffness. What the port (and the F/T sensor behind it) feels is the
 //! grasp's wrench `K δ + D δ̇`.
 //!
+//! One Newton step is exact only while the contact set does not change
+//! within it. A Hertzian point has no stiffness at zero depth, so a body
+//! springing free of one contact (a sleeve rim slipping off a chamfer onto
+//! the bore) is predicted to travel as if nothing were in the way and lands
+//! deep inside the opposite wall — tens of µm at these clearances, kN of
+//! force the next substep, then a rebound just as far: chatter with
+//! hundreds of newtons through the grasp damper, nothing a real sleeve
+//! (which has mass, so it cannot cross a 0.1 mm gap within a substep) would
+//! do. Each substep's motion is therefore limited so no point of the body
+//! moves more than [`MAX_POINT_STEP_M`] relative to the port (a damped
+//! Newton step): equilibria are unchanged, a snap takes a few substeps
+//! instead of one, and any newly touched wall is met at most that deep.
+//!
 //! # Contacts
 //! Shapes are convex and exact: solids of revolution whose meridian section
 //! is a convex polygon (a peg with its chamfer, a bore wall, a lid), boxes,
-//! and a face plate with slots. A point inside a convex shape is pushed out
+//! straight prisms of convex section (a chamfered wall), and a face plate
+//! with slots. A point inside a convex shape is pushed out
 //! through the nearest face (the largest of the face distances), which is
 //! the exact signed distance for interior points. Feature points — corner
 //! circles of the revolved sections, box corners and edges — are sampled on
@@ -28,21 +42,32 @@
 //! force and stick–slip friction anchor ([`crate::sim::contact`]), kept in
 //! the frame of the surface it touches.
 
-use std::ops::Range;
-
 use nalgebra::{
     Isometry3, Matrix3, Matrix6, Point3, Translation3, Unit, UnitQuaternion, Vector2, Vector3,
     Vector6,
 };
+use std::ops::Range;
+use std::path::Path;
+
+use ptwl_common::config::load::ConfigError;
 use ptwl_common::config::{Invalid, Validate, check_range};
-use ptwl_common::spatial::{Base, Port, Pose, Wrench};
+use ptwl_common::spatial::{Base, Joints, Port, Pose, Wrench};
+use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
+use super::Built;
 use crate::sim::contact::{FrictionState, HuntCrossley, StickSlip, StickSlipParams};
-use crate::sim::scene::BuildContext;
+use crate::sim::scene::{BuildContext, Scene, prepare};
 
 /// One inch, metres: the paper gives the sleeve and pegs in inches.
 pub const INCH_M: f64 = 0.0254;
+
+/// Largest motion of any point of a held body relative to the port in one
+/// substep, m: 2 µm per 0.25 ms is 8 mm/s, above the speeds at which the
+/// admittance pushes the port into contact (the PTWL default cap is
+/// 7 mm/s) and small against the tightest clearance here (44 µm radial in
+/// the sleeve), so a snapping body meets a wall at most this deep.
+pub const MAX_POINT_STEP_M: f64 = 2e-6;
 
 /// Grasp and sensor compliance between the port and the held object
 /// (`[params.grasp]` of a scene file).
@@ -158,6 +183,9 @@ pub struct HeldBody {
     d: Vector6<f64>,
     deflection: Vector6<f64>,
     transmitted: Vector6<f64>,
+    /// Bounding spheres (centre in the port frame, radius) of the body's
+    /// shapes, for the step limit.
+    extent: Vec<(Vector3<f64>, f64)>,
 }
 
 impl HeldBody {
@@ -181,7 +209,35 @@ impl HeldBody {
             d: k * (grasp.time_constant_ms * 1e-3),
             deflection: Vector6::zeros(),
             transmitted: Vector6::zeros(),
+            extent: vec![(in_port.translation.vector, 0.0)],
         }
+    }
+
+    /// Sets where the body's material is — bounding spheres, centre and
+    /// radius in the body frame — which turns a rotation step into point
+    /// motion for the step limit ([`MAX_POINT_STEP_M`]); by default only
+    /// the body origin counts.
+    pub fn with_extent(mut self, spheres: impl IntoIterator<Item = (Vector3<f64>, f64)>) -> Self {
+        let in_port = self.in_port;
+        self.extent.extend(
+            spheres
+                .into_iter()
+                .map(|(c, r)| ((in_port * Point3::from(c)).coords, r)),
+        );
+        self
+    }
+
+    /// Largest motion of any point of the body (within its bounding
+    /// spheres) for a port-frame step `[dp; dφ]`, m.
+    fn point_motion(&self, step: &Vector6<f64>) -> f64 {
+        let dp = Vector3::new(step[0], step[1], step[2]);
+        let dphi = Vector3::new(step[3], step[4], step[5]);
+        let turn = self
+            .extent
+            .iter()
+            .map(|(c, r)| dphi.cross(c).norm() + dphi.norm() * r)
+            .fold(0.0, f64::max);
+        dp.norm() + turn
     }
 
     /// The body's pose in base with the port at `port`.
@@ -212,13 +268,17 @@ impl HeldBody {
             a[(i, i)] += self.d[i] / h + self.k[i];
         }
         let rhs = w - self.k.component_mul(&self.deflection);
-        let step = match a.cholesky() {
+        let mut step = match a.cholesky() {
             Some(c) => c.solve(&rhs),
             None => a
                 .lu()
                 .solve(&rhs)
                 .unwrap_or_else(|| rhs.component_div(&(self.d / h + self.k))),
         };
+        let motion = self.point_motion(&step);
+        if motion > MAX_POINT_STEP_M {
+            step *= MAX_POINT_STEP_M / motion;
+        }
         self.deflection += step;
         self.transmitted = self.k.component_mul(&self.deflection) + self.d.component_mul(&step) / h;
     }
@@ -295,6 +355,11 @@ pub struct Penetration {
     pub normal: Vector3<f64>,
 }
 
+/// A point of a body's frame in the frame of a shape placed at `in_body`.
+fn local(in_body: &Isometry3<f64>, p: &Vector3<f64>) -> Vector3<f64> {
+    in_body.inverse_transform_point(&Point3::from(*p)).coords
+}
+
 /// A solid of revolution about its local z axis whose meridian section
 /// (`ρ ≥ 0`, `z`) is a convex polygon.
 #[derive(Clone, Debug)]
@@ -336,10 +401,7 @@ impl Revolved {
     }
 
     fn penetration(&self, p: &Vector3<f64>) -> Option<Penetration> {
-        let q = self
-            .in_body
-            .inverse_transform_point(&Point3::from(*p))
-            .coords;
+        let q = local(&self.in_body, p);
         let rho = (q.x * q.x + q.y * q.y).sqrt();
         let mut best = f64::NEG_INFINITY;
         let mut face = [0.0; 3];
@@ -378,14 +440,8 @@ impl Cuboid {
         Self { in_body, half }
     }
 
-    fn local(&self, p: &Vector3<f64>) -> Vector3<f64> {
-        self.in_body
-            .inverse_transform_point(&Point3::from(*p))
-            .coords
-    }
-
     fn penetration(&self, p: &Vector3<f64>) -> Option<Penetration> {
-        let q = self.local(p);
+        let q = local(&self.in_body, p);
         let mut best = f64::NEG_INFINITY;
         let mut axis = 0;
         for i in 0..3 {
@@ -409,13 +465,116 @@ impl Cuboid {
     /// The point of the box nearest to `p` (both in the body frame) and the
     /// distance to it (zero inside): sphere-against-box contact.
     pub fn closest(&self, p: &Vector3<f64>) -> (Vector3<f64>, f64) {
-        let q = self.local(p);
+        let q = local(&self.in_body, p);
         let c = Vector3::new(
             q.x.clamp(-self.half.x, self.half.x),
             q.y.clamp(-self.half.y, self.half.y),
             q.z.clamp(-self.half.z, self.half.z),
         );
         ((self.in_body * Point3::from(c)).coords, (q - c).norm())
+    }
+}
+
+/// A straight prism along its local x axis (`|x| ≤ half_length`) whose
+/// section in the local `(y, z)` plane is a convex polygon: a wall with a
+/// chamfered edge, which a box cannot be.
+#[derive(Clone, Debug)]
+pub struct Prism {
+    in_body: Isometry3<f64>,
+    half_length: f64,
+    /// Section vertices `(y, z)`, counter-clockwise.
+    vertices: Vec<Vector2<f64>>,
+    /// Faces `a y + b z ≤ c` with `(a, b)` the unit outward normal.
+    faces: Vec<[f64; 3]>,
+}
+
+impl Prism {
+    /// From the section's vertices `(y, z)`, distinct and in
+    /// counter-clockwise order.
+    pub fn new(in_body: Isometry3<f64>, half_length: f64, vertices: &[(f64, f64)]) -> Self {
+        let vertices: Vec<Vector2<f64>> =
+            vertices.iter().map(|&(y, z)| Vector2::new(y, z)).collect();
+        let faces = vertices
+            .iter()
+            .zip(vertices.iter().cycle().skip(1))
+            .map(|(a, b)| {
+                let n = Vector2::new(b.y - a.y, -(b.x - a.x)).normalize();
+                [n.x, n.y, n.dot(a)]
+            })
+            .collect();
+        Self {
+            in_body,
+            half_length,
+            vertices,
+            faces,
+        }
+    }
+
+    fn penetration(&self, p: &Vector3<f64>) -> Option<Penetration> {
+        let q = local(&self.in_body, p);
+        let mut best = q.x.abs() - self.half_length;
+        if best >= 0.0 {
+            return None;
+        }
+        let mut n = Vector3::new(q.x.signum(), 0.0, 0.0);
+        for f in &self.faces {
+            let s = f[0] * q.y + f[1] * q.z - f[2];
+            if s >= 0.0 {
+                return None;
+            }
+            if s > best {
+                best = s;
+                n = Vector3::new(0.0, f[0], f[1]);
+            }
+        }
+        Some(Penetration {
+            depth: -best,
+            normal: self.in_body.rotation * n,
+        })
+    }
+
+    /// The point of the prism nearest to `p` (both in the body frame) and
+    /// the distance to it (zero inside): sphere-against-prism contact.
+    pub fn closest(&self, p: &Vector3<f64>) -> (Vector3<f64>, f64) {
+        let q = local(&self.in_body, p);
+        let yz = Vector2::new(q.y, q.z);
+        let inside = self
+            .faces
+            .iter()
+            .all(|f| f[0] * yz.x + f[1] * yz.y - f[2] < 0.0);
+        let near = if inside {
+            yz
+        } else {
+            self.vertices
+                .iter()
+                .zip(self.vertices.iter().cycle().skip(1))
+                .map(|(a, b)| {
+                    let ab = b - a;
+                    let t = ((yz - a).dot(&ab) / ab.norm_squared()).clamp(0.0, 1.0);
+                    a + ab * t
+                })
+                .min_by(|u, v| (u - yz).norm().total_cmp(&(v - yz).norm()))
+                .unwrap_or(yz)
+        };
+        let c = Vector3::new(
+            q.x.clamp(-self.half_length, self.half_length),
+            near.x,
+            near.y,
+        );
+        ((self.in_body * Point3::from(c)).coords, (q - c).norm())
+    }
+
+    fn bound(&self) -> (Vector3<f64>, f64) {
+        let centre = self.vertices.iter().sum::<Vector2<f64>>() / self.vertices.len().max(1) as f64;
+        let r = self
+            .vertices
+            .iter()
+            .map(|v| (v - centre).norm_squared())
+            .fold(0.0, f64::max);
+        (
+            (self.in_body * Point3::new(0.0, centre.x, centre.y)).coords,
+            (r + self.half_length * self.half_length).sqrt(),
+        )
     }
 }
 
@@ -449,10 +608,7 @@ impl SlottedPlate {
     }
 
     fn penetration(&self, p: &Vector3<f64>) -> Option<Penetration> {
-        let q = self
-            .in_body
-            .inverse_transform_point(&Point3::from(*p))
-            .coords;
+        let q = local(&self.in_body, p);
         if q.z >= 0.0
             || q.z <= -self.thickness
             || q.x.abs() >= self.half_extent.x
@@ -496,6 +652,8 @@ pub enum Shape {
     Revolved(Revolved),
     /// Box.
     Cuboid(Cuboid),
+    /// Prism with a convex section.
+    Prism(Prism),
     /// Plate with slots.
     SlottedPlate(SlottedPlate),
 }
@@ -506,6 +664,7 @@ impl Shape {
         match self {
             Shape::Revolved(s) => s.penetration(p),
             Shape::Cuboid(s) => s.penetration(p),
+            Shape::Prism(s) => s.penetration(p),
             Shape::SlottedPlate(s) => s.penetration(p),
         }
     }
@@ -516,6 +675,7 @@ impl Shape {
         match self {
             Shape::Revolved(s) => s.bound,
             Shape::Cuboid(s) => (s.in_body.translation.vector, s.half.norm()),
+            Shape::Prism(s) => s.bound(),
             Shape::SlottedPlate(s) => (
                 (s.in_body * Point3::new(0.0, 0.0, -0.5 * s.thickness)).coords,
                 (s.half_extent.norm_squared() + 0.25 * s.thickness * s.thickness).sqrt(),
@@ -873,6 +1033,62 @@ pub fn check_placement(
     Ok(())
 }
 
+/// The keys every insertion scene's `[params]` shares — where the held
+/// object sits on the port, where the fixture starts, the substep, the grasp
+/// and the contact law — checked in one place.
+#[derive(Clone, Copy, Debug)]
+pub struct Mounting<'a> {
+    /// `grip_length_mm`: object origin from the port along its z, mm.
+    pub grip_length_mm: f64,
+    /// `start_gap_mm`: free gap to the fixture at the start, mm.
+    pub start_gap_mm: f64,
+    /// The deliberate fixture offset: key and value, mm.
+    pub offset: (&'a str, &'a [f64; 3]),
+    /// The deliberate fixture rotation: key and value, degrees.
+    pub rotation: (&'a str, &'a [f64; 3]),
+    /// Largest deliberate offset per axis, mm.
+    pub max_offset_mm: f64,
+    /// `substep_ms`: largest physics substep, ms.
+    pub substep_ms: f64,
+    /// `[params.grasp]`.
+    pub grasp: &'a GraspConfig,
+    /// `[params.contact]`.
+    pub contact: &'a ContactConfig,
+}
+
+impl Mounting<'_> {
+    /// Checks every shared key, naming it in the error.
+    pub fn check(&self) -> Result<(), Invalid> {
+        check_range("grip_length_mm", self.grip_length_mm, 0.0, 500.0)?;
+        check_range("start_gap_mm", self.start_gap_mm, 0.0, 100.0)?;
+        check_placement(self.offset, self.rotation, self.max_offset_mm)?;
+        check_substep("substep_ms", self.substep_ms)?;
+        nested("grasp", self.grasp)?;
+        nested("contact", self.contact)
+    }
+}
+
+/// The `build` of every insertion scene: parse and validate the file, sample
+/// the misalignment, and hand the parameters and context to `make`.
+pub fn build_scene<P, S>(
+    text: &str,
+    origin: &Path,
+    seed: u64,
+    port_of: &dyn Fn(&Joints) -> Pose<Base, Port>,
+    make: fn(&P, &BuildContext) -> S,
+) -> Result<Built, ConfigError>
+where
+    P: DeserializeOwned + Validate,
+    S: Scene + 'static,
+{
+    let (file, start, ctx) = prepare::<P>(text, origin, seed, port_of)?;
+    Ok((
+        file.description.clone(),
+        start,
+        Box::new(make(&file.params, &ctx)),
+    ))
+}
+
 /// Checks a sample count.
 pub fn check_samples(key: &str, n: usize, lo: usize, hi: usize) -> Result<(), Invalid> {
     if (lo..=hi).contains(&n) {
@@ -907,8 +1123,9 @@ pub struct Insertion {
 impl Insertion {
     /// Assembles the pieces; `max_h` is the largest substep, seconds.
     pub fn new(body: HeldBody, contacts: Contacts, fixture: Isometry3<f64>, max_h: f64) -> Self {
+        let extent: Vec<_> = contacts.held_shapes.iter().map(Shape::bound).collect();
         Self {
-            body,
+            body: body.with_extent(extent),
             contacts,
             fixture,
             track: PortTrack::default(),
