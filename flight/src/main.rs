@@ -21,6 +21,16 @@
 //!   every second (`RUST_LOG` sets the level, default `info`). The stop is
 //!   clean: the arm is held while the EGM server winds down and the Net F/T
 //!   is told to stop streaming.
+//! - `--sim SCENE [--seed N] [--config FILE]`: the same run mode against
+//!   the simulated cell started in-process (`config/flight.toml` unless
+//!   `--config` says otherwise; the scene from `scenes/` and the simulator
+//!   parameters from `sim.toml` beside it). The simulator plays the IRC5
+//!   and the Net F/T over loopback UDP on ephemeral ports, with the real
+//!   EGM and RDT protocols, so the flight runtime is exactly the one a
+//!   robot cell runs. The status line adds the simulator's view (replies
+//!   missed, port pose, scene state).
+//! - `--duration S` (either run mode): stop after S seconds and print a
+//!   one-line summary on stdout (`summary cycles=… rate_hz=… …`), exit 0.
 
 use std::fmt;
 use std::io::Write;
@@ -55,22 +65,34 @@ struct Cli {
     run: RunArgs,
 }
 
-/// The real-robot run mode's options.
+/// The run modes' options.
 #[derive(Debug, Args)]
 struct RunArgs {
     /// Run the control loop against the robot with this flight
-    /// configuration (e.g. config/flight.toml), until ctrl-c.
+    /// configuration (e.g. config/flight.toml), until ctrl-c. With `--sim`,
+    /// the configuration to use instead of config/flight.toml.
     #[arg(long, value_name = "FILE")]
     config: Option<PathBuf>,
     /// Listen for the robot controller's EGM messages here instead of the
     /// configured `[egm] listen`.
-    #[arg(long, value_name = "HOST:PORT", requires = "config", value_parser = socket_addr)]
+    #[arg(long, value_name = "HOST:PORT", requires = "config", conflicts_with = "sim", value_parser = socket_addr)]
     egm_listen: Option<SocketAddr>,
     /// Stream the wrench from the ATI Net F/T at this address instead of
     /// the configured `[netft] sensor` (also when the configuration says
     /// `wrench_source = "egm"`).
-    #[arg(long, value_name = "HOST:PORT", requires = "config", value_parser = socket_addr)]
+    #[arg(long, value_name = "HOST:PORT", requires = "config", conflicts_with = "sim", value_parser = socket_addr)]
     netft: Option<SocketAddr>,
+    /// Run against the simulated cell with this scene (a name in the
+    /// configuration's scenes/ directory, or a scene file), in-process over
+    /// loopback UDP.
+    #[arg(long, value_name = "SCENE")]
+    sim: Option<String>,
+    /// Seed of the simulated scene's misalignment and sensor noise.
+    #[arg(long, requires = "sim", default_value_t = 1)]
+    seed: u64,
+    /// Stop after this many seconds and print a summary.
+    #[arg(long, value_name = "S", value_parser = positive_seconds)]
+    duration: Option<f64>,
 }
 
 #[derive(Debug, Subcommand)]
@@ -186,6 +208,15 @@ fn finite(s: &str) -> Result<f64, String> {
     }
 }
 
+fn positive_seconds(s: &str) -> Result<f64, String> {
+    let v = finite(s)?;
+    if v > 0.0 {
+        Ok(v)
+    } else {
+        Err(format!("must be a positive number of seconds, got {v}"))
+    }
+}
+
 fn socket_addr(s: &str) -> Result<SocketAddr, String> {
     s.to_socket_addrs()
         .map_err(|e| format!("'{s}' is not HOST:PORT: {e}"))?
@@ -228,11 +259,13 @@ fn run(cli: Cli) -> Result<()> {
         Some(Command::Fk(args)) => fk(&args),
         Some(Command::Ik(args)) => ik(&args),
         Some(Command::CheckConfig { file }) => check_config(&file),
-        None => match &cli.run.config {
-            Some(file) => run_robot(file, &cli.run),
-            None => Err(InvalidInput(
-                "no subcommand given; use `fk`, `ik`, `check-config`, or `--config FILE` to run \
-                 the control loop (see `ptwl-flight --help`)"
+        None => match (&cli.run.sim, &cli.run.config) {
+            (Some(scene), _) => sim_mode::run(scene, &cli.run),
+            (None, Some(file)) => run_robot(file, &cli.run),
+            (None, None) => Err(InvalidInput(
+                "no subcommand given; use `fk`, `ik`, `check-config`, `--config FILE` to run \
+                 the control loop, or `--sim SCENE` to run it against the simulator (see \
+                 `ptwl-flight --help`)"
                     .into(),
             )
             .into()),
@@ -246,14 +279,8 @@ fn run_robot(file: &Path, args: &RunArgs) -> Result<()> {
     use ptwl_flight::controller::Controller;
     use ptwl_flight::runtime::shutdown::ShutdownSignal;
     use ptwl_flight::runtime::{Runtime, RuntimeSettings};
-    use tracing_subscriber::EnvFilter;
 
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info")),
-        )
-        .with_writer(std::io::stderr)
-        .init();
+    init_logging();
 
     let loaded = FlightConfig::load(file).map_err(|e| InvalidInput(e.to_string()))?;
     let invalid = |e: &dyn fmt::Display| InvalidInput(format!("{}: {e}", file.display()));
@@ -271,12 +298,295 @@ fn run_robot(file: &Path, args: &RunArgs) -> Result<()> {
     let stop = ShutdownSignal::new();
     stop.trigger_on_ctrl_c()
         .context("installing the ctrl-c handler")?;
+    if let Some(s) = args.duration {
+        stop_after(&stop, s)?;
+    }
     let runtime = Runtime::start(settings, controller).context("starting the control loop")?;
+    let started = std::time::Instant::now();
     let report = runtime.serve(&stop, Duration::from_secs(1));
     if report.controller.is_none() {
         anyhow::bail!("the EGM thread failed; the robot was not held on the way out");
     }
+    if args.duration.is_some() {
+        let c = &report.egm;
+        let elapsed = started.elapsed().as_secs_f64();
+        println!(
+            "summary cycles={} rate_hz={:.2} replies={} refused={} lost={} sessions={} netft_records={}",
+            c.steps,
+            c.steps as f64 / elapsed,
+            c.replies,
+            c.refused(),
+            c.lost,
+            c.sessions,
+            report.netft.map_or(0, |n| n.records)
+        );
+    }
     Ok(())
+}
+
+/// Logs to stderr at `RUST_LOG` (default `info`).
+fn init_logging() {
+    use tracing_subscriber::EnvFilter;
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info")),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+}
+
+/// Raises `stop` after `seconds`, from a small timer thread.
+fn stop_after(stop: &ptwl_flight::runtime::shutdown::ShutdownSignal, seconds: f64) -> Result<()> {
+    let stop = stop.clone();
+    let wait = Duration::from_secs_f64(seconds);
+    std::thread::Builder::new()
+        .name("duration".into())
+        .spawn(move || {
+            std::thread::sleep(wait);
+            stop.trigger();
+        })
+        .context("starting the duration timer")?;
+    Ok(())
+}
+
+/// `--sim SCENE`: the flight runtime against the in-process simulator.
+mod sim_mode {
+    use std::net::SocketAddr;
+    use std::path::{Path, PathBuf};
+    use std::time::{Duration, Instant};
+
+    use anyhow::{Context, Result};
+    use ptwl_common::config::FlightConfig;
+    use ptwl_flight::controller::{Controller, Mode};
+    use ptwl_flight::io::FlightClock;
+    use ptwl_flight::io::egm_server::Telemetry;
+    use ptwl_flight::runtime::shutdown::ShutdownSignal;
+    use ptwl_flight::runtime::status::{StatusReporter, log_event};
+    use ptwl_flight::runtime::{Runtime, RuntimeSettings};
+    use ptwl_flight::sim::cell::{Cell, SimParams};
+    use ptwl_flight::sim::realtime::{RealtimeSim, SimStatus, find_scene, scene_text};
+
+    use super::{InvalidInput, RunArgs, init_logging, stop_after};
+
+    /// The configuration used when `--config` is not given.
+    const DEFAULT_CONFIG: &str = "config/flight.toml";
+
+    fn loopback() -> SocketAddr {
+        SocketAddr::from(([127, 0, 0, 1], 0))
+    }
+
+    /// Runs until ctrl-c (or `--duration`), then prints the summary.
+    pub(super) fn run(scene: &str, args: &RunArgs) -> Result<()> {
+        let file = args
+            .config
+            .clone()
+            .unwrap_or_else(|| PathBuf::from(DEFAULT_CONFIG));
+        let dir = file.parent().unwrap_or(Path::new(".")).to_path_buf();
+        let invalid = |e: &dyn std::fmt::Display| InvalidInput(e.to_string());
+
+        // Everything that can be wrong with the input is checked before
+        // anything starts.
+        let scene_file = find_scene(&dir.join("scenes"), scene).map_err(|e| invalid(&e))?;
+        let loaded = FlightConfig::load(&file).map_err(|e| invalid(&e))?;
+        let params = SimParams::load(&dir.join("sim.toml")).map_err(|e| invalid(&e))?;
+        let cell = Cell::from_scene_file(&scene_file, &loaded.robot, &params, args.seed)
+            .map_err(|e| invalid(&e))?;
+        let in_file = |e: &dyn std::fmt::Display| InvalidInput(format!("{}: {e}", file.display()));
+        let controller = Controller::from_config(&loaded).map_err(|e| in_file(&e))?;
+        let scene_name = cell.name().to_owned();
+
+        init_logging();
+        let stop = ShutdownSignal::new();
+        stop.trigger_on_ctrl_c()
+            .context("installing the ctrl-c handler")?;
+
+        // The simulator's Net F/T socket first: the runtime's client sends
+        // its start request as soon as it runs.
+        let sim = RealtimeSim::bind(cell, loopback(), loopback())
+            .context("binding the simulator's sockets on loopback")?;
+        let netft = sim.netft_addr()?;
+        let settings = RuntimeSettings::from_config(&loaded)
+            .map_err(|e| in_file(&e))?
+            .with_egm_listen(loopback())
+            .with_netft(netft, &loaded)
+            .map_err(|e| in_file(&e))?;
+        let mut runtime = Runtime::start_with_clock(settings, controller, FlightClock::start())
+            .context("starting the control loop")?;
+        let egm = runtime.egm_addr();
+        let mut sim = sim.spawn(egm).context("starting the simulator")?;
+        tracing::info!(
+            scene = %scene_name,
+            seed = args.seed,
+            %egm,
+            %netft,
+            "flight control loop running against the simulated cell over loopback"
+        );
+        if let Some(s) = args.duration {
+            stop_after(&stop, s)?;
+        }
+
+        let egm_stats = runtime.egm_stats();
+        let netft_stats = runtime.netft_stats();
+        let sim_stats = sim.stats();
+        let mut reporter = StatusReporter::new();
+        let start = Instant::now();
+        let netft_counters = || netft_stats.as_ref().map(|n| n.counters());
+        reporter.line(
+            start,
+            egm_stats.counters(),
+            egm_stats.take_window(),
+            netft_counters(),
+            &Telemetry::default(),
+        );
+        let mut sim_before = sim_stats.counters();
+        let mut next = start + Duration::from_secs(1);
+        let mut failed = None;
+        while !stop.is_triggered() {
+            if !runtime.is_running() {
+                failed = Some("the EGM thread ended unexpectedly");
+                break;
+            }
+            if sim.is_finished() {
+                failed = Some("the simulator thread ended unexpectedly");
+                break;
+            }
+            for e in runtime.events().try_iter() {
+                log_event(&e);
+            }
+            let now = Instant::now();
+            if now >= next {
+                next += Duration::from_secs(1);
+                let telemetry = runtime.telemetry().get();
+                let line = reporter.line(
+                    now,
+                    egm_stats.counters(),
+                    egm_stats.take_window(),
+                    netft_counters(),
+                    &telemetry,
+                );
+                let sim_now = sim_stats.counters();
+                let status = sim.status().map(|s| s.get());
+                tracing::info!(
+                    "{}",
+                    status_line(
+                        &line,
+                        &telemetry,
+                        sim_now.applied - sim_before.applied,
+                        sim_now.late - sim_before.late,
+                        sim_now.missed,
+                        status.as_ref(),
+                        &scene_name,
+                    )
+                );
+                sim_before = sim_now;
+            }
+            stop.wait_timeout(Duration::from_millis(20));
+        }
+
+        // The figures of the run, before the stop's hold replies and the
+        // simulator's last unanswered messages.
+        let elapsed = start.elapsed().as_secs_f64();
+        let egm_end = egm_stats.counters();
+        let sim_end = sim_stats.counters();
+        let status = sim.status().map(|s| s.get());
+
+        let report = runtime.shutdown();
+        for e in &report.events {
+            log_event(e);
+        }
+        let sim = sim.stop();
+        if let Some(why) = failed {
+            anyhow::bail!(why);
+        }
+        if report.controller.is_none() {
+            anyhow::bail!("the EGM thread failed");
+        }
+        let Some(sim) = sim else {
+            anyhow::bail!("the simulator thread panicked");
+        };
+        let scene = sim.cell().scene_status();
+        let drift_mm = status
+            .as_ref()
+            .map_or(f64::NAN, |s| s.max_port_drift_m * 1e3);
+        tracing::info!(
+            "stopped after {elapsed:.2} s: {} control cycles, {} replies missed, scene {}",
+            egm_end.steps,
+            sim_end.missed,
+            scene_text(&scene)
+        );
+        if args.duration.is_some() {
+            println!(
+                "summary cycles={} rate_hz={:.2} max_gap_ms={:.3} missed_replies={} sim_ticks={} \
+                 late_replies={} extra_replies={} late_periods={} refused={} lost={} sessions={} \
+                 port_drift_mm={:.4} scene={} scene_state={} success={}",
+                egm_end.steps,
+                egm_end.steps as f64 / elapsed,
+                sim_end.max_gap_ns as f64 / 1e6,
+                sim_end.missed,
+                sim_end.ticks,
+                sim_end.late,
+                sim_end.extra,
+                sim_end.late_periods,
+                egm_end.refused(),
+                egm_end.lost,
+                egm_end.sessions,
+                drift_mm,
+                scene_name,
+                scene.state,
+                scene.success
+            );
+        }
+        Ok(())
+    }
+
+    /// The once-per-second line: the loop's rate, the answers the
+    /// simulated controller got, the wrench the core sees, where the port
+    /// is and how the task stands.
+    fn status_line(
+        flight: &ptwl_flight::runtime::status::StatusLine,
+        telemetry: &Telemetry,
+        applied: u64,
+        late: u64,
+        missed: u64,
+        sim: Option<&SimStatus>,
+        scene: &str,
+    ) -> String {
+        let mut s = format!(
+            "egm {:.1} Hz, replies {applied} (late {late}, missed {missed}), netft {:.0} Hz",
+            flight.cycle_hz,
+            flight.netft_hz.unwrap_or(0.0)
+        );
+        if let Some(snap) = &telemetry.snapshot {
+            let f = snap.wrench_port.force;
+            let m = snap.wrench_port.torque;
+            s += &format!(
+                "; wrench [{:+.2}, {:+.2}, {:+.2}] N [{:+.3}, {:+.3}, {:+.3}] N·m",
+                f.x, f.y, f.z, m.x, m.y, m.z
+            );
+            s += match snap.mode {
+                Mode::Hold => "; hold",
+                Mode::Compliant => "; compliant",
+            };
+            if let Some(b) = snap.behaviour {
+                s += &format!(" ({} {:.2})", b.0, b.1);
+            }
+            if let Some(c) = &snap.safety {
+                s += &format!(", SAFETY STOP: {c}");
+            }
+        }
+        if let Some(st) = sim {
+            let p = st.port.position() * 1e3;
+            s += &format!(
+                "; port [{:.2}, {:.2}, {:.2}] mm (drift {:.3} mm); scene {scene}: {}",
+                p.x,
+                p.y,
+                p.z,
+                st.max_port_drift_m * 1e3,
+                scene_text(&st.scene)
+            );
+        }
+        s
+    }
 }
 
 fn kinematics() -> Result<Kinematics> {

@@ -15,11 +15,14 @@
 //!   quantised counts, saturation).
 //! - [`cell`]: arm + servo + sensor + scene, one EGM tick at a time.
 //! - [`lockstep`]: the control core and the cell in one loop, no sockets.
+//! - [`realtime`]: the cell behind real sockets at 250 Hz, playing the
+//!   IRC5 (EGM) and the Net F/T (RDT) for a flight program.
 
 pub mod cell;
 pub mod clock;
 pub mod contact;
 pub mod lockstep;
+pub mod realtime;
 pub mod scene;
 pub mod scenes;
 pub mod sensor;

@@ -161,7 +161,9 @@ fn records_are_converted_and_gaps_duplicates_and_bad_records_counted() {
 
     // Record 7 is the last thing the sensor sent; once it is published
     // everything before it has been counted.
-    let c = wait_for(&stats, "record 7 published", |c| c.published == 4 && c.foreign == 1);
+    let c = wait_for(&stats, "record 7 published", |c| {
+        c.published == 4 && c.foreign == 1
+    });
     assert_eq!(c.records, 6, "1, 2, 5, 5, 6, 7");
     assert_eq!((c.lost, c.duplicates, c.bad_records), (2, 1, 1));
     assert_eq!((c.status_faults, c.last_fault_status), (1, 0x0001_0000));
@@ -209,7 +211,9 @@ fn a_silent_stream_goes_stale_is_restarted_and_stop_is_sent_on_shutdown() {
             sample_count: 0
         }
     );
-    wait_for(&stats, "counted the re-sent start", |c| c.start_requests >= 2);
+    wait_for(&stats, "counted the re-sent start", |c| {
+        c.start_requests >= 2
+    });
     // The newest sample is still the old one, with its old receive time,
     // so the core sees it age.
     assert_eq!(newest(&mut source), before);

@@ -135,10 +135,18 @@ fn rig(rel: &str, edits: &[(&str, &str)], seed: u64) -> Rig {
 
 /// PTWL in the port frame (translation mm, rotation rad), with uniform
 /// force / torque limits and a named gain profile.
-fn ptwl(t_mm: [f64; 3], r_rad: [f64; 3], force_n: f64, torque_nm: f64, profile: &str) -> BehaviourCommand {
+fn ptwl(
+    t_mm: [f64; 3],
+    r_rad: [f64; 3],
+    force_n: f64,
+    torque_nm: f64,
+    profile: &str,
+) -> BehaviourCommand {
     let mut p = PtwlParams::new(Vector3::from(t_mm) * 1e-3, Vector3::from(r_rad));
     p.thresholds = Some(WrenchThresholds::uniform(force_n, torque_nm));
-    p.gains = Some(GainSpec::Profile { name: profile.into() });
+    p.gains = Some(GainSpec::Profile {
+        name: profile.into(),
+    });
     p.task_frame = TaskFrameSpec::Port;
     p.watchdog_s = 3.0;
     BehaviourCommand::Ptwl(p)
@@ -178,7 +186,11 @@ fn is_threshold(e: &ExitCondition) -> bool {
 
 fn show(rig: &Rig, what: &str) -> String {
     let s = rig.status();
-    let m: Vec<String> = s.metrics.iter().map(|(k, v)| format!("{k}={v:.3}")).collect();
+    let m: Vec<String> = s
+        .metrics
+        .iter()
+        .map(|(k, v)| format!("{k}={v:.3}"))
+        .collect();
     let w = rig.wrench();
     format!(
         "{what}: t={:.3} {} f=[{:.1} {:.1} {:.1}] m=[{:.2} {:.2} {:.2}] {}",
@@ -215,7 +227,10 @@ fn explore() {
             (k.to_owned(), v.to_owned())
         })
         .collect();
-    let e: Vec<(&str, &str)> = edits.iter().map(|(k, v)| (k.as_str(), v.as_str())).collect();
+    let e: Vec<(&str, &str)> = edits
+        .iter()
+        .map(|(k, v)| (k.as_str(), v.as_str()))
+        .collect();
     let file = match which.as_str() {
         "sleeve" => SLEEVE,
         "quick" => QUICK,
@@ -227,10 +242,21 @@ fn explore() {
     let script = std::env::var("SCRIPT").unwrap_or_default();
     for cmd in script.split(';').filter(|c| !c.is_empty()) {
         let parts: Vec<&str> = cmd.split(',').collect();
-        let num = |i: usize| parts.get(i).map(|v| v.parse::<f64>().unwrap()).unwrap_or(0.0);
+        let num = |i: usize| {
+            parts
+                .get(i)
+                .map(|v| v.parse::<f64>().unwrap())
+                .unwrap_or(0.0)
+        };
         let b = match parts[0] {
             "push" => push(num(1), num(2), parts.get(3).copied().unwrap_or("peg")),
-            "ptwl" => ptwl([num(1), num(2), num(3)], [num(4), num(5), num(6)], num(7), num(8), parts.get(9).copied().unwrap_or("peg")),
+            "ptwl" => ptwl(
+                [num(1), num(2), num(3)],
+                [num(4), num(5), num(6)],
+                num(7),
+                num(8),
+                parts.get(9).copied().unwrap_or("peg"),
+            ),
             "rwe" => rwe(num(1)),
             "tp" => dither(DitherMode::TorsionalPush),
             "tr" => dither(DitherMode::TranslationalPush),
@@ -242,7 +268,9 @@ fn explore() {
             other => panic!("{other}"),
         };
         rig.start(b);
-        let dt: f64 = std::env::var("STEP").map(|v| v.parse().unwrap()).unwrap_or(0.25);
+        let dt: f64 = std::env::var("STEP")
+            .map(|v| v.parse().unwrap())
+            .unwrap_or(0.25);
         for _ in 0..(50.0 / dt) as usize {
             let before = rig.ls.exits().len();
             rig.run(dt);

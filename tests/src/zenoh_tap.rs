@@ -12,8 +12,8 @@
 use std::net::TcpListener;
 use std::sync::{Arc, Mutex, PoisonError};
 
-use zenoh::{Config, Session};
 use zenoh::pubsub::Subscriber;
+use zenoh::{Config, Session};
 
 /// A free TCP port on 127.0.0.1 (free when asked; bind it soon).
 pub fn free_tcp_port() -> u16 {
