@@ -4,7 +4,9 @@
 //! release build (the requirement is ≥ 10×).
 //!
 //! Run: `cargo bench -p ptwl-flight --bench sim_throughput [-- SCENE…]`
-//! where SCENE names files in `config/scenes/` (default: wall, free-space).
+//! where SCENE names files in `config/scenes/` (default: wall, free-space,
+//! sleeve-on-peg — the costliest contact model: rim points against exact
+//! cylinders at every substep).
 //! Each scene runs a repeating work cycle — PTWL 20 mm down (exits on 15 N
 //! or on reaching), RWE 1 s, PTWL 20 mm back up — for 120 simulated
 //! seconds, and the bench prints simulated seconds per wall second.
@@ -88,7 +90,7 @@ fn main() {
         .filter(|a| !a.starts_with("--"))
         .collect();
     if scenes.is_empty() {
-        scenes = vec!["wall".into(), "free-space".into()];
+        scenes = vec!["wall".into(), "free-space".into(), "sleeve-on-peg".into()];
     }
     let mut failed = false;
     for scene in &scenes {

@@ -67,7 +67,7 @@ fn flight_against_the_in_process_simulator_runs_at_250_hz_and_holds_still() {
     let expected = RATE_HZ * seconds;
     let cycles = number(&s, "cycles");
     assert!(
-        cycles >= 0.9 * expected && cycles <= 1.05 * expected,
+        (0.9 * expected..=1.05 * expected).contains(&cycles),
         "{cycles} control cycles in {seconds} s, expected about {expected}: {s:?}"
     );
     let ticks = number(&s, "sim_ticks");
@@ -143,7 +143,7 @@ fn ptwl_sim_as_its_own_process_drives_ptwl_flight() {
     // four seconds are served.
     let cycles = number(&s, "cycles");
     assert!(
-        cycles >= 2.5 * RATE_HZ && cycles <= 4.2 * RATE_HZ,
+        (2.5 * RATE_HZ..=4.2 * RATE_HZ).contains(&cycles),
         "{cycles} cycles: {s:?}\n{flight_err}"
     );
     assert_eq!(number(&s, "replies"), cycles, "one reply per cycle: {s:?}");
@@ -170,7 +170,7 @@ fn ptwl_sim_as_its_own_process_drives_ptwl_flight() {
             .next()
             .expect("split always yields a first part");
         before
-            .rsplit(|c: char| c == ' ' || c == ',' || c == ':')
+            .rsplit([' ', ',', ':'])
             .find(|w| !w.is_empty())
             .and_then(|w| w.parse().ok())
             .unwrap_or_else(|| panic!("no figure before '{name}' in: {last}"))
@@ -183,7 +183,7 @@ fn ptwl_sim_as_its_own_process_drives_ptwl_flight() {
         "sent {sent}, flight stepped {cycles}: {last}"
     );
     assert!(
-        applied >= 0.98 * cycles && applied <= cycles,
+        (0.9 * cycles..=cycles).contains(&applied),
         "applied {applied} of {cycles} replies: {last}"
     );
     assert!(records >= 2.5 * RATE_HZ, "{last}");

@@ -565,7 +565,10 @@ impl RealtimeSim {
 
     fn publish_status(&mut self) {
         let out = *self.cell.output();
-        let scene = (out.tick % SCENE_STATUS_EVERY == 0).then(|| self.cell.scene_status());
+        let scene = out
+            .tick
+            .is_multiple_of(SCENE_STATUS_EVERY)
+            .then(|| self.cell.scene_status());
         let max_drift = self.max_drift_m;
         let peer = self.stream.map(|s| s.peer);
         self.status_tx.publish_with(|s| {
@@ -914,15 +917,19 @@ mod tests {
             let q = robot.feedback.unwrap().joints;
             let q0 = *first.get_or_insert(q);
             last = q;
+            // 0.01° per tick on joint 1, position and speed together (the
+            // ideal servo is pure speed control).
             let mut target = q0;
             target.0[0] += step * f64::from(i);
+            let mut speed = JointRates::default();
+            speed.0[0] = step / super::super::clock::TICK_S;
             encode_sensor(
                 &SensorMessage {
                     seqno: i,
                     tm_ms: 0,
                     target: SensorTarget::Joints {
                         position: target,
-                        speed: None,
+                        speed: Some(speed),
                     },
                 },
                 &mut out,
@@ -939,9 +946,12 @@ mod tests {
         let sim = handle.stop().unwrap();
         assert_eq!(seqnos, (0..60).collect::<Vec<u32>>());
         // The arm followed the references on joint 1 (ideal servo, no
-        // delay): after 59 steps of 0.01° it is well past the first ones.
+        // delay): at most 59 ticks of 0.01° between the first and the last
+        // feedback, a few fewer if the machine was slow to answer.
         let moved = (last.0[0] - first.unwrap().0[0]).to_degrees();
-        assert!(moved > 0.3 && moved < 0.6, "moved {moved}°");
+        assert!(moved > 0.4 && moved < 0.595, "moved {moved}°");
+        let others = (last.0 - first.unwrap().0).rows(1, 5).amax();
+        assert!(others < 1e-9, "other joints moved {others} rad");
         assert!(c.applied >= 55, "{c:?}");
         assert!(c.records_sent >= 50, "{c:?}");
         assert_eq!(c.bad_replies, 0);
