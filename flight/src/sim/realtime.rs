@@ -959,6 +959,68 @@ mod tests {
         assert_eq!(sim.cell().output().servo.mci, MciState::Running);
     }
 
+    /// After the servo's comm timeout, the next answer restarts the EGM
+    /// session (seqno back to 0, MCI running again), as a RAPID retry loop
+    /// does; the unanswered messages are counted missed.
+    #[test]
+    fn answers_after_a_comm_timeout_start_a_new_session() {
+        let mut params = SimParams::ideal();
+        params.servo.comm_timeout_s = 0.1;
+        let cell = Cell::from_scene(
+            &scenes_dir(),
+            "free-space",
+            &RobotDescription::irb120(),
+            &params,
+            3,
+        )
+        .unwrap();
+        let sim = RealtimeSim::bind(cell, loopback(), loopback()).unwrap();
+        let peer = UdpSocket::bind(loopback()).unwrap();
+        peer.set_read_timeout(Some(Duration::from_secs(2))).unwrap();
+        let handle = sim.spawn(peer.local_addr().unwrap()).unwrap();
+        let mut buf = vec![0u8; RECEIVE_BUFFER];
+        let mut out = Vec::new();
+        let mut seen = Vec::new();
+        // 10 answered, 60 ignored (240 ms > 100 ms timeout), 20 answered.
+        for i in 0..90u32 {
+            let (n, from) = peer.recv_from(&mut buf).unwrap();
+            let robot = decode_robot(&buf[..n]).unwrap();
+            seen.push((robot.seqno, robot.mci));
+            if (10..70).contains(&i) {
+                continue;
+            }
+            let reply = SensorMessage {
+                seqno: i,
+                tm_ms: 0,
+                target: SensorTarget::Joints {
+                    position: robot.feedback.unwrap().joints,
+                    speed: None,
+                },
+            };
+            encode_sensor(&reply, &mut out).unwrap();
+            peer.send_to(&out, from).unwrap();
+        }
+        let c = handle.stats().counters();
+        drop(handle);
+        assert!(
+            seen[60..70].iter().all(|&(_, m)| m == MciState::Stopped),
+            "{seen:?}"
+        );
+        // The first answer after the silence restarts the numbering.
+        let restart = seen[70..]
+            .iter()
+            .position(|&(q, _)| q == 0)
+            .expect("a new session");
+        assert!(restart <= 3, "{seen:?}");
+        assert!(
+            seen[70 + restart..]
+                .iter()
+                .all(|&(_, m)| m == MciState::Running)
+        );
+        assert_eq!(c.sessions, 2, "{c:?}");
+        assert!((55..=65).contains(&c.missed), "{c:?}");
+    }
+
     #[test]
     fn an_unknown_scene_names_the_known_ones() {
         let e = find_scene(&scenes_dir(), "no-such-scene").unwrap_err();
