@@ -3,13 +3,15 @@
 //!
 //! [`RealtimeSim`] is a thin driver around the sans-IO [`Cell`]: two OS
 //! threads (ticks and sends; answers), two UDP sockets and the monotonic
-//! clock. Every 4 ms — absolute
-//! deadlines `start + k · 4 ms`, so waiting late once never shifts the
-//! grid — it advances the cell one tick with the newest joint reference
-//! that arrived during the period (none: the servo holds the last one, as
-//! the IRC5 does), then sends the newest Net F/T record to the streaming
-//! requester and an `EgmRobot` built from the cell's output to the EGM
-//! target. Answers are taken by a second thread as they arrive.
+//! clock. Every 4 ms — absolute deadlines `start + k · 4 ms`, so waking
+//! late once never shifts the grid — it advances the cell one tick with
+//! the newest joint reference that arrived during the period (none: the
+//! servo holds the last one, as the IRC5 does), then sends the newest Net
+//! F/T record to the streaming requester and an `EgmRobot` built from the
+//! cell's output to the EGM target. Answers are taken by a second thread as
+//! they arrive. When the machine stalls for more than a period, the
+//! deadlines already past are skipped (and counted) rather than sent in a
+//! burst.
 //!
 //! The flight side must answer every `EgmRobot` exactly once. The driver
 //! keeps count of messages not answered yet: an answer arriving after a
