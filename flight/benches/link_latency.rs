@@ -18,6 +18,12 @@
 //! - **telemetry bytes per second** at 50 Hz (sealed frames as published,
 //!   without zenoh's and TCP's headers), and heartbeat bytes for scale.
 //!
+//! Commands are sent one every `PTWL_BENCH_INTERVAL_MS` (default 100 ms):
+//! below the window's throughput (16 outstanding per round trip), so the
+//! figure is the latency a command meets, not time spent waiting for
+//! window room behind a burst (a burst of more than a window is paced by
+//! the round trip by design).
+//!
 //! Run: `cargo bench -p ptwl-flight --bench link_latency`
 //! (`PTWL_BENCH_COMMANDS` sets the number of commands, default 300).
 
@@ -88,15 +94,16 @@ fn main() {
     }
     let delay_s = env_f64("PTWL_BENCH_DELAY_S", 0.5);
     let commands = env_f64("PTWL_BENCH_COMMANDS", 300.0) as usize;
+    let interval_ms = env_f64("PTWL_BENCH_INTERVAL_MS", 100.0);
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
         .build()
         .expect("tokio runtime");
-    rt.block_on(run(delay_s, commands));
+    rt.block_on(run(delay_s, commands, interval_ms));
 }
 
-async fn run(delay_s: f64, commands: usize) {
+async fn run(delay_s: f64, commands: usize, interval_ms: f64) {
     let port = TcpListener::bind("127.0.0.1:0")
         .and_then(|l| l.local_addr())
         .expect("a free port")
@@ -200,7 +207,7 @@ async fn run(delay_s: f64, commands: usize) {
         let t = Instant::now();
         let ticket = ground.enqueue(Command::Tare).await.expect("enqueue");
         sent.push((ticket, t));
-        tokio::time::sleep(Duration::from_millis(25)).await;
+        tokio::time::sleep(Duration::from_secs_f64(interval_ms / 1e3)).await;
     }
     let mut completed_at: HashMap<u64, Instant> = HashMap::new();
     let deadline = Instant::now() + Duration::from_secs_f64(10.0 + 4.0 * delay_s);
@@ -240,7 +247,7 @@ async fn run(delay_s: f64, commands: usize) {
         }
     }
     println!(
-        "link_latency: loopback zenoh, emulated one-way delay {delay_s} s, {commands} commands"
+        "link_latency: loopback zenoh, emulated one-way delay {delay_s} s, {commands} commands, one every {interval_ms} ms"
     );
     print_ms(
         "command latency beyond the delay (enqueue → executor)",
