@@ -200,6 +200,28 @@ async fn run(delay_s: f64, commands: usize, interval_ms: f64) {
         tokio::time::sleep(Duration::from_millis(10)).await;
     }
 
+    // Completions are stamped as they arrive, by a task of their own, so
+    // the time spent enqueueing never counts as round trip.
+    let completed_at: Arc<Mutex<HashMap<u64, Instant>>> = Arc::default();
+    let collector = {
+        let completed_at = completed_at.clone();
+        tokio::spawn(async move {
+            loop {
+                match updates.recv().await {
+                    Ok(GroundUpdate::Stage(s)) if matches!(s.stage, Stage::Completed(_)) => {
+                        let now = Instant::now();
+                        completed_at
+                            .lock()
+                            .expect("completions")
+                            .entry(s.ticket.0)
+                            .or_insert(now);
+                    }
+                    Err(tokio::sync::broadcast::error::RecvError::Closed) => return,
+                    _ => {}
+                }
+            }
+        })
+    };
     let stats_before = flight.wire_stats().await.expect("flight");
     let tm_from = Instant::now();
     let mut sent: Vec<(ptwl_common::link::sender::Ticket, Instant)> = Vec::new();
@@ -209,17 +231,12 @@ async fn run(delay_s: f64, commands: usize, interval_ms: f64) {
         sent.push((ticket, t));
         tokio::time::sleep(Duration::from_secs_f64(interval_ms / 1e3)).await;
     }
-    let mut completed_at: HashMap<u64, Instant> = HashMap::new();
     let deadline = Instant::now() + Duration::from_secs_f64(10.0 + 4.0 * delay_s);
-    while completed_at.len() < commands && Instant::now() < deadline {
-        match tokio::time::timeout(Duration::from_millis(200), updates.recv()).await {
-            Ok(Ok(GroundUpdate::Stage(s))) if matches!(s.stage, Stage::Completed(_)) => {
-                completed_at.entry(s.ticket.0).or_insert_with(Instant::now);
-            }
-            Ok(Err(tokio::sync::broadcast::error::RecvError::Closed)) => break,
-            _ => {}
-        }
+    while completed_at.lock().expect("completions").len() < commands && Instant::now() < deadline {
+        tokio::time::sleep(Duration::from_millis(50)).await;
     }
+    collector.abort();
+    let completed_at = completed_at.lock().expect("completions").clone();
     let tm_secs = tm_from.elapsed().as_secs_f64();
     let stats_after = flight.wire_stats().await.expect("flight");
 

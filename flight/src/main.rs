@@ -29,6 +29,11 @@
 //!   EGM and RDT protocols, so the flight runtime is exactly the one a
 //!   robot cell runs. The status line adds the simulator's view (replies
 //!   missed, port pose, scene state).
+//! - The command link: with a `[link]` table in the configuration the
+//!   real-robot mode serves the zenoh link (the executor takes its commands
+//!   on the EGM thread); `--sim` serves it only with `--link`.
+//!   `--link-listen ENDPOINT` overrides the listen endpoint; `--no-link`
+//!   runs without it. `keygen FILE` writes a new shared key.
 //! - `--duration S` (either run mode): stop after S seconds and print a
 //!   one-line summary on stdout (`summary cycles=… rate_hz=… …`), exit 0.
 
@@ -90,6 +95,18 @@ struct RunArgs {
     /// Seed of the simulated scene's misalignment and sensor noise.
     #[arg(long, requires = "sim", default_value_t = 1)]
     seed: u64,
+    /// With `--sim`: also serve the command link of the configuration's
+    /// `[link]` (the real-robot mode serves it whenever `[link]` is there).
+    #[arg(long, requires = "sim")]
+    link: bool,
+    /// Run without the command link even though the configuration has a
+    /// `[link]` (the arm then only holds).
+    #[arg(long, conflicts_with = "link")]
+    no_link: bool,
+    /// Listen for ground consoles on this zenoh endpoint instead of the
+    /// configured `[link.transport] listen` (e.g. tcp/127.0.0.1:7447).
+    #[arg(long, value_name = "ENDPOINT")]
+    link_listen: Option<String>,
     /// Stop after this many seconds and print a summary.
     #[arg(long, value_name = "S", value_parser = positive_seconds)]
     duration: Option<f64>,
@@ -97,6 +114,13 @@ struct RunArgs {
 
 #[derive(Debug, Subcommand)]
 enum Command {
+    /// Write a new random link key (64 hex characters) to FILE, readable by
+    /// the owner only; never overwrites a file. Give the same file to
+    /// flight (`[link] key_file`) and to every console (`--key`).
+    Keygen {
+        /// Where to write the key.
+        file: PathBuf,
+    },
     /// Forward kinematics: the tool0 pose in base for six joint angles (degrees).
     #[command(allow_negative_numbers = true)]
     Fk(FkArgs),
@@ -259,6 +283,7 @@ fn run(cli: Cli) -> Result<()> {
         Some(Command::Fk(args)) => fk(&args),
         Some(Command::Ik(args)) => ik(&args),
         Some(Command::CheckConfig { file }) => check_config(&file),
+        Some(Command::Keygen { file }) => keygen(&file),
         None => match (&cli.run.sim, &cli.run.config) {
             (Some(scene), _) => sim_mode::run(scene, &cli.run),
             (None, Some(file)) => run_robot(file, &cli.run),
@@ -301,9 +326,47 @@ fn run_robot(file: &Path, args: &RunArgs) -> Result<()> {
     if let Some(s) = args.duration {
         stop_after(&stop, s)?;
     }
-    let runtime = Runtime::start(settings, controller).context("starting the control loop")?;
+    let (link, supervisor) = match (&loaded.flight.link, args.no_link) {
+        (Some(_), false) => {
+            let section = link_section(&loaded, args)?;
+            let dir = file.parent().unwrap_or(Path::new("."));
+            let (service, executor) = ptwl_flight::io::linked::LinkService::start(&section, dir)
+                .map_err(|e| InvalidInput(format!("{}: {e}", file.display())))?;
+            tracing::info!(
+                listen = ?section.transport.listen,
+                robot = %section.transport.robot,
+                authenticated = service.is_authenticated(),
+                "command link open; consoles may dial in"
+            );
+            let sup: Box<dyn ptwl_flight::io::egm_server::Supervisor> = Box::new(executor);
+            (Some(service), Some(sup))
+        }
+        (None, _) if args.link_listen.is_some() => {
+            return Err(InvalidInput(format!(
+                "--link-listen: {} has no [link] table to serve",
+                file.display()
+            ))
+            .into());
+        }
+        _ => {
+            tracing::warn!("no command link: nothing will command the arm, which holds");
+            (None, None)
+        }
+    };
+    let runtime = Runtime::start_supervised(
+        settings,
+        controller,
+        ptwl_flight::io::FlightClock::start(),
+        supervisor,
+    )
+    .context("starting the control loop")?;
     let started = std::time::Instant::now();
     let report = runtime.serve(&stop, Duration::from_secs(1));
+    if let Some(link) = link
+        && let Err(e) = link.shutdown()
+    {
+        tracing::warn!("closing the link: {e}");
+    }
     if report.controller.is_none() {
         anyhow::bail!("the EGM thread failed; the robot was not held on the way out");
     }
@@ -322,6 +385,28 @@ fn run_robot(file: &Path, args: &RunArgs) -> Result<()> {
         );
     }
     Ok(())
+}
+
+/// The configuration's `[link]` with the command line's overrides.
+fn link_section(
+    loaded: &ptwl_common::config::LoadedFlightConfig,
+    args: &RunArgs,
+) -> Result<ptwl_common::config::flight_link::FlightLinkSection> {
+    let file = &loaded.files.flight;
+    let mut section = loaded.flight.link.clone().ok_or_else(|| {
+        InvalidInput(format!(
+            "{} has no [link] table: add one to serve the command link",
+            file.display()
+        ))
+    })?;
+    if let Some(endpoint) = &args.link_listen {
+        section.transport.listen = vec![endpoint.clone()];
+        use ptwl_common::config::Validate;
+        section
+            .validate()
+            .map_err(|e| InvalidInput(format!("--link-listen {endpoint}: {}: {}", e.key, e.message)))?;
+    }
+    Ok(section)
 }
 
 /// Logs to stderr at `RUST_LOG` (default `info`).
@@ -351,29 +436,24 @@ fn stop_after(stop: &ptwl_flight::runtime::shutdown::ShutdownSignal, seconds: f6
 
 /// `--sim SCENE`: the flight runtime against the in-process simulator.
 mod sim_mode {
-    use std::net::SocketAddr;
-    use std::path::{Path, PathBuf};
+    use std::path::PathBuf;
     use std::time::{Duration, Instant};
 
     use anyhow::{Context, Result};
     use ptwl_common::config::FlightConfig;
-    use ptwl_flight::controller::{Controller, Mode};
-    use ptwl_flight::io::FlightClock;
+    use ptwl_flight::controller::Mode;
     use ptwl_flight::io::egm_server::Telemetry;
     use ptwl_flight::runtime::shutdown::ShutdownSignal;
     use ptwl_flight::runtime::status::{StatusReporter, log_event};
-    use ptwl_flight::runtime::{Runtime, RuntimeSettings};
-    use ptwl_flight::sim::cell::{Cell, SimParams};
-    use ptwl_flight::sim::realtime::{RealtimeSim, SimStatus, find_scene, scene_text};
+    use ptwl_flight::sim::embedded::{
+        SimFlightError, SimFlightOptions, SimFlightReport, SimulatedFlight,
+    };
+    use ptwl_flight::sim::realtime::{SimStatus, scene_text};
 
     use super::{InvalidInput, RunArgs, init_logging, stop_after};
 
     /// The configuration used when `--config` is not given.
     const DEFAULT_CONFIG: &str = "config/flight.toml";
-
-    fn loopback() -> SocketAddr {
-        SocketAddr::from(([127, 0, 0, 1], 0))
-    }
 
     /// Runs until ctrl-c (or `--duration`), then prints the summary.
     pub(super) fn run(scene: &str, args: &RunArgs) -> Result<()> {
@@ -381,53 +461,45 @@ mod sim_mode {
             .config
             .clone()
             .unwrap_or_else(|| PathBuf::from(DEFAULT_CONFIG));
-        let dir = file.parent().unwrap_or(Path::new(".")).to_path_buf();
-        let invalid = |e: &dyn std::fmt::Display| InvalidInput(e.to_string());
-
-        // Everything that can be wrong with the input is checked before
-        // anything starts.
-        let scene_file = find_scene(&dir.join("scenes"), scene).map_err(|e| invalid(&e))?;
-        let loaded = FlightConfig::load(&file).map_err(|e| invalid(&e))?;
-        let params = SimParams::load(&dir.join("sim.toml")).map_err(|e| invalid(&e))?;
-        let cell = Cell::from_scene_file(&scene_file, &loaded.robot, &params, args.seed)
-            .map_err(|e| invalid(&e))?;
-        let in_file = |e: &dyn std::fmt::Display| InvalidInput(format!("{}: {e}", file.display()));
-        let controller = Controller::from_config(&loaded).map_err(|e| in_file(&e))?;
-        let scene_name = cell.name().to_owned();
-
+        // The link is served only when asked for: a simulation on one
+        // machine needs no key unless consoles are to command it.
+        let link = if args.link {
+            let loaded = FlightConfig::load(&file).map_err(|e| InvalidInput(e.to_string()))?;
+            Some(super::link_section(&loaded, args)?)
+        } else {
+            None
+        };
+        let opts = SimFlightOptions {
+            config: file,
+            scene: scene.to_owned(),
+            seed: args.seed,
+            link,
+        };
         init_logging();
+        let mut flight = match SimulatedFlight::start(&opts) {
+            Ok(f) => f,
+            Err(SimFlightError::Invalid(m)) => return Err(InvalidInput(m).into()),
+            Err(e) => return Err(e).context("starting the simulated flight side"),
+        };
         let stop = ShutdownSignal::new();
         stop.trigger_on_ctrl_c()
             .context("installing the ctrl-c handler")?;
-
-        // The simulator's Net F/T socket first: the runtime's client sends
-        // its start request as soon as it runs.
-        let sim = RealtimeSim::bind(cell, loopback(), loopback())
-            .context("binding the simulator's sockets on loopback")?;
-        let netft = sim.netft_addr()?;
-        let settings = RuntimeSettings::from_config(&loaded)
-            .map_err(|e| in_file(&e))?
-            .with_egm_listen(loopback())
-            .with_netft(netft, &loaded)
-            .map_err(|e| in_file(&e))?;
-        let mut runtime = Runtime::start_with_clock(settings, controller, FlightClock::start())
-            .context("starting the control loop")?;
-        let egm = runtime.egm_addr();
-        let mut sim = sim.spawn(egm).context("starting the simulator")?;
+        let scene_name = flight.scene.clone();
         tracing::info!(
             scene = %scene_name,
             seed = args.seed,
-            %egm,
-            %netft,
+            egm = %flight.runtime.egm_addr(),
+            netft = %flight.sim.netft_addr(),
+            link = flight.link.is_some(),
             "flight control loop running against the simulated cell over loopback"
         );
         if let Some(s) = args.duration {
             stop_after(&stop, s)?;
         }
 
-        let egm_stats = runtime.egm_stats();
-        let netft_stats = runtime.netft_stats();
-        let sim_stats = sim.stats();
+        let egm_stats = flight.runtime.egm_stats();
+        let netft_stats = flight.runtime.netft_stats();
+        let sim_stats = flight.sim.stats();
         let mut reporter = StatusReporter::new();
         let start = Instant::now();
         let netft_counters = || netft_stats.as_ref().map(|n| n.counters());
@@ -442,21 +514,21 @@ mod sim_mode {
         let mut next = start + Duration::from_secs(1);
         let mut failed = None;
         while !stop.is_triggered() {
-            if !runtime.is_running() {
+            if !flight.runtime.is_running() {
                 failed = Some("the EGM thread ended unexpectedly");
                 break;
             }
-            if sim.is_finished() {
+            if flight.sim.is_finished() {
                 failed = Some("the simulator thread ended unexpectedly");
                 break;
             }
-            for e in runtime.events().try_iter() {
+            for e in flight.runtime.events().try_iter() {
                 log_event(&e);
             }
             let now = Instant::now();
             if now >= next {
                 next += Duration::from_secs(1);
-                let telemetry = runtime.telemetry().get();
+                let telemetry = flight.runtime.telemetry().get();
                 let line = reporter.line(
                     now,
                     egm_stats.counters(),
@@ -465,7 +537,7 @@ mod sim_mode {
                     &telemetry,
                 );
                 let sim_now = sim_stats.counters();
-                let status = sim.status().map(|s| s.get());
+                let status = flight.sim.status().map(|s| s.get());
                 tracing::info!(
                     "{}",
                     status_line(
@@ -488,13 +560,20 @@ mod sim_mode {
         let elapsed = start.elapsed().as_secs_f64();
         let egm_end = egm_stats.counters();
         let sim_end = sim_stats.counters();
-        let status = sim.status().map(|s| s.get());
+        let status = flight.sim.status().map(|s| s.get());
 
-        let report = runtime.shutdown();
+        let report = flight.stop();
+        if let Some(e) = &report.link_error {
+            tracing::warn!("closing the link: {e}");
+        }
+        let SimFlightReport {
+            runtime: report,
+            sim,
+            ..
+        } = report;
         for e in &report.events {
             log_event(e);
         }
-        let sim = sim.stop();
         if let Some(why) = failed {
             anyhow::bail!(why);
         }
@@ -589,6 +668,13 @@ mod sim_mode {
     }
 }
 
+fn keygen(file: &Path) -> Result<()> {
+    use ptwl_common::link::auth::LinkKey;
+    LinkKey::write_new(file).map_err(|e| InvalidInput(e.to_string()))?;
+    println!("wrote a new link key to {}", file.display());
+    Ok(())
+}
+
 fn kinematics() -> Result<Kinematics> {
     Kinematics::new(&RobotDescription::irb120()).context("building the IRB120 kinematics")
 }
@@ -638,6 +724,32 @@ fn check_config(file: &std::path::Path) -> Result<()> {
         .map_err(|e| InvalidInput(format!("{}: {e}", file.display())))?;
     let mut out = std::io::stdout().lock();
     let f = &loaded.files;
+    let link = match &loaded.flight.link {
+        None => "none (no [link] table: the arm can only hold)".to_owned(),
+        Some(l) => {
+            let dir = f.flight.parent().unwrap_or(std::path::Path::new("."));
+            let auth = match l.auth(dir) {
+                ptwl_common::config::flight_link::LinkAuth::KeyFile(p) if p.exists() => {
+                    format!("key {}", p.display())
+                }
+                ptwl_common::config::flight_link::LinkAuth::KeyFile(p) => format!(
+                    "key {} MISSING (write one with `ptwl-flight keygen {}`)",
+                    p.display(),
+                    p.display()
+                ),
+                ptwl_common::config::flight_link::LinkAuth::Unauthenticated => {
+                    "UNAUTHENTICATED (development)".to_owned()
+                }
+            };
+            format!(
+                "robot {} on {}, {auth}, link loss: {:?}, telemetry {} Hz",
+                l.transport.robot,
+                l.transport.listen.join(", "),
+                l.loss.policy,
+                l.protocol.telemetry_rate_hz
+            )
+        }
+    };
     writeln!(out, "flight config  {}", f.flight.display())?;
     writeln!(
         out,
@@ -661,6 +773,7 @@ fn check_config(file: &std::path::Path) -> Result<()> {
         f.dither.display()
     )?;
     let c = loaded.control();
+    writeln!(out, "link           {link}")?;
     writeln!(
         out,
         "safety         hard limits {} N / {} N·m; wrench stale after {} ms; workspace {:?}..{:?} m",

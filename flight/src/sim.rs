@@ -17,10 +17,13 @@
 //! - [`lockstep`]: the control core and the cell in one loop, no sockets.
 //! - [`realtime`]: the cell behind real sockets at 250 Hz, playing the
 //!   IRC5 (EGM) and the Net F/T (RDT) for a flight program.
+//! - [`embedded`]: the whole flight side (runtime, optional zenoh link)
+//!   against the real-time simulator in one process.
 
 pub mod cell;
 pub mod clock;
 pub mod contact;
+pub mod embedded;
 pub mod lockstep;
 pub mod realtime;
 pub mod scene;

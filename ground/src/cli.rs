@@ -46,7 +46,7 @@ pub struct CheckArgs {
 }
 
 /// Arguments of `ptwl-ground run`.
-#[derive(Debug, Args)]
+#[derive(Clone, Debug, Args)]
 pub struct RunArgs {
     /// The script to run (`.ptwl`, one command per line).
     pub file: PathBuf,
@@ -87,4 +87,16 @@ pub struct RunArgs {
     /// Gain profiles; when given, profile names are checked against it.
     #[arg(long, value_name = "CONFIG")]
     pub profiles: Option<PathBuf>,
+    /// Start the flight side and the simulated cell with this scene in
+    /// this process (a real zenoh session on loopback with a key made for
+    /// the run) and run the script against it; --connect, --robot and
+    /// --key are then taken from it.
+    #[arg(long, value_name = "SCENE", conflicts_with_all = ["key", "insecure_dev"])]
+    pub demo: Option<String>,
+    /// Seed of the demo scene's misalignment and sensor noise.
+    #[arg(long, default_value_t = 1, requires = "demo")]
+    pub scene_seed: u64,
+    /// The demo's flight configuration.
+    #[arg(long, value_name = "FILE", default_value = "config/flight.toml", requires = "demo")]
+    pub flight_config: PathBuf,
 }

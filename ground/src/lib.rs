@@ -10,9 +10,12 @@
 //!   such as the console and `run` hang off the same enum).
 //! - [`check`]: `ptwl-ground check`: parse a script, print its commands in
 //!   canonical form or every error as `FILE:LINE:COL: message`.
+//! - [`demo`]: the embedded demo flight side (flight + simulator + zenoh
+//!   link in this process, with a key generated for the run).
 //! - [`run`]: `ptwl-ground run`: run a script headless over the zenoh
 //!   link, printing every verified stage.
 
 pub mod check;
 pub mod cli;
+pub mod demo;
 pub mod run;

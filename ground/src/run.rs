@@ -36,6 +36,7 @@ use tokio::sync::broadcast::error::RecvError;
 
 use crate::check::language_context;
 use crate::cli::RunArgs;
+use crate::demo::Demo;
 
 /// How a run ended.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -61,6 +62,38 @@ impl Outcome {
 
 /// Runs the script, printing progress to `out` and problems to `err`.
 pub fn run(args: &RunArgs, out: &mut dyn Write, err: &mut dyn Write) -> io::Result<Outcome> {
+    let Some(scene) = &args.demo else {
+        return run_script(args, out, err);
+    };
+    // The script is checked before anything starts.
+    if let Err(message) = prepare_script(args) {
+        writeln!(err, "ptwl-ground run: {message}")?;
+        return Ok(Outcome::Invalid);
+    }
+    let demo = match Demo::start(&args.flight_config, scene, args.scene_seed) {
+        Ok(d) => d,
+        Err(message) => {
+            writeln!(err, "ptwl-ground run --demo: {message}")?;
+            return Ok(Outcome::Invalid);
+        }
+    };
+    writeln!(
+        out,
+        "demo: flight + simulated IRB120 ({}) on {}, link {}",
+        demo.scene(),
+        demo.endpoint,
+        args.link.as_deref().unwrap_or("without emulation")
+    )?;
+    let mut args = args.clone();
+    args.connect = demo.endpoint.clone();
+    args.robot = demo.robot.clone();
+    args.key = Some(demo.key.clone());
+    let outcome = run_script(&args, out, err);
+    writeln!(out, "{}", demo.stop())?;
+    outcome
+}
+
+fn run_script(args: &RunArgs, out: &mut dyn Write, err: &mut dyn Write) -> io::Result<Outcome> {
     let prepared = match prepare(args) {
         Ok(p) => p,
         Err(message) => {
@@ -82,7 +115,7 @@ struct Prepared {
     auth: Authenticator,
 }
 
-fn prepare(args: &RunArgs) -> Result<Prepared, String> {
+fn prepare_script(args: &RunArgs) -> Result<Vec<ScriptLine>, String> {
     let ctx = language_context(args.dither.as_deref(), args.profiles.as_deref())?;
     let text = std::fs::read_to_string(&args.file)
         .map_err(|e| format!("cannot read script {}: {e}", args.file.display()))?;
@@ -99,6 +132,11 @@ fn prepare(args: &RunArgs) -> Result<Prepared, String> {
     if lines.is_empty() {
         return Err(format!("{} holds no command", args.file.display()));
     }
+    Ok(lines)
+}
+
+fn prepare(args: &RunArgs) -> Result<Prepared, String> {
+    let lines = prepare_script(args)?;
     let auth = match (&args.key, args.insecure_dev) {
         (Some(path), false) => {
             Authenticator::keyed(LinkKey::load(path).map_err(|e| e.to_string())?)

@@ -95,6 +95,7 @@ fn ptwl_sim_as_its_own_process_drives_ptwl_flight() {
         .args([
             "--config",
             "config/flight.toml",
+            "--no-link",
             "--egm-listen",
             &format!("127.0.0.1:{egm}"),
             "--netft",

@@ -33,7 +33,12 @@ const LINK_WORKERS: usize = 2;
 /// Why the link could not start.
 #[derive(Debug, thiserror::Error)]
 pub enum LinkStartError {
-    /// The key file is missing or malformed.
+    /// The key file does not exist.
+    #[error(
+        "link key file {0} not found: write one with `ptwl-flight keygen {0}` and give every console the same file"
+    )]
+    MissingKey(std::path::PathBuf),
+    /// The key file is unreadable or malformed.
     #[error("link key: {0}")]
     Key(#[from] KeyError),
     /// The tokio runtime could not be built.
@@ -107,8 +112,9 @@ pub struct LinkService {
 pub fn authenticator(
     section: &FlightLinkSection,
     config_dir: &Path,
-) -> Result<Authenticator, KeyError> {
+) -> Result<Authenticator, LinkStartError> {
     Ok(match section.auth(config_dir) {
+        LinkAuth::KeyFile(path) if !path.exists() => return Err(LinkStartError::MissingKey(path)),
         LinkAuth::KeyFile(path) => Authenticator::keyed(LinkKey::load(&path)?),
         LinkAuth::Unauthenticated => {
             Authenticator::development(DevelopmentMode::accept_unauthenticated_link())

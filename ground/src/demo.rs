@@ -1,0 +1,93 @@
+//! The embedded demo: the whole flight side against the simulated cell,
+//! started inside the console's process, behind a real zenoh session on
+//! loopback with a key generated for this run.
+//!
+//! This is the one place ground links flight's code (the architecture
+//! allows it for the demo only). The demo is otherwise a real session:
+//! the console dials flight's zenoh endpoint, every command is sealed with
+//! the run's key, the link emulator (a `--link` preset) delays and drops
+//! messages at the console, and flight talks EGM and Net F/T over loopback
+//! UDP to the simulator.
+
+use std::net::TcpListener;
+use std::path::{Path, PathBuf};
+
+use ptwl_common::config::FlightConfig;
+use ptwl_common::link::auth::LinkKey;
+use ptwl_flight::sim::embedded::{SimFlightOptions, SimulatedFlight};
+use ptwl_flight::sim::realtime::scene_text;
+
+/// A running demo flight side.
+#[derive(Debug)]
+pub struct Demo {
+    flight: SimulatedFlight,
+    dir: PathBuf,
+    /// The endpoint flight listens on.
+    pub endpoint: String,
+    /// The robot id.
+    pub robot: String,
+    /// The run's key file.
+    pub key: PathBuf,
+}
+
+impl Demo {
+    /// Starts flight + simulator with `scene` (seeded), the configuration
+    /// at `config` (its `[link]` with this run's key and a free loopback
+    /// endpoint).
+    pub fn start(config: &Path, scene: &str, seed: u64) -> Result<Demo, String> {
+        let loaded = FlightConfig::load(config).map_err(|e| e.to_string())?;
+        let mut link = loaded.flight.link.clone().ok_or_else(|| {
+            format!(
+                "{} has no [link] table for the demo to serve",
+                config.display()
+            )
+        })?;
+        let dir = std::env::temp_dir().join(format!("ptwl-demo-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+        let key = dir.join("link.key");
+        let _ = std::fs::remove_file(&key);
+        LinkKey::write_new(&key).map_err(|e| e.to_string())?;
+        let port = TcpListener::bind("127.0.0.1:0")
+            .and_then(|l| l.local_addr())
+            .map_err(|e| format!("finding a free loopback port: {e}"))?
+            .port();
+        let endpoint = format!("tcp/127.0.0.1:{port}");
+        link.key_file = Some(key.clone());
+        link.development_unauthenticated = false;
+        link.transport.listen = vec![endpoint.clone()];
+        // Loopback: the emulated delay is added above zenoh.
+        link.transport.one_way_delay_s = 0.0;
+        let robot = link.transport.robot.clone();
+        let flight = SimulatedFlight::start(&SimFlightOptions {
+            config: config.to_path_buf(),
+            scene: scene.to_owned(),
+            seed,
+            link: Some(link),
+        })
+        .map_err(|e| e.to_string())?;
+        Ok(Demo {
+            flight,
+            dir,
+            endpoint,
+            robot,
+            key,
+        })
+    }
+
+    /// The scene's name.
+    pub fn scene(&self) -> &str {
+        &self.flight.scene
+    }
+
+    /// Stops everything; returns how the task stands, as one line.
+    pub fn stop(self) -> String {
+        let Demo { flight, dir, .. } = self;
+        let scene = flight.scene.clone();
+        let report = flight.stop();
+        let _ = std::fs::remove_dir_all(&dir);
+        match report.sim {
+            Some(sim) => format!("scene {scene}: {}", scene_text(&sim.cell().scene_status())),
+            None => format!("scene {scene}: the simulator thread failed"),
+        }
+    }
+}
