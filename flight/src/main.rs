@@ -402,9 +402,12 @@ fn link_section(
     if let Some(endpoint) = &args.link_listen {
         section.transport.listen = vec![endpoint.clone()];
         use ptwl_common::config::Validate;
-        section
-            .validate()
-            .map_err(|e| InvalidInput(format!("--link-listen {endpoint}: {}: {}", e.key, e.message)))?;
+        section.validate().map_err(|e| {
+            InvalidInput(format!(
+                "--link-listen {endpoint}: {}: {}",
+                e.key, e.message
+            ))
+        })?;
     }
     Ok(section)
 }
@@ -490,9 +493,15 @@ mod sim_mode {
             seed = args.seed,
             egm = %flight.runtime.egm_addr(),
             netft = %flight.sim.netft_addr(),
-            link = flight.link.is_some(),
             "flight control loop running against the simulated cell over loopback"
         );
+        if let Some(l) = &opts.link {
+            tracing::info!(
+                listen = ?l.transport.listen,
+                robot = %l.transport.robot,
+                "command link open; consoles may dial in"
+            );
+        }
         if let Some(s) = args.duration {
             stop_after(&stop, s)?;
         }

@@ -97,6 +97,11 @@ pub struct RunArgs {
     #[arg(long, default_value_t = 1, requires = "demo")]
     pub scene_seed: u64,
     /// The demo's flight configuration.
-    #[arg(long, value_name = "FILE", default_value = "config/flight.toml", requires = "demo")]
+    #[arg(
+        long,
+        value_name = "FILE",
+        default_value = "config/flight.toml",
+        requires = "demo"
+    )]
     pub flight_config: PathBuf,
 }

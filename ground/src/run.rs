@@ -298,6 +298,13 @@ async fn drive(
     log: &mut Log<'_>,
 ) -> Result<Outcome, RunError> {
     let none = BTreeMap::new();
+    // Ask for authority at once: the request travels while the sender
+    // synchronises, so the two round trips overlap.
+    let held = g.with(|l, _| l.authority().holds_authority()).await?;
+    if !held {
+        log.line("asking for command authority")?;
+        g.take_authority(false).await?;
+    }
     wait_for(
         g,
         updates,
@@ -311,9 +318,7 @@ async fn drive(
     if g.with(|l, _| l.flight_authenticated()).await? == Some(false) {
         log.line("WARNING: flight runs its link UNAUTHENTICATED (development mode)")?;
     }
-    if !g.with(|l, _| l.authority().holds_authority()).await? {
-        log.line("asking for command authority")?;
-        g.take_authority(false).await?;
+    if !held {
         wait_for(
             g,
             updates,
@@ -340,31 +345,31 @@ async fn drive(
     }
     log.line("holding command authority")?;
 
+    // Queued commands go out together (flight runs them in order, no
+    // round trip between them). An urgent command (abort, hold, freeze)
+    // would overtake everything queued before it, so in a script it is a
+    // sequence point: it is sent once everything before it has ended.
     let mut tickets = BTreeMap::new();
+    let mut watched: Vec<Ticket> = Vec::new();
     for line in lines {
+        let urgent = line.command.is_urgent();
+        if urgent {
+            wait_all_final(g, updates, deadline, log, &tickets, &watched).await?;
+        }
         let t = g.enqueue(line.command.clone()).await?;
         log.line(&format!(
-            "line {:>3}  queued   {}",
+            "line {:>3}  {}   {}",
             line.line,
+            if urgent { "urgent" } else { "queued" },
             format_command(&line.command)
         ))?;
         tickets.insert(t, (line.line, line.command.name().to_string()));
+        watched.push(t);
+        if urgent {
+            wait_all_final(g, updates, deadline, log, &tickets, &watched).await?;
+        }
     }
-    let watched: Vec<Ticket> = tickets.keys().copied().collect();
-    let all = watched.clone();
-    wait_for(
-        g,
-        updates,
-        deadline,
-        "waiting for every command to end",
-        log,
-        &tickets,
-        move |l, _| {
-            all.iter()
-                .all(|t| l.sender().entry(*t).is_some_and(|e| e.stage.is_final()))
-        },
-    )
-    .await?;
+    wait_all_final(g, updates, deadline, log, &tickets, &watched).await?;
     // Drain the updates already published so the last stages are printed.
     while let Ok(u) = updates.try_recv() {
         report(Ok(u), log, &tickets)?;
@@ -384,6 +389,31 @@ async fn drive(
     } else {
         Outcome::NotCompleted
     })
+}
+
+/// Waits until every command in `watched` is in a final stage.
+async fn wait_all_final(
+    g: &GroundHandle,
+    updates: &mut tokio::sync::broadcast::Receiver<GroundUpdate>,
+    deadline: Instant,
+    log: &mut Log<'_>,
+    tickets: &BTreeMap<Ticket, (usize, String)>,
+    watched: &[Ticket],
+) -> Result<(), RunError> {
+    let all = watched.to_vec();
+    wait_for(
+        g,
+        updates,
+        deadline,
+        "waiting for every command to end",
+        log,
+        tickets,
+        move |l, _| {
+            all.iter()
+                .all(|t| l.sender().entry(*t).is_some_and(|e| e.stage.is_final()))
+        },
+    )
+    .await
 }
 
 fn report(
