@@ -24,7 +24,7 @@ pub enum Command {
     /// dial flight, take command authority, queue every command and print
     /// each verified stage; exit 0 when all completed, 1 when not, 2 when
     /// the script or the arguments are unusable (nothing sent).
-    Run(RunArgs),
+    Run(Box<RunArgs>),
 }
 
 /// Arguments of `ptwl-ground check`.

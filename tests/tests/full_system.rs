@@ -66,14 +66,14 @@ fn the_demo_runs_a_script_through_the_2s_delayed_link_and_every_command_complete
     assert_eq!(out.status.code(), Some(0), "{}", show(&out));
     assert!(stdout.contains("4 of 4 commands completed"), "{stdout}");
     assert!(stdout.contains("scene free-space:"), "{stdout}");
-    // Verification crosses the emulated link: flight's "accepted" for the
-    // first command reaches ground no sooner than one 4 s round trip after
-    // it was queued (2 s each way, 20 ms jitter).
+    // Verification crosses the emulated link: flight's word on the first
+    // command reaches ground no sooner than one 4 s round trip after it
+    // was queued (2 s each way, 20 ms jitter).
     let queued = time_of(&stdout, &["line   2", "queued"]).expect("queued line");
-    let accepted = time_of(&stdout, &["line   2", "accepted"]).expect("accepted line");
+    let verified = time_of(&stdout, &["line   2", "completed"]).expect("completed line");
     assert!(
-        accepted - queued >= 3.9,
-        "accepted {accepted} s, queued {queued} s:\n{stdout}"
+        verified - queued >= 3.9,
+        "completed {verified} s, queued {queued} s:\n{stdout}"
     );
     // In order: each command completes after the one before it.
     let done: Vec<f64> = [2, 3, 4, 5]
