@@ -71,6 +71,10 @@ pub struct RunArgs {
     /// Link presets file.
     #[arg(long, value_name = "FILE", default_value = "config/links.toml")]
     pub links: PathBuf,
+    /// A zenoh JSON5 configuration (routers, TLS, access control) merged
+    /// under the console's own settings.
+    #[arg(long, value_name = "FILE")]
+    pub zenoh_config: Option<PathBuf>,
     /// The real link's one-way delay, seconds (zenoh's timeouts grow with it).
     #[arg(long, value_name = "S", default_value_t = 0.0)]
     pub delay: f64,

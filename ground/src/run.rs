@@ -151,6 +151,7 @@ fn prepare(args: &RunArgs) -> Result<Prepared, String> {
         listen: Vec::new(),
         connect: vec![args.connect.clone()],
         one_way_delay_s: args.delay,
+        zenoh_config: args.zenoh_config.clone(),
         ..TransportConfig::default()
     };
     let mut link = GroundLinkConfig::default();

@@ -147,7 +147,8 @@ mod tests {
     fn nested_errors_name_their_table_and_line() {
         let e = parse("key_file = \"k\"\n[loss]\npolicy = \"panic\"\n").unwrap_err();
         assert_eq!(e.line, Some(3), "{e}");
-        let e = parse("key_file = \"k\"\n[transport]\nlisten = [\"udp/nowhere\"]\n").unwrap_err();
+        let e =
+            parse("key_file = \"k\"\n[transport]\nlisten = [\"not an endpoint\"]\n").unwrap_err();
         assert_eq!(e.key.as_deref(), Some("transport.listen[0]"), "{e}");
         let e = parse("key_file = \"k\"\n[transport]\nlisten = []\n").unwrap_err();
         assert_eq!(e.key.as_deref(), Some("transport.listen"), "{e}");

@@ -141,7 +141,10 @@ impl LinkService {
             .enable_all()
             .build()
             .map_err(LinkStartError::Runtime)?;
-        let mut settings = FlightSettings::new(section.transport.clone());
+        let mut transport = section.transport.clone();
+        // Like every path in flight.toml, the zenoh file is relative to it.
+        transport.zenoh_config = transport.zenoh_config.map(|p| config_dir.join(p));
+        let mut settings = FlightSettings::new(transport);
         settings.link = section.protocol.clone();
         let (handle, port) = runtime.block_on(FlightHandle::start(settings, auth))?;
         let executor = LinkedExecutor::new(

@@ -62,7 +62,8 @@ pub struct TransportConfig {
     pub one_way_delay_s: f64,
     /// Multicast scouting; off, since both ends know their endpoints.
     pub multicast_scouting: bool,
-    /// A zenoh JSON5 configuration merged under these settings.
+    /// A zenoh JSON5 configuration merged under these settings (routers,
+    /// TLS, access control); in `flight.toml`, relative to that file.
     pub zenoh_config: Option<PathBuf>,
 }
 
