@@ -41,6 +41,15 @@
 //! or wedged peg. Each sampled point carries its own Hunt–Crossley normal
 //! force and stick–slip friction anchor ([`crate::sim::contact`]), kept in
 //! the frame of the surface it touches.
+//!
+//! Most sampled points are clear of the other body most of the time (the
+//! far side of a rim, a mouth millimetres above the board). A shape tells a
+//! point outside it its clearance, a distance it can move without entering;
+//! each pair keeps an odometer, an upper bound on how far any of its points
+//! has moved relative to the shape, and a point is skipped until the
+//! odometer has run its clearance. The skipped point would have been found
+//! outside, so the contact forces are exactly those of testing every point
+//! at every substep, at a fraction of the cost.
 
 use nalgebra::{
     Isometry3, Matrix3, Matrix6, Point3, Translation3, Unit, UnitQuaternion, Vector2, Vector3,
@@ -68,6 +77,12 @@ pub const INCH_M: f64 = 0.0254;
 /// 7 mm/s) and small against the tightest clearance here (44 µm radial in
 /// the sleeve), so a snapping body meets a wall at most this deep.
 pub const MAX_POINT_STEP_M: f64 = 2e-6;
+
+/// A grasp deflection component (m or rad) below which it is taken as
+/// zero: squares and products of it stay far from the subnormal range
+/// (below 2.2e-308), and it is some fifty orders of magnitude below any
+/// length that matters here.
+const NEGLIGIBLE_DEFLECTION: f64 = 1e-60;
 
 /// Grasp and sensor compliance between the port and the held object
 /// (`[params.grasp]` of a scene file).
@@ -280,6 +295,15 @@ impl HeldBody {
             step *= MAX_POINT_STEP_M / motion;
         }
         self.deflection += step;
+        // Out of contact the deflection decays geometrically (by
+        // `τ/(τ + h)` a substep) and would within a second reach subnormal
+        // numbers, whose arithmetic is a hundred times slower on x86 and
+        // never quite reaches zero; anything this small is zero.
+        for v in self.deflection.iter_mut() {
+            if v.abs() < NEGLIGIBLE_DEFLECTION {
+                *v = 0.0;
+            }
+        }
         self.transmitted = self.k.component_mul(&self.deflection) + self.d.component_mul(&step) / h;
     }
 
@@ -355,6 +379,10 @@ pub struct Penetration {
     pub normal: Vector3<f64>,
 }
 
+/// A point inside a shape (`Ok`) or outside it with a clearance (`Err`, m):
+/// how far it can move, any way, and still be outside.
+type Probe = Result<Penetration, f64>;
+
 /// A point of a body's frame in the frame of a shape placed at `in_body`.
 fn local(in_body: &Isometry3<f64>, p: &Vector3<f64>) -> Vector3<f64> {
     in_body.inverse_transform_point(&Point3::from(*p)).coords
@@ -400,27 +428,29 @@ impl Revolved {
         }
     }
 
-    fn penetration(&self, p: &Vector3<f64>) -> Option<Penetration> {
+    fn probe(&self, p: &Vector3<f64>) -> Probe {
         let q = local(&self.in_body, p);
         let rho = (q.x * q.x + q.y * q.y).sqrt();
         let mut best = f64::NEG_INFINITY;
         let mut face = [0.0; 3];
         for f in &self.faces {
             let s = f[0] * rho + f[1] * q.z - f[2];
-            if s >= 0.0 {
-                return None;
-            }
             if s > best {
                 best = s;
                 face = *f;
             }
+        }
+        // Each face value is 1-Lipschitz in the point (unit `(a, b)`, and
+        // `ρ` is 1-Lipschitz), so the largest is a clearance.
+        if best >= 0.0 {
+            return Err(best);
         }
         let radial = if rho > 1e-12 {
             Vector3::new(q.x / rho, q.y / rho, 0.0)
         } else {
             Vector3::x()
         };
-        Some(Penetration {
+        Ok(Penetration {
             depth: -best,
             normal: self.in_body.rotation * (radial * face[0] + Vector3::z() * face[1]),
         })
@@ -440,23 +470,23 @@ impl Cuboid {
         Self { in_body, half }
     }
 
-    fn penetration(&self, p: &Vector3<f64>) -> Option<Penetration> {
+    fn probe(&self, p: &Vector3<f64>) -> Probe {
         let q = local(&self.in_body, p);
         let mut best = f64::NEG_INFINITY;
         let mut axis = 0;
         for i in 0..3 {
             let s = q[i].abs() - self.half[i];
-            if s >= 0.0 {
-                return None;
-            }
             if s > best {
                 best = s;
                 axis = i;
             }
         }
+        if best >= 0.0 {
+            return Err(best);
+        }
         let mut n = Vector3::zeros();
         n[axis] = if q[axis] >= 0.0 { 1.0 } else { -1.0 };
-        Some(Penetration {
+        Ok(Penetration {
             depth: -best,
             normal: self.in_body.rotation * n,
         })
@@ -510,24 +540,21 @@ impl Prism {
         }
     }
 
-    fn penetration(&self, p: &Vector3<f64>) -> Option<Penetration> {
+    fn probe(&self, p: &Vector3<f64>) -> Probe {
         let q = local(&self.in_body, p);
         let mut best = q.x.abs() - self.half_length;
-        if best >= 0.0 {
-            return None;
-        }
         let mut n = Vector3::new(q.x.signum(), 0.0, 0.0);
         for f in &self.faces {
             let s = f[0] * q.y + f[1] * q.z - f[2];
-            if s >= 0.0 {
-                return None;
-            }
             if s > best {
                 best = s;
                 n = Vector3::new(0.0, f[0], f[1]);
             }
         }
-        Some(Penetration {
+        if best >= 0.0 {
+            return Err(best);
+        }
+        Ok(Penetration {
             depth: -best,
             normal: self.in_body.rotation * n,
         })
@@ -607,22 +634,33 @@ impl SlottedPlate {
         }
     }
 
-    fn penetration(&self, p: &Vector3<f64>) -> Option<Penetration> {
+    fn probe(&self, p: &Vector3<f64>) -> Probe {
         let q = local(&self.in_body, p);
-        if q.z >= 0.0
-            || q.z <= -self.thickness
-            || q.x.abs() >= self.half_extent.x
-            || q.y.abs() >= self.half_extent.y
-        {
-            return None;
+        // Outside, the material lies beyond every region holding the point
+        // (above the face, below the back, beside the plate, within a
+        // slot's column), so the deepest of those is a clearance.
+        let beyond =
+            q.z.max(-self.thickness - q.z)
+                .max(q.x.abs() - self.half_extent.x)
+                .max(q.y.abs() - self.half_extent.y);
+        if beyond >= 0.0 {
+            return Err(self.slots.iter().fold(beyond, |c, s| {
+                let dx = (q.x - s[0]).abs() - s[2];
+                let dy = (q.y - s[1]).abs() - s[3];
+                c.max(-dx.max(dy))
+            }));
         }
         let mut depth = -q.z;
         let mut n = Vector3::z();
-        for s in &self.slots {
+        for (i, s) in self.slots.iter().enumerate() {
             let dx = (q.x - s[0]).abs() - s[2];
             let dy = (q.y - s[1]).abs() - s[3];
             if dx < 0.0 && dy < 0.0 {
-                return None;
+                return Err(self.slots[i..].iter().fold(0.0, |c, s| {
+                    let dx = (q.x - s[0]).abs() - s[2];
+                    let dy = (q.y - s[1]).abs() - s[3];
+                    c.max(-dx.max(dy))
+                }));
             }
             // Outside this slot: the way into it is toward its rectangle.
             let gap = Vector2::new(dx.max(0.0), dy.max(0.0));
@@ -637,7 +675,7 @@ impl SlottedPlate {
                 n = toward / dist.max(1e-15);
             }
         }
-        Some(Penetration {
+        Ok(Penetration {
             depth,
             normal: self.in_body.rotation * n,
         })
@@ -661,11 +699,19 @@ pub enum Shape {
 impl Shape {
     /// Depth and outward normal of a point (body frame) inside the shape.
     pub fn penetration(&self, p: &Vector3<f64>) -> Option<Penetration> {
+        self.probe(p).ok()
+    }
+
+    /// The penetration of a point inside the shape, or for a point outside
+    /// a clearance: a distance (m, ≥ 0) the point can move in any way
+    /// without entering the shape, so [`Contacts::evaluate`] can skip it
+    /// until it may have.
+    fn probe(&self, p: &Vector3<f64>) -> Probe {
         match self {
-            Shape::Revolved(s) => s.penetration(p),
-            Shape::Cuboid(s) => s.penetration(p),
-            Shape::Prism(s) => s.penetration(p),
-            Shape::SlottedPlate(s) => s.penetration(p),
+            Shape::Revolved(s) => s.probe(p),
+            Shape::Cuboid(s) => s.probe(p),
+            Shape::Prism(s) => s.probe(p),
+            Shape::SlottedPlate(s) => s.probe(p),
         }
     }
 
@@ -786,7 +832,43 @@ struct Pair {
     /// Sum of both bounding radii: beyond this the pair cannot touch.
     reach: f64,
     active: bool,
+    /// Farthest point of the set from its body's origin, m: turns a
+    /// rotation of the placement into a bound on point motion.
+    point_extent: f64,
+    /// The placement (point body in the shape's body) when the pair was
+    /// last evaluated.
+    placed: Option<Isometry3<f64>>,
+    /// Sum of the bounds on point motion (relative to the shape) over the
+    /// pair's evaluations, m: no point has moved farther than the
+    /// difference of two readings.
+    odometer: f64,
 }
+
+impl Pair {
+    /// Advances the odometer to the placement `now` and returns it: the
+    /// motion of `R p + t` is at most `|Δt| + |ΔR p|`, and a rotation by
+    /// `θ` moves a point at radius `ρ` by `2 sin(θ/2) ρ`, which is twice
+    /// the vector part of the relative quaternion times `ρ` — exact for
+    /// any motion, so a step in which the pair was not evaluated counts
+    /// in full. Each sum also adds one ulp of the reading, more than its
+    /// rounding can lose, so the odometer never under-reads however long
+    /// a scene runs.
+    fn travel(&mut self, now: &Isometry3<f64>) -> f64 {
+        if let Some(then) = self.placed {
+            let turn = now.rotation * then.rotation.inverse();
+            self.odometer += (now.translation.vector - then.translation.vector).norm()
+                + 2.0 * turn.imag().norm() * self.point_extent
+                + self.odometer * f64::EPSILON;
+        }
+        self.placed = Some(*now);
+        self.odometer
+    }
+}
+
+/// Slack taken off a stored clearance, m: far above the rounding of
+/// point positions (~1e-17 m here) and of the odometer, far below any
+/// depth that matters.
+const CLEARANCE_SLACK_M: f64 = 1e-12;
 
 #[derive(Clone, Debug)]
 struct Slot {
@@ -803,6 +885,14 @@ pub struct Contacts {
     points: Vec<Vector3<f64>>,
     pairs: Vec<Pair>,
     slots: Vec<Slot>,
+    /// Per point, the pair's odometer reading below which the point is
+    /// certainly outside the shape: its clearance when last found outside,
+    /// added to the reading then. A point found outside has had its
+    /// friction and depth reset, and nothing sets them until it is inside
+    /// again, so skipping it until then changes nothing. Kept apart from
+    /// the slots so the scan over skipped points stays in a few cache
+    /// lines.
+    outside_until: Vec<f64>,
     summaries: Vec<PairSummary>,
     law: HuntCrossley,
     friction: StickSlipParams,
@@ -817,6 +907,7 @@ impl Contacts {
             points: Vec::new(),
             pairs: Vec::new(),
             slots: Vec::new(),
+            outside_until: Vec::new(),
             summaries: Vec::new(),
             law: contact.normal_law(),
             friction: contact.friction(),
@@ -854,7 +945,9 @@ impl Contacts {
                 friction: StickSlip::new(self.friction),
                 depth: 0.0,
             });
+            self.outside_until.push(f64::NEG_INFINITY);
         }
+        let point_extent = points.iter().map(|p| p.norm()).fold(0.0, f64::max);
         self.points.extend(points);
         self.pairs.push(Pair {
             side,
@@ -864,6 +957,9 @@ impl Contacts {
             shape_centre,
             reach: point_radius + shape_radius,
             active: false,
+            point_extent,
+            placed: None,
+            odometer: 0.0,
         });
         self.summaries.push(PairSummary::default());
         self.pairs.len() - 1
@@ -895,6 +991,7 @@ impl Contacts {
             points,
             pairs,
             slots,
+            outside_until,
             summaries,
             law,
             friction,
@@ -922,16 +1019,28 @@ impl Contacts {
                 continue;
             }
             pair.active = false;
+            // Most points are well clear of the shape most of the time (the
+            // far side of a rim, a mouth above the board): a point found
+            // outside is skipped until the pair may have moved it by its
+            // clearance.
+            let odometer = pair.travel(to_shape);
             for i in pair.points.clone() {
+                if odometer < outside_until[i] {
+                    continue;
+                }
+                let slot = &mut slots[i];
                 let own = points[i];
                 let p = (to_shape * Point3::from(own)).coords;
-                let slot = &mut slots[i];
-                let Some(pen) = shape.penetration(&p) else {
-                    if slot.friction.state() != FrictionState::Free {
-                        slot.friction.reset();
+                let pen = match shape.probe(&p) {
+                    Ok(pen) => pen,
+                    Err(clearance) => {
+                        if slot.friction.state() != FrictionState::Free {
+                            slot.friction.reset();
+                        }
+                        slot.depth = 0.0;
+                        outside_until[i] = odometer + clearance - CLEARANCE_SLACK_M;
+                        continue;
                     }
-                    slot.depth = 0.0;
-                    continue;
                 };
                 pair.active = true;
                 let rate = (pen.depth - slot.depth) / h;
@@ -1202,5 +1311,190 @@ impl Insertion {
     /// The last load returned to the port.
     pub fn last_load(&self) -> Wrench<Base> {
         self.last
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn contact() -> ContactConfig {
+        ContactConfig {
+            stiffness: 1e10,
+            exponent: 1.5,
+            damping_s_per_m: 0.5,
+            friction_static: 0.2,
+            friction_kinetic: 0.16,
+            tangential_stiffness_n_per_m: 1e7,
+            tangential_damping_ns_per_m: 20.0,
+        }
+    }
+
+    fn tilted(x: f64, y: f64, z: f64, about: [f64; 3]) -> Isometry3<f64> {
+        Isometry3::new(Vector3::new(x, y, z), Vector3::from(about))
+    }
+
+    /// One of each shape kind, placed off their body origin and turned so
+    /// the local transforms matter.
+    fn shapes() -> Vec<Shape> {
+        vec![
+            Shape::Revolved(Revolved::new(
+                tilted(0.001, -0.002, 0.0, [0.1, 0.0, 0.2]),
+                &[
+                    (0.0, -0.03),
+                    (0.0127, -0.03),
+                    (0.0127, -0.0005),
+                    (0.0122, 0.0),
+                    (0.0, 0.0),
+                ],
+            )),
+            Shape::Cuboid(Cuboid::new(
+                tilted(0.0, 0.01, -0.005, [0.0, 0.3, 0.0]),
+                Vector3::new(0.01, 0.02, 0.005),
+            )),
+            Shape::Prism(Prism::new(
+                tilted(-0.01, 0.0, 0.0, [0.0, 0.0, 0.5]),
+                0.02,
+                &[
+                    (0.0, 0.0),
+                    (0.01, 0.0),
+                    (0.01, 0.008),
+                    (0.008, 0.01),
+                    (0.0, 0.01),
+                ],
+            )),
+            Shape::SlottedPlate(SlottedPlate::new(
+                tilted(0.0, 0.0, 0.002, [0.05, -0.05, 0.0]),
+                0.004,
+                Vector2::new(0.02, 0.015),
+                vec![[-0.006, 0.0, 0.001, 0.004], [0.006, 0.0, 0.001, 0.004]],
+            )),
+        ]
+    }
+
+    /// Deterministic points scattered over a 6 cm cube.
+    fn scattered(n: usize, seed: u64) -> Vec<Vector3<f64>> {
+        let mut state = 0x2545_f491_4f6c_dd1du64 ^ seed;
+        let mut next = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        };
+        (0..n)
+            .map(|_| Vector3::new(next(), next(), next()) * 0.06)
+            .collect()
+    }
+
+    #[test]
+    fn a_clearance_is_a_distance_the_point_can_move_without_entering() {
+        let directions = scattered(64, 1);
+        for (k, shape) in shapes().iter().enumerate() {
+            let mut outside = 0;
+            for p in scattered(4000, 2) {
+                let Err(c) = shape.probe(&p) else { continue };
+                outside += 1;
+                assert!(c >= 0.0, "shape {k}: clearance {c} at {p:?}");
+                for d in &directions {
+                    let q = p + d.normalize() * (c * 0.999);
+                    assert!(
+                        shape.penetration(&q).is_none(),
+                        "shape {k}: {q:?} is inside, {c} from {p:?}"
+                    );
+                }
+            }
+            assert!(outside > 100, "shape {k}: only {outside} points outside");
+        }
+        // Not merely safe but the distance where it can be read off: 1 mm
+        // beside the peg's cylinder, 0.5 mm above the box's top face, and
+        // 0.7 mm from a slot's long side within the plate.
+        let peg = &shapes()[0];
+        let Shape::Revolved(r) = peg else { panic!() };
+        let beside = (r.in_body * Point3::new(0.0137, 0.0, -0.01)).coords;
+        assert!((peg.probe(&beside).unwrap_err() - 1e-3).abs() < 1e-12);
+        let cube = &shapes()[1];
+        let Shape::Cuboid(b) = cube else { panic!() };
+        let above = (b.in_body * Point3::new(0.002, 0.003, 0.0055)).coords;
+        assert!((cube.probe(&above).unwrap_err() - 5e-4).abs() < 1e-12);
+        let plate = &shapes()[3];
+        let Shape::SlottedPlate(s) = plate else {
+            panic!()
+        };
+        let in_slot = (s.in_body * Point3::new(-0.0063, 0.001, -0.002)).coords;
+        assert!((plate.probe(&in_slot).unwrap_err() - 7e-4).abs() < 1e-12);
+    }
+
+    /// A sleeve (bore 12.745 mm, the scene's 44 µm radial clearance) and a
+    /// peg with their sampled circles, as the sleeve-on-peg scene builds
+    /// them.
+    fn sleeve_and_peg() -> Contacts {
+        let (big_r, outer, r, ch) = (0.012_745, 0.0254, 0.0127, 0.0005);
+        let mut c = Contacts::new(&contact());
+        let wall = c.held_shape(Shape::Revolved(Revolved::new(
+            Isometry3::identity(),
+            &[
+                (big_r + ch, 0.0),
+                (outer, 0.0),
+                (outer, 0.04),
+                (big_r, 0.04),
+                (big_r, ch),
+            ],
+        )));
+        let peg = c.fixture_shape(Shape::Revolved(Revolved::new(
+            Isometry3::identity(),
+            &[
+                (0.0, -0.03),
+                (r, -0.03),
+                (r, -ch),
+                (r - ch, 0.0),
+                (0.0, 0.0),
+            ],
+        )));
+        let id = Isometry3::identity();
+        c.pair(Side::HeldOnFixture, circle(&id, big_r, ch, 72), peg);
+        c.pair(Side::HeldOnFixture, circle(&id, big_r + ch, 0.0, 72), peg);
+        c.pair(Side::FixtureOnHeld, circle(&id, r, -ch, 72), wall);
+        c.pair(Side::FixtureOnHeld, circle(&id, r - ch, 0.0, 72), wall);
+        c
+    }
+
+    #[test]
+    fn skipping_points_that_are_clear_changes_no_bit_of_the_contact_forces() {
+        let mut skipping = sleeve_and_peg();
+        let mut exhaustive = sleeve_and_peg();
+        let fixture = Isometry3::identity();
+        let h = 2.5e-4;
+        let mut touching = 0;
+        let mut clear = 0;
+        for i in 0..6000 {
+            let t = i as f64 * h;
+            // Down over the peg from 2 mm above, rocking sideways past the
+            // clearance and tilting, then back up and off.
+            let depth = 0.008 * (std::f64::consts::PI * t / 1.5).sin() - 0.002;
+            let held = tilted(
+                6e-5 * (9.0 * t).sin(),
+                4e-5 * (5.0 * t).cos(),
+                -depth,
+                [0.004 * (3.0 * t).sin(), 0.003 * (7.0 * t).cos(), 0.0],
+            );
+            exhaustive.outside_until.fill(f64::NEG_INFINITY);
+            let a = skipping.evaluate(&held, &fixture, h);
+            let b = exhaustive.evaluate(&held, &fixture, h);
+            assert_eq!(a, b, "substep {i}");
+            for p in 0..skipping.pairs.len() {
+                assert_eq!(skipping.summary(p), exhaustive.summary(p), "substep {i}");
+            }
+            touching += usize::from(skipping.total_normal() > 0.0);
+            // Points the next substep skips unless the pair moves.
+            clear += skipping
+                .pairs
+                .iter()
+                .flat_map(|p| p.points.clone().map(|j| (p.odometer, j)))
+                .filter(|&(odometer, j)| odometer < skipping.outside_until[j])
+                .count();
+        }
+        assert!(touching > 1000, "in contact for only {touching} substeps");
+        let share = clear as f64 / (6000 * skipping.points.len()) as f64;
+        assert!(share > 0.8, "only {share} of the points were clear");
     }
 }
