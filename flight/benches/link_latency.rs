@@ -232,7 +232,12 @@ async fn run(delay_s: f64, commands: usize, interval_ms: f64) {
         tokio::time::sleep(Duration::from_secs_f64(interval_ms / 1e3)).await;
     }
     let deadline = Instant::now() + Duration::from_secs_f64(10.0 + 4.0 * delay_s);
-    while completed_at.lock().expect("completions").len() < commands && Instant::now() < deadline {
+    // The warm-up's completion is in the map too: wait for ours.
+    let all_done = || {
+        let done = completed_at.lock().expect("completions");
+        sent.iter().all(|(t, _)| done.contains_key(&t.0))
+    };
+    while !all_done() && Instant::now() < deadline {
         tokio::time::sleep(Duration::from_millis(50)).await;
     }
     collector.abort();
