@@ -160,6 +160,20 @@ pub struct WrenchCounts {
     pub tz: i32,
 }
 
+impl From<[i32; 6]> for WrenchCounts {
+    /// From `[fx, fy, fz, tx, ty, tz]`.
+    fn from([fx, fy, fz, tx, ty, tz]: [i32; 6]) -> Self {
+        Self {
+            fx,
+            fy,
+            fz,
+            tx,
+            ty,
+            tz,
+        }
+    }
+}
+
 /// One RDT record.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
 pub struct RdtRecord {
@@ -301,15 +315,7 @@ impl CountsPerUnit {
             }
             *o = counts as i32;
         }
-        let [fx, fy, fz, tx, ty, tz] = out;
-        Ok(WrenchCounts {
-            fx,
-            fy,
-            fz,
-            tx,
-            ty,
-            tz,
-        })
+        Ok(WrenchCounts::from(out))
     }
 }
 

@@ -506,19 +506,11 @@ impl RealtimeSim {
             return;
         };
         stream.rdt_sequence = stream.rdt_sequence.wrapping_add(1);
-        let [fx, fy, fz, tx, ty, tz] = out.reading.counts;
         let record = RdtRecord {
             rdt_sequence: stream.rdt_sequence,
             ft_sequence: out.reading.sequence,
             status: 0,
-            counts: WrenchCounts {
-                fx,
-                fy,
-                fz,
-                tx,
-                ty,
-                tz,
-            },
+            counts: WrenchCounts::from(out.reading.counts),
         };
         let peer = stream.peer;
         if let Some(r) = stream.remaining.as_mut() {
