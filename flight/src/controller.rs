@@ -651,13 +651,13 @@ impl Controller {
         self.end_behaviour(now, ExitReason::Aborted)
     }
 
-    /// Re-zeroes the F/T bias at the current pose. Refused while compliant
+    /// Re-zeroes the F/T bias from the last ≈0.1 s of readings (see
+    /// [`WrenchProcessor::tare`]). Refused while compliant
     /// and in contact would be wrong to guess at, so it is allowed in any
     /// mode: the operator tares when the tool is free.
     pub fn tare(&mut self) -> Result<(), Refusal> {
-        let s = self.snapshot.as_ref().ok_or(Refusal::NotSeeded)?;
-        let sensor = self.kin.sensor(&s.joints);
-        self.wrench.tare(&sensor).map_err(Refusal::Wrench)
+        self.snapshot.as_ref().ok_or(Refusal::NotSeeded)?;
+        self.wrench.tare().map_err(Refusal::Wrench)
     }
 
     /// Clears a latched stop once its cause is gone.

@@ -22,6 +22,13 @@ use ptwl_common::spatial::{Base, Port, Pose, Sensor, Wrench};
 /// Standard gravity, m/s², pointing along −z of the base.
 pub const GRAVITY_M_S2: f64 = 9.80665;
 
+/// Time constant of the running average a tare takes its bias from,
+/// seconds. One raw sample carries the sensor's full noise into the bias
+/// (and from there, through the spring, into a drift of the held arm); an
+/// average over about 0.1 s cuts it by an order of magnitude at the Net
+/// F/T's rates, and is still short enough that "tare" means "now".
+pub const TARE_AVERAGE_S: f64 = 0.1;
+
 /// One F/T reading as it arrived.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct WrenchSample {
@@ -60,7 +67,8 @@ pub struct WrenchProcessor {
     stale_s: f64,
     filtered: Option<Wrench<Sensor>>,
     last_received: Option<FlightTime>,
-    last_raw: Option<Wrench<Sensor>>,
+    /// Running average of `raw − payload load`: what a tare makes the bias.
+    tare_mean: Option<Wrench<Sensor>>,
 }
 
 impl WrenchProcessor {
@@ -81,7 +89,7 @@ impl WrenchProcessor {
             stale_s,
             filtered: None,
             last_received: None,
-            last_raw: None,
+            tare_mean: None,
         }
     }
 
@@ -92,12 +100,13 @@ impl WrenchProcessor {
         Wrench::new(f, self.com_in_sensor_m.cross(&f))
     }
 
-    /// Re-zeroes the bias from the newest raw reading at the current sensor
-    /// pose, keeping the payload model, so afterwards the contact wrench
-    /// reads zero here and stays zero as the wrist turns in free space.
-    pub fn tare(&mut self, sensor: &Pose<Base, Sensor>) -> Result<(), WrenchFault> {
-        let raw = self.last_raw.ok_or(WrenchFault::NoData)?;
-        self.bias = raw - self.payload_load(sensor);
+    /// Re-zeroes the bias from the recent readings (their running average
+    /// over [`TARE_AVERAGE_S`], each with the payload load of its own sensor
+    /// pose taken out), keeping the payload model, so afterwards the
+    /// contact wrench reads zero here and stays zero as the wrist turns in
+    /// free space. Tare with the arm still and out of contact.
+    pub fn tare(&mut self) -> Result<(), WrenchFault> {
+        self.bias = self.tare_mean.ok_or(WrenchFault::NoData)?;
         self.filtered = None;
         Ok(())
     }
@@ -123,18 +132,16 @@ impl WrenchProcessor {
                 }
                 let dt = self.last_received.map_or(0.0, |t| s.received.since(t));
                 self.last_received = Some(s.received);
-                self.last_raw = Some(s.wrench);
-                let contact = s.wrench - self.bias - self.payload_load(sensor);
+                let unloaded = s.wrench - self.payload_load(sensor);
+                self.tare_mean = Some(match self.tare_mean {
+                    None => unloaded,
+                    Some(prev) => lowpass(&prev, &unloaded, dt, TARE_AVERAGE_S),
+                });
+                let contact = unloaded - self.bias;
+                let tau = 1.0 / (2.0 * std::f64::consts::PI * self.cutoff_hz);
                 self.filtered = Some(match self.filtered {
                     None => contact,
-                    Some(prev) => {
-                        let tau = 1.0 / (2.0 * std::f64::consts::PI * self.cutoff_hz);
-                        let a = dt / (dt + tau);
-                        Wrench::new(
-                            prev.force + (contact.force - prev.force) * a,
-                            prev.torque + (contact.torque - prev.torque) * a,
-                        )
-                    }
+                    Some(prev) => lowpass(&prev, &contact, dt, tau),
                 });
             }
         }
@@ -156,6 +163,16 @@ impl WrenchProcessor {
     pub fn port_in_sensor(&self) -> &Pose<Sensor, Port> {
         &self.port_in_sensor
     }
+}
+
+/// One step of a first-order low-pass in time-constant form (the same
+/// filtering whatever the sample spacing `dt`).
+fn lowpass(prev: &Wrench<Sensor>, x: &Wrench<Sensor>, dt: f64, tau: f64) -> Wrench<Sensor> {
+    let a = dt / (dt + tau);
+    Wrench::new(
+        prev.force + (x.force - prev.force) * a,
+        prev.torque + (x.torque - prev.torque) * a,
+    )
 }
 
 #[cfg(test)]
@@ -198,7 +215,7 @@ mod tests {
         let raw = |pose: &Pose<Base, Sensor>, p: &WrenchProcessor| offset + p.payload_load(pose);
         p.update(Some(&sample(raw(&down, &p), 0.0)), &down, FlightTime(0.0))
             .unwrap();
-        p.tare(&down).unwrap();
+        p.tare().unwrap();
         assert_relative_eq!(p.bias().force, offset.force, epsilon = 1e-12);
         // Turn the wrist: the compensated wrench stays zero.
         let mut w = Wrench::zero();
@@ -209,6 +226,26 @@ mod tests {
                 .unwrap();
         }
         assert!(w.force.norm() < 1e-9 && w.torque.norm() < 1e-9, "{w:?}");
+    }
+
+    #[test]
+    fn a_tare_averages_the_recent_readings_so_noise_does_not_become_bias() {
+        use rand::{RngExt, SeedableRng};
+        let mut p = processor(0.0);
+        let pose = Pose::<Base, Sensor>::identity();
+        let offset = Vector3::new(2.0, -1.0, 0.5);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        // 0.5 s of a 1 kHz sensor with ±1 N uniform noise on every axis
+        // (σ = 0.58 N): one sample's error is of that size.
+        for i in 0..500 {
+            let noise = Vector3::from_fn(|_, _| rng.random_range(-1.0..=1.0));
+            let w = Wrench::<Sensor>::new(offset + noise, Vector3::zeros());
+            let t = i as f64 * 0.001;
+            p.update(Some(&sample(w, t)), &pose, FlightTime(t)).unwrap();
+        }
+        p.tare().unwrap();
+        let error = (p.bias().force - offset).amax();
+        assert!(error < 0.15, "bias error {error} N");
     }
 
     #[test]

@@ -109,6 +109,11 @@ fn the_arm_holds_still_in_free_space_for_a_minute_with_compliance_on() {
             worst = worst.max((ls.output().port.pose.position() - p0).norm());
         }
         let end = (ls.output().port.pose.position() - p0).norm();
+        eprintln!(
+            "seed {seed}: hold drift over 60 s: worst {:.1} µm, end {:.1} µm",
+            worst * 1e6,
+            end * 1e6
+        );
         assert_eq!(
             ls.controller.mode(),
             Mode::Compliant,
