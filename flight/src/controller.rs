@@ -657,7 +657,15 @@ impl Controller {
     /// mode: the operator tares when the tool is free.
     pub fn tare(&mut self) -> Result<(), Refusal> {
         self.snapshot.as_ref().ok_or(Refusal::NotSeeded)?;
-        self.wrench.tare().map_err(Refusal::Wrench)
+        self.wrench.tare().map_err(Refusal::Wrench)?;
+        // By construction the averaged contact wrench is zero now; say so
+        // at once (a tare's completion reports it) rather than keep the
+        // pre-tare reading until the next sample.
+        if let Some(s) = self.snapshot.as_mut() {
+            s.wrench = Wrench::zero();
+            s.wrench_port = Wrench::zero();
+        }
+        Ok(())
     }
 
     /// Clears a latched stop once its cause is gone.

@@ -681,3 +681,18 @@ fn explicit_damping_below_the_floor_is_refused() {
     );
     assert!(!rig.ctl.is_busy());
 }
+
+#[test]
+fn a_tare_zeroes_a_sensor_offset_at_once_and_it_stays_zero() {
+    // A sensor reading a constant 3 N / −2 N / 5 N offset in free space.
+    let mut rig = Rig::new(start_q(), Box::new(|_| Vector3::new(3.0, -2.0, 5.0)));
+    rig.run(0.3);
+    assert!(rig.wrench().force.norm() > 5.0, "{:?}", rig.wrench());
+    rig.ctl.tare().unwrap();
+    // The snapshot (what a tare's completion reports) reads zero at once…
+    assert_eq!(rig.ctl.snapshot().unwrap().wrench, Wrench::zero());
+    // …and the following cycles agree.
+    rig.run(0.5);
+    let w = rig.wrench();
+    assert!(w.force.norm() < 1e-9 && w.torque.norm() < 1e-9, "{w:?}");
+}
