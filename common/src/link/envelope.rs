@@ -56,16 +56,22 @@ const HEADER_LEN: usize = 3;
 #[serde(try_from = "String", into = "String")]
 pub struct ConsoleId(String);
 
+/// A name of 1–`max_len` characters of `A-Z a-z 0-9 - _`: one key-expression
+/// chunk with no wildcard or reserved character, and safe to print. Console
+/// names and robot ids share the rule.
+pub(crate) fn is_plain_name(name: &str, max_len: usize) -> bool {
+    !name.is_empty()
+        && name.len() <= max_len
+        && name
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')
+}
+
 impl ConsoleId {
     /// Checks and wraps a console name.
     pub fn new(name: impl Into<String>) -> Result<Self, InvalidConsoleId> {
         let name = name.into();
-        let ok = !name.is_empty()
-            && name.len() <= 32
-            && name
-                .chars()
-                .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_');
-        if ok {
+        if is_plain_name(&name, 32) {
             Ok(Self(name))
         } else {
             Err(InvalidConsoleId(name))

@@ -53,12 +53,7 @@ impl RobotId {
     /// key-expression chunk with no wildcard or reserved characters.
     pub fn new(name: impl Into<String>) -> Result<Self, InvalidRobotId> {
         let name = name.into();
-        let ok = !name.is_empty()
-            && name.len() <= 64
-            && name
-                .chars()
-                .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_');
-        if ok {
+        if crate::link::envelope::is_plain_name(&name, 64) {
             Ok(Self(name))
         } else {
             Err(InvalidRobotId(name))
