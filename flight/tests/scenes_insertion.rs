@@ -7,7 +7,9 @@
 //! fail for the paper's reasons (wedging, a missed outlet, a tilting lid,
 //! a detent) when not.
 
-use std::path::{Path, PathBuf};
+mod support;
+
+use support::{repo, scene_from};
 
 use nalgebra::Vector3;
 use ptwl_common::command::{
@@ -23,10 +25,6 @@ use ptwl_flight::sim::cell::{Cell, SimParams};
 use ptwl_flight::sim::lockstep::Lockstep;
 use ptwl_flight::sim::scene::{LoadedScene, SceneStatus, load_scene};
 use ptwl_flight::sim::scenes::KINDS;
-
-fn repo(rel: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join(rel)
-}
 
 /// The real simulated cell (IRC5 servo with its delay and filter, F/T
 /// sensor with bias and noise, the scene) in lockstep with the real
@@ -106,57 +104,6 @@ impl Rig {
     fn wrench(&self) -> Wrench<Port> {
         self.ls.controller.snapshot().unwrap().wrench_port
     }
-}
-
-/// A scene file's text with `key = …` lines replaced.
-fn edited(rel: &str, edits: &[(&str, &str)]) -> String {
-    let text = std::fs::read_to_string(repo(rel)).unwrap();
-    let mut out = String::new();
-    let mut done = vec![false; edits.len()];
-    for line in text.lines() {
-        let mut replaced = false;
-        for (i, (k, v)) in edits.iter().enumerate() {
-            if !done[i] && line.trim_start().starts_with(&format!("{k} =")) {
-                out.push_str(&format!("{k} = {v}\n"));
-                done[i] = true;
-                replaced = true;
-                break;
-            }
-        }
-        if !replaced {
-            out.push_str(line);
-            out.push('\n');
-        }
-    }
-    assert!(
-        done.iter().all(|d| *d),
-        "not all keys found in {rel}: {edits:?}"
-    );
-    out
-}
-
-/// Builds a scene from (edited) text in a temp file via `load_scene`.
-fn scene_from(rel: &str, edits: &[(&str, &str)], seed: u64) -> LoadedScene {
-    let text = edited(rel, edits);
-    let dir = std::env::temp_dir().join(format!("ptwl-scenes-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let name = Path::new(rel).file_name().unwrap();
-    let path = dir.join(format!(
-        "{}-{seed}-{:x}",
-        name.to_string_lossy(),
-        hash(&text)
-    ));
-    std::fs::write(&path, &text).unwrap();
-    let kin = Kinematics::new(&RobotDescription::irb120()).unwrap();
-    let loaded = load_scene(&path, seed, &|q| kin.port(q)).unwrap();
-    let _ = std::fs::remove_file(&path);
-    loaded
-}
-
-fn hash(s: &str) -> u64 {
-    s.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| {
-        (h ^ u64::from(b)).wrapping_mul(0x100_0000_01b3)
-    })
 }
 
 fn rig(rel: &str, edits: &[(&str, &str)], seed: u64) -> Rig {
