@@ -1,5 +1,9 @@
 //! The `ptwl-ground` command line, parsed by clap. Kept apart from `main`
 //! so tests and later subcommands share one definition.
+//!
+//! Without a subcommand `ptwl-ground` opens the operator console
+//! ([`ConsoleArgs`]): `--demo [SCENE]` on the embedded flight + simulator,
+//! or `--connect ENDPOINT --key FILE` on a real flight.
 
 use std::path::PathBuf;
 
@@ -7,11 +11,89 @@ use clap::{Args, Parser, Subcommand};
 
 /// The PTWL ground console.
 #[derive(Debug, Parser)]
-#[command(name = "ptwl-ground", version, about)]
+#[command(
+    name = "ptwl-ground",
+    version,
+    about,
+    args_conflicts_with_subcommands = true
+)]
 pub struct Cli {
-    /// What to do.
+    /// What to do; without one, the operator console opens.
     #[command(subcommand)]
-    pub command: Command,
+    pub command: Option<Command>,
+    /// The console's options (when no subcommand is given).
+    #[command(flatten)]
+    pub console: ConsoleArgs,
+}
+
+/// The demo scene `--demo` uses when none is named.
+pub const DEFAULT_DEMO_SCENE: &str = "sleeve-on-peg";
+/// The link preset `--demo` emulates when `--link` is not given: the lab's
+/// supervisory 2 s one-way delay.
+pub const DEFAULT_DEMO_LINK: &str = "lab-2s";
+
+/// Options of the operator console (`ptwl-ground` with no subcommand).
+#[derive(Clone, Debug, Args)]
+pub struct ConsoleArgs {
+    /// Start flight and the simulated cell with this scene in this process
+    /// (a real zenoh session on loopback, a key made for the run) and open
+    /// the console on it [default scene: sleeve-on-peg; default link:
+    /// lab-2s].
+    #[arg(
+        long,
+        value_name = "SCENE",
+        num_args = 0..=1,
+        default_missing_value = DEFAULT_DEMO_SCENE,
+        conflicts_with_all = ["connect", "key", "insecure_dev"]
+    )]
+    pub demo: Option<String>,
+    /// Seed of the demo scene's misalignment and sensor noise.
+    #[arg(long, default_value_t = 1, requires = "demo")]
+    pub scene_seed: u64,
+    /// Flight's zenoh endpoint.
+    #[arg(long, value_name = "ENDPOINT")]
+    pub connect: Option<String>,
+    /// The link's shared key file (64 hex characters).
+    #[arg(long, value_name = "FILE", conflicts_with = "insecure_dev")]
+    pub key: Option<PathBuf>,
+    /// Run the link unauthenticated (development only; flight must agree).
+    #[arg(long)]
+    pub insecure_dev: bool,
+    /// Robot id (key expressions are `ptwl/<robot>/…`).
+    #[arg(long, default_value = "irb120")]
+    pub robot: String,
+    /// This console's name (letters, digits, `-`, `_`).
+    #[arg(long, default_value = "ops")]
+    pub console: String,
+    /// Emulate this link preset at this console, both directions; it can
+    /// then be switched and blacked out from the keyboard.
+    #[arg(long, value_name = "PRESET")]
+    pub link: Option<String>,
+    /// Link presets file.
+    #[arg(long, value_name = "FILE", default_value = "config/links.toml")]
+    pub links: PathBuf,
+    /// A zenoh JSON5 configuration merged under the console's own settings.
+    #[arg(long, value_name = "FILE")]
+    pub zenoh_config: Option<PathBuf>,
+    /// The real link's one-way delay, seconds (zenoh's timeouts grow with it).
+    #[arg(long, value_name = "S", default_value_t = 0.0)]
+    pub delay: f64,
+    /// Seed of the link emulator.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// The flight configuration the console reads the robot, gain profiles,
+    /// dither presets and hard limits from (and the demo runs).
+    #[arg(long, value_name = "FILE", default_value = "config/flight.toml")]
+    pub flight_config: PathBuf,
+    /// Ask before sending a move longer than this, millimetres.
+    #[arg(long, value_name = "MM", default_value_t = 100.0)]
+    pub confirm_move_mm: f64,
+    /// Ask before sending a rotation larger than this, degrees.
+    #[arg(long, value_name = "DEG", default_value_t = 30.0)]
+    pub confirm_rotate_deg: f64,
+    /// Ask before selecting gains stiffer than this in translation, N/m.
+    #[arg(long, value_name = "N/M", default_value_t = 1500.0)]
+    pub confirm_stiffness: f64,
 }
 
 /// The subcommands.

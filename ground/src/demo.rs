@@ -11,6 +11,7 @@
 
 use std::net::TcpListener;
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU32, Ordering};
 
 use ptwl_common::config::FlightConfig;
 use ptwl_common::link::auth::LinkKey;
@@ -42,7 +43,10 @@ impl Demo {
                 config.display()
             )
         })?;
-        let dir = std::env::temp_dir().join(format!("ptwl-demo-{}", std::process::id()));
+        // One directory per demo: a process may run several (the tests do).
+        static RUNS: AtomicU32 = AtomicU32::new(0);
+        let run = RUNS.fetch_add(1, Ordering::Relaxed);
+        let dir = std::env::temp_dir().join(format!("ptwl-demo-{}-{run}", std::process::id()));
         std::fs::create_dir_all(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;
         let key = dir.join("link.key");
         let _ = std::fs::remove_file(&key);

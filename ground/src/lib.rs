@@ -6,8 +6,10 @@
 //! script with a single mistake sends nothing.
 //!
 //! # Layout
-//! - [`cli`]: the command line (`ptwl-ground check FILE`; later subcommands
-//!   such as the console and `run` hang off the same enum).
+//! - [`cli`]: the command line: the console's options, and the `check` and
+//!   `run` subcommands.
+//! - [`console`]: the operator console (`ptwl-ground`, `ptwl-ground
+//!   --demo`): a ratatui terminal UI over the delayed link.
 //! - [`check`]: `ptwl-ground check`: parse a script, print its commands in
 //!   canonical form or every error as `FILE:LINE:COL: message`.
 //! - [`demo`]: the embedded demo flight side (flight + simulator + zenoh
@@ -17,5 +19,6 @@
 
 pub mod check;
 pub mod cli;
+pub mod console;
 pub mod demo;
 pub mod run;

@@ -12,8 +12,9 @@ fn main() -> anyhow::Result<ExitCode> {
     let (stdout, stderr) = (std::io::stdout(), std::io::stderr());
     let (mut out, mut err) = (stdout.lock(), stderr.lock());
     let status = match &cli.command {
-        Command::Check(args) => ptwl_ground::check::run(args, &mut out, &mut err)?.code(),
-        Command::Run(args) => ptwl_ground::run::run(args, &mut out, &mut err)?.code(),
+        Some(Command::Check(args)) => ptwl_ground::check::run(args, &mut out, &mut err)?.code(),
+        Some(Command::Run(args)) => ptwl_ground::run::run(args, &mut out, &mut err)?.code(),
+        None => ptwl_ground::console::run(&cli.console, &mut out, &mut err)?,
     };
     out.flush()?;
     Ok(ExitCode::from(status))

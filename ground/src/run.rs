@@ -18,6 +18,7 @@
 
 use std::collections::BTreeMap;
 use std::io::{self, Write};
+use std::path::Path;
 use std::time::{Duration, Instant};
 
 use ptwl_common::language::{ScriptLine, format_command, parse_script};
@@ -137,36 +138,17 @@ fn prepare_script(args: &RunArgs) -> Result<Vec<ScriptLine>, String> {
 
 fn prepare(args: &RunArgs) -> Result<Prepared, String> {
     let lines = prepare_script(args)?;
-    let auth = match (&args.key, args.insecure_dev) {
-        (Some(path), false) => {
-            Authenticator::keyed(LinkKey::load(path).map_err(|e| e.to_string())?)
-        }
-        (None, true) => Authenticator::development(DevelopmentMode::accept_unauthenticated_link()),
-        _ => return Err("give --key FILE (the link's shared key) or --insecure-dev".into()),
-    };
-    let profile = link_profile(args)?;
-    let console = ConsoleId::new(args.console.clone()).map_err(|e| format!("--console: {e}"))?;
-    let transport = TransportConfig {
-        robot: args.robot.clone(),
-        listen: Vec::new(),
-        connect: vec![args.connect.clone()],
-        one_way_delay_s: args.delay,
-        zenoh_config: args.zenoh_config.clone(),
-        ..TransportConfig::default()
-    };
-    let mut link = GroundLinkConfig::default();
-    if let Some(p) = &profile {
-        link.cop.initial_rtt_s = p.nominal_rtt_s().max(link.cop.initial_rtt_s);
-    }
-    link.cop.initial_rtt_s = link.cop.initial_rtt_s.max(2.0 * args.delay);
-    let settings = GroundSettings {
-        link,
-        emulation: profile.map(|profile| EmulationConfig {
-            profile,
-            seed: args.seed,
-        }),
-        ..GroundSettings::new(transport, console)
-    };
+    let (settings, auth) = dial_settings(&Dial {
+        connect: &args.connect,
+        robot: &args.robot,
+        console: &args.console,
+        key: args.key.as_deref(),
+        insecure_dev: args.insecure_dev,
+        profile: link_profile(&args.links, args.link.as_deref())?,
+        delay: args.delay,
+        seed: args.seed,
+        zenoh_config: args.zenoh_config.as_deref(),
+    })?;
     Ok(Prepared {
         lines,
         settings,
@@ -174,15 +156,77 @@ fn prepare(args: &RunArgs) -> Result<Prepared, String> {
     })
 }
 
-fn link_profile(args: &RunArgs) -> Result<Option<LinkProfile>, String> {
-    let Some(name) = &args.link else {
+/// How to reach flight: what the script runner and the console share, so
+/// both dial, authenticate and emulate the link the same way.
+pub(crate) struct Dial<'a> {
+    /// Flight's zenoh endpoint.
+    pub connect: &'a str,
+    /// Robot id.
+    pub robot: &'a str,
+    /// This console's name.
+    pub console: &'a str,
+    /// The shared key file.
+    pub key: Option<&'a Path>,
+    /// Unauthenticated development link.
+    pub insecure_dev: bool,
+    /// Link emulation at this console, both directions.
+    pub profile: Option<LinkProfile>,
+    /// The real link's one-way delay, seconds.
+    pub delay: f64,
+    /// Emulator seed.
+    pub seed: u64,
+    /// Extra zenoh configuration.
+    pub zenoh_config: Option<&'a Path>,
+}
+
+/// The driver settings and authenticator for `dial`; the error says which
+/// argument is wrong.
+pub(crate) fn dial_settings(dial: &Dial<'_>) -> Result<(GroundSettings, Authenticator), String> {
+    let auth = match (dial.key, dial.insecure_dev) {
+        (Some(path), false) => {
+            Authenticator::keyed(LinkKey::load(path).map_err(|e| e.to_string())?)
+        }
+        (None, true) => Authenticator::development(DevelopmentMode::accept_unauthenticated_link()),
+        _ => return Err("give --key FILE (the link's shared key) or --insecure-dev".into()),
+    };
+    let console = ConsoleId::new(dial.console.to_owned()).map_err(|e| format!("--console: {e}"))?;
+    let transport = TransportConfig {
+        robot: dial.robot.to_owned(),
+        listen: Vec::new(),
+        connect: vec![dial.connect.to_owned()],
+        one_way_delay_s: dial.delay,
+        zenoh_config: dial.zenoh_config.map(Path::to_path_buf),
+        ..TransportConfig::default()
+    };
+    let mut link = GroundLinkConfig::default();
+    if let Some(p) = &dial.profile {
+        link.cop.initial_rtt_s = p.nominal_rtt_s().max(link.cop.initial_rtt_s);
+    }
+    link.cop.initial_rtt_s = link.cop.initial_rtt_s.max(2.0 * dial.delay);
+    let settings = GroundSettings {
+        link,
+        emulation: dial.profile.clone().map(|profile| EmulationConfig {
+            profile,
+            seed: dial.seed,
+        }),
+        ..GroundSettings::new(transport, console)
+    };
+    Ok((settings, auth))
+}
+
+/// The preset `name` of the presets file `links`, if a name is given.
+pub(crate) fn link_profile(
+    links: &Path,
+    name: Option<&str>,
+) -> Result<Option<LinkProfile>, String> {
+    let Some(name) = name else {
         return Ok(None);
     };
-    let presets = LinkPresets::load(&args.links).map_err(|e| format!("link presets: {e}"))?;
+    let presets = LinkPresets::load(links).map_err(|e| format!("link presets: {e}"))?;
     presets.get(name).cloned().map(Some).ok_or_else(|| {
         format!(
             "--link {name:?}: no such preset in {} (known: {})",
-            args.links.display(),
+            links.display(),
             presets.names().collect::<Vec<_>>().join(", ")
         )
     })

@@ -1,0 +1,230 @@
+//! The terminal loop: raw mode and the alternate screen, keys from a
+//! thread, frames paced, the terminal put back however the console ends.
+//!
+//! One `tokio::select!` takes keys, link updates, ticks and snapshot
+//! timers; every event goes through [`Session::event`]. Redraws are
+//! coalesced: link and telemetry updates only mark the screen dirty, and
+//! a dirty screen is drawn at most every [`FRAME_INTERVAL`] (≤ 30 frames
+//! a second whatever the telemetry rate). A key is drawn at once, so the
+//! operator's own typing never waits for a frame slot; the next paced
+//! frame then waits a full interval. The terminal is restored when the
+//! loop ends, when it fails (a guard's `Drop`), and on a panic (the hook
+//! ratatui installs); a resize only redraws.
+
+use std::io::{self, Write};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use ratatui::Terminal;
+use ratatui::backend::Backend;
+use ratatui::crossterm::event::{self, Event as TermEvent, KeyEvent};
+use tokio::sync::mpsc;
+
+use super::app::Event;
+use super::render;
+use super::session::{Session, Setup};
+use crate::cli::{ConsoleArgs, DEFAULT_DEMO_SCENE};
+use crate::demo::Demo;
+
+/// The shortest time between two paced frames (30 frames a second).
+pub const FRAME_INTERVAL: Duration = Duration::from_millis(34);
+/// Ages and countdowns on screen advance this often with nothing else new.
+pub const TICK: Duration = Duration::from_millis(100);
+/// The driver's state is taken this often.
+pub const SNAPSHOT_INTERVAL: Duration = Duration::from_millis(250);
+
+/// Why the console stopped with an error.
+#[derive(Debug, thiserror::Error)]
+pub enum ConsoleError {
+    /// The terminal failed.
+    #[error("terminal: {0}")]
+    Terminal(#[from] io::Error),
+    /// The link driver failed.
+    #[error("link: {0}")]
+    Link(#[from] ptwl_common::link::transport::TransportError),
+}
+
+/// Opens the console for `args`: starts the demo if asked, dials flight,
+/// runs until `q`. Returns the exit code: 0 after `q`, 1 when the link or
+/// the terminal failed, 2 when the arguments or configuration are unusable
+/// (then nothing was started).
+pub fn run(args: &ConsoleArgs, out: &mut dyn Write, err: &mut dyn Write) -> io::Result<u8> {
+    let demo = match &args.demo {
+        Some(scene) => {
+            let scene = if scene.is_empty() {
+                DEFAULT_DEMO_SCENE
+            } else {
+                scene
+            };
+            match Demo::start(&args.flight_config, scene, args.scene_seed) {
+                Ok(d) => Some(d),
+                Err(message) => {
+                    writeln!(err, "ptwl-ground --demo: {message}")?;
+                    return Ok(2);
+                }
+            }
+        }
+        None => None,
+    };
+    let setup = match Setup::new(args, demo.as_ref()) {
+        Ok(s) => s,
+        Err(message) => {
+            writeln!(err, "ptwl-ground: {message}")?;
+            if let Some(d) = demo {
+                d.stop();
+            }
+            return Ok(2);
+        }
+    };
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()?;
+    let result = runtime.block_on(console(setup));
+    drop(runtime);
+    let code = match result {
+        Ok(()) => 0,
+        Err(e) => {
+            writeln!(err, "ptwl-ground: {e}")?;
+            1
+        }
+    };
+    if let Some(d) = demo {
+        writeln!(out, "{}", d.stop())?;
+    }
+    Ok(code)
+}
+
+/// Restores the terminal when dropped, on every way out of the loop.
+struct Restore;
+
+impl Drop for Restore {
+    fn drop(&mut self) {
+        ratatui::restore();
+    }
+}
+
+enum Input {
+    Key(KeyEvent),
+    Resize,
+    Failed(io::Error),
+}
+
+/// Reads terminal events on a thread (crossterm's read blocks) until
+/// `stop` is set.
+fn spawn_input(
+    tx: mpsc::UnboundedSender<Input>,
+    stop: Arc<AtomicBool>,
+) -> std::thread::JoinHandle<()> {
+    std::thread::spawn(move || {
+        while !stop.load(Ordering::Relaxed) {
+            match event::poll(Duration::from_millis(100)) {
+                Ok(false) => {}
+                Ok(true) => {
+                    let input = match event::read() {
+                        Ok(TermEvent::Key(k)) => Input::Key(k),
+                        Ok(TermEvent::Resize(..)) => Input::Resize,
+                        Ok(_) => continue,
+                        Err(e) => Input::Failed(e),
+                    };
+                    if tx.send(input).is_err() {
+                        return;
+                    }
+                }
+                Err(e) => {
+                    let _ = tx.send(Input::Failed(e));
+                    return;
+                }
+            }
+        }
+    })
+}
+
+async fn console(setup: Setup) -> Result<(), ConsoleError> {
+    // The link first: a failure to start prints on a normal terminal.
+    let mut session = Session::start(setup).await?;
+    let mut terminal = ratatui::try_init()?;
+    let restore = Restore;
+    let stop = Arc::new(AtomicBool::new(false));
+    let (tx, mut rx) = mpsc::unbounded_channel();
+    let input = spawn_input(tx, stop.clone());
+    let result = run_loop(&mut session, &mut terminal, &mut rx).await;
+    stop.store(true, Ordering::Relaxed);
+    drop(restore);
+    let _ = input.join();
+    let closed = session.shutdown().await;
+    result?;
+    closed.map_err(ConsoleError::from)
+}
+
+/// Draws the App now.
+pub fn draw<B: Backend>(terminal: &mut Terminal<B>, session: &Session) -> Result<(), ConsoleError>
+where
+    B::Error: Into<io::Error>,
+{
+    terminal
+        .draw(|f| render::draw(f, &session.app))
+        .map_err(|e| ConsoleError::Terminal(e.into()))?;
+    Ok(())
+}
+
+async fn run_loop<B: Backend>(
+    session: &mut Session,
+    terminal: &mut Terminal<B>,
+    rx: &mut mpsc::UnboundedReceiver<Input>,
+) -> Result<(), ConsoleError>
+where
+    B::Error: Into<io::Error>,
+{
+    let mut tick = tokio::time::interval(TICK);
+    let mut snapshot = tokio::time::interval(SNAPSHOT_INTERVAL);
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    snapshot.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    draw(terminal, session)?;
+    let mut last_draw = Instant::now();
+    let mut dirty = false;
+    loop {
+        let next_frame = last_draw + FRAME_INTERVAL;
+        if dirty && Instant::now() >= next_frame {
+            draw(terminal, session)?;
+            last_draw = Instant::now();
+            dirty = false;
+        }
+        tokio::select! {
+            input = rx.recv() => match input {
+                Some(Input::Key(k)) => {
+                    session.event(Event::Key(k)).await?;
+                    if session.app.quit {
+                        return Ok(());
+                    }
+                    draw(terminal, session)?;
+                    last_draw = Instant::now();
+                    dirty = false;
+                }
+                Some(Input::Resize) => {
+                    terminal.autoresize().map_err(|e| ConsoleError::Terminal(e.into()))?;
+                    dirty = true;
+                }
+                Some(Input::Failed(e)) => return Err(e.into()),
+                None => return Ok(()),
+            },
+            u = session.recv() => match u {
+                Some(u) => {
+                    session.on_update(u).await?;
+                    dirty = true;
+                }
+                None => return Err(ptwl_common::link::transport::TransportError::Stopped.into()),
+            },
+            _ = tick.tick() => {
+                session.event(Event::Tick).await?;
+                dirty = true;
+            }
+            _ = snapshot.tick() => {
+                session.snapshot().await?;
+                dirty = true;
+            }
+            () = tokio::time::sleep_until(next_frame.into()), if dirty => {}
+        }
+    }
+}
