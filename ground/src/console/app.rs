@@ -687,7 +687,7 @@ impl App {
         match what {
             Some(what) if !self.was_red => {
                 self.was_red = true;
-                self.log_line("ground", format!("RED: {what}"), Severity::Error);
+                self.say(format!("RED: {what} (a: ack)"), Severity::Error);
                 match &mut self.alarm {
                     Some(a) => a.repeats += 1,
                     None => {
@@ -812,8 +812,14 @@ impl App {
             other => other.to_string(),
         };
         self.log_line("link", format!("{} {text}: {detail}", s.ticket), severity);
-        if severity == Severity::Error {
-            self.say(format!("{} {}: {detail}", s.ticket, s.name), severity);
+        if s.stage.is_final() || severity == Severity::Error {
+            // The operator's own command ended: its exit condition in words.
+            let (text, severity) = (format!("{} {text}: {detail}", s.ticket), severity);
+            self.message = Some(Message {
+                text,
+                severity,
+                at: self.now,
+            });
         }
         if let Some(snap) = &mut self.snapshot
             && let Some(item) = snap.queue.iter_mut().find(|q| q.ticket == s.ticket)

@@ -86,18 +86,12 @@ impl QueueItem {
     /// The exit condition in words, once it ended.
     pub fn outcome(&self) -> Option<String> {
         match &self.stage {
-            Stage::Completed(exit) => {
-                let f = exit.final_wrench.force;
-                Some(format!(
-                    "{} after {:.2} s; final force [{:.1} {:.1} {:.1}] N, |F| {:.1} N",
-                    exit.reason,
-                    exit.elapsed_s,
-                    f.x,
-                    f.y,
-                    f.z,
-                    f.norm()
-                ))
-            }
+            Stage::Completed(exit) => Some(format!(
+                "{} after {:.2} s, |F| {:.1} N",
+                exit.reason,
+                exit.elapsed_s,
+                exit.final_wrench.force.norm()
+            )),
             s if s.is_final() => Some(s.to_string()),
             _ => None,
         }

@@ -76,30 +76,44 @@ fn draw_header(frame: &mut Frame, area: Rect, app: &App) {
             .bg(Color::Cyan)
             .add_modifier(Modifier::BOLD),
     )];
-    spans.push(Span::raw(format!(
-        " {} → {} ",
-        app.cfg.console, app.cfg.robot
-    )));
-    if let Some(d) = &app.cfg.demo {
+    // What must never be cut off comes first.
+    if let Some(a) = &app.alarm {
+        let times = if a.repeats > 0 {
+            format!(" ×{}", a.repeats + 1)
+        } else {
+            String::new()
+        };
         spans.push(Span::styled(
-            format!("demo {} ", d.scene),
-            Style::new().fg(Color::Cyan),
+            format!(" ALARM{times} (a: ack) "),
+            Style::new()
+                .fg(Color::White)
+                .bg(Color::Red)
+                .add_modifier(Modifier::BOLD),
+        ));
+    }
+    if app.status.is_some_and(|s| s.blackout) {
+        spans.push(Span::styled(
+            " BLACKOUT ",
+            Style::new()
+                .fg(Color::White)
+                .bg(Color::Red)
+                .add_modifier(Modifier::BOLD),
         ));
     }
     let (auth, style) = match app.snapshot.as_ref() {
         Some(s) if s.holds_authority => (
-            "AUTHORITY: this console".to_string(),
+            format!(" {} commands", app.cfg.console),
             Style::new().fg(Color::Green),
         ),
         Some(s) => match &s.holder {
             Some(h) => (
-                format!("READ-ONLY ({h} commands)"),
+                format!(" READ-ONLY: {h} commands"),
                 Style::new().fg(Color::Yellow),
             ),
-            None => ("no authority".to_string(), Style::new().fg(Color::Yellow)),
+            None => (" no authority".to_string(), Style::new().fg(Color::Yellow)),
         },
         None => (
-            "waiting for flight".to_string(),
+            " waiting for flight".to_string(),
             Style::new().fg(Color::Yellow),
         ),
     };
@@ -107,29 +121,17 @@ fn draw_header(frame: &mut Frame, area: Rect, app: &App) {
     if let Some(s) = &app.status {
         let rtt = s
             .round_trip_s
-            .map_or("rtt —".into(), |r| format!(" · rtt {r:.2} s"));
+            .map_or(" · rtt —".into(), |r| format!(" · rtt {r:.2} s"));
         spans.push(Span::raw(rtt));
-        if s.blackout {
-            spans.push(Span::styled(
-                " · BLACKOUT",
-                Style::new().fg(Color::Red).add_modifier(Modifier::BOLD),
-            ));
-        }
     }
-    if let Some(a) = &app.alarm {
+    spans.push(Span::styled(
+        format!(" · {} → {}", app.cfg.console, app.cfg.robot),
+        Style::new().fg(Color::DarkGray),
+    ));
+    if let Some(d) = &app.cfg.demo {
         spans.push(Span::styled(
-            format!(
-                " · ALARM{} (a: ack)",
-                if a.repeats > 0 {
-                    format!(" ×{}", a.repeats + 1)
-                } else {
-                    String::new()
-                }
-            ),
-            Style::new()
-                .fg(Color::White)
-                .bg(Color::Red)
-                .add_modifier(Modifier::BOLD),
+            format!(" · demo {}", d.scene),
+            Style::new().fg(Color::Cyan),
         ));
     }
     frame.render_widget(Paragraph::new(Line::from(spans)), area);
@@ -226,7 +228,7 @@ fn draw_command_line(frame: &mut Frame, area: Rect, app: &App) {
         let line = Line::from(vec![
             Span::raw(pad),
             Span::styled(
-                format!("^ {msg}"),
+                format!("^ nothing was sent: {msg}"),
                 Style::new().fg(Color::Red).add_modifier(Modifier::BOLD),
             ),
         ]);

@@ -144,9 +144,9 @@ fn rotvec_deg<Of: ptwl_common::spatial::Frame>(p: &Pose<Base, Of>) -> [f64; 3] {
 
 fn mode_text(m: ControlMode) -> &'static str {
     match m {
-        ControlMode::Holding => "holding (compliance off)",
+        ControlMode::Holding => "holding",
         ControlMode::Compliant => "compliant",
-        ControlMode::Frozen => "compliant, attractor frozen",
+        ControlMode::Frozen => "frozen",
     }
 }
 
@@ -395,7 +395,7 @@ fn draw_link(frame: &mut Frame, area: Rect, app: &App, compact: bool) {
     if !compact {
         lines.push(Line::from(Span::styled(
             format!(
-                "telemetry {} old by send time (synced clocks)",
+                "by send time {} old (synced clocks)",
                 opt(app.telemetry_age_synced_s(), |a| format!("{a:.2} s"))
             ),
             dim(),

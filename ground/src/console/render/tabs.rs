@@ -28,19 +28,28 @@ fn dim() -> Style {
     Style::new().fg(Color::DarkGray)
 }
 
-fn title(form: &Form) -> &'static str {
-    match form.kind {
-        FormKind::Ptwl => " PTWL: move the attractor until reached or a wrench limit ",
-        FormKind::Rwe => " RWE: relieve the contact wrench (keep some axes) ",
-        FormKind::Dither => " Dither: wiggle free or seat a jammed part ",
-    }
+fn title(form: &Form, app: &App) -> Line<'static> {
+    let what = match form.kind {
+        FormKind::Ptwl => " PTWL move ",
+        FormKind::Rwe => " RWE relieve ",
+        FormKind::Dither => " Dither ",
+    };
+    Line::from(vec![
+        Span::raw(what),
+        Span::styled("· gains ", dim()),
+        Span::styled(
+            format!("{} ", app.active_profile),
+            Style::new().fg(Color::Cyan).add_modifier(Modifier::BOLD),
+        ),
+        Span::styled("(p) ", dim()),
+    ])
 }
 
 fn draw_form(frame: &mut Frame, area: Rect, app: &App) {
     let Some(form) = app.form() else {
         return;
     };
-    let block = Block::new().borders(Borders::TOP).title(title(form));
+    let block = Block::new().borders(Borders::TOP).title(title(form, app));
     let inner = block.inner(area);
     frame.render_widget(block, area);
     let editing = match &app.mode {
@@ -74,6 +83,9 @@ fn draw_form(frame: &mut Frame, area: Rect, app: &App) {
         };
         let unit = f
             .unit()
+            .filter(|_| {
+                f.value.ends_with(|c: char| c.is_ascii_digit()) || editing.is_some() && selected
+            })
             .filter(|_| !f.value.is_empty() || editing.is_some() && selected)
             .unwrap_or("");
         let row_style = if selected && editing.is_none() {
@@ -102,29 +114,21 @@ fn draw_form(frame: &mut Frame, area: Rect, app: &App) {
         )));
     }
     if form.kind == FormKind::Ptwl {
-        lines.extend(reach_lines(app));
+        lines.extend(reach_lines(app, inner.width as usize));
     }
     let rtt = app.rtt_s();
     lines.push(Line::from(Span::styled(
         format!(
-            "sent now: at flight ≈ {:.1} s · verified ≥ {:.1} s (rtt)",
+            "s sends: at flight ≈ {:.1} s, verified ≥ {:.1} s",
             rtt / 2.0,
             rtt
         ),
         dim(),
     )));
-    lines.push(Line::from(vec![
-        Span::raw("gain profile "),
-        Span::styled(
-            app.active_profile.clone(),
-            Style::new().fg(Color::Cyan).add_modifier(Modifier::BOLD),
-        ),
-        Span::styled("  p: change · s: send", dim()),
-    ]));
     frame.render_widget(Paragraph::new(lines), inner);
 }
 
-fn reach_lines(app: &App) -> Vec<Line<'static>> {
+fn reach_lines(app: &App, width: usize) -> Vec<Line<'static>> {
     let form = &app.forms[0];
     let Ok(Command::Behaviour(BehaviourCommand::Ptwl(_))) = &form.parsed else {
         return vec![Line::from(Span::styled("check: fix the form first", dim()))];
@@ -149,23 +153,31 @@ fn reach_lines(app: &App) -> Vec<Line<'static>> {
         Span::styled(c.verdict.label().to_string(), style),
         Span::styled(format!(" (pose {age:.1} s old)"), dim()),
     ])];
-    let mut detail = format!("target {:.0} {:.0} {:.0} mm", p.x, p.y, p.z);
+    let mut parts = Vec::new();
     if let Some((j, m)) = c.nearest_limit {
         if c.solution.is_some() {
-            detail.push_str(&format!(" · j{} {:.0}° from limit", j + 1, m.to_degrees()));
+            parts.push(format!("j{} {:.0}° to limit", j + 1, m.to_degrees()));
         } else {
-            detail.push_str(&format!(" · j{} {:.0}° beyond", j + 1, -m.to_degrees()));
+            parts.push(format!("j{} {:.0}° beyond limit", j + 1, -m.to_degrees()));
         }
     }
     if let Some(s) = c.sigma_min {
-        detail.push_str(&format!(" · σmin {s:.3}"));
+        parts.push(format!("σmin {s:.3}"));
     }
     if let (Some(e), Some(w)) = (c.elbow_rad, c.wrist_rad) {
-        detail.push_str(&format!(
-            " · elbow {:.0}° wrist {:.0}°",
-            e.to_degrees(),
-            w.to_degrees()
-        ));
+        parts.push(format!("elbow {:.0}°", e.to_degrees()));
+        parts.push(format!("wrist {:.0}°", w.to_degrees()));
+    }
+    parts.push(format!("target {:.0} {:.0} {:.0} mm", p.x, p.y, p.z));
+    // As many as fit, most telling first.
+    let mut detail = String::new();
+    for part in parts {
+        let sep = if detail.is_empty() { "" } else { " · " };
+        if detail.chars().count() + sep.len() + part.chars().count() > width {
+            break;
+        }
+        detail.push_str(sep);
+        detail.push_str(&part);
     }
     lines.push(Line::from(Span::styled(detail, dim())));
     lines
@@ -260,7 +272,7 @@ fn draw_queue(frame: &mut Frame, area: Rect, app: &App) {
             .outcome()
             .unwrap_or_else(|| Eta::of(q, app.now, rtt, held).text());
         lines.push(Line::from(vec![
-            Span::raw("     "),
+            Span::raw("   "),
             Span::styled(q.stage.label().to_string(), stage_style),
             Span::styled(format!(" {at} "), dim()),
             Span::raw(more),
@@ -277,7 +289,7 @@ fn draw_queue(frame: &mut Frame, area: Rect, app: &App) {
             dim(),
         )));
     }
-    frame.render_widget(Paragraph::new(lines).wrap(Wrap { trim: false }), inner);
+    frame.render_widget(Paragraph::new(lines), inner);
 }
 
 /// Log lines as the log tab and the events panel show them.
