@@ -17,7 +17,7 @@
 //! functions draw it region by region. The driver ([`session`]) owns the
 //! link handle and turns effects into calls; the terminal loop
 //! ([`terminal`]) reads keys on a thread, coalesces redraws to at most
-//! 30 frames a second whatever the telemetry rate, and restores the
+//! 20 frames a second whatever the telemetry rate, and restores the
 //! terminal on exit, error and panic.
 //!
 //! # Layout

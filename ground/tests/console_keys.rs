@@ -186,3 +186,41 @@ fn with_the_queue_held_a_deleted_command_never_runs_and_the_other_does() {
         assert_eq!(q[1].text(), "ptwl z=5mm");
     });
 }
+
+#[test]
+fn the_link_keys_switch_the_emulated_preset_and_black_the_link_out() {
+    with_console("free-space", async |s| {
+        let preset = |s: &Session| s.app.snapshot.as_ref().and_then(|x| x.emulation.clone());
+        assert_eq!(preset(s).map(|e| e.preset), Some("lan".into()));
+        press(s, KeyCode::Char('L')).await;
+        assert_eq!(preset(s).map(|e| e.preset), Some("lab-2s".into()));
+        press(s, KeyCode::Char('L')).await;
+        press(s, KeyCode::Char('L')).await;
+        press(s, KeyCode::Char('L')).await;
+        press(s, KeyCode::Char('L')).await;
+        press(s, KeyCode::Char('L')).await;
+        assert_eq!(
+            preset(s).map(|e| e.preset),
+            Some("lan".into()),
+            "round the list"
+        );
+        press(s, KeyCode::Char('B')).await;
+        assert!(preset(s).is_some_and(|e| e.blackout && e.in_blackout));
+        // Silence beyond the blackout threshold (4 heartbeats): the link is lost.
+        let lost = s
+            .run_until(Instant::now() + Duration::from_secs(15), |a| {
+                a.status.is_some_and(|st| st.blackout)
+            })
+            .await;
+        let screen = to_text(&s.app, 80, 24);
+        assert!(lost, "{screen}");
+        assert!(screen.contains("BLACKOUT"), "{screen}");
+        press(s, KeyCode::Char('B')).await;
+        let back = s
+            .run_until(Instant::now() + Duration::from_secs(15), |a| {
+                a.status.is_some_and(|st| !st.blackout)
+            })
+            .await;
+        assert!(back, "{}", to_text(&s.app, 80, 24));
+    });
+}

@@ -412,6 +412,8 @@ pub struct App {
     pub telemetry: Option<ReceivedTelemetry>,
     /// Wrench history.
     pub history: History,
+    /// Telemetry frames taken in since the start.
+    pub telemetry_frames: u64,
     /// The link driver's state.
     pub snapshot: Option<Snapshot>,
     /// The newest link figures.
@@ -467,6 +469,7 @@ impl App {
             completions: Vec::new(),
             telemetry: None,
             history: History::default(),
+            telemetry_frames: 0,
             snapshot: None,
             status: None,
             log: VecDeque::new(),
@@ -668,6 +671,7 @@ impl App {
             w.force.x, w.force.y, w.force.z, w.torque.x, w.torque.y, w.torque.z,
         ];
         self.history.push(t.frame.sent_at, v);
+        self.telemetry_frames += 1;
         let safety = t.frame.sample.safety.clone();
         self.telemetry = Some(t);
         let limits = self.limits();

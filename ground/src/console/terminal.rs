@@ -4,8 +4,8 @@
 //! One `tokio::select!` takes keys, link updates, ticks and snapshot
 //! timers; every event goes through [`Session::event`]. Redraws are
 //! coalesced: link and telemetry updates only mark the screen dirty, and
-//! a dirty screen is drawn at most every [`FRAME_INTERVAL`] (≤ 30 frames
-//! a second whatever the telemetry rate). A key is drawn at once, so the
+//! a dirty screen is drawn at most every [`FRAME_INTERVAL`] (20 frames a
+//! second, within the required ≤ 30, whatever the telemetry rate). A key is drawn at once, so the
 //! operator's own typing never waits for a frame slot; the next paced
 //! frame then waits a full interval. The terminal is restored when the
 //! loop ends, when it fails (a guard's `Drop`), and on a panic (the hook
@@ -27,8 +27,11 @@ use super::session::{Session, Setup};
 use crate::cli::{ConsoleArgs, DEFAULT_DEMO_SCENE};
 use crate::demo::Demo;
 
-/// The shortest time between two paced frames (30 frames a second).
-pub const FRAME_INTERVAL: Duration = Duration::from_millis(34);
+/// The shortest time between two paced frames: 20 frames a second, inside
+/// the 30 the console must not exceed, and smooth for values that arrive
+/// seconds old anyway; it keeps the console's CPU low while telemetry
+/// streams (see `benches/console.rs`).
+pub const FRAME_INTERVAL: Duration = Duration::from_millis(50);
 /// Ages and countdowns on screen advance this often with nothing else new.
 pub const TICK: Duration = Duration::from_millis(100);
 /// The driver's state is taken this often.
@@ -105,9 +108,14 @@ impl Drop for Restore {
     }
 }
 
-enum Input {
+/// What the terminal sends the loop.
+#[derive(Debug)]
+pub enum Input {
+    /// A key press.
     Key(KeyEvent),
+    /// The terminal changed size.
     Resize,
+    /// Reading the terminal failed.
     Failed(io::Error),
 }
 
@@ -144,12 +152,13 @@ fn spawn_input(
 async fn console(setup: Setup) -> Result<(), ConsoleError> {
     // The link first: a failure to start prints on a normal terminal.
     let mut session = Session::start(setup).await?;
-    let mut terminal = ratatui::try_init()?;
+    // The guard first: a failure half-way through the set-up restores too.
     let restore = Restore;
+    let mut terminal = ratatui::try_init()?;
     let stop = Arc::new(AtomicBool::new(false));
     let (tx, mut rx) = mpsc::unbounded_channel();
     let input = spawn_input(tx, stop.clone());
-    let result = run_loop(&mut session, &mut terminal, &mut rx).await;
+    let result = drive(&mut session, &mut terminal, &mut rx).await;
     stop.store(true, Ordering::Relaxed);
     drop(restore);
     let _ = input.join();
@@ -169,7 +178,11 @@ where
     Ok(())
 }
 
-async fn run_loop<B: Backend>(
+/// The console's loop on any backend: keys from `rx` (the loop ends when
+/// it closes or `q` is pressed), link updates, ticks and snapshots, with
+/// paced redraws. The terminal binary feeds it from the input thread; the
+/// benchmark from a channel it leaves silent.
+pub async fn drive<B: Backend>(
     session: &mut Session,
     terminal: &mut Terminal<B>,
     rx: &mut mpsc::UnboundedReceiver<Input>,
