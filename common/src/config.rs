@@ -12,9 +12,10 @@
 //! - [`load`]: the strict loader; errors as `file:line: key: message`.
 //! - [`profiles`]: named stiffness/damping/threshold sets (`profiles.toml`).
 //! - [`dither`]: named dither presets (`dither.toml`).
-//! - [`flight`]: `flight.toml`, which names the other files and holds
-//!   `[control]`; loads and cross-checks them all.
-//! - [`flight_link`]: `flight.toml`'s `[link]`, the zenoh command link.
+//!
+//! `flight.toml`, which names these files and adds the flight program's own
+//! sections, is read by `ptwl_control::config`; its `[link]` section is
+//! `ptwl_link::settings`.
 //!
 //! # Defaults
 //! The only defaults are [`control::ControlConfig::default`]'s (and an
@@ -24,14 +25,11 @@
 
 pub mod control;
 pub mod dither;
-pub mod flight;
-pub mod flight_link;
 pub mod load;
 pub mod profiles;
 pub mod robot;
 
 pub use dither::{DitherPreset, DitherPresets};
-pub use flight::{FlightConfig, LoadedFlightConfig};
 pub use load::{ConfigError, SourceMap, load_toml, parse_toml};
 pub use profiles::{GainProfile, ProfileSet};
 

@@ -1,4 +1,4 @@
-//! Types shared by the PTWL flight and ground programs.
+//! Types shared by the PTWL flight and ground programs, with no I/O.
 //!
 //! The flight side runs an admittance controller with a virtual attractor
 //! moved by three behaviours (PTWL, RWE, Dither); the ground side queues
@@ -11,11 +11,8 @@
 //!   dither presets, parsed strictly with file/line/key errors.
 //! - [`language`]: the operator command language of the console and of
 //!   script files: parsing with unit checks, and canonical formatting.
-//! - [`link`]: the sans-IO command link: envelopes, authentication, COP-1-style
-//!   commanding, authority, events, link status and link emulation.
 
 pub mod command;
 pub mod config;
 pub mod language;
-pub mod link;
 pub mod spatial;

@@ -22,19 +22,19 @@ use std::time::{Duration, Instant};
 
 use nalgebra::Vector3;
 use ptwl_common::command::{BehaviourCommand, Command, FlightTime, PtwlParams, WrenchThresholds};
-use ptwl_common::config::FlightConfig;
 use ptwl_common::spatial::{Joints, Wrench};
-use ptwl_flight::controller::Controller;
-use ptwl_flight::egm::{
+use ptwl_control::config::FlightConfig;
+use ptwl_control::controller::Controller;
+use ptwl_control::egm::{
     Feedback, MciState, MessageType, MotorState, RapidState, RobotMessage, SensorTarget,
     decode_sensor, encode_robot,
 };
+use ptwl_control::wrench::WrenchSample;
 use ptwl_flight::io::FlightClock;
 use ptwl_flight::io::egm_server::{
     CommandRequest, CycleTiming, EgmEvent, EgmServer, EgmServerConfig,
 };
 use ptwl_flight::io::wrench_source::WrenchSource;
-use ptwl_flight::wrench::WrenchSample;
 
 /// EGM cycle.
 const PERIOD: Duration = Duration::from_millis(4);

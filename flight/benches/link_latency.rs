@@ -34,19 +34,19 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use ptwl_common::command::{Command, ExitCondition, ExitReason, FlightTime};
-use ptwl_common::link::ConsoleId;
-use ptwl_common::link::auth::{Authenticator, LinkKey};
-use ptwl_common::link::cop::{ExecutorReport, Stage};
-use ptwl_common::link::envelope::CommandId;
-use ptwl_common::link::flight::FlightLinkConfig;
-use ptwl_common::link::ground::GroundLinkConfig;
-use ptwl_common::link::profile::LinkProfile;
-use ptwl_common::link::telemetry::Telemetry;
-use ptwl_common::link::transport::{
+use ptwl_common::spatial::{Pose, Wrench};
+use ptwl_link::ConsoleId;
+use ptwl_link::auth::{Authenticator, LinkKey};
+use ptwl_link::cop::{ExecutorReport, Stage};
+use ptwl_link::envelope::CommandId;
+use ptwl_link::flight::FlightLinkConfig;
+use ptwl_link::ground::GroundLinkConfig;
+use ptwl_link::profile::LinkProfile;
+use ptwl_link::telemetry::Telemetry;
+use ptwl_link_zenoh::{
     Channel, EmulationConfig, FlightHandle, FlightSettings, GroundHandle, GroundSettings,
     GroundUpdate, TransportConfig,
 };
-use ptwl_common::spatial::{Pose, Wrench};
 
 fn env_f64(name: &str, default: f64) -> f64 {
     std::env::var(name)
@@ -224,7 +224,7 @@ async fn run(delay_s: f64, commands: usize, interval_ms: f64) {
     };
     let stats_before = flight.wire_stats().await.expect("flight");
     let tm_from = Instant::now();
-    let mut sent: Vec<(ptwl_common::link::sender::Ticket, Instant)> = Vec::new();
+    let mut sent: Vec<(ptwl_link::sender::Ticket, Instant)> = Vec::new();
     for _ in 0..commands {
         let t = Instant::now();
         let ticket = ground.enqueue(Command::Tare).await.expect("enqueue");
@@ -279,7 +279,7 @@ async fn run(delay_s: f64, commands: usize, interval_ms: f64) {
         "verification round trip beyond 2·delay (enqueue → completed on ground)",
         round_trip,
     );
-    let tm = |s: &ptwl_common::link::transport::WireStats, c: Channel| s.channel(c);
+    let tm = |s: &ptwl_link_zenoh::WireStats, c: Channel| s.channel(c);
     let frames =
         tm(&stats_after, Channel::Telemetry).frames - tm(&stats_before, Channel::Telemetry).frames;
     let bytes =

@@ -49,7 +49,7 @@ use clap::{Args, Parser, Subcommand};
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use ptwl_common::config::robot::RobotDescription;
 use ptwl_common::spatial::{Base, Joints, Pose, Tool0};
-use ptwl_flight::kinematics::Kinematics;
+use ptwl_control::kinematics::Kinematics;
 use serde::Serialize;
 
 /// How far a quaternion's norm may be from 1 before it is refused rather
@@ -300,8 +300,8 @@ fn run(cli: Cli) -> Result<()> {
 
 /// The real-robot mode: runs until ctrl-c / SIGTERM, then stops cleanly.
 fn run_robot(file: &Path, args: &RunArgs) -> Result<()> {
-    use ptwl_common::config::FlightConfig;
-    use ptwl_flight::controller::Controller;
+    use ptwl_control::config::FlightConfig;
+    use ptwl_control::controller::Controller;
     use ptwl_flight::runtime::shutdown::ShutdownSignal;
     use ptwl_flight::runtime::{Runtime, RuntimeSettings};
 
@@ -389,9 +389,9 @@ fn run_robot(file: &Path, args: &RunArgs) -> Result<()> {
 
 /// The configuration's `[link]` with the command line's overrides.
 fn link_section(
-    loaded: &ptwl_common::config::LoadedFlightConfig,
+    loaded: &ptwl_control::config::LoadedFlightConfig,
     args: &RunArgs,
-) -> Result<ptwl_common::config::flight_link::FlightLinkSection> {
+) -> Result<ptwl_link::settings::FlightLinkSection> {
     let file = &loaded.files.flight;
     let mut section = loaded.flight.link.clone().ok_or_else(|| {
         InvalidInput(format!(
@@ -443,15 +443,15 @@ mod sim_mode {
     use std::time::{Duration, Instant};
 
     use anyhow::{Context, Result};
-    use ptwl_common::config::FlightConfig;
-    use ptwl_flight::controller::Mode;
+    use ptwl_control::config::FlightConfig;
+    use ptwl_control::controller::Mode;
+    use ptwl_flight::embedded::{
+        SimFlightError, SimFlightOptions, SimFlightReport, SimulatedFlight,
+    };
     use ptwl_flight::io::egm_server::Telemetry;
     use ptwl_flight::runtime::shutdown::ShutdownSignal;
     use ptwl_flight::runtime::status::{StatusReporter, log_event};
-    use ptwl_flight::sim::embedded::{
-        SimFlightError, SimFlightOptions, SimFlightReport, SimulatedFlight,
-    };
-    use ptwl_flight::sim::realtime::{SimStatus, scene_text};
+    use ptwl_sim::realtime::{SimStatus, scene_text};
 
     use super::{InvalidInput, RunArgs, init_logging, stop_after};
 
@@ -678,7 +678,7 @@ mod sim_mode {
 }
 
 fn keygen(file: &Path) -> Result<()> {
-    use ptwl_common::link::auth::LinkKey;
+    use ptwl_link::auth::LinkKey;
     LinkKey::write_new(file).map_err(|e| InvalidInput(e.to_string()))?;
     println!("wrote a new link key to {}", file.display());
     Ok(())
@@ -726,8 +726,8 @@ fn ik(args: &IkArgs) -> Result<()> {
 }
 
 fn check_config(file: &std::path::Path) -> Result<()> {
-    use ptwl_common::config::FlightConfig;
-    use ptwl_flight::controller::Controller;
+    use ptwl_control::config::FlightConfig;
+    use ptwl_control::controller::Controller;
     let loaded = FlightConfig::load(file).map_err(|e| InvalidInput(e.to_string()))?;
     Controller::from_config(&loaded)
         .map_err(|e| InvalidInput(format!("{}: {e}", file.display())))?;
@@ -738,15 +738,15 @@ fn check_config(file: &std::path::Path) -> Result<()> {
         Some(l) => {
             let dir = f.flight.parent().unwrap_or(std::path::Path::new("."));
             let auth = match l.auth(dir) {
-                ptwl_common::config::flight_link::LinkAuth::KeyFile(p) if p.exists() => {
+                ptwl_link::settings::LinkAuth::KeyFile(p) if p.exists() => {
                     format!("key {}", p.display())
                 }
-                ptwl_common::config::flight_link::LinkAuth::KeyFile(p) => format!(
+                ptwl_link::settings::LinkAuth::KeyFile(p) => format!(
                     "key {} MISSING (write one with `ptwl-flight keygen {}`)",
                     p.display(),
                     p.display()
                 ),
-                ptwl_common::config::flight_link::LinkAuth::Unauthenticated => {
+                ptwl_link::settings::LinkAuth::Unauthenticated => {
                     "UNAUTHENTICATED (development)".to_owned()
                 }
             };

@@ -39,19 +39,19 @@ use std::sync::mpsc::{self, Receiver, SyncSender, TrySendError};
 use std::time::{Duration, Instant};
 
 use ptwl_common::command::Command;
-use ptwl_common::config::LoadedFlightConfig;
-use ptwl_common::config::flight::WrenchSource as WrenchSourceKind;
+use ptwl_control::config::LoadedFlightConfig;
+use ptwl_control::config::WrenchSource as WrenchSourceKind;
 
-use crate::controller::Controller;
 use crate::io::FlightClock;
 use crate::io::egm_server::{
     CommandRequest, EgmCounters, EgmEvent, EgmServer, EgmServerConfig, EgmServerHandle, EgmStats,
     Supervisor, Telemetry,
 };
-use crate::io::latest::{self, Latest};
 use crate::io::netft_client::{NetFtClient, NetFtClientConfig, NetFtCounters, NetFtStats};
 use crate::io::wrench_source::{EgmForceWrench, WrenchSource};
-use crate::netft::{CountsPerUnit, NetFtError};
+use ptwl_control::controller::Controller;
+use ptwl_control::latest::{self, Latest};
+use ptwl_control::netft::{CountsPerUnit, NetFtError};
 
 use self::shutdown::ShutdownSignal;
 use self::status::{StatusReporter, log_event};

@@ -14,24 +14,24 @@ use nalgebra::Vector3;
 use ptwl_common::command::{
     BehaviourCommand, Command, ExitReason, FlightTime, PtwlParams, SafetyCause,
 };
-use ptwl_common::config::FlightConfig;
 use ptwl_common::spatial::{Joints, Wrench};
-use ptwl_flight::controller::{Controller, Mode};
-use ptwl_flight::egm::decode_robot;
-use ptwl_flight::egm::{
+use ptwl_control::config::FlightConfig;
+use ptwl_control::controller::{Controller, Mode};
+use ptwl_control::egm::decode_robot;
+use ptwl_control::egm::{
     Feedback, MAX_DATAGRAM, MciState, MeasuredForce, MessageType, MotorState, RapidState,
     RobotMessage, SensorMessage, SensorTarget, decode_sensor, encode_robot,
 };
+use ptwl_control::latest::{self, Latest};
+use ptwl_control::netft::{self, Command as RdtCommand, RdtRecord, WrenchCounts};
+use ptwl_control::session::SessionStart;
+use ptwl_control::wrench::WrenchSample;
 use ptwl_flight::io::FlightClock;
 use ptwl_flight::io::egm_server::{
     CommandRequest, EgmEvent, EgmServer, EgmServerConfig, EgmServerHandle, Telemetry,
 };
-use ptwl_flight::io::latest::{self, Latest};
-use ptwl_flight::io::session::SessionStart;
 use ptwl_flight::io::wrench_source::{EgmForceWrench, WrenchSource};
-use ptwl_flight::netft::{self, Command as RdtCommand, RdtRecord, WrenchCounts};
 use ptwl_flight::runtime::{CommandSendError, Runtime, RuntimeSettings};
-use ptwl_flight::wrench::WrenchSample;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -505,7 +505,7 @@ enum Kind {
 
 /// Which counter a datagram belongs in, by the codec's own verdict.
 fn kind_of(bytes: &[u8]) -> Kind {
-    use ptwl_flight::egm::EgmDecodeError as E;
+    use ptwl_control::egm::EgmDecodeError as E;
     match decode_robot(bytes) {
         Err(E::Oversized { .. }) => Kind::Oversized,
         Err(E::Truncated { .. }) => Kind::Truncated,
@@ -754,7 +754,7 @@ fn nan_feedback(peer: &Peer) -> Vec<u8> {
     bytes[at..at + 8].copy_from_slice(&f64::NAN.to_le_bytes());
     assert!(matches!(
         decode_robot(&bytes),
-        Err(ptwl_flight::egm::EgmDecodeError::NonFinite(_))
+        Err(ptwl_control::egm::EgmDecodeError::NonFinite(_))
     ));
     bytes
 }

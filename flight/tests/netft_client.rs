@@ -8,14 +8,14 @@ use std::thread;
 use std::time::{Duration, Instant};
 
 use ptwl_common::command::FlightTime;
-use ptwl_flight::egm::{MciState, MessageType, MotorState, RapidState, RobotMessage};
+use ptwl_control::egm::{MciState, MessageType, MotorState, RapidState, RobotMessage};
+use ptwl_control::netft::{
+    Command, CountsPerUnit, RdtRecord, Request, WrenchCounts, decode_request, encode_record,
+};
+use ptwl_control::wrench::WrenchSample;
 use ptwl_flight::io::FlightClock;
 use ptwl_flight::io::netft_client::{NetFtClient, NetFtClientConfig, NetFtCounters, NetFtStats};
 use ptwl_flight::io::wrench_source::{NetFtWrench, WrenchSource};
-use ptwl_flight::netft::{
-    Command, CountsPerUnit, RdtRecord, Request, WrenchCounts, decode_request, encode_record,
-};
-use ptwl_flight::wrench::WrenchSample;
 
 const PATIENCE: Duration = Duration::from_secs(5);
 

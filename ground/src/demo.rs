@@ -12,10 +12,10 @@
 use std::net::TcpListener;
 use std::path::{Path, PathBuf};
 
-use ptwl_common::config::FlightConfig;
-use ptwl_common::link::auth::LinkKey;
-use ptwl_flight::sim::embedded::{SimFlightOptions, SimulatedFlight};
-use ptwl_flight::sim::realtime::scene_text;
+use ptwl_control::config::FlightConfig;
+use ptwl_flight::embedded::{SimFlightOptions, SimulatedFlight};
+use ptwl_link::auth::LinkKey;
+use ptwl_sim::realtime::scene_text;
 
 /// A running demo flight side.
 #[derive(Debug)]

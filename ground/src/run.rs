@@ -21,15 +21,15 @@ use std::io::{self, Write};
 use std::time::{Duration, Instant};
 
 use ptwl_common::language::{ScriptLine, format_command, parse_script};
-use ptwl_common::link::LinkTime;
-use ptwl_common::link::auth::{Authenticator, DevelopmentMode, LinkKey};
-use ptwl_common::link::cop::Stage;
-use ptwl_common::link::envelope::ConsoleId;
-use ptwl_common::link::ground::{GroundLink, GroundLinkConfig};
-use ptwl_common::link::profile::{LinkPresets, LinkProfile};
-use ptwl_common::link::sender::Ticket;
-use ptwl_common::link::status::LinkHealth;
-use ptwl_common::link::transport::{
+use ptwl_link::LinkTime;
+use ptwl_link::auth::{Authenticator, DevelopmentMode, LinkKey};
+use ptwl_link::cop::Stage;
+use ptwl_link::envelope::ConsoleId;
+use ptwl_link::ground::{GroundLink, GroundLinkConfig};
+use ptwl_link::profile::{LinkPresets, LinkProfile};
+use ptwl_link::sender::Ticket;
+use ptwl_link::status::LinkHealth;
+use ptwl_link_zenoh::{
     EmulationConfig, GroundHandle, GroundSettings, GroundUpdate, TransportConfig,
 };
 use tokio::sync::broadcast::error::RecvError;
@@ -259,7 +259,7 @@ enum RunError {
     #[error("timed out {0}")]
     Timeout(&'static str),
     #[error("{0}")]
-    Link(#[from] ptwl_common::link::transport::TransportError),
+    Link(#[from] ptwl_link_zenoh::TransportError),
     #[error("{0}")]
     Io(#[from] io::Error),
 }

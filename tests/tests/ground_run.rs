@@ -8,12 +8,12 @@
 use std::path::Path;
 use std::process::{Command, Output};
 
-use ptwl_common::link::auth::{Authenticator, LinkKey};
-use ptwl_common::link::envelope::ConsoleId;
-use ptwl_common::link::events::EventKind;
-use ptwl_common::link::flight::FlightLinkConfig;
-use ptwl_common::link::transport::{FlightHandle, FlightSettings, TransportConfig};
-use ptwl_flight::executor::ExecutorConfig;
+use ptwl_control::executor::ExecutorConfig;
+use ptwl_link::auth::{Authenticator, LinkKey};
+use ptwl_link::envelope::ConsoleId;
+use ptwl_link::events::EventKind;
+use ptwl_link::flight::FlightLinkConfig;
+use ptwl_link_zenoh::{FlightHandle, FlightSettings, TransportConfig};
 use ptwl_tests::link_rig::{ArmRig, RigLog};
 use ptwl_tests::zenoh_tap::free_tcp_port;
 use ptwl_tests::{ScratchDir, binary, workspace_root};

@@ -15,24 +15,24 @@ use std::sync::{Arc, Mutex, MutexGuard, PoisonError};
 use std::time::{Duration, Instant};
 
 use ptwl_common::command::{BehaviourCommand, Command, RweParams};
-use ptwl_common::link::LinkTime;
-use ptwl_common::link::auth::{Authenticator, LinkKey};
-use ptwl_common::link::authority::{AuthorityNotice, AuthorityRefusal};
-use ptwl_common::link::cop::{CopConfig, RejectReason, Stage};
-use ptwl_common::link::envelope::{ConsoleId, Message};
-use ptwl_common::link::events::{Event, EventKind};
-use ptwl_common::link::flight::FlightLinkConfig;
-use ptwl_common::link::ground::{GroundLinkConfig, GroundNotice, ReceivedTelemetry};
-use ptwl_common::link::policy::LinkLossAction;
-use ptwl_common::link::profile::{Blackout, LinkPresets, LinkProfile};
-use ptwl_common::link::sender::{Origin, SenderNotice, Ticket};
-use ptwl_common::link::status::{LinkHealth, LinkStatus};
-use ptwl_common::link::transport::ground::StageUpdate;
-use ptwl_common::link::transport::{
+use ptwl_control::executor::ExecutorConfig;
+use ptwl_link::LinkTime;
+use ptwl_link::auth::{Authenticator, LinkKey};
+use ptwl_link::authority::{AuthorityNotice, AuthorityRefusal};
+use ptwl_link::cop::{CopConfig, RejectReason, Stage};
+use ptwl_link::envelope::{ConsoleId, Message};
+use ptwl_link::events::{Event, EventKind};
+use ptwl_link::flight::FlightLinkConfig;
+use ptwl_link::ground::{GroundLinkConfig, GroundNotice, ReceivedTelemetry};
+use ptwl_link::policy::LinkLossAction;
+use ptwl_link::profile::{Blackout, LinkPresets, LinkProfile};
+use ptwl_link::sender::{Origin, SenderNotice, Ticket};
+use ptwl_link::status::{LinkHealth, LinkStatus};
+use ptwl_link_zenoh::ground::StageUpdate;
+use ptwl_link_zenoh::{
     EmulationConfig, FlightHandle, FlightSettings, GroundHandle, GroundSettings, GroundUpdate,
     TransportConfig,
 };
-use ptwl_flight::executor::ExecutorConfig;
 use ptwl_tests::link_rig::{ArmRig, RigLog, Started};
 use ptwl_tests::workspace_root;
 use ptwl_tests::zenoh_tap::{Tap, free_tcp_port};

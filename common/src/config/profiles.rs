@@ -132,10 +132,7 @@ impl ProfileSet {
     }
 
     /// As [`ProfileSet::parse`], keeping the source map for cross-checks.
-    pub(crate) fn parse_mapped(
-        text: &str,
-        origin: &Path,
-    ) -> Result<(Self, SourceMap), ConfigError> {
+    pub fn parse_mapped(text: &str, origin: &Path) -> Result<(Self, SourceMap), ConfigError> {
         let (file, map) = parse_toml_spanned::<ProfilesFile>(text, origin)?;
         let set = file.build().map_err(|e| map.invalid(e))?;
         Ok((set, map))

@@ -10,7 +10,7 @@
 //!
 //! # Per datagram
 //! 1. Receive into a buffer larger than any UDP payload, so the decoder's
-//!    [`MAX_DATAGRAM`](crate::egm::MAX_DATAGRAM) check sees the true size.
+//!    [`MAX_DATAGRAM`](ptwl_control::egm::MAX_DATAGRAM) check sees the true size.
 //! 2. [`decode_robot`]. A datagram that does not decode is counted by kind
 //!    ([`BadDatagram`]) and gets no reply — with one exception: an `EgmRobot`
 //!    from the session's controller that decodes structurally but holds
@@ -81,18 +81,18 @@ use std::time::{Duration, Instant};
 use ptwl_common::command::{Command, ExitCondition, FlightTime, SafetyCause};
 use ptwl_common::spatial::{JointRates, Joints};
 
-use crate::controller::{
+use ptwl_control::controller::{
     Controller, JointCommand, Mode, Refusal as CommandRefusal, Snapshot, StepInput, StepOutput,
 };
-use crate::egm::{
+use ptwl_control::egm::{
     EgmDecodeError, MciState, MotorState, RapidState, RobotMessage, SensorMessage, SensorTarget,
     decode_robot, encode_sensor,
 };
 
 use super::clock::FlightClock;
-use super::latest::Publisher;
-use super::session::{Arrival, SessionStart, SessionTracker};
 use super::wrench_source::WrenchSource;
+use ptwl_control::latest::Publisher;
+use ptwl_control::session::{Arrival, SessionStart, SessionTracker};
 
 /// Receive buffer size: larger than any UDP payload (65 507 bytes), so the
 /// kernel never cuts a datagram and an oversized one is seen as oversized.
@@ -123,7 +123,7 @@ pub struct EgmServerConfig {
 /// Why a datagram was refused: the per-kind counters.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum BadDatagram {
-    /// Longer than [`MAX_DATAGRAM`](crate::egm::MAX_DATAGRAM).
+    /// Longer than [`MAX_DATAGRAM`](ptwl_control::egm::MAX_DATAGRAM).
     Oversized,
     /// A field runs past the end of the datagram.
     Truncated,
@@ -1154,8 +1154,8 @@ impl Drop for EgmServerHandle {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::egm::{Feedback, MessageType};
     use ptwl_common::spatial::Joints;
+    use ptwl_control::egm::{Feedback, MessageType};
 
     fn robot(motor: MotorState, mci: MciState, rapid: RapidState) -> RobotMessage {
         RobotMessage {
@@ -1210,7 +1210,7 @@ mod tests {
 
     #[test]
     fn decode_errors_map_to_their_kind() {
-        let e = decode_robot(&vec![0u8; crate::egm::MAX_DATAGRAM + 1]).unwrap_err();
+        let e = decode_robot(&vec![0u8; ptwl_control::egm::MAX_DATAGRAM + 1]).unwrap_err();
         assert_eq!(BadDatagram::of(&e), BadDatagram::Oversized);
         // Field 1, length 10, but only 2 bytes follow.
         let e = decode_robot(&[0x0a, 10, 0x08, 0x01]).unwrap_err();

@@ -16,15 +16,13 @@
 use std::path::Path;
 
 use ptwl_common::command::{ExitCondition, FlightTime};
-use ptwl_common::config::flight_link::{FlightLinkSection, LinkAuth};
-use ptwl_common::link::auth::{Authenticator, DevelopmentMode, KeyError, LinkKey};
-use ptwl_common::link::transport::{
-    ExecutorPort, FlightHandle, FlightSettings, TransportError, WallClock,
-};
+use ptwl_link::auth::{Authenticator, DevelopmentMode, KeyError, LinkKey};
+use ptwl_link::settings::{FlightLinkSection, LinkAuth};
+use ptwl_link_zenoh::{ExecutorPort, FlightHandle, FlightSettings, TransportError, WallClock};
 
-use crate::controller::{Controller, StepOutput};
-use crate::executor::{Clocks, Executor, ExecutorConfig, ExecutorStats};
 use crate::io::egm_server::Supervisor;
+use ptwl_control::controller::{Controller, StepOutput};
+use ptwl_control::executor::{Clocks, Executor, ExecutorConfig, ExecutorStats};
 
 /// Worker threads of the link's tokio runtime: the driver is one task
 /// plus zenoh's own; the control loop runs on its own OS thread.

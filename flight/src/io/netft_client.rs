@@ -4,7 +4,7 @@
 //! The thread asks the sensor to stream (`start`, sample count 0 = endless),
 //! receives 36-byte records, converts counts with the configured
 //! [`CountsPerUnit`], stamps each sample with its receive time on the shared
-//! [`FlightClock`], and publishes it into a [`latest`](super::latest) slot
+//! [`FlightClock`], and publishes it into a [`latest`](ptwl_control::latest) slot
 //! the EGM loop reads without waiting. It counts sequence gaps, duplicates,
 //! sequence restarts, undecodable records, records with a fault status and
 //! datagrams from elsewhere; flags the stream stale when no record has come
@@ -23,12 +23,14 @@ use std::sync::atomic::{AtomicBool, AtomicU32, AtomicU64, Ordering};
 use std::thread::{self, JoinHandle};
 use std::time::{Duration, Instant};
 
-use crate::netft::{Command, CountsPerUnit, RECORD_LEN, RdtRecord, decode_record, encode_request};
-use crate::wrench::WrenchSample;
+use ptwl_control::netft::{
+    Command, CountsPerUnit, RECORD_LEN, RdtRecord, decode_record, encode_request,
+};
+use ptwl_control::wrench::WrenchSample;
 
 use super::clock::FlightClock;
-use super::latest::{self, Publisher};
 use super::wrench_source::NetFtWrench;
+use ptwl_control::latest::{self, Publisher};
 
 /// Receive buffer size: larger than any UDP payload, so a record that is
 /// too long is seen as too long rather than cut to 36 bytes.
@@ -41,7 +43,7 @@ const MAX_POLL: Duration = Duration::from_millis(20);
 /// What the client needs to know.
 #[derive(Clone, Debug, PartialEq)]
 pub struct NetFtClientConfig {
-    /// The sensor's RDT address (port [`RDT_PORT`](crate::netft::RDT_PORT)
+    /// The sensor's RDT address (port [`RDT_PORT`](ptwl_control::netft::RDT_PORT)
     /// on a real sensor).
     pub sensor: SocketAddr,
     /// Local address to bind; `None` binds an ephemeral port on the

@@ -10,10 +10,10 @@
 
 use ptwl_common::command::FlightTime;
 
-use crate::egm::RobotMessage;
-use crate::wrench::WrenchSample;
+use ptwl_control::egm::RobotMessage;
+use ptwl_control::wrench::WrenchSample;
 
-use super::latest::Latest;
+use ptwl_control::latest::Latest;
 
 /// Something that can say what the newest F/T sample is, once per EGM
 /// cycle. Called on the EGM thread: it must not block or allocate.
@@ -51,7 +51,7 @@ impl WrenchSource for NetFtWrench {
 }
 
 /// The controller's `measuredForce`, taken as a sensor-frame wrench (see
-/// [`MeasuredForce::sensor_wrench`](crate::egm::MeasuredForce::sensor_wrench)
+/// [`MeasuredForce::sensor_wrench`](ptwl_control::egm::MeasuredForce::sensor_wrench)
 /// for the frame assumption) and stamped with the cycle time.
 ///
 /// A message without force values leaves the previous sample in place, so
@@ -91,8 +91,8 @@ mod tests {
     use ptwl_common::spatial::Wrench;
 
     use super::*;
-    use crate::egm::{MciState, MeasuredForce, MessageType, MotorState, RapidState};
-    use crate::io::latest;
+    use ptwl_control::egm::{MciState, MeasuredForce, MessageType, MotorState, RapidState};
+    use ptwl_control::latest;
 
     fn robot(force: Option<MeasuredForce>) -> RobotMessage {
         RobotMessage {

@@ -9,9 +9,9 @@
 use std::fmt;
 use std::time::Instant;
 
-use crate::controller::Mode;
 use crate::io::egm_server::{EgmCounters, EgmEvent, Telemetry, WindowMax};
 use crate::io::netft_client::NetFtCounters;
+use ptwl_control::controller::Mode;
 
 /// One status line's figures.
 #[derive(Clone, Debug, PartialEq)]

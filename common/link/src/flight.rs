@@ -1,0 +1,612 @@
+//! Flight's link endpoint: bytes in, bytes out, time passed in.
+//!
+//! Composes authentication, the command receiver, the authority arbiter,
+//! the event log, per-console link monitors and heartbeats, and telemetry
+//! decimation, so the flight driver's whole job is: call [`FlightLink::handle`]
+//! with each received frame, publish what [`FlightLink::poll`] returns
+//! (telemetry and heartbeats best effort, the rest reliably), and sleep
+//! until [`FlightLink::next_deadline`]. The executor talks to the same
+//! value: it takes commands, reports their stages, logs events and offers
+//! telemetry samples. Every incoming problem (undecodable, unauthentic,
+//! misdirected, replayed) becomes an event rather than an error, since
+//! there is nobody on flight to return an error to.
+
+use std::collections::BTreeMap;
+
+use serde::{Deserialize, Serialize};
+
+use super::auth::Authenticator;
+use super::authority::{AuthorityArbiter, AuthorityConfig, AuthorityState};
+use super::clock::{LinkTime, earliest};
+use super::cop::{CopConfig, ExecutorReport};
+use super::envelope::{
+    CommandId, ConsoleId, EventBatch, FlightEpoch, FlightHeartbeat, HeartbeatTimes, Message,
+    MessageKind, ResyncResponse, TelemetryFrame, decode,
+};
+use super::events::{EventKind, EventLog};
+use super::receiver::{CommandReceiver, Delivered, ReceiverInput, ReceiverOutput, ReportError};
+use super::status::{LinkHealth, LinkMonitor, LinkStatus, MonitorConfig};
+use super::telemetry::Telemetry;
+use ptwl_common::config::{Invalid, Validate, check_range};
+
+/// Where an outgoing frame goes.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum Destination {
+    /// Ground → flight.
+    Flight,
+    /// Flight → every console.
+    AllConsoles,
+    /// Flight → one console.
+    Console(ConsoleId),
+}
+
+/// One frame to send.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Outgoing {
+    /// Addressee.
+    pub to: Destination,
+    /// What it is (drivers may pick a key or QoS by kind).
+    pub kind: MessageKind,
+    /// The sealed frame.
+    pub bytes: Vec<u8>,
+}
+
+/// Flight link settings.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct FlightLinkConfig {
+    /// Command protocol.
+    pub cop: CopConfig,
+    /// Heartbeats and blackout detection.
+    pub monitor: MonitorConfig,
+    /// Command authority.
+    pub authority: AuthorityConfig,
+    /// Telemetry rate to ground, Hz (decimated from the control rate;
+    /// default 50 Hz): smooth plots of contact transients, about 12 kB/s;
+    /// lower it on a slow link.
+    pub telemetry_rate_hz: f64,
+    /// Events kept for consoles that missed them.
+    pub event_log_capacity: usize,
+}
+
+impl Default for FlightLinkConfig {
+    fn default() -> Self {
+        Self {
+            cop: CopConfig::default(),
+            monitor: MonitorConfig::default(),
+            authority: AuthorityConfig::default(),
+            telemetry_rate_hz: 50.0,
+            event_log_capacity: 1024,
+        }
+    }
+}
+
+fn prefixed(prefix: &str, r: Result<(), Invalid>) -> Result<(), Invalid> {
+    r.map_err(|e| Invalid::new(format!("{prefix}.{}", e.key), e.message))
+}
+
+impl Validate for FlightLinkConfig {
+    fn validate(&self) -> Result<(), Invalid> {
+        prefixed("cop", self.cop.validate())?;
+        prefixed("monitor", self.monitor.validate())?;
+        prefixed("authority", self.authority.validate())?;
+        check_range("telemetry_rate_hz", self.telemetry_rate_hz, 0.01, 250.0)?;
+        let c = self.event_log_capacity;
+        if !(16..=1_000_000).contains(&c) {
+            return Err(Invalid::new(
+                "event_log_capacity",
+                format!("{c} is outside [16, 1000000]"),
+            ));
+        }
+        Ok(())
+    }
+}
+
+#[derive(Clone, Debug, PartialEq)]
+struct Peer {
+    monitor: LinkMonitor,
+    hb_seq: u64,
+    next_hb_at: LinkTime,
+    was_lost: bool,
+}
+
+/// Flight's end of the link.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FlightLink {
+    auth: Authenticator,
+    epoch: FlightEpoch,
+    cfg: FlightLinkConfig,
+    receiver: CommandReceiver,
+    authority: AuthorityArbiter,
+    events: EventLog,
+    peers: BTreeMap<ConsoleId, Peer>,
+    outbox: Vec<(Destination, Message)>,
+    telemetry: Option<Telemetry>,
+    telemetry_seq: u64,
+    next_telemetry_at: LinkTime,
+}
+
+impl FlightLink {
+    /// The endpoint of a flight run that starts at `now`. `epoch` must grow
+    /// across restarts (e.g. `FlightEpoch(now.micros())` from the wall clock).
+    pub fn new(
+        now: LinkTime,
+        epoch: FlightEpoch,
+        auth: Authenticator,
+        cfg: FlightLinkConfig,
+    ) -> Self {
+        let mut receiver = CommandReceiver::new(epoch, cfg.cop.clone());
+        let authority = AuthorityArbiter::new(epoch, cfg.authority.clone());
+        receiver.set_authority(authority.holder().cloned());
+        let mut events = EventLog::new(cfg.event_log_capacity);
+        if !auth.is_authenticated() {
+            events.push(now, EventKind::Unauthenticated);
+        }
+        Self {
+            auth,
+            epoch,
+            receiver,
+            authority,
+            events,
+            peers: BTreeMap::new(),
+            outbox: Vec::new(),
+            telemetry: None,
+            telemetry_seq: 0,
+            next_telemetry_at: now,
+            cfg,
+        }
+    }
+
+    /// This flight run.
+    pub fn epoch(&self) -> FlightEpoch {
+        self.epoch
+    }
+
+    fn peer(&mut self, now: LinkTime, console: &ConsoleId) -> &mut Peer {
+        let cfg = &self.cfg.monitor;
+        self.peers.entry(console.clone()).or_insert_with(|| Peer {
+            monitor: LinkMonitor::new(cfg.clone()),
+            hb_seq: 0,
+            next_hb_at: now,
+            was_lost: false,
+        })
+    }
+
+    fn reject_frame(&mut self, now: LinkTime, bytes: &[u8], reason: String) {
+        let claimed_console = decode(bytes)
+            .ok()
+            .and_then(|d| sender_of(&d.message).cloned());
+        self.events.push(
+            now,
+            EventKind::FrameRejected {
+                claimed_console,
+                reason,
+            },
+        );
+    }
+
+    /// Takes in one received frame. Never fails: problems become events.
+    pub fn handle(&mut self, now: LinkTime, bytes: &[u8]) {
+        let message = match self.auth.open(bytes) {
+            Ok(m) => m,
+            Err(e) => return self.reject_frame(now, bytes, e.to_string()),
+        };
+        let Some(console) = sender_of(&message).cloned() else {
+            let reason = format!("{:?} frames go from flight to ground", message.kind());
+            return self.reject_frame(now, bytes, reason);
+        };
+        self.peer(now, &console).monitor.on_frame(now);
+        match message {
+            Message::GroundHeartbeat(hb) => {
+                let peer = self.peer(now, &console);
+                if let Some(rtt) = peer.monitor.on_heartbeat(now, &hb.times) {
+                    self.receiver.observe_rtt(&console, rtt);
+                }
+            }
+            Message::Command(c) => self.receiver.handle(now, ReceiverInput::Command(c)),
+            Message::StatusAck(a) => self.receiver.handle(now, ReceiverInput::StatusAck(a)),
+            Message::ResyncRequest(r) => self.receiver.handle(now, ReceiverInput::Resync(r)),
+            Message::Authority(req) => {
+                let before = self.authority.state().generation;
+                for reply in self.authority.handle(now, &req) {
+                    let to = reply
+                        .to
+                        .clone()
+                        .map_or(Destination::AllConsoles, Destination::Console);
+                    self.outbox.push((to, Message::AuthorityReply(reply)));
+                }
+                let state = self.authority.state().clone();
+                if state.generation != before {
+                    self.receiver.set_authority(state.holder.clone());
+                    self.events.push(
+                        now,
+                        EventKind::AuthorityChanged {
+                            holder: state.holder,
+                            generation: state.generation,
+                        },
+                    );
+                }
+            }
+            Message::EventRequest(r) if r.flight_epoch == self.epoch => {
+                let max = EventLog::BATCH * EventLog::BATCHES_PER_REQUEST;
+                let events = self.events.range_from(r.from_seq, max);
+                if events.is_empty() {
+                    // Evicted, or not logged yet: the batch still says
+                    // what is available.
+                    let batch = self.event_batch(Some(console.clone()), Vec::new());
+                    self.outbox.push((
+                        Destination::Console(console.clone()),
+                        Message::Events(batch),
+                    ));
+                }
+                for chunk in events.chunks(EventLog::BATCH) {
+                    let batch = self.event_batch(Some(console.clone()), chunk.to_vec());
+                    self.outbox.push((
+                        Destination::Console(console.clone()),
+                        Message::Events(batch),
+                    ));
+                }
+            }
+            _ => {}
+        }
+        self.collect_receiver_events();
+    }
+
+    fn event_batch(&self, to: Option<ConsoleId>, events: Vec<super::events::Event>) -> EventBatch {
+        EventBatch {
+            to,
+            flight_epoch: self.epoch,
+            first_available: self.events.first_available(),
+            last_seq: self.events.last_seq(),
+            events,
+        }
+    }
+
+    fn collect_receiver_events(&mut self) {
+        for (at, kind) in self.receiver.drain_events() {
+            self.events.push(at, kind);
+        }
+    }
+
+    /// Everything to send now.
+    pub fn poll(&mut self, now: LinkTime) -> Vec<Outgoing> {
+        let mut messages = std::mem::take(&mut self.outbox);
+        for out in self.receiver.poll(now) {
+            match out {
+                ReceiverOutput::Status(s) => {
+                    messages.push((Destination::Console(s.console.clone()), Message::Status(s)));
+                }
+                ReceiverOutput::Resync(a) => {
+                    let r = ResyncResponse {
+                        console: a.console.clone(),
+                        session: a.session,
+                        nonce: a.nonce,
+                        flight_epoch: self.epoch,
+                        next_expected: a.next_expected,
+                        queue: a.queue,
+                        discarded: a.discarded,
+                        authority: self.authority.state().clone(),
+                        last_event_seq: self.events.last_seq(),
+                        sent_at: now,
+                    };
+                    messages.push((Destination::Console(a.console), Message::ResyncResponse(r)));
+                }
+            }
+        }
+        self.collect_receiver_events();
+        let interval = self.cfg.monitor.heartbeat_interval_s;
+        let consoles: Vec<ConsoleId> = self.peers.keys().cloned().collect();
+        for console in consoles {
+            let state = self.authority.state().clone();
+            let last_event_seq = self.events.last_seq();
+            let queued = self.receiver.queued_len() as u32;
+            let authenticated = self.auth.is_authenticated();
+            let epoch = self.epoch;
+            let peer = self.peer(now, &console);
+            let change = peer.monitor.transition(now);
+            let was_lost = peer.was_lost;
+            match change {
+                Some(false) => {
+                    peer.was_lost = true;
+                    self.events.push(
+                        now,
+                        EventKind::ConsoleLinkLost {
+                            console: console.clone(),
+                        },
+                    );
+                }
+                Some(true) if was_lost => {
+                    peer.was_lost = false;
+                    self.events.push(
+                        now,
+                        EventKind::ConsoleLinkRestored {
+                            console: console.clone(),
+                        },
+                    );
+                }
+                _ => {}
+            }
+            let peer = self.peer(now, &console);
+            if now >= peer.next_hb_at {
+                peer.hb_seq += 1;
+                peer.next_hb_at = now.plus(interval);
+                let hb = FlightHeartbeat {
+                    to: console.clone(),
+                    flight_epoch: epoch,
+                    times: HeartbeatTimes {
+                        seq: peer.hb_seq,
+                        sent_at: now,
+                        echo: peer.monitor.echo(),
+                    },
+                    authority: state,
+                    last_event_seq,
+                    queued_for_execution: queued,
+                    authenticated,
+                };
+                messages.push((Destination::Console(console), Message::FlightHeartbeat(hb)));
+            }
+        }
+        for batch in self.events.take_new() {
+            messages.push((
+                Destination::AllConsoles,
+                Message::Events(self.event_batch(None, batch)),
+            ));
+        }
+        if now >= self.next_telemetry_at
+            && let Some(sample) = self.telemetry.take()
+        {
+            self.telemetry_seq += 1;
+            self.next_telemetry_at = now.plus(1.0 / self.cfg.telemetry_rate_hz);
+            let frame = TelemetryFrame {
+                flight_epoch: self.epoch,
+                seq: self.telemetry_seq,
+                sent_at: now,
+                sample,
+            };
+            messages.push((Destination::AllConsoles, Message::Telemetry(frame)));
+        }
+        let mut out = Vec::with_capacity(messages.len());
+        for (to, m) in messages {
+            match self.auth.seal(&m) {
+                Ok(bytes) => out.push(Outgoing {
+                    to,
+                    kind: m.kind(),
+                    bytes,
+                }),
+                Err(e) => {
+                    self.events.push(
+                        now,
+                        EventKind::Note {
+                            text: format!("could not encode a {:?} frame: {e}", m.kind()),
+                        },
+                    );
+                }
+            }
+        }
+        out
+    }
+
+    /// When [`poll`](Self::poll) next has something to send.
+    pub fn next_deadline(&self, now: LinkTime) -> Option<LinkTime> {
+        let mut d = self.receiver.next_deadline(now);
+        if !self.outbox.is_empty() {
+            d = Some(now);
+        }
+        for p in self.peers.values() {
+            d = earliest(d, Some(p.next_hb_at));
+            d = earliest(d, p.monitor.next_deadline());
+        }
+        if self.telemetry.is_some() {
+            d = earliest(d, Some(self.next_telemetry_at));
+        }
+        d
+    }
+
+    /// The next urgent command (take these every cycle).
+    pub fn take_urgent(&mut self, now: LinkTime) -> Option<Delivered> {
+        let d = self.receiver.take_urgent(now);
+        self.collect_receiver_events();
+        d
+    }
+
+    /// The next queued command, in order, exactly once.
+    pub fn take_next(&mut self, now: LinkTime) -> Option<Delivered> {
+        let d = self.receiver.take_next(now);
+        self.collect_receiver_events();
+        d
+    }
+
+    /// The executor's report on a command it was handed.
+    pub fn report(
+        &mut self,
+        now: LinkTime,
+        console: &ConsoleId,
+        id: CommandId,
+        report: ExecutorReport,
+    ) -> Result<(), ReportError> {
+        self.receiver.report(now, console, id, report)
+    }
+
+    /// Marks every queued command not yet handed out `Aborted`.
+    pub fn abort_queued(&mut self, now: LinkTime, reason: &str) -> usize {
+        self.receiver.abort_queued(now, reason)
+    }
+
+    /// Logs an event for every console; returns its number.
+    pub fn log_event(&mut self, now: LinkTime, kind: EventKind) -> u64 {
+        self.events.push(now, kind)
+    }
+
+    /// Offers the newest telemetry sample; the link sends the newest one
+    /// at the configured rate and drops the rest.
+    pub fn offer_telemetry(&mut self, sample: Telemetry) {
+        self.telemetry = Some(sample);
+    }
+
+    /// Health of the link to the console holding authority (or, with no
+    /// holder, the best link to any console): the link-loss policy's input.
+    pub fn commanding_link(&self, now: LinkTime) -> LinkHealth {
+        let rank = |h: LinkHealth| match h {
+            LinkHealth::Up => 3,
+            LinkHealth::Degraded => 2,
+            LinkHealth::Lost => 1,
+            LinkHealth::NeverHeard => 0,
+        };
+        if let Some(h) = self.authority.holder() {
+            return self
+                .peers
+                .get(h)
+                .map_or(LinkHealth::NeverHeard, |p| p.monitor.health(now));
+        }
+        self.peers
+            .values()
+            .map(|p| p.monitor.health(now))
+            .max_by_key(|h| rank(*h))
+            .unwrap_or(LinkHealth::NeverHeard)
+    }
+
+    /// Link status for one console.
+    pub fn console_status(&self, now: LinkTime, console: &ConsoleId) -> Option<LinkStatus> {
+        self.peers.get(console).map(|p| p.monitor.status(now))
+    }
+
+    /// The receiver, for inspection.
+    pub fn receiver(&self) -> &CommandReceiver {
+        &self.receiver
+    }
+
+    /// Who holds authority.
+    pub fn authority(&self) -> &AuthorityState {
+        self.authority.state()
+    }
+
+    /// The event log.
+    pub fn events(&self) -> &EventLog {
+        &self.events
+    }
+}
+
+/// The console a ground → flight message claims to come from; `None` for
+/// flight → ground kinds.
+fn sender_of(m: &Message) -> Option<&ConsoleId> {
+    match m {
+        Message::Command(c) => Some(&c.console),
+        Message::StatusAck(a) => Some(&a.console),
+        Message::GroundHeartbeat(h) => Some(&h.console),
+        Message::ResyncRequest(r) => Some(&r.console),
+        Message::Authority(a) => Some(&a.console),
+        Message::EventRequest(r) => Some(&r.console),
+        _ => None,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::auth::{DevelopmentMode, LinkKey};
+    use crate::envelope::tests::console;
+    use crate::envelope::{GroundHeartbeat, HeartbeatTimes, SessionId};
+
+    #[test]
+    fn forged_and_misdirected_frames_become_events() {
+        let key = LinkKey::from_bytes([1; 32]);
+        let mut f = FlightLink::new(
+            LinkTime(0.0),
+            FlightEpoch(1),
+            Authenticator::keyed(key),
+            FlightLinkConfig::default(),
+        );
+        let hb = Message::GroundHeartbeat(GroundHeartbeat {
+            console: console("ops-9"),
+            session: SessionId(1),
+            times: HeartbeatTimes {
+                seq: 1,
+                sent_at: LinkTime(0.0),
+                echo: None,
+            },
+        });
+        let forged = Authenticator::keyed(LinkKey::from_bytes([2; 32]))
+            .seal(&hb)
+            .unwrap();
+        f.handle(LinkTime(1.0), &forged);
+        f.handle(LinkTime(1.0), b"garbage");
+        let kinds: Vec<_> = f.events().iter().map(|e| e.kind.clone()).collect();
+        assert!(
+            matches!(&kinds[0], EventKind::FrameRejected { claimed_console: Some(c), reason }
+            if *c == console("ops-9") && reason.contains("does not match"))
+        );
+        assert!(matches!(
+            &kinds[1],
+            EventKind::FrameRejected {
+                claimed_console: None,
+                ..
+            }
+        ));
+        assert!(
+            f.console_status(LinkTime(1.0), &console("ops-9")).is_none(),
+            "forged frames prove nothing"
+        );
+    }
+
+    #[test]
+    fn development_mode_is_logged_and_announced() {
+        let auth = Authenticator::development(DevelopmentMode::accept_unauthenticated_link());
+        let f = FlightLink::new(
+            LinkTime(0.0),
+            FlightEpoch(1),
+            auth,
+            FlightLinkConfig::default(),
+        );
+        assert_eq!(
+            f.events().iter().next().unwrap().kind,
+            EventKind::Unauthenticated
+        );
+    }
+
+    #[test]
+    fn telemetry_is_decimated_to_the_configured_rate_newest_first() {
+        let auth = Authenticator::keyed(LinkKey::from_bytes([3; 32]));
+        let mut f = FlightLink::new(
+            LinkTime(0.0),
+            FlightEpoch(1),
+            auth.clone(),
+            FlightLinkConfig {
+                telemetry_rate_hz: 5.0,
+                ..FlightLinkConfig::default()
+            },
+        );
+        let mut frames = Vec::new();
+        for i in 0..=250 {
+            let now = LinkTime(i as f64 / 250.0);
+            f.offer_telemetry(Telemetry::at_rest(ptwl_common::command::FlightTime(
+                now.secs(),
+            )));
+            for o in f.poll(now) {
+                if let Ok(Message::Telemetry(t)) = auth.open(&o.bytes) {
+                    assert_eq!(o.to, Destination::AllConsoles);
+                    frames.push(t);
+                }
+            }
+        }
+        assert_eq!(frames.len(), 5, "5 Hz over 1 s (t = 0, 0.2, …, 0.8)");
+        // Each frame carries the sample offered last before it was sent.
+        for t in &frames {
+            assert_eq!(t.sample.flight_time.secs(), t.sent_at.secs());
+        }
+        let seqs: Vec<u64> = frames.iter().map(|t| t.seq).collect();
+        assert_eq!(seqs, vec![1, 2, 3, 4, 5]);
+    }
+
+    #[test]
+    fn config_errors_name_the_section() {
+        let mut c = FlightLinkConfig::default();
+        c.validate().unwrap();
+        c.cop.window = 0;
+        assert_eq!(c.validate().unwrap_err().key, "cop.window");
+        let c = FlightLinkConfig {
+            telemetry_rate_hz: 0.0,
+            ..FlightLinkConfig::default()
+        };
+        assert_eq!(c.validate().unwrap_err().key, "telemetry_rate_hz");
+    }
+}

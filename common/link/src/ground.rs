@@ -1,0 +1,441 @@
+//! A ground console's link endpoint: bytes in, bytes out, time passed in.
+//!
+//! Composes authentication, the command sender, the authority client, the
+//! event inbox, the link monitor and heartbeats, and the latest telemetry,
+//! so the console's driver only moves frames and the TUI reads state from
+//! one value. Problems with incoming frames become [`GroundNotice`]s for
+//! the operator; flight's own events arrive through [`GroundLink::drain_events`].
+
+use serde::{Deserialize, Serialize};
+
+use super::auth::Authenticator;
+use super::authority::{AuthorityClient, AuthorityNotice};
+use super::clock::{LinkTime, earliest};
+use super::cop::CopConfig;
+use super::envelope::{
+    ConsoleId, FlightEpoch, GroundHeartbeat, HeartbeatTimes, Message, SessionId, TelemetryFrame,
+};
+use super::events::{Event, EventInbox};
+use super::flight::{Destination, Outgoing};
+use super::sender::{CommandSender, SenderInput, SenderNotice, SenderOutput, Ticket};
+use super::status::{LinkMonitor, LinkStatus, MonitorConfig};
+use ptwl_common::command::{Command, CommandError};
+use ptwl_common::config::{Invalid, Validate};
+
+/// Ground link settings.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct GroundLinkConfig {
+    /// Command protocol (the window must match flight's).
+    pub cop: CopConfig,
+    /// Heartbeats and blackout detection.
+    pub monitor: MonitorConfig,
+}
+
+impl Validate for GroundLinkConfig {
+    fn validate(&self) -> Result<(), Invalid> {
+        let pre = |p: &str, r: Result<(), Invalid>| {
+            r.map_err(|e| Invalid::new(format!("{p}.{}", e.key), e.message))
+        };
+        pre("cop", self.cop.validate())?;
+        pre("monitor", self.monitor.validate())
+    }
+}
+
+/// What the operator should be told about the link itself.
+#[derive(Clone, Debug, PartialEq)]
+pub enum GroundNotice {
+    /// From the command sender (flight restart, resync, superseded).
+    Sender(SenderNotice),
+    /// From the authority client (offer, grant, revocation, refusal).
+    Authority(AuthorityNotice),
+    /// A received frame was refused (undecodable, unauthentic, misdirected).
+    FrameRejected(String),
+    /// Flight runs without authentication.
+    FlightUnauthenticated,
+    /// No traffic from flight beyond the blackout threshold.
+    LinkLost,
+    /// Traffic from flight again.
+    LinkRestored,
+}
+
+/// One line for an operator's log.
+impl std::fmt::Display for GroundNotice {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            GroundNotice::Sender(SenderNotice::FlightRestarted { from, to, failed }) => write!(
+                f,
+                "flight restarted ({from} → {to}); {failed} command(s) of unknown outcome failed"
+            ),
+            GroundNotice::Sender(SenderNotice::Resynced {
+                next_expected,
+                inherited,
+            }) => write!(
+                f,
+                "resynchronised with flight: next {next_expected}, {inherited} command(s) learned from flight"
+            ),
+            GroundNotice::Sender(SenderNotice::Superseded { by }) => {
+                write!(
+                    f,
+                    "flight follows a newer run of this console ({by}): this one is stale"
+                )
+            }
+            GroundNotice::Authority(AuthorityNotice::Offered { current_holder }) => {
+                match current_holder {
+                    Some(h) => write!(f, "authority offered (held by {h})"),
+                    None => f.write_str("authority offered"),
+                }
+            }
+            GroundNotice::Authority(AuthorityNotice::Granted) => {
+                f.write_str("command authority granted")
+            }
+            GroundNotice::Authority(AuthorityNotice::Released) => {
+                f.write_str("command authority released")
+            }
+            GroundNotice::Authority(AuthorityNotice::Revoked { by }) => {
+                write!(f, "command authority taken over by {by}")
+            }
+            GroundNotice::Authority(AuthorityNotice::Refused(why)) => {
+                write!(f, "authority request refused: {why}")
+            }
+            GroundNotice::FrameRejected(why) => write!(f, "frame from flight refused: {why}"),
+            GroundNotice::FlightUnauthenticated => {
+                f.write_str("flight runs its link UNAUTHENTICATED")
+            }
+            GroundNotice::LinkLost => f.write_str("link to flight lost"),
+            GroundNotice::LinkRestored => f.write_str("link to flight restored"),
+        }
+    }
+}
+
+/// The newest telemetry frame and when it arrived.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ReceivedTelemetry {
+    /// The frame.
+    pub frame: TelemetryFrame,
+    /// Arrival time (ground clock).
+    pub received_at: LinkTime,
+}
+
+/// How old a telemetry sample is, by the two estimates.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TelemetryAge {
+    /// now − send time: exact with synchronised clocks, wrong by the clock
+    /// offset without.
+    pub synced_clocks_s: f64,
+    /// Time since arrival plus half the round trip: needs no clock sync,
+    /// assumes a symmetric path.
+    pub from_round_trip_s: Option<f64>,
+}
+
+/// A console's end of the link.
+#[derive(Clone, Debug, PartialEq)]
+pub struct GroundLink {
+    auth: Authenticator,
+    console: ConsoleId,
+    session: SessionId,
+    cfg: GroundLinkConfig,
+    sender: CommandSender,
+    authority: AuthorityClient,
+    inbox: EventInbox,
+    monitor: LinkMonitor,
+    hb_seq: u64,
+    next_hb_at: LinkTime,
+    flight_epoch: Option<FlightEpoch>,
+    flight_authenticated: Option<bool>,
+    telemetry: Option<ReceivedTelemetry>,
+    notices: Vec<GroundNotice>,
+    was_lost: bool,
+}
+
+impl GroundLink {
+    /// A console run starting at `now`; `session` must grow across restarts
+    /// of this console (e.g. `SessionId(now.micros())`).
+    pub fn new(
+        now: LinkTime,
+        console: ConsoleId,
+        session: SessionId,
+        auth: Authenticator,
+        cfg: GroundLinkConfig,
+    ) -> Self {
+        Self {
+            sender: CommandSender::new(console.clone(), session, cfg.cop.clone()),
+            authority: AuthorityClient::new(console.clone(), session, &cfg.cop),
+            inbox: EventInbox::new(console.clone(), &cfg.cop),
+            monitor: LinkMonitor::new(cfg.monitor.clone()),
+            auth,
+            console,
+            session,
+            cfg,
+            hb_seq: 0,
+            next_hb_at: now,
+            flight_epoch: None,
+            flight_authenticated: None,
+            telemetry: None,
+            notices: Vec::new(),
+            was_lost: false,
+        }
+    }
+
+    /// This console.
+    pub fn console(&self) -> &ConsoleId {
+        &self.console
+    }
+
+    /// This run.
+    pub fn session(&self) -> SessionId {
+        self.session
+    }
+
+    fn saw_epoch(&mut self, now: LinkTime, epoch: FlightEpoch) {
+        if self.flight_epoch.is_none_or(|e| epoch > e) {
+            self.flight_epoch = Some(epoch);
+        }
+        self.sender.handle(now, SenderInput::Epoch(epoch));
+        self.collect_notices();
+    }
+
+    fn collect_notices(&mut self) {
+        self.notices.extend(
+            self.sender
+                .drain_notices()
+                .into_iter()
+                .map(GroundNotice::Sender),
+        );
+        self.notices.extend(
+            self.authority
+                .drain_notices()
+                .into_iter()
+                .map(GroundNotice::Authority),
+        );
+    }
+
+    fn rtt_sample(&mut self, rtt: f64) {
+        self.sender.observe_rtt(rtt);
+        self.authority.observe_rtt(rtt);
+        self.inbox.observe_rtt(rtt);
+    }
+
+    /// Takes in one received frame.
+    pub fn handle(&mut self, now: LinkTime, bytes: &[u8]) {
+        let message = match self.auth.open(bytes) {
+            Ok(m) => m,
+            Err(e) => {
+                self.notices
+                    .push(GroundNotice::FrameRejected(e.to_string()));
+                return;
+            }
+        };
+        if message.kind().is_uplink() {
+            let why = format!("{:?} frames go from ground to flight", message.kind());
+            self.notices.push(GroundNotice::FrameRejected(why));
+            return;
+        }
+        self.monitor.on_frame(now);
+        match message {
+            Message::FlightHeartbeat(hb) => {
+                self.saw_epoch(now, hb.flight_epoch);
+                self.authority.observe_state(hb.flight_epoch, &hb.authority);
+                if hb.to == self.console {
+                    if let Some(rtt) = self.monitor.on_heartbeat(now, &hb.times) {
+                        self.rtt_sample(rtt);
+                    }
+                    self.inbox
+                        .on_last_seq(now, hb.flight_epoch, hb.last_event_seq);
+                    if !hb.authenticated && self.flight_authenticated != Some(false) {
+                        self.notices.push(GroundNotice::FlightUnauthenticated);
+                    }
+                    self.flight_authenticated = Some(hb.authenticated);
+                }
+            }
+            Message::Status(s) => {
+                self.sender.handle(now, SenderInput::Status(&s));
+            }
+            Message::ResyncResponse(r) if r.console == self.console => {
+                self.sender.handle(now, SenderInput::Resync(&r));
+                self.authority.observe_state(r.flight_epoch, &r.authority);
+                self.inbox
+                    .on_last_seq(now, r.flight_epoch, r.last_event_seq);
+            }
+            Message::AuthorityReply(r) => {
+                self.saw_epoch(now, r.flight_epoch);
+                self.authority.handle(&r);
+            }
+            Message::Telemetry(t) => {
+                self.saw_epoch(now, t.flight_epoch);
+                let newer = self.telemetry.as_ref().is_none_or(|old| {
+                    t.flight_epoch > old.frame.flight_epoch
+                        || (t.flight_epoch == old.frame.flight_epoch && t.seq > old.frame.seq)
+                });
+                if newer {
+                    self.telemetry = Some(ReceivedTelemetry {
+                        frame: t,
+                        received_at: now,
+                    });
+                }
+            }
+            Message::Events(b) => {
+                self.saw_epoch(now, b.flight_epoch);
+                self.inbox.on_batch(now, &b);
+            }
+            _ => {}
+        }
+        self.collect_notices();
+    }
+
+    /// Everything to send now.
+    pub fn poll(&mut self, now: LinkTime) -> Vec<Outgoing> {
+        match self.monitor.transition(now) {
+            Some(false) => {
+                self.was_lost = true;
+                self.notices.push(GroundNotice::LinkLost);
+            }
+            Some(true) if self.was_lost => {
+                self.was_lost = false;
+                self.sender.on_link_recovered(now);
+                self.notices.push(GroundNotice::LinkRestored);
+            }
+            _ => {}
+        }
+        let mut messages: Vec<Message> = self
+            .sender
+            .poll(now)
+            .into_iter()
+            .map(|o| match o {
+                SenderOutput::Command(c) => Message::Command(c),
+                SenderOutput::StatusAck(a) => Message::StatusAck(a),
+                SenderOutput::Resync(r) => Message::ResyncRequest(r),
+            })
+            .collect();
+        messages.extend(self.authority.poll(now).map(Message::Authority));
+        messages.extend(self.inbox.poll(now).map(Message::EventRequest));
+        if now >= self.next_hb_at {
+            self.hb_seq += 1;
+            self.next_hb_at = now.plus(self.cfg.monitor.heartbeat_interval_s);
+            messages.push(Message::GroundHeartbeat(GroundHeartbeat {
+                console: self.console.clone(),
+                session: self.session,
+                times: HeartbeatTimes {
+                    seq: self.hb_seq,
+                    sent_at: now,
+                    echo: self.monitor.echo(),
+                },
+            }));
+        }
+        self.collect_notices();
+        let mut out = Vec::with_capacity(messages.len());
+        for m in messages {
+            match self.auth.seal(&m) {
+                Ok(bytes) => out.push(Outgoing {
+                    to: Destination::Flight,
+                    kind: m.kind(),
+                    bytes,
+                }),
+                Err(e) => self.notices.push(GroundNotice::FrameRejected(format!(
+                    "could not encode: {e}"
+                ))),
+            }
+        }
+        out
+    }
+
+    /// When [`poll`](Self::poll) next has something to send.
+    pub fn next_deadline(&self, now: LinkTime) -> Option<LinkTime> {
+        let mut d = earliest(self.sender.next_deadline(now), Some(self.next_hb_at));
+        d = earliest(d, self.authority.next_deadline());
+        d = earliest(d, self.inbox.next_deadline());
+        earliest(d, self.monitor.next_deadline())
+    }
+
+    /// Queues a command with the default lifetime.
+    pub fn enqueue(&mut self, now: LinkTime, command: Command) -> Result<Ticket, CommandError> {
+        self.sender.enqueue(now, command)
+    }
+
+    /// Queues a command that must not start more than `lifetime_s` from now.
+    pub fn enqueue_with_expiry(
+        &mut self,
+        now: LinkTime,
+        command: Command,
+        lifetime_s: f64,
+    ) -> Result<Ticket, CommandError> {
+        self.sender.enqueue_with_expiry(now, command, lifetime_s)
+    }
+
+    /// The command sender (queue, stages, hold/release, resync).
+    pub fn sender(&self) -> &CommandSender {
+        &self.sender
+    }
+
+    /// The command sender, to hold, release, cancel or resync.
+    pub fn sender_mut(&mut self) -> &mut CommandSender {
+        &mut self.sender
+    }
+
+    /// The authority client.
+    pub fn authority(&self) -> &AuthorityClient {
+        &self.authority
+    }
+
+    /// Asks for command authority (`force` to take it over).
+    pub fn take_authority(&mut self, now: LinkTime, force: bool) {
+        self.authority.take(now, force);
+    }
+
+    /// Confirms an authority offer; false when none is open.
+    pub fn confirm_authority(&mut self, now: LinkTime) -> bool {
+        self.authority.confirm(now)
+    }
+
+    /// Gives authority up.
+    pub fn release_authority(&mut self, now: LinkTime) {
+        self.authority.release(now);
+    }
+
+    /// The link panel's figures.
+    pub fn link_status(&self, now: LinkTime) -> LinkStatus {
+        self.monitor.status(now)
+    }
+
+    /// Flight's run, once heard.
+    pub fn flight_epoch(&self) -> Option<FlightEpoch> {
+        self.flight_epoch
+    }
+
+    /// Whether flight authenticates (from its heartbeats).
+    pub fn flight_authenticated(&self) -> Option<bool> {
+        self.flight_authenticated
+    }
+
+    /// The newest telemetry.
+    pub fn latest_telemetry(&self) -> Option<&ReceivedTelemetry> {
+        self.telemetry.as_ref()
+    }
+
+    /// Age of the newest telemetry sample.
+    pub fn telemetry_age(&self, now: LinkTime) -> Option<TelemetryAge> {
+        let t = self.telemetry.as_ref()?;
+        Some(TelemetryAge {
+            synced_clocks_s: now.since(t.frame.sent_at),
+            from_round_trip_s: self
+                .monitor
+                .round_trip_s()
+                .map(|rtt| now.since(t.received_at) + rtt / 2.0),
+        })
+    }
+
+    /// Flight's events, in order, each once.
+    pub fn drain_events(&mut self) -> Vec<Event> {
+        self.inbox.drain()
+    }
+
+    /// Event number ranges lost for good (evicted before recovery).
+    pub fn lost_event_ranges(&self) -> &[(u64, u64)] {
+        self.inbox.lost_ranges()
+    }
+
+    /// Notices since the last call.
+    pub fn drain_notices(&mut self) -> Vec<GroundNotice> {
+        std::mem::take(&mut self.notices)
+    }
+}

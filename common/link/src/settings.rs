@@ -1,0 +1,283 @@
+//! `[link]` of `flight.toml`: the zenoh command link to the ground
+//! consoles. Without this table the flight program runs no link (the arm
+//! is then commanded by nothing and simply holds).
+//!
+//! ```toml
+//! [link]
+//! key_file = "link.key"          # shared HMAC key, relative to flight.toml
+//! [link.transport]               # zenoh: robot id, endpoints, delay, …
+//! robot = "irb120"
+//! listen = ["tcp/0.0.0.0:7447"]
+//! one_way_delay_s = 2.0
+//! [link.loss]                    # what flight does when the link is lost
+//! policy = "finish-current-then-hold"
+//! [link.protocol]                # COP window, timers, heartbeats, authority
+//! telemetry_rate_hz = 50.0
+//! ```
+//!
+//! Authentication is not optional by accident: exactly one of `key_file`
+//! and `development_unauthenticated = true` must be given, so a file that
+//! forgets its key is refused rather than run open.
+
+use std::fmt;
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use crate::flight::FlightLinkConfig;
+use crate::policy::LinkLossConfig;
+use ptwl_common::config::{Invalid, Validate, check_range};
+
+/// The `[link.transport]` settings both programs read.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TransportConfig {
+    /// Robot id: every key expression starts `ptwl/<robot>/`.
+    pub robot: String,
+    /// Zenoh endpoints flight listens on (`tcp/0.0.0.0:7447`).
+    pub listen: Vec<String>,
+    /// Zenoh endpoints ground dials (flight's address).
+    pub connect: Vec<String>,
+    /// The real link's one-way delay, seconds, from which zenoh's timeouts
+    /// are derived. Emulated delay (the link emulator) happens above zenoh
+    /// and needs no allowance here.
+    pub one_way_delay_s: f64,
+    /// Multicast scouting; off, since both ends know their endpoints.
+    pub multicast_scouting: bool,
+    /// A zenoh JSON5 configuration merged under these settings (routers,
+    /// TLS, access control); in `flight.toml`, relative to that file.
+    pub zenoh_config: Option<PathBuf>,
+}
+
+impl Default for TransportConfig {
+    fn default() -> Self {
+        Self {
+            robot: "irb120".into(),
+            listen: vec!["tcp/0.0.0.0:7447".into()],
+            connect: vec!["tcp/127.0.0.1:7447".into()],
+            one_way_delay_s: 2.0,
+            multicast_scouting: false,
+            zenoh_config: None,
+        }
+    }
+}
+
+impl TransportConfig {
+    /// The robot id, checked.
+    pub fn robot_id(&self) -> Result<RobotId, InvalidRobotId> {
+        RobotId::new(self.robot.clone())
+    }
+}
+
+/// Checks each endpoint's shape, `PROTOCOL/ADDRESS[?METADATA][#CONFIG]`
+/// as zenoh writes them (`tcp/0.0.0.0:7447`, `tls/flight.lab:7447`), so a
+/// typo is reported at its line here rather than when the session opens;
+/// the driver's zenoh parse is the final word on the address itself.
+fn check_endpoints(key: &str, list: &[String]) -> Result<(), Invalid> {
+    for (i, e) in list.iter().enumerate() {
+        endpoint_shape(e)
+            .map_err(|why| Invalid::new(format!("{key}[{i}]"), format!("{e:?}: {why}")))?;
+    }
+    Ok(())
+}
+
+fn endpoint_shape(e: &str) -> Result<(), &'static str> {
+    let Some((protocol, rest)) = e.split_once('/') else {
+        return Err("an endpoint is PROTOCOL/ADDRESS, e.g. tcp/127.0.0.1:7447");
+    };
+    if protocol.is_empty()
+        || !protocol
+            .bytes()
+            .all(|b| b.is_ascii_lowercase() || b.is_ascii_digit() || b == b'-')
+    {
+        return Err("the protocol before '/' must be a name such as tcp, udp, tls or quic");
+    }
+    let address = rest.split(['?', '#']).next().unwrap_or("");
+    if address.is_empty() {
+        return Err("the address after the protocol is empty");
+    }
+    Ok(())
+}
+
+impl Validate for TransportConfig {
+    fn validate(&self) -> Result<(), Invalid> {
+        RobotId::new(self.robot.clone()).map_err(|e| Invalid::new("robot", e.to_string()))?;
+        check_endpoints("listen", &self.listen)?;
+        check_endpoints("connect", &self.connect)?;
+        check_range("one_way_delay_s", self.one_way_delay_s, 0.0, 3600.0)
+    }
+}
+
+/// Which robot a link serves: scopes every key expression.
+#[derive(Clone, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+#[serde(try_from = "String", into = "String")]
+pub struct RobotId(String);
+
+/// A robot id outside 1–64 characters of `A-Z a-z 0-9 - _`.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("{0:?} is not a valid robot id (1–64 of A-Z, a-z, 0-9, '-', '_')")]
+pub struct InvalidRobotId(pub String);
+
+impl RobotId {
+    /// Checks and wraps a robot id. The character set keeps it a single
+    /// key-expression chunk with no wildcard or reserved characters.
+    pub fn new(name: impl Into<String>) -> Result<Self, InvalidRobotId> {
+        let name = name.into();
+        if crate::envelope::is_plain_name(&name, 64) {
+            Ok(Self(name))
+        } else {
+            Err(InvalidRobotId(name))
+        }
+    }
+
+    /// The id.
+    pub fn as_str(&self) -> &str {
+        &self.0
+    }
+}
+
+impl TryFrom<String> for RobotId {
+    type Error = InvalidRobotId;
+    fn try_from(s: String) -> Result<Self, Self::Error> {
+        RobotId::new(s)
+    }
+}
+
+impl From<RobotId> for String {
+    fn from(r: RobotId) -> Self {
+        r.0
+    }
+}
+
+impl fmt::Display for RobotId {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+/// `[link]` as written.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct FlightLinkSection {
+    /// The shared HMAC-SHA256 key (64 hex characters), relative to
+    /// `flight.toml`'s directory. Ground consoles need the same file.
+    pub key_file: Option<PathBuf>,
+    /// Accept unauthenticated commands. For development on a closed
+    /// machine only; the program says so loudly while it runs.
+    pub development_unauthenticated: bool,
+    /// Zenoh session settings (flight listens on `listen`).
+    pub transport: TransportConfig,
+    /// The link-loss policy.
+    pub loss: LinkLossConfig,
+    /// Protocol, heartbeat, authority and telemetry settings.
+    pub protocol: FlightLinkConfig,
+}
+
+/// How the link authenticates, resolved against `flight.toml`'s directory.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum LinkAuth {
+    /// HMAC with the key in this file.
+    KeyFile(PathBuf),
+    /// No authentication (development mode).
+    Unauthenticated,
+}
+
+impl FlightLinkSection {
+    /// The authentication choice, with the key path made relative to
+    /// `config_dir` (the directory of `flight.toml`).
+    pub fn auth(&self, config_dir: &Path) -> LinkAuth {
+        match &self.key_file {
+            Some(p) => LinkAuth::KeyFile(config_dir.join(p)),
+            None => LinkAuth::Unauthenticated,
+        }
+    }
+}
+
+impl Validate for FlightLinkSection {
+    fn validate(&self) -> Result<(), Invalid> {
+        match (&self.key_file, self.development_unauthenticated) {
+            (Some(_), true) => {
+                return Err(Invalid::new(
+                    "development_unauthenticated",
+                    "is true but key_file is also given; choose one",
+                ));
+            }
+            (None, false) => {
+                return Err(Invalid::new(
+                    "key_file",
+                    "missing: give the shared link key file (64 hex characters; `ptwl-flight keygen FILE` writes one), or set development_unauthenticated = true to run the link open",
+                ));
+            }
+            (Some(p), false) if p.as_os_str().is_empty() => {
+                return Err(Invalid::new("key_file", "must name a file"));
+            }
+            _ => {}
+        }
+        let prefixed = |prefix: &str, r: Result<(), Invalid>| {
+            r.map_err(|e| Invalid::new(format!("{prefix}.{}", e.key), e.message))
+        };
+        prefixed("transport", self.transport.validate())?;
+        if self.transport.listen.is_empty() {
+            return Err(Invalid::new(
+                "transport.listen",
+                "flight listens for consoles: give at least one endpoint (tcp/0.0.0.0:7447)",
+            ));
+        }
+        prefixed("loss", self.loss.validate())?;
+        prefixed("protocol", self.protocol.validate())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ptwl_common::config::parse_toml;
+
+    fn parse(text: &str) -> Result<FlightLinkSection, ptwl_common::config::ConfigError> {
+        parse_toml::<FlightLinkSection>(text, Path::new("flight.toml"))
+    }
+
+    #[test]
+    fn a_key_file_is_resolved_against_the_config_directory() {
+        let s = parse("key_file = \"keys/link.key\"\n").unwrap();
+        assert_eq!(
+            s.auth(Path::new("/etc/ptwl")),
+            LinkAuth::KeyFile(PathBuf::from("/etc/ptwl/keys/link.key"))
+        );
+        assert_eq!(s.protocol.telemetry_rate_hz, 50.0);
+    }
+
+    #[test]
+    fn no_key_and_no_development_flag_is_refused_naming_the_key() {
+        let e = parse("[transport]\nrobot = \"irb120\"\n").unwrap_err();
+        assert_eq!(e.key.as_deref(), Some("key_file"), "{e}");
+        assert!(e.message.contains("development_unauthenticated"), "{e}");
+    }
+
+    #[test]
+    fn both_a_key_and_the_development_flag_is_refused() {
+        let e = parse("key_file = \"k\"\ndevelopment_unauthenticated = true\n").unwrap_err();
+        assert_eq!(
+            (e.key.as_deref(), e.line),
+            (Some("development_unauthenticated"), Some(2)),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn the_development_flag_alone_runs_open() {
+        let s = parse("development_unauthenticated = true\n").unwrap();
+        assert_eq!(s.auth(Path::new(".")), LinkAuth::Unauthenticated);
+    }
+
+    #[test]
+    fn nested_errors_name_their_table_and_line() {
+        let e = parse("key_file = \"k\"\n[loss]\npolicy = \"panic\"\n").unwrap_err();
+        assert_eq!(e.line, Some(3), "{e}");
+        let e =
+            parse("key_file = \"k\"\n[transport]\nlisten = [\"not an endpoint\"]\n").unwrap_err();
+        assert_eq!(e.key.as_deref(), Some("transport.listen[0]"), "{e}");
+        let e = parse("key_file = \"k\"\n[transport]\nlisten = []\n").unwrap_err();
+        assert_eq!(e.key.as_deref(), Some("transport.listen"), "{e}");
+    }
+}

@@ -1,0 +1,514 @@
+//! The simulated cell: the IRB120 with its IRC5 servo, the wrist F/T sensor
+//! and a task scene, advanced one EGM tick at a time.
+//!
+//! A tick is 4 ms in `substeps_per_tick` physics substeps. Per substep the
+//! servo moves the joints, forward kinematics puts the port where the
+//! joints say (twist `J(q) q̇`), the scene answers with the load on the tool,
+//! and the sensor samples that load when its next sample is due. The cell
+//! is the controller half of EGM: [`Cell::tick`] takes the reference the
+//! sensor computer sent (if any) and returns what the next `EgmRobot` and
+//! Net F/T record would carry ([`CellOutput`]).
+//!
+//! The tick path is allocation-free (the scene's own `step` must be too);
+//! [`Cell::scene_status`] allocates and is meant for judging, not for every
+//! tick.
+
+use std::path::{Path, PathBuf};
+
+use ptwl_common::command::FlightTime;
+use ptwl_common::config::load::{ConfigError, load_toml};
+use ptwl_common::config::robot::RobotDescription;
+use ptwl_common::config::{Invalid, Validate};
+use ptwl_common::spatial::{Base, JointRates, Joints, Pose, Tool0, Twist, Wrench};
+use serde::{Deserialize, Serialize};
+
+use super::clock::{DEFAULT_SUBSTEPS, SimClock, TICK_S};
+use super::scene::{LoadedScene, PortState, Scene, SceneStatus, load_scene};
+use super::sensor::{FtSensor, SensorParams, SensorReading};
+use super::servo::{Servo, ServoParams, ServoState};
+use ptwl_control::controller::JointCommand;
+use ptwl_control::kinematics::{ArmState, Kinematics, KinematicsError};
+use ptwl_control::wrench::WrenchSample;
+
+/// Simulator parameters (`config/sim.toml`): the physics step and the
+/// servo and sensor models. Every key may be left out; the defaults are
+/// the `Default` impls here, in `ServoParams` and in `SensorParams`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SimParams {
+    /// Physics substeps per 4 ms EGM tick (16 → 0.25 ms).
+    pub substeps_per_tick: Substeps,
+    /// The IRC5 joint servo.
+    pub servo: ServoParams,
+    /// The wrist F/T sensor.
+    pub sensor: SensorParams,
+}
+
+/// Substeps per tick, defaulting to [`DEFAULT_SUBSTEPS`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(transparent)]
+pub struct Substeps(pub u32);
+
+impl Default for Substeps {
+    fn default() -> Self {
+        Substeps(DEFAULT_SUBSTEPS)
+    }
+}
+
+impl SimParams {
+    /// Reads and validates `config/sim.toml` (or another file of that shape).
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        load_toml(path)
+    }
+
+    /// An ideal cell for physics checks: no delay, a 2 kHz reference filter
+    /// (nearly none), pure speed control, and a sensor without bias, drift
+    /// or noise.
+    pub fn ideal() -> Self {
+        Self {
+            substeps_per_tick: Substeps::default(),
+            servo: ServoParams {
+                delay_ticks: 0,
+                lowpass_hz: 2000.0,
+                position_gain_per_s: 0.0,
+                ..ServoParams::default()
+            },
+            sensor: SensorParams::ideal(),
+        }
+    }
+}
+
+impl Validate for SimParams {
+    fn validate(&self) -> Result<(), Invalid> {
+        let n = self.substeps_per_tick.0;
+        if !(1..=256).contains(&n) {
+            return Err(Invalid::new(
+                "substeps_per_tick",
+                format!("{n} is outside [1, 256]"),
+            ));
+        }
+        self.servo.validate().map_err(|e| prefixed("servo", e))?;
+        self.sensor.validate().map_err(|e| prefixed("sensor", e))?;
+        let substep_rate = f64::from(n) / TICK_S;
+        if self.sensor.rate_hz > substep_rate {
+            return Err(Invalid::new(
+                "sensor.rate_hz",
+                format!(
+                    "{} Hz is faster than the physics substep rate {substep_rate} Hz",
+                    self.sensor.rate_hz
+                ),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// Where the scene `scene` lives: itself when it names a file (has a
+/// `.toml` extension or a directory part), else `scenes_dir/NAME.toml`, so
+/// `--sim wall` and `--sim path/to/my-wall.toml` both work.
+pub fn scene_path(scenes_dir: &Path, scene: &str) -> PathBuf {
+    let p = Path::new(scene);
+    if p.extension().is_some_and(|e| e == "toml") || p.components().count() > 1 {
+        p.to_path_buf()
+    } else {
+        scenes_dir.join(format!("{scene}.toml"))
+    }
+}
+
+/// `e` with its key moved under `section`.
+fn prefixed(section: &str, e: Invalid) -> Invalid {
+    Invalid::new(format!("{section}.{}", e.key), e.message)
+}
+
+/// Why a cell could not be built.
+#[derive(Debug, thiserror::Error)]
+pub enum CellError {
+    /// The scene file (or the parameter file) is unusable.
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    /// The robot description is unusable.
+    #[error(transparent)]
+    Kinematics(#[from] KinematicsError),
+    /// The simulator parameters are out of range.
+    #[error("sim parameters: {0}")]
+    Params(Invalid),
+    /// The scene starts the arm outside its joint range.
+    #[error("scene {scene:?} starts joint {joint} at {position_deg:.2}°, outside its limits")]
+    StartOutsideLimits {
+        /// Scene name.
+        scene: String,
+        /// Joint number, 1-based.
+        joint: usize,
+        /// Start angle, degrees.
+        position_deg: f64,
+    },
+}
+
+/// What the cell reports after a tick: the content of the next `EgmRobot`
+/// and the newest Net F/T record, plus the ground truth tests judge with.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CellOutput {
+    /// Simulated time at the end of the tick.
+    pub time: FlightTime,
+    /// Ticks since the start.
+    pub tick: u64,
+    /// Measured joint positions (`feedBack.joints`).
+    pub joints: Joints,
+    /// Measured joint speeds.
+    pub speeds: JointRates,
+    /// `tool0` in base (`feedBack.cartesian`).
+    pub feedback_pose: Pose<Base, Tool0>,
+    /// The port's pose and twist, as the scene saw it last.
+    pub port: PortState,
+    /// The newest F/T sample as the control core takes it.
+    pub wrench: WrenchSample,
+    /// The same sample with its raw counts, sequence number and
+    /// saturation flag, for the Net F/T record.
+    pub reading: SensorReading,
+    /// True when the sensor produced a sample during this tick.
+    pub fresh_sample: bool,
+    /// Motor, MCI and RAPID state.
+    pub servo: ServoState,
+    /// The scene's load on the tool at the end of the tick (port origin,
+    /// base axes): ground truth, not something a real cell reports.
+    pub load: Wrench<Base>,
+}
+
+/// The simulated IRB120 cell.
+#[derive(Debug)]
+pub struct Cell {
+    name: String,
+    description: String,
+    kin: Kinematics,
+    servo: Servo,
+    sensor: FtSensor,
+    scene: Box<dyn Scene>,
+    clock: SimClock,
+    /// Sensor samples per substep (rate × substep length).
+    samples_per_substep: f64,
+    samples_taken: u64,
+    arm: ArmState,
+    port: PortState,
+    load: Wrench<Base>,
+    output: CellOutput,
+}
+
+impl Cell {
+    /// A cell around an already built scene, seeded with `seed` (sensor
+    /// noise and drift; the scene's own randomness was seeded when it was
+    /// built).
+    pub fn new(
+        robot: &RobotDescription,
+        params: &SimParams,
+        seed: u64,
+        scene: LoadedScene,
+    ) -> Result<Self, CellError> {
+        params.validate().map_err(CellError::Params)?;
+        let kin = Kinematics::new(robot)?;
+        let q0 = scene.start_joints;
+        let limits = kin.joint_limits();
+        if let Some(i) =
+            (0..6).find(|&i| !(limits.lower_rad[i]..=limits.upper_rad[i]).contains(&q0.0[i]))
+        {
+            return Err(CellError::StartOutsideLimits {
+                scene: scene.name,
+                joint: i + 1,
+                position_deg: q0.0[i].to_degrees(),
+            });
+        }
+        let clock = SimClock::new(params.substeps_per_tick.0);
+        let servo = Servo::new(robot, &params.servo, clock.substeps_per_tick(), q0);
+        let mut sensor = FtSensor::new(&params.sensor, &robot.payload, seed);
+        let arm = kin.evaluate(&q0);
+        let port = PortState {
+            pose: arm.port,
+            twist: Twist::zero(),
+        };
+        // The first sample at t = 0: the scene has not been stepped yet, so
+        // the load is taken as zero (scenes start out of contact).
+        let load = Wrench::zero();
+        let reading = sensor.sample(0.0, &load, &arm.port, &arm.sensor);
+        let output = CellOutput {
+            time: FlightTime(0.0),
+            tick: 0,
+            joints: q0,
+            speeds: JointRates::default(),
+            feedback_pose: kin.tool0(&q0),
+            port,
+            wrench: reading.sample(),
+            reading,
+            fresh_sample: true,
+            servo: servo.state(),
+            load,
+        };
+        Ok(Self {
+            name: scene.name,
+            description: scene.description,
+            kin,
+            servo,
+            sensor,
+            scene: scene.scene,
+            samples_per_substep: params.sensor.rate_hz * clock.substep_s(),
+            clock,
+            samples_taken: 1,
+            arm,
+            port,
+            load,
+            output,
+        })
+    }
+
+    /// Loads the scene file at `path` (misalignment sampled with `seed`) and
+    /// builds the cell around it.
+    pub fn from_scene_file(
+        path: &Path,
+        robot: &RobotDescription,
+        params: &SimParams,
+        seed: u64,
+    ) -> Result<Self, CellError> {
+        let kin = Kinematics::new(robot)?;
+        let port_of = |q: &Joints| kin.port(q);
+        let scene = load_scene(path, seed, &port_of)?;
+        Self::new(robot, params, seed, scene)
+    }
+
+    /// Builds the cell for `scene`: a path to a scene file, or a bare name
+    /// looked up as `scenes_dir/NAME.toml` (see [`scene_path`]).
+    pub fn from_scene(
+        scenes_dir: &Path,
+        scene: &str,
+        robot: &RobotDescription,
+        params: &SimParams,
+        seed: u64,
+    ) -> Result<Self, CellError> {
+        Self::from_scene_file(&scene_path(scenes_dir, scene), robot, params, seed)
+    }
+
+    /// Advances one EGM tick with the reference that arrived for it.
+    pub fn tick(&mut self, reference: Option<JointCommand>) -> &CellOutput {
+        self.servo.begin_tick(reference);
+        let dt = self.clock.substep_s();
+        let mut fresh = false;
+        for _ in 0..self.clock.substeps_per_tick() {
+            self.servo.substep();
+            let t = self.clock.advance();
+            let q = self.servo.joints();
+            self.arm = self.kin.evaluate(&q);
+            self.port = PortState {
+                pose: self.arm.port,
+                twist: Twist::from_vector(&(self.arm.jacobian * self.servo.speeds().0)),
+            };
+            self.load = self.scene.step(dt, &self.port);
+            let due =
+                (self.clock.substeps() as f64 * self.samples_per_substep + 1e-9).floor() as u64;
+            if due >= self.samples_taken {
+                self.samples_taken = due + 1;
+                self.sensor
+                    .sample(t, &self.load, &self.arm.port, &self.arm.sensor);
+                fresh = true;
+            }
+        }
+        let q = self.servo.joints();
+        let reading = self.sensor.last().copied().unwrap_or(self.output.reading);
+        self.output = CellOutput {
+            time: FlightTime(self.clock.now()),
+            tick: self.clock.ticks(),
+            joints: q,
+            speeds: self.servo.speeds(),
+            feedback_pose: self.kin.tool0(&q),
+            port: self.port,
+            wrench: reading.sample(),
+            reading,
+            fresh_sample: fresh,
+            servo: self.servo.state(),
+            load: self.load,
+        };
+        &self.output
+    }
+
+    /// What the last tick produced (the state at construction before any).
+    pub fn output(&self) -> &CellOutput {
+        &self.output
+    }
+
+    /// Simulated time now.
+    pub fn now(&self) -> FlightTime {
+        self.output.time
+    }
+
+    /// The scene's judgement of the task now (allocates).
+    pub fn scene_status(&self) -> SceneStatus {
+        self.scene.status()
+    }
+
+    /// Scene name (the file stem).
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// What the scene is.
+    pub fn description(&self) -> &str {
+        &self.description
+    }
+
+    /// The kinematics of the simulated arm.
+    pub fn kinematics(&self) -> &Kinematics {
+        &self.kin
+    }
+
+    /// The servo, for its state and parameters.
+    pub fn servo(&self) -> &Servo {
+        &self.servo
+    }
+
+    /// The sensor, for its bias and `measuredForce` view.
+    pub fn sensor(&self) -> &FtSensor {
+        &self.sensor
+    }
+
+    /// The arm's poses and Jacobian after the last substep.
+    pub fn arm(&self) -> &ArmState {
+        &self.arm
+    }
+
+    /// Starts a new EGM session on the controller side (the operator
+    /// restarting the RAPID program): clears a servo fault and seeds the
+    /// reference at the current joints.
+    pub fn restart_egm(&mut self) {
+        self.servo.restart();
+        self.output.servo = self.servo.state();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::Vector3;
+
+    /// A scene pushing a constant force on the port.
+    #[derive(Debug)]
+    struct Push(Vector3<f64>);
+
+    impl Scene for Push {
+        fn step(&mut self, _dt: f64, _port: &PortState) -> Wrench<Base> {
+            Wrench::new(self.0, Vector3::zeros())
+        }
+        fn status(&self) -> SceneStatus {
+            SceneStatus::default()
+        }
+    }
+
+    fn cell(params: &SimParams, force: Vector3<f64>) -> Cell {
+        let scene = LoadedScene {
+            name: "push".into(),
+            description: "constant push".into(),
+            start_joints: Joints::from_degrees([0.0, 10.0, 20.0, 0.0, 60.0, 0.0]),
+            scene: Box::new(Push(force)),
+        };
+        Cell::new(&RobotDescription::irb120(), params, 9, scene).unwrap()
+    }
+
+    #[test]
+    fn a_tick_is_four_milliseconds_and_the_sensor_reads_the_scene() {
+        let mut c = cell(&SimParams::ideal(), Vector3::new(0.0, 0.0, 5.0));
+        let out = *c.tick(None);
+        assert_eq!(out.tick, 1);
+        assert_eq!(out.time, FlightTime(0.004));
+        assert!(out.fresh_sample);
+        assert_eq!(out.wrench.received, FlightTime(0.004));
+        assert_eq!(out.reading.sequence, 1);
+        // Sensor z is not base z; the magnitude survives the rotation.
+        assert!((out.wrench.wrench.force.norm() - 5.0).abs() < 1e-5);
+        let f_base = c.arm().sensor.rotation() * out.wrench.wrench.force;
+        assert!((f_base - Vector3::new(0.0, 0.0, 5.0)).amax() < 1e-5);
+        assert_eq!(
+            out.joints,
+            Joints::from_degrees([0.0, 10.0, 20.0, 0.0, 60.0, 0.0])
+        );
+    }
+
+    #[test]
+    fn a_slower_sensor_skips_ticks() {
+        let mut params = SimParams::ideal();
+        params.sensor.rate_hz = 100.0;
+        let mut c = cell(&params, Vector3::zeros());
+        let fresh: Vec<bool> = (0..10).map(|_| c.tick(None).fresh_sample).collect();
+        // 100 Hz against 250 Hz ticks: samples at 10, 20, 30 and 40 ms, in
+        // the ticks ending at 12, 20, 32 and 40 ms.
+        assert_eq!(
+            fresh,
+            [
+                false, false, true, false, true, false, false, true, false, true
+            ]
+        );
+        assert_eq!(c.output().reading.sequence, 4);
+        assert!((c.output().wrench.received.secs() - 0.04).abs() < 1e-12);
+    }
+
+    #[test]
+    fn the_port_twist_is_the_jacobian_times_the_joint_speeds() {
+        let mut c = cell(&SimParams::ideal(), Vector3::zeros());
+        let q0 = c.output().joints;
+        let speed = JointRates(nalgebra::Vector6::new(0.1, -0.05, 0.08, 0.0, 0.1, 0.0));
+        let mut out = *c.output();
+        for _ in 0..25 {
+            let position = Joints(out.joints.0 + speed.0 * TICK_S);
+            out = *c.tick(Some(JointCommand { position, speed }));
+        }
+        assert!((out.speeds.0 - speed.0).amax() < 1e-9, "{:?}", out.speeds);
+        let p0 = c.kinematics().port(&q0);
+        let before = c.kinematics().port(&Joints(out.joints.0 - speed.0 * 1e-4));
+        let numeric = (out.port.pose.position() - before.position()) / 1e-4;
+        assert!(
+            (numeric - out.port.twist.linear).amax() < 1e-4,
+            "{numeric:?} vs {:?}",
+            out.port.twist
+        );
+        assert!(p0.distance_to(&out.port.pose) > 1e-3);
+    }
+
+    #[test]
+    fn params_validate_and_reject_a_sensor_faster_than_physics() {
+        SimParams::default().validate().unwrap();
+        SimParams::ideal().validate().unwrap();
+        let mut p = SimParams {
+            substeps_per_tick: Substeps(4),
+            ..SimParams::default()
+        };
+        p.sensor.rate_hz = 2000.0;
+        assert_eq!(p.validate().unwrap_err().key, "sensor.rate_hz");
+        let mut p = SimParams::default();
+        p.servo.lowpass_hz = 0.0;
+        assert_eq!(p.validate().unwrap_err().key, "servo.lowpass_hz");
+    }
+
+    #[test]
+    fn scene_names_and_paths_resolve() {
+        let dir = Path::new("config/scenes");
+        assert_eq!(
+            scene_path(dir, "wall"),
+            Path::new("config/scenes/wall.toml")
+        );
+        assert_eq!(scene_path(dir, "my.toml"), Path::new("my.toml"));
+        assert_eq!(
+            scene_path(dir, "elsewhere/wall"),
+            Path::new("elsewhere/wall")
+        );
+    }
+
+    #[test]
+    fn a_start_outside_the_joint_range_is_refused() {
+        let scene = LoadedScene {
+            name: "bad".into(),
+            description: String::new(),
+            start_joints: Joints::from_degrees([0.0, 0.0, 80.0, 0.0, 0.0, 0.0]),
+            scene: Box::new(Push(Vector3::zeros())),
+        };
+        let err =
+            Cell::new(&RobotDescription::irb120(), &SimParams::default(), 1, scene).unwrap_err();
+        assert!(
+            matches!(err, CellError::StartOutsideLimits { joint: 3, .. }),
+            "{err}"
+        );
+    }
+}

@@ -1,0 +1,33 @@
+//! The simulated IRB120 cell: the ABB controller's servo, the wrist F/T
+//! sensor and the task hardware, good enough that the paper's tasks succeed
+//! or fail for the paper's reasons, deterministic, and much faster than real
+//! time in lockstep.
+//!
+//! # Layout
+//! - [`scene`]: the scene seam (trait, shared scene-file header, loading).
+//! - [`scenes`]: the task models, one module per scene kind.
+//! - [`contact`]: contact primitives for scenes (Hunt–Crossley normal
+//!   force, stick–slip Coulomb friction with a stick anchor).
+//! - [`clock`]: virtual time (ticks and substeps) and seeded random streams.
+//! - [`servo`]: the IRC5 joint servo under EGM (delay, hold, filter, speed
+//!   law, limits, MCI/motor/RAPID states).
+//! - [`sensor`]: the wrist F/T sensor (payload gravity, bias, drift, noise,
+//!   quantised counts, saturation).
+//! - [`cell`]: arm + servo + sensor + scene, one EGM tick at a time.
+//! - [`lockstep`]: the control core and the cell in one loop, no sockets.
+//! - [`realtime`]: the cell behind real sockets at 250 Hz, playing the
+//!   IRC5 (EGM) and the Net F/T (RDT) for a flight program.
+//!
+//! The simulator needs only the control core's kinematics, codecs and
+//! joint-command and wrench types (`ptwl-control`); the flight program
+//! (`ptwl-flight`) wires it in for `--sim` and the ground demo.
+
+pub mod cell;
+pub mod clock;
+pub mod contact;
+pub mod lockstep;
+pub mod realtime;
+pub mod scene;
+pub mod scenes;
+pub mod sensor;
+pub mod servo;

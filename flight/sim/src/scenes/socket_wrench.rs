@@ -1,0 +1,506 @@
+//! Socket wrench insertion (paper §2.3.10): the square drive tang (shank)
+//! of a socket wrench, with a spring-loaded ball detent in one face, held
+//! at the port and pushed into the square hole of a socket.
+//!
+//! # Model
+//! The shank is a box on the grasp spring-damper; the socket is four wall
+//! prisms around the square hole, each with a 45° lead-in chamfer at its
+//! mouth (`hole_chamfer_mm`), and a bottom. Sampled points on the shank's
+//! edges meet the walls, sampled points on the hole's sharp edges (both
+//! edges of the chamfer) meet the shank, each with Hunt–Crossley normal
+//! force and stick–slip friction.
+//!
+//! The lead-in matters: without it the hole captures only the 0.05 mm of
+//! side clearance, less than the port drifts sideways while the arm turns
+//! the shank, so no rotation could ever bring a mis-turned shank in. With
+//! it a shank whose flats are within a few degrees is guided in (its
+//! corners slide down the chamfer, which turns it square), while one turned
+//! further stands on the socket's face until it is rotated.
+//!
+//! The ball (radius `r_b`) sits in the shank's +x face, its centre
+//! `ball_height_mm` above the tip, protruding `p` when free and pushed back
+//! into its bore by `u ∈ [0, p]` against a spring `F_pre + k_b u`. It is
+//! massless and rolls (no friction): every substep `u` is solved so the
+//! inward component of the wall contact force on the ball balances the
+//! spring — sphere against box, the exact edge distance — and the full
+//! contact force passes through the ball's centre into the shank.
+//!
+//! # Why a straight push stops (and a tilt frees it)
+//! Even aligned, the ball meets the hole's rim edge. The contact normal
+//! runs from the edge to the ball's centre, `α` from the shank axis, so
+//! pushing it in along the spring axis (`F sin α ≥ F_pre`) costs an axial
+//! force `F_pre (cot α + μ)` — more than a PTWL limit — and the axial force,
+//! offset from the axis by half the shank, tilts the shank with its ball
+//! side up (a negative lean), which makes `α` steeper still. Leaning the
+//! shank the other way (its top toward the ball side) presses the ball
+//! sideways into the rim: it is depressed with almost no axial force, and
+//! only friction is left to resist the insertion.
+//!
+//! Success: seated — the tip `target_depth_mm` down the hole.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use nalgebra::{Isometry3, Matrix3, Translation3, UnitQuaternion, Vector3};
+use ptwl_common::config::load::ConfigError;
+use ptwl_common::config::{Invalid, Validate, check_range};
+use ptwl_common::spatial::{Base, Joints, Port, Pose, Wrench};
+use serde::{Deserialize, Serialize};
+
+use super::Built;
+use super::insertion::{
+    ContactConfig, Contacts, Cuboid, GraspConfig, HeldBody, Insertion, Mounting, Prism, Shape,
+    Side, add_point, axis_angle_between, build_scene, check_samples, facing_port, place_fixture,
+    segment,
+};
+use crate::contact::HuntCrossley;
+use crate::scene::{BuildContext, PortState, Scene, SceneStatus};
+
+/// Wall thickness of the socket around the hole, m (only its inner faces
+/// and the rim matter).
+const WALL_M: f64 = 0.004;
+
+/// The scene file's `[params]`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Params {
+    /// Shank (drive tang) width across flats, mm.
+    pub shank_width_mm: f64,
+    /// Shank length below the wrench head, mm.
+    pub shank_length_mm: f64,
+    /// Socket hole width across flats, mm.
+    pub socket_width_mm: f64,
+    /// Socket hole depth, mm: the tip bottoms out there.
+    pub socket_depth_mm: f64,
+    /// 45° lead-in chamfer round the hole's mouth, mm (0: a sharp edge).
+    pub hole_chamfer_mm: f64,
+    /// Detent ball diameter, mm.
+    pub ball_diameter_mm: f64,
+    /// How far the free ball stands out of the shank face, mm.
+    pub ball_protrusion_mm: f64,
+    /// Ball centre height above the shank tip, mm.
+    pub ball_height_mm: f64,
+    /// Ball spring preload, N.
+    pub ball_preload_n: f64,
+    /// Ball spring rate, N/mm.
+    pub ball_rate_n_per_mm: f64,
+    /// Tip depth at which the shank counts as seated, mm.
+    pub target_depth_mm: f64,
+    /// Shank tip distance from the port along the port's z axis, mm.
+    pub grip_length_mm: f64,
+    /// Gap from the shank tip to the socket mouth at the start, mm.
+    pub start_gap_mm: f64,
+    /// Deliberate socket offset, start-port axes, mm.
+    pub socket_offset_mm: [f64; 3],
+    /// Deliberate socket rotation (rotation vector, start-port axes), degrees.
+    pub socket_rotation_deg: [f64; 3],
+    /// Points per sampled edge.
+    pub edge_samples: usize,
+    /// Largest physics substep, ms.
+    pub substep_ms: f64,
+    /// Grasp and sensor compliance.
+    pub grasp: GraspConfig,
+    /// Contact law (shank on socket, ball on rim without friction).
+    pub contact: ContactConfig,
+}
+
+impl Validate for Params {
+    fn validate(&self) -> Result<(), Invalid> {
+        check_range("shank_width_mm", self.shank_width_mm, 2.0, 30.0)?;
+        check_range("shank_length_mm", self.shank_length_mm, 2.0, 60.0)?;
+        check_range(
+            "socket_width_mm",
+            self.socket_width_mm,
+            self.shank_width_mm + 1e-3,
+            self.shank_width_mm + 1.0,
+        )?;
+        check_range(
+            "socket_depth_mm",
+            self.socket_depth_mm,
+            1.0,
+            self.shank_length_mm,
+        )?;
+        check_range(
+            "hole_chamfer_mm",
+            self.hole_chamfer_mm,
+            0.0,
+            (0.5 * WALL_M * 1e3).min(0.5 * self.socket_depth_mm),
+        )?;
+        check_range(
+            "ball_diameter_mm",
+            self.ball_diameter_mm,
+            0.5,
+            self.shank_width_mm,
+        )?;
+        let r = 0.5 * self.ball_diameter_mm;
+        let clear = 0.5 * (self.socket_width_mm - self.shank_width_mm);
+        check_range(
+            "ball_protrusion_mm",
+            self.ball_protrusion_mm,
+            clear + 0.01,
+            r,
+        )?;
+        check_range(
+            "ball_height_mm",
+            self.ball_height_mm,
+            r,
+            self.shank_length_mm - r,
+        )?;
+        check_range("ball_preload_n", self.ball_preload_n, 0.0, 500.0)?;
+        check_range("ball_rate_n_per_mm", self.ball_rate_n_per_mm, 0.0, 500.0)?;
+        check_range(
+            "target_depth_mm",
+            self.target_depth_mm,
+            self.ball_height_mm,
+            self.socket_depth_mm,
+        )?;
+        check_samples("edge_samples", self.edge_samples, 3, 100)?;
+        Mounting {
+            grip_length_mm: self.grip_length_mm,
+            start_gap_mm: self.start_gap_mm,
+            offset: ("socket_offset_mm", &self.socket_offset_mm),
+            rotation: ("socket_rotation_deg", &self.socket_rotation_deg),
+            max_offset_mm: 20.0,
+            substep_ms: self.substep_ms,
+            grasp: &self.grasp,
+            contact: &self.contact,
+        }
+        .check()
+    }
+}
+
+/// Builds the scene from a scene file's text.
+pub fn build(
+    text: &str,
+    origin: &Path,
+    seed: u64,
+    port_of: &dyn Fn(&Joints) -> Pose<Base, Port>,
+) -> Result<Built, ConfigError> {
+    build_scene(text, origin, seed, port_of, SocketWrench::new)
+}
+
+/// The spring-loaded detent ball, metres and newtons.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Detent {
+    /// Ball radius.
+    pub radius: f64,
+    /// Free protrusion beyond the shank face.
+    pub protrusion: f64,
+    /// Free centre in the shank frame (the face is +x).
+    pub centre: Vector3<f64>,
+    /// Spring preload.
+    pub preload: f64,
+    /// Spring rate, N/m.
+    pub rate: f64,
+}
+
+/// The ball's contact with the socket for one depression `u`: total force
+/// on the ball (shank axes) and the stiffest normal it meets.
+fn ball_contact(
+    d: &Detent,
+    walls: &[Prism; 4],
+    in_socket: &Isometry3<f64>,
+    law: &HuntCrossley,
+    u: f64,
+) -> (Vector3<f64>, Vector3<f64>, f64) {
+    let c = d.centre - Vector3::x() * u;
+    let c_socket = (in_socket * nalgebra::Point3::from(c)).coords;
+    let to_shank = in_socket.rotation.inverse();
+    let mut force = Vector3::zeros();
+    let mut normal = Vector3::zeros();
+    let mut k = 0.0;
+    for w in walls {
+        let (near, dist) = w.closest(&c_socket);
+        let depth = d.radius - dist;
+        if depth <= 0.0 || dist <= 1e-12 {
+            continue;
+        }
+        let n = to_shank * ((c_socket - near) / dist);
+        let f = law.force(depth, 0.0);
+        force += n * f;
+        let kn = law.p * law.k * depth.powf(law.p - 1.0);
+        if kn > k {
+            k = kn;
+            normal = n;
+        }
+    }
+    (force, normal, k)
+}
+
+/// The socket-wrench model.
+#[derive(Clone, Debug)]
+pub struct SocketWrench {
+    sim: Insertion,
+    start_port: Isometry3<f64>,
+    detent: Detent,
+    walls: [Prism; 4],
+    law: HuntCrossley,
+    target_depth: f64,
+    depression: f64,
+    ball_force: f64,
+    depth: f64,
+    depth_rate: f64,
+    started: bool,
+}
+
+impl SocketWrench {
+    /// Places the socket relative to the start port and builds the contacts.
+    pub fn new(p: &Params, ctx: &BuildContext) -> Self {
+        let mm = 1e-3;
+        let hs = 0.5 * p.shank_width_mm * mm;
+        let len = p.shank_length_mm * mm;
+        let hw = 0.5 * p.socket_width_mm * mm;
+        let depth = p.socket_depth_mm * mm;
+        let in_port = facing_port(p.grip_length_mm * mm);
+        let socket = place_fixture(
+            ctx,
+            &in_port,
+            p.start_gap_mm * mm,
+            p.socket_offset_mm,
+            p.socket_rotation_deg,
+        );
+        let at = |x: f64, y: f64, z: f64| {
+            Isometry3::from_parts(Translation3::new(x, y, z), UnitQuaternion::identity())
+        };
+        let span = hw + WALL_M;
+        let ch = p.hole_chamfer_mm * mm;
+        // One wall's section, outward distance from the hole axis against
+        // height, counter-clockwise, with the lead-in chamfer at its top
+        // inner edge.
+        let mut section = vec![(hw, -depth), (span, -depth), (span, 0.0)];
+        if ch > 0.0 {
+            section.extend([(hw + ch, 0.0), (hw, -ch)]);
+        } else {
+            section.push((hw, 0.0));
+        }
+        // Wall k faces outward at k·90° about the hole axis; its prism
+        // runs along the wall (local x), local y pointing outward.
+        let walls: [Prism; 4] = std::array::from_fn(|k| {
+            let outward = std::f64::consts::FRAC_PI_2 * k as f64;
+            let turn = UnitQuaternion::from_axis_angle(
+                &Vector3::z_axis(),
+                outward - std::f64::consts::FRAC_PI_2,
+            );
+            Prism::new(
+                Isometry3::from_parts(Translation3::identity(), turn),
+                span,
+                &section,
+            )
+        });
+        let bottom = Cuboid::new(
+            at(0.0, 0.0, -depth - 0.5 * WALL_M),
+            Vector3::new(span, span, 0.5 * WALL_M),
+        );
+        let mut c = Contacts::new(&p.contact);
+        let shank = c.held_shape(Shape::Cuboid(Cuboid::new(
+            at(0.0, 0.0, 0.5 * len),
+            Vector3::new(hs, hs, 0.5 * len),
+        )));
+        let mut wall_ids: Vec<usize> = walls
+            .iter()
+            .map(|w| c.fixture_shape(Shape::Prism(w.clone())))
+            .collect();
+        wall_ids.push(c.fixture_shape(Shape::Cuboid(bottom)));
+        let n = p.edge_samples;
+        let mut edges = Vec::new();
+        let corners = [(-1.0, -1.0), (1.0, -1.0), (1.0, 1.0), (-1.0, 1.0)];
+        for (i, &(sx, sy)) in corners.iter().enumerate() {
+            let (x, y) = (sx * hs, sy * hs);
+            edges.extend(segment(
+                Vector3::new(x, y, 0.0),
+                Vector3::new(x, y, len),
+                2 * n,
+            ));
+            let (nx, ny) = corners[(i + 1) % 4];
+            let tip = segment(
+                Vector3::new(x, y, 0.0),
+                Vector3::new(nx * hs, ny * hs, 0.0),
+                n,
+            );
+            edges.extend(tip.into_iter().skip(1).take(n.saturating_sub(2)));
+        }
+        for w in &wall_ids {
+            c.pair(Side::HeldOnFixture, edges.clone(), *w);
+        }
+        // The hole's sharp edges: the chamfer's outer edge on the face and
+        // its inner edge down the hole (one square when there is none).
+        let mut rim = Vec::new();
+        let edges_at: &[(f64, f64)] = if ch > 0.0 {
+            &[(hw + ch, 0.0), (hw, -ch)]
+        } else {
+            &[(hw, 0.0)]
+        };
+        for &(half, z) in edges_at {
+            for (i, &(sx, sy)) in corners.iter().enumerate() {
+                let (nx, ny) = corners[(i + 1) % 4];
+                rim.extend(
+                    segment(
+                        Vector3::new(sx * half, sy * half, z),
+                        Vector3::new(nx * half, ny * half, z),
+                        n,
+                    )
+                    .into_iter()
+                    .skip(1),
+                );
+            }
+        }
+        c.pair(Side::FixtureOnHeld, rim, shank);
+        let r = 0.5 * p.ball_diameter_mm * mm;
+        Self {
+            sim: Insertion::new(
+                HeldBody::new(in_port, &p.grasp),
+                c,
+                socket,
+                p.substep_ms * 1e-3,
+            ),
+            start_port: *ctx.start_port.isometry(),
+            detent: Detent {
+                radius: r,
+                protrusion: p.ball_protrusion_mm * mm,
+                centre: Vector3::new(
+                    hs + p.ball_protrusion_mm * mm - r,
+                    0.0,
+                    p.ball_height_mm * mm,
+                ),
+                preload: p.ball_preload_n,
+                rate: p.ball_rate_n_per_mm * 1e3,
+            },
+            walls,
+            law: p.contact.normal_law(),
+            target_depth: p.target_depth_mm * mm,
+            depression: 0.0,
+            ball_force: 0.0,
+            depth: -p.start_gap_mm * mm,
+            depth_rate: 0.0,
+            started: false,
+        }
+    }
+
+    /// The shank's lean in the plane of the ball, radians: positive with
+    /// its top toward the ball's side (the way that depresses the ball),
+    /// negative with the ball's side lifted (the way it jams).
+    fn lean(&self, rel: &Isometry3<f64>) -> f64 {
+        let axis = rel.rotation * Vector3::z();
+        let ball_side = rel.rotation * Vector3::x();
+        // The ball side's direction in the socket's horizontal plane.
+        let side = Vector3::new(ball_side.x, ball_side.y, 0.0).normalize();
+        axis.dot(&side).atan2(axis.z)
+    }
+
+    /// How far the shank's flats are turned from the hole's about the hole
+    /// axis, radians, folded into `(−45°, 45°]` (a square fits every 90°).
+    fn flats_angle(rel: &Isometry3<f64>) -> f64 {
+        let x = rel.rotation * Vector3::x();
+        let quarter = std::f64::consts::FRAC_PI_2;
+        let a = x.y.atan2(x.x);
+        a - quarter * (a / quarter).round()
+    }
+
+    fn state_name(&self) -> &'static str {
+        let ball_in = self.depth > self.detent.centre.z;
+        if self.depth >= self.target_depth {
+            "seated"
+        } else if self.ball_force > 0.5
+            && !ball_in
+            && self.depression < 0.5 * self.detent.protrusion
+        {
+            if self.depth_rate.abs() < 1e-4 {
+                "jammed"
+            } else {
+                "on-detent"
+            }
+        } else if ball_in {
+            "sliding"
+        } else if self.sim.contacts.total_normal() > 1e-3 || self.ball_force > 0.0 {
+            "contact"
+        } else {
+            "free"
+        }
+    }
+}
+
+impl Scene for SocketWrench {
+    fn step(&mut self, dt: f64, port: &PortState) -> Wrench<Base> {
+        let d = self.detent;
+        let walls = &self.walls;
+        let law = self.law;
+        let mut ball = (self.depression, self.ball_force);
+        let w = self.sim.step(dt, &port.pose, |held, socket, load, k, _h| {
+            let in_socket = socket.inv_mul(held);
+            // Solve the depression: the inward (−x) part of the contact
+            // force on the ball against the spring, by bisection.
+            let inward = |u: f64| -> f64 {
+                let (f, _, _) = ball_contact(&d, walls, &in_socket, &law, u);
+                -f.x - (d.preload + d.rate * u)
+            };
+            let u = if inward(0.0) <= 0.0 {
+                0.0
+            } else if inward(d.protrusion) >= 0.0 {
+                d.protrusion
+            } else {
+                let (mut lo, mut hi) = (0.0, d.protrusion);
+                for _ in 0..40 {
+                    let mid = 0.5 * (lo + hi);
+                    if inward(mid) > 0.0 {
+                        lo = mid
+                    } else {
+                        hi = mid
+                    }
+                }
+                0.5 * (lo + hi)
+            };
+            let (f, n, kn) = ball_contact(&d, walls, &in_socket, &law, u);
+            ball = (u, f.norm());
+            if kn == 0.0 {
+                return;
+            }
+            // Floating on its spring the ball is as stiff as the spring
+            // along its axis; bottomed or resting it is as stiff as the contact.
+            let floating = u > 0.0 && u < d.protrusion;
+            let kp: Matrix3<f64> = n * n.transpose() * if floating { d.rate } else { kn };
+            let centre = d.centre - Vector3::x() * u;
+            add_point(load, k, &centre, &f, &kp);
+        });
+        if dt > 0.0 && dt.is_finite() {
+            (self.depression, self.ball_force) = ball;
+            let held = self.sim.held(&self.start_port);
+            let depth = -self.sim.fixture.inv_mul(&held).translation.vector.z;
+            if self.started {
+                let a = (dt / 0.05).min(1.0);
+                self.depth_rate += a * ((depth - self.depth) / dt - self.depth_rate);
+            }
+            self.started = true;
+            self.depth = depth;
+        }
+        w
+    }
+
+    fn status(&self) -> SceneStatus {
+        let held = self.sim.held(&self.start_port);
+        let rel = self.sim.fixture.inv_mul(&held);
+        let mut metrics = BTreeMap::new();
+        let mut put = |k: &str, v: f64| {
+            metrics.insert(k.to_owned(), v);
+        };
+        put("depth_mm", self.depth * 1e3);
+        put("target_depth_mm", self.target_depth * 1e3);
+        put("ball_depression_mm", self.depression * 1e3);
+        put("ball_protrusion_mm", self.detent.protrusion * 1e3);
+        put("ball_force_n", self.ball_force);
+        put("lean_deg", self.lean(&rel).to_degrees());
+        put("flats_deg", Self::flats_angle(&rel).to_degrees());
+        put("lateral_mm", rel.translation.vector.xy().norm() * 1e3);
+        put(
+            "tilt_deg",
+            axis_angle_between(&held.rotation, &self.sim.fixture.rotation).to_degrees(),
+        );
+        put("axial_force_n", -self.sim.force().z);
+        put("peak_force_n", self.sim.peak_force());
+        let state = self.state_name();
+        SceneStatus {
+            success: state == "seated",
+            state: state.to_owned(),
+            metrics,
+        }
+    }
+}

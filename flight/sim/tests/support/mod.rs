@@ -1,0 +1,66 @@
+//! Helpers shared by the scene tests: shipped scene files, edited line by
+//! line and loaded through the real `load_scene`.
+
+use std::path::{Path, PathBuf};
+
+use ptwl_common::config::robot::RobotDescription;
+use ptwl_control::kinematics::Kinematics;
+use ptwl_sim::scene::{LoadedScene, load_scene};
+
+/// A path relative to the workspace root.
+pub fn repo(rel: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../..")
+        .join(rel)
+}
+
+/// A scene file's text with `key = …` lines replaced (the first match of
+/// each key); fails if a key is not found, so an edit cannot silently miss.
+pub fn edited(rel: &str, edits: &[(&str, &str)]) -> String {
+    let text = std::fs::read_to_string(repo(rel)).unwrap();
+    let mut out = String::new();
+    let mut done = vec![false; edits.len()];
+    for line in text.lines() {
+        let hit = edits
+            .iter()
+            .enumerate()
+            .find(|(i, (k, _))| !done[*i] && line.trim_start().starts_with(&format!("{k} =")));
+        match hit {
+            Some((i, (k, v))) => {
+                out.push_str(&format!("{k} = {v}\n"));
+                done[i] = true;
+            }
+            None => {
+                out.push_str(line);
+                out.push('\n');
+            }
+        }
+    }
+    assert!(
+        done.iter().all(|d| *d),
+        "not all keys found in {rel}: {edits:?}"
+    );
+    out
+}
+
+/// Loads (edited) scene text through `load_scene`, from a temporary file
+/// named by the text's hash so parallel tests never share one.
+pub fn scene_from(rel: &str, edits: &[(&str, &str)], seed: u64) -> LoadedScene {
+    let text = edited(rel, edits);
+    let dir = std::env::temp_dir().join(format!("ptwl-scenes-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let stem = Path::new(rel)
+        .file_stem()
+        .unwrap()
+        .to_string_lossy()
+        .into_owned();
+    let hash = text.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| {
+        (h ^ u64::from(b)).wrapping_mul(0x100_0000_01b3)
+    });
+    let path = dir.join(format!("{stem}-{seed}-{hash:x}.toml"));
+    std::fs::write(&path, &text).unwrap();
+    let kin = Kinematics::new(&RobotDescription::irb120()).unwrap();
+    let loaded = load_scene(&path, seed, &|q| kin.port(q)).unwrap();
+    let _ = std::fs::remove_file(&path);
+    loaded
+}
