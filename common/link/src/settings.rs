@@ -18,6 +18,13 @@
 //! Authentication is not optional by accident: exactly one of `key_file`
 //! and `development_unauthenticated = true` must be given, so a file that
 //! forgets its key is refused rather than run open.
+//!
+//! The transport settings ([`TransportConfig`], `[link.transport]`) live
+//! here, beside the protocol's, so that `check-config` validates a whole
+//! `flight.toml` without a zenoh build; the zenoh driver
+//! (`ptwl-link-zenoh`) turns them into a session. Endpoints are checked
+//! for their shape here and parsed for real by zenoh when the session
+//! opens.
 
 use std::fmt;
 use std::path::{Path, PathBuf};

@@ -23,6 +23,26 @@
 //!   files to the program's `[control]`, `[egm]`, `[netft]` and `[link]`.
 //! - [`latest`]: a newest-value slot whose writer never waits, the one
 //!   exchange between the 250 Hz loop and the threads beside it.
+//!
+//! # Example
+//!
+//! The flight's own kinematics, as the ground console uses them to check a
+//! target before a command crosses the link: forward kinematics of a
+//! joint vector, then every inverse solution of that pose, nearest first.
+//!
+//! ```
+//! use ptwl_common::config::robot::RobotDescription;
+//! use ptwl_common::spatial::Joints;
+//! use ptwl_control::kinematics::Kinematics;
+//!
+//! let arm = Kinematics::new(&RobotDescription::irb120()).unwrap();
+//! let q = Joints::from_degrees([10.0, 20.0, -10.0, 5.0, 40.0, 0.0]);
+//! let port = arm.port(&q);
+//! let solutions = arm.ik_port(&port, &q);
+//! let nearest = solutions.first().expect("the pose is reachable");
+//! assert!((nearest.0 - q.0).abs().max() < 1e-9);
+//! assert!(arm.joint_limits().contains(nearest));
+//! ```
 
 pub mod admittance;
 pub mod behaviour;
