@@ -12,10 +12,10 @@
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-use ptwl_common::link::cop::Stage;
 use ptwl_ground::console::render::to_text;
 use ptwl_ground::console::{Event, Session, Setup};
 use ptwl_ground::demo::Demo;
+use ptwl_link::cop::Stage;
 use ratatui::crossterm::event::{KeyCode, KeyEvent, KeyModifiers};
 
 fn root() -> PathBuf {

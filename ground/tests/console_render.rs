@@ -12,21 +12,19 @@ use std::path::{Path, PathBuf};
 use nalgebra::{UnitQuaternion, Vector3};
 use ptwl_common::command::{Command, ExitCondition, ExitReason, FlightTime};
 use ptwl_common::language::parse_line;
-use ptwl_common::link::LinkTime;
-use ptwl_common::link::cop::Stage;
-use ptwl_common::link::envelope::{
-    CommandId, ConsoleId, FlightEpoch, Lane, SessionId, TelemetryFrame,
-};
-use ptwl_common::link::events::{Event as FlightEvent, EventKind};
-use ptwl_common::link::ground::ReceivedTelemetry;
-use ptwl_common::link::sender::Ticket;
-use ptwl_common::link::status::{LinkHealth, LinkStatus};
-use ptwl_common::link::telemetry::{BehaviourProgress, ControlMode, QueueState, Telemetry};
 use ptwl_common::spatial::{Joints, Pose, Wrench};
 use ptwl_ground::console::app::{DemoInfo, EmulationView, Snapshot, Tab};
 use ptwl_ground::console::queue::QueueItem;
 use ptwl_ground::console::render::to_text;
 use ptwl_ground::console::{App, AppConfig, Event, LinkEvent};
+use ptwl_link::LinkTime;
+use ptwl_link::cop::Stage;
+use ptwl_link::envelope::{CommandId, ConsoleId, FlightEpoch, Lane, SessionId, TelemetryFrame};
+use ptwl_link::events::{Event as FlightEvent, EventKind};
+use ptwl_link::ground::ReceivedTelemetry;
+use ptwl_link::sender::Ticket;
+use ptwl_link::status::{LinkHealth, LinkStatus};
+use ptwl_link::telemetry::{BehaviourProgress, ControlMode, QueueState, Telemetry};
 use ratatui::crossterm::event::{KeyCode, KeyEvent, KeyModifiers};
 
 /// The fixed "now" of every render: 30 s after the console started.

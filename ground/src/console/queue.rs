@@ -11,10 +11,10 @@
 
 use ptwl_common::command::Command;
 use ptwl_common::language::format_command;
-use ptwl_common::link::LinkTime;
-use ptwl_common::link::cop::Stage;
-use ptwl_common::link::envelope::{CommandId, Lane};
-use ptwl_common::link::sender::{Entry, Origin, Ticket};
+use ptwl_link::LinkTime;
+use ptwl_link::cop::Stage;
+use ptwl_link::envelope::{CommandId, Lane};
+use ptwl_link::sender::{Entry, Origin, Ticket};
 
 /// One command, as ground tracks it.
 #[derive(Clone, Debug, PartialEq)]

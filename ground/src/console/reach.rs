@@ -5,7 +5,7 @@
 //! to learn about (sent, refused or stuck at a limit, corrected). The
 //! console knows the arm's last reported pose and joints, so it computes the
 //! target exactly as flight will (the port pose displaced in task-frame
-//! axes, `ptwl_flight::behaviour::ptwl`) and asks the same closed-form IK
+//! axes, `ptwl_control::behaviour::ptwl`) and asks the same closed-form IK
 //! whether a joint solution exists within the limits, how close it comes to
 //! a limit, and how far it is from the singularities (the smallest singular
 //! value of the port Jacobian, the elbow stretch and the wrist alignment).
@@ -17,7 +17,7 @@ use ptwl_common::command::{PtwlParams, TaskFrameSpec};
 use ptwl_common::config::control::ControlConfig;
 use ptwl_common::config::robot::RobotDescription;
 use ptwl_common::spatial::{Base, Joints, Port, Pose};
-use ptwl_flight::kinematics::{Kinematics, KinematicsError};
+use ptwl_control::kinematics::{Kinematics, KinematicsError};
 
 /// The verdict in one word.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -209,7 +209,7 @@ fn wrap(a: f64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use ptwl_common::config::FlightConfig;
+    use ptwl_control::config::FlightConfig;
 
     fn reach() -> Reach {
         let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");

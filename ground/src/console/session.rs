@@ -11,11 +11,11 @@ use std::collections::HashSet;
 use std::path::Path;
 use std::time::{Duration, Instant};
 
-use ptwl_common::link::auth::Authenticator;
-use ptwl_common::link::profile::{Blackout, LinkPresets, LinkProfile};
-use ptwl_common::link::sender::Ticket;
-use ptwl_common::link::transport::{GroundHandle, GroundSettings, GroundUpdate, TransportError};
-use ptwl_common::link::{LinkTime, Stage};
+use ptwl_link::auth::Authenticator;
+use ptwl_link::profile::{Blackout, LinkPresets, LinkProfile};
+use ptwl_link::sender::Ticket;
+use ptwl_link::{LinkTime, Stage};
+use ptwl_link_zenoh::{GroundHandle, GroundSettings, GroundUpdate, TransportError};
 use tokio::sync::broadcast::error::RecvError;
 
 use super::app::{

@@ -45,7 +45,7 @@ pub enum ConsoleError {
     Terminal(#[from] io::Error),
     /// The link driver failed.
     #[error("link: {0}")]
-    Link(#[from] ptwl_common::link::transport::TransportError),
+    Link(#[from] ptwl_link_zenoh::TransportError),
 }
 
 /// Opens the console for `args`: starts the demo if asked, dials flight,
@@ -227,7 +227,7 @@ where
                     session.on_update(u).await?;
                     dirty = true;
                 }
-                None => return Err(ptwl_common::link::transport::TransportError::Stopped.into()),
+                None => return Err(ptwl_link_zenoh::TransportError::Stopped.into()),
             },
             _ = tick.tick() => {
                 session.event(Event::Tick).await?;

@@ -12,7 +12,7 @@
 use std::collections::VecDeque;
 
 use ptwl_common::command::WrenchThresholds;
-use ptwl_common::link::LinkTime;
+use ptwl_link::LinkTime;
 
 /// Fraction of a threshold from which a value shows yellow.
 pub const YELLOW_FRACTION: f64 = 0.8;

@@ -1,8 +1,8 @@
 //! The telemetry side: wrench, pose, link and events, compact or wide.
 
-use ptwl_common::link::status::LinkHealth;
-use ptwl_common::link::telemetry::ControlMode;
 use ptwl_common::spatial::{Base, Pose};
+use ptwl_link::status::LinkHealth;
+use ptwl_link::telemetry::ControlMode;
 use ratatui::Frame;
 use ratatui::layout::{Constraint, Layout, Rect};
 use ratatui::style::{Color, Modifier, Style};

@@ -237,7 +237,7 @@ fn draw_queue(frame: &mut Frame, area: Rect, app: &App) {
         let id = q.id.map_or("—".into(), |id| {
             format!(
                 "{}{}",
-                if id.lane == ptwl_common::link::envelope::Lane::Urgent {
+                if id.lane == ptwl_link::envelope::Lane::Urgent {
                     "u"
                 } else {
                     "q"
