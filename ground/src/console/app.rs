@@ -271,6 +271,8 @@ pub enum LinkEvent {
 }
 
 /// Everything that changes the console.
+// Each event is moved once, tens of times a second: boxing would buy nothing.
+#[allow(clippy::large_enum_variant)]
 #[derive(Clone, Debug, PartialEq)]
 pub enum Event {
     /// A key press.
@@ -284,6 +286,8 @@ pub enum Event {
 }
 
 /// What the driver must do.
+// A handful per key press: the size of the command inside does not matter.
+#[allow(clippy::large_enum_variant)]
 #[derive(Clone, Debug, PartialEq)]
 pub enum Effect {
     /// Queue a command (urgent ones go out of band).

@@ -276,9 +276,8 @@ fn draw_pose_wide(frame: &mut Frame, area: Rect, app: &App) {
     if let Some(reach) = &app.cfg.reach {
         let limits = reach.limits();
         let bar_w = (inner.width as usize).saturating_sub(26).clamp(4, 40);
-        for i in 0..6 {
+        for (i, (lo, hi)) in limits.iter().copied().enumerate() {
             let q = s.joints.0[i];
-            let (lo, hi) = limits[i];
             let f = ((q - lo) / (hi - lo)).clamp(0.0, 1.0);
             let at = ((f * (bar_w - 1) as f64).round() as usize).min(bar_w - 1);
             let bar: String = (0..bar_w)
