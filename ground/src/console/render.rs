@@ -57,8 +57,13 @@ pub fn draw(frame: &mut Frame, app: &App) {
     draw_header(frame, header, app);
     draw_tabs(frame, tabs_area, app);
     draw_body(frame, body, app);
-    draw_message(frame, message, app);
-    draw_command_line(frame, command, app);
+    if app.mode == Mode::Command || !app.completions.is_empty() {
+        draw_message(frame, message, app);
+        draw_command_line(frame, command, app);
+    } else {
+        // The command line is closed: a long message may take its row too.
+        draw_message(frame, message.union(command), app);
+    }
     draw_hints(frame, hint, app);
     match &app.mode {
         Mode::Help => draw_help_overlay(frame, body, app),
@@ -179,7 +184,7 @@ fn draw_message(frame: &mut Frame, area: Rect, app: &App) {
             Style::new().fg(Color::DarkGray),
         )),
     };
-    frame.render_widget(Paragraph::new(line), area);
+    frame.render_widget(Paragraph::new(line).wrap(Wrap { trim: true }), area);
 }
 
 fn draw_command_line(frame: &mut Frame, area: Rect, app: &App) {
