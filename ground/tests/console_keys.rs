@@ -224,3 +224,47 @@ fn the_link_keys_switch_the_emulated_preset_and_black_the_link_out() {
         assert!(back, "{}", to_text(&s.app, 80, 24));
     });
 }
+
+#[test]
+fn an_unsent_command_moves_up_the_held_queue_and_runs_in_its_new_place() {
+    with_console("free-space", async |s| {
+        press(s, KeyCode::Char('h')).await;
+        for line in ["tare", "rwe for=1s", "ptwl z=5mm"] {
+            press(s, KeyCode::Char(':')).await;
+            type_text(s, line).await;
+            press(s, KeyCode::Enter).await;
+        }
+        press(s, KeyCode::Char('4')).await;
+        // Select the last (the PTWL) and move it up twice: it runs first.
+        for _ in 0..3 {
+            press(s, KeyCode::Down).await;
+        }
+        press(s, KeyCode::Char('K')).await;
+        press(s, KeyCode::Char('K')).await;
+        let order: Vec<String> = s.app.queue().iter().map(|q| q.text()).collect();
+        assert_eq!(
+            order,
+            ["ptwl z=5mm", "tare", "rwe for=1s"],
+            "{}",
+            to_text(&s.app, 80, 24)
+        );
+        assert_eq!(
+            s.app.queue()[s.app.queue_selected].text(),
+            "ptwl z=5mm",
+            "the selection follows it"
+        );
+        press(s, KeyCode::Char('h')).await;
+        let done = s
+            .run_until(Instant::now() + Duration::from_secs(30), |a| {
+                a.queue().iter().all(|q| q.stage.is_final())
+            })
+            .await;
+        assert!(done, "{}", to_text(&s.app, 80, 24));
+        let q = s.app.queue();
+        let started = |i: usize| q[i].time_of("executing").expect("it ran");
+        assert!(
+            started(0) < started(1) && started(1) < started(2),
+            "ran in the new order"
+        );
+    });
+}
