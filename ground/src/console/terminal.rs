@@ -5,9 +5,9 @@
 //! timers; every event goes through [`Session::event`]. Redraws are
 //! coalesced: link and telemetry updates only mark the screen dirty, and
 //! a dirty screen is drawn at most every [`FRAME_INTERVAL`] (20 frames a
-//! second, within the required ≤ 30, whatever the telemetry rate). A key is drawn at once, so the
-//! operator's own typing never waits for a frame slot; the next paced
-//! frame then waits a full interval. The terminal is restored when the
+//! second, within the required ≤ 30, whatever the telemetry rate). A key
+//! is drawn at once, so the operator's own typing never waits for a frame
+//! slot; the next paced frame then waits a full interval. The terminal is restored when the
 //! loop ends, when it fails (a guard's `Drop`), and on a panic (the hook
 //! ratatui installs); a resize only redraws.
 
