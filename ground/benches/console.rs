@@ -158,9 +158,16 @@ fn main() {
                 (c1 - c0, t1)
             });
             let frames0 = session.app.telemetry_frames;
+            let in0 = session.handle().emulator_stats().await.unwrap().inbound.delivered;
             let t0 = Instant::now();
             drive(&mut session, &mut term, &mut rx).await.expect("the loop runs");
-            let rate = (session.app.telemetry_frames - frames0) as f64 / t0.elapsed().as_secs_f64();
+            let dt = t0.elapsed().as_secs_f64();
+            let rate = (session.app.telemetry_frames - frames0) as f64 / dt;
+            let in1 = session.handle().emulator_stats().await.unwrap().inbound.delivered;
+            println!(
+                "frames from flight into the console's link driver: {:.1}/s (telemetry and the rest); newest-telemetry updates to the App: {rate:.1}/s",
+                (in1 - in0) as f64 / dt
+            );
             let (cpu, wall) = window.await.unwrap();
             println!(
                 "cpu at {w}×{h}, {rate:.1} Hz telemetry, nothing typed, {wall:.1} s: {:.2} % of one core ({cpu:.3} s cpu)",
