@@ -68,7 +68,7 @@ fn bench_step(c: &mut Criterion) {
             received: FlightTime(t),
         }),
     };
-    ctl.step(&input(t));
+    let _seeding_cycle = ctl.step(&input(t));
     ctl.start_behaviour(FlightTime(t), &long_move())
         .expect("start");
     c.bench_function("control_step (ptwl active)", |b| {

@@ -40,7 +40,7 @@ use ptwl_common::spatial::{
 
 use crate::admittance::{self, Gains, TaskFrame};
 use crate::behaviour::{Active, Outcome, Sense, dither::Dither, ptwl::Ptwl, rwe::Rwe};
-use crate::kinematics::{Kinematics, KinematicsError};
+use crate::kinematics::{ArmState, Kinematics, KinematicsError};
 use crate::rrmc::{JointBounds, RateSolution, RateSolver};
 use crate::safety::SafetySupervisor;
 use crate::wrench::{WrenchFault, WrenchProcessor, WrenchSample};
@@ -259,6 +259,30 @@ pub struct Controller {
     damping_floor: [f64; 2],
 }
 
+/// The wrench one cycle sensed, passed between the pieces of
+/// [`Controller::step`].
+struct Sensed {
+    /// Filtered contact wrench, port axes (zero while unusable).
+    port: Wrench<Port>,
+    /// The same in task axes.
+    task: Wrench<Task>,
+    /// Why the wrench is unusable, if it is.
+    fault: Option<WrenchFault>,
+}
+
+/// The safety cause of a wrench fault met while compliant.
+fn wrench_fault_cause(f: &WrenchFault) -> SafetyCause {
+    match f {
+        WrenchFault::NonFinite => SafetyCause::NonFinite {
+            what: "F/T sample".into(),
+        },
+        WrenchFault::NoData => SafetyCause::StaleWrench {
+            age_s: f64::INFINITY,
+        },
+        WrenchFault::Stale { age_s } => SafetyCause::StaleWrench { age_s: *age_s },
+    }
+}
+
 impl Controller {
     /// Builds the core from the robot description, control parameters and
     /// gain profiles.
@@ -363,6 +387,8 @@ impl Controller {
 
     /// A new controller session began (EGM sequence numbers restarted): the
     /// arm may have moved, so hold wherever the next feedback says it is.
+    /// The behaviour this ends is returned for the driver to report.
+    #[must_use = "a behaviour ended by the new session must be reported"]
     pub fn reset_session(&mut self, now: FlightTime) -> Option<ExitCondition> {
         let exit = self.end_behaviour(now, ExitReason::Aborted);
         self.mode = Mode::Hold;
@@ -372,19 +398,19 @@ impl Controller {
     }
 
     /// Reports that the robot has fallen silent or is not ready; the driver
-    /// calls this (it owns the socket and its read timeout).
+    /// calls this (it owns the socket and its read timeout). The behaviour
+    /// this ends is returned for the driver to report.
+    #[must_use = "a behaviour ended by the fault must be reported"]
     pub fn robot_fault(&mut self, now: FlightTime, cause: SafetyCause) -> Option<ExitCondition> {
         self.trip_hold(now, cause)
     }
 
-    /// One control cycle.
+    /// One control cycle: feedback and wrench in, the joint reference to
+    /// send out, with any behaviour exit and safety trip of the cycle.
+    #[must_use = "the output holds the reference to send and the exit or trip to report"]
     pub fn step(&mut self, input: &StepInput) -> StepOutput {
         let now = input.now;
-        let dt = match self.last_step {
-            Some(t) => now.since(t).clamp(0.5 * NOMINAL_DT_S, 2.0 * NOMINAL_DT_S),
-            None => NOMINAL_DT_S,
-        };
-        self.last_step = Some(now);
+        let dt = self.cycle_dt(now);
         let mut out = StepOutput {
             command: None,
             exit: None,
@@ -395,60 +421,93 @@ impl Controller {
             let cause = SafetyCause::NonFinite {
                 what: "joint feedback".into(),
             };
-            out.exit = self.trip_hold(now, cause.clone());
-            out.tripped = Some(cause);
+            self.trip(&mut out, now, cause);
             out.command = self.hold_command();
             return out;
         }
-        let first = self.hold_at.is_none() && self.snapshot.is_none();
-        if self.hold_at.is_none() && self.mode == Mode::Hold {
-            self.hold_at = Some(q);
-        }
         let arm = self.kin.evaluate(&q);
-        let port = arm.port;
-        if first {
-            self.attractor = port.relabel();
-            self.task = TaskFrame::at_port(&port);
-        }
-
+        self.seed(&q, &arm.port);
         if let Some(cause) = self.safety.joint_range(&q)
             && (self.mode == Mode::Compliant || self.latched.is_none())
         {
-            out.exit = self.trip_hold(now, cause.clone());
-            out.tripped = Some(cause);
+            self.trip(&mut out, now, cause);
         }
-
-        let wrench = self.wrench.update(input.wrench.as_ref(), &arm.sensor, now);
-        let (w_port, fault) = match wrench {
-            Ok(w) => (w, None),
-            Err(f) => (Wrench::zero(), Some(f)),
-        };
-        if let (Some(f), Mode::Compliant) = (&fault, self.mode) {
-            let cause = match f {
-                WrenchFault::NonFinite => SafetyCause::NonFinite {
-                    what: "F/T sample".into(),
-                },
-                WrenchFault::NoData => SafetyCause::StaleWrench {
-                    age_s: f64::INFINITY,
-                },
-                WrenchFault::Stale { age_s } => SafetyCause::StaleWrench { age_s: *age_s },
-            };
-            out.exit = self.trip_hold(now, cause.clone());
-            out.tripped = Some(cause);
-        }
-        let w_task = self.task.wrench_in_task(&port, &w_port);
-        self.record(now, &q, &port, &w_task, &w_port, fault.clone(), None);
-
+        let sensed = self.sense(&mut out, input, &arm);
         if self.mode == Mode::Hold {
-            self.attractor = port.relabel();
+            self.attractor = arm.port.relabel();
             self.reference = None;
             out.command = self.hold_command();
             return out;
         }
+        self.check_hard_wrench(&mut out, now, &sensed.port);
+        self.move_attractor(&mut out, now, &arm.port, &sensed.task);
+        out.command = self.compliant_command(&mut out, (now, dt), &q, &arm, sensed);
+        out
+    }
 
-        // Compliant from here on.
+    /// The cycle's time step: the time since the last cycle, kept within
+    /// half and twice the nominal period (nominal on the first cycle).
+    fn cycle_dt(&mut self, now: FlightTime) -> f64 {
+        let dt = match self.last_step {
+            Some(t) => now.since(t).clamp(0.5 * NOMINAL_DT_S, 2.0 * NOMINAL_DT_S),
+            None => NOMINAL_DT_S,
+        };
+        self.last_step = Some(now);
+        dt
+    }
+
+    /// Latches the hold position on the first feedback of a hold, and on
+    /// the very first feedback places the attractor and task frame at the
+    /// port.
+    fn seed(&mut self, q: &Joints, port: &Pose<Base, Port>) {
+        let first = self.hold_at.is_none() && self.snapshot.is_none();
+        if self.hold_at.is_none() && self.mode == Mode::Hold {
+            self.hold_at = Some(*q);
+        }
+        if first {
+            self.attractor = port.relabel();
+            self.task = TaskFrame::at_port(port);
+        }
+    }
+
+    /// Trips to hold on `cause` and puts the trip, and the behaviour it
+    /// ended (unless one already ended this cycle), into `out`.
+    fn trip(&mut self, out: &mut StepOutput, now: FlightTime, cause: SafetyCause) {
+        let exit = self.trip_hold(now, cause.clone());
+        out.exit = out.exit.take().or(exit);
+        out.tripped = Some(cause);
+    }
+
+    /// Filters the wrench at the port (zero while it is unusable; unusable
+    /// while compliant trips to hold), expresses it in task axes and
+    /// records the cycle's snapshot.
+    fn sense(&mut self, out: &mut StepOutput, input: &StepInput, arm: &ArmState) -> Sensed {
+        let now = input.now;
+        let (port, fault) = match self.wrench.update(input.wrench.as_ref(), &arm.sensor, now) {
+            Ok(w) => (w, None),
+            Err(f) => (Wrench::zero(), Some(f)),
+        };
+        if let (Some(f), Mode::Compliant) = (&fault, self.mode) {
+            self.trip(out, now, wrench_fault_cause(f));
+        }
+        let task = self.task.wrench_in_task(&arm.port, &port);
+        self.record(
+            now,
+            &input.joints,
+            &arm.port,
+            &task,
+            &port,
+            fault.clone(),
+            None,
+        );
+        Sensed { port, task, fault }
+    }
+
+    /// Latches the hard wrench limit when the contact wrench exceeds it
+    /// (ending the behaviour); the arm stays compliant to back out.
+    fn check_hard_wrench(&mut self, out: &mut StepOutput, now: FlightTime, w_port: &Wrench<Port>) {
         if !matches!(self.latched, Some(SafetyCause::HardWrenchLimit { .. }))
-            && let Some(cause) = self.safety.hard_wrench(&w_port)
+            && let Some(cause) = self.safety.hard_wrench(w_port)
         {
             out.exit = self.end_behaviour(
                 now,
@@ -459,6 +518,17 @@ impl Controller {
             self.latched = Some(cause.clone());
             out.tripped = Some(cause);
         }
+    }
+
+    /// Moves the attractor for this cycle: onto the port while a hard
+    /// wrench limit is latched, by the running behaviour otherwise.
+    fn move_attractor(
+        &mut self,
+        out: &mut StepOutput,
+        now: FlightTime,
+        port: &Pose<Base, Port>,
+        w_task: &Wrench<Task>,
+    ) {
         if matches!(self.latched, Some(SafetyCause::HardWrenchLimit { .. })) {
             // Relieve: the attractor rides on the port so only the contact
             // wrench acts, and the arm backs out of it.
@@ -466,8 +536,8 @@ impl Controller {
         } else if let Some(b) = self.behaviour.as_mut() {
             let sense = Sense {
                 now,
-                port: &port,
-                wrench: &w_task,
+                port,
+                wrench: w_task,
                 attractor: &self.attractor,
                 gains: &self.active.gains,
             };
@@ -482,30 +552,45 @@ impl Controller {
                 Outcome::Exit(reason) => out.exit = self.end_behaviour(now, reason),
             }
         }
+    }
 
-        let e = admittance::offset(&port, &self.attractor, &self.task);
-        let twist_task = admittance::desired_twist(&self.active.gains, &e, &w_task);
+    /// Admittance, then resolved rates, then the integrated reference: the
+    /// compliant cycle's command, or a trip to hold if any of it is not
+    /// finite.
+    fn compliant_command(
+        &mut self,
+        out: &mut StepOutput,
+        (now, dt): (FlightTime, f64),
+        q: &Joints,
+        arm: &ArmState,
+        sensed: Sensed,
+    ) -> Option<JointCommand> {
+        let port = &arm.port;
+        let e = admittance::offset(port, &self.attractor, &self.task);
+        let twist_task = admittance::desired_twist(&self.active.gains, &e, &sensed.task);
         let twist = self
             .safety
             .limit_twist(&port.position(), &self.task.twist_to_base(&twist_task));
-        let sol: RateSolution = self.solver.solve(&arm.jacobian, &twist, &q);
-        let position = self.advance_reference(&q, &sol.rates, dt);
+        let sol: RateSolution = self.solver.solve(&arm.jacobian, &twist, q);
+        let position = self.advance_reference(q, &sol.rates, dt);
         if !position.is_finite() || !sol.rates.is_finite() {
             self.reference = None;
             let cause = SafetyCause::NonFinite {
                 what: "joint reference".into(),
             };
-            out.exit = out.exit.or(self.trip_hold(now, cause.clone()));
-            out.tripped = Some(cause);
-            out.command = self.hold_command();
-            return out;
+            self.trip(out, now, cause);
+            return self.hold_command();
         }
-        self.record(now, &q, &port, &w_task, &w_port, fault, Some(&sol));
-        out.command = Some(JointCommand {
+        let Sensed {
+            port: w_port,
+            task: w_task,
+            fault,
+        } = sensed;
+        self.record(now, q, port, &w_task, &w_port, fault, Some(&sol));
+        Some(JointCommand {
             position,
             speed: sol.rates,
-        });
-        out
+        })
     }
 
     #[allow(clippy::too_many_arguments)]
