@@ -1,8 +1,11 @@
 //! The task models, one module per scene kind, and the table that maps a
 //! scene file's `kind` to its builder.
 //!
-//! Each module exposes `build(text, origin, seed, port_of)` returning the
-//! scene's description, its start joints and the model.
+//! [`SCENE_KINDS`] is the one list: a new kind is a module and one row
+//! there. A row's builder takes `(text, origin, seed, port_of)` and returns
+//! the scene's description, its start joints and the model; the contact
+//! scenes whose model is made from its parameters alone share
+//! [`insertion::build_scene`], the others have a `build` of their own.
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -10,6 +13,7 @@ use std::path::Path;
 use ptwl_common::config::load::ConfigError;
 use ptwl_common::spatial::{Base, Joints, Port, Pose};
 
+use self::insertion::build_scene;
 use super::scene::{Scene, SceneStatus};
 
 pub mod berthing;
@@ -28,19 +32,105 @@ pub mod wall;
 /// What a builder returns: description, start joints, model.
 pub type Built = (String, Joints, Box<dyn Scene>);
 
-/// Every scene kind this build knows, for messages and listings.
-pub const KINDS: &[&str] = &[
-    "free-space",
-    "wall",
-    "sleeve-on-peg",
-    "quick-connect",
-    "lid",
-    "plug",
-    "socket-wrench",
-    "door",
-    "berthing",
-    "tool-stowage",
+/// Builds a scene from its file's text: `(text, origin, seed, port_of)`,
+/// where `port_of` is forward kinematics to the port with the robot in use.
+pub type BuildFn =
+    fn(&str, &Path, u64, &dyn Fn(&Joints) -> Pose<Base, Port>) -> Result<Built, ConfigError>;
+
+/// One scene kind: the `kind` a scene file names and the builder that reads
+/// the rest of the file.
+#[derive(Clone, Copy, Debug)]
+pub struct SceneKind {
+    /// The `kind = "…"` of a scene file.
+    pub name: &'static str,
+    /// Reads the file and makes the model.
+    pub build: BuildFn,
+}
+
+/// Every scene kind this build knows, in the order listings show them.
+pub const SCENE_KINDS: &[SceneKind] = &[
+    SceneKind {
+        name: "free-space",
+        build: free_space::build,
+    },
+    SceneKind {
+        name: "wall",
+        build: wall::build,
+    },
+    SceneKind {
+        name: "sleeve-on-peg",
+        build: |text, origin, seed, port_of| {
+            build_scene(text, origin, seed, port_of, sleeve_on_peg::SleeveOnPeg::new)
+        },
+    },
+    SceneKind {
+        name: "quick-connect",
+        build: |text, origin, seed, port_of| {
+            build_scene(
+                text,
+                origin,
+                seed,
+                port_of,
+                quick_connect::QuickConnect::new,
+            )
+        },
+    },
+    SceneKind {
+        name: "lid",
+        build: |text, origin, seed, port_of| {
+            build_scene(text, origin, seed, port_of, lid::Lid::new)
+        },
+    },
+    SceneKind {
+        name: "plug",
+        build: |text, origin, seed, port_of| {
+            build_scene(text, origin, seed, port_of, plug::PlugScene::new)
+        },
+    },
+    SceneKind {
+        name: "socket-wrench",
+        build: |text, origin, seed, port_of| {
+            build_scene(
+                text,
+                origin,
+                seed,
+                port_of,
+                socket_wrench::SocketWrench::new,
+            )
+        },
+    },
+    SceneKind {
+        name: "door",
+        build: door::build,
+    },
+    SceneKind {
+        name: "berthing",
+        build: berthing::build,
+    },
+    SceneKind {
+        name: "tool-stowage",
+        build: tool_stowage::build,
+    },
 ];
+
+/// The names of [`SCENE_KINDS`], for messages and listings.
+pub const KINDS: &[&str] = &kind_names::<{ SCENE_KINDS.len() }>();
+
+/// The names column of [`SCENE_KINDS`], computed at compile time.
+const fn kind_names<const N: usize>() -> [&'static str; N] {
+    let mut names = [""; N];
+    let mut i = 0;
+    while i < N {
+        names[i] = SCENE_KINDS[i].name;
+        i += 1;
+    }
+    names
+}
+
+/// The row of [`SCENE_KINDS`] for `kind`.
+pub fn find_kind(kind: &str) -> Option<&'static SceneKind> {
+    SCENE_KINDS.iter().find(|k| k.name == kind)
+}
 
 /// The named figures of a [`SceneStatus`], gathered one at a time.
 ///
@@ -79,23 +169,14 @@ pub fn build(
     seed: u64,
     port_of: &dyn Fn(&Joints) -> Pose<Base, Port>,
 ) -> Result<Built, ConfigError> {
-    match kind {
-        "free-space" => free_space::build(text, origin, seed, port_of),
-        "wall" => wall::build(text, origin, seed, port_of),
-        "sleeve-on-peg" => sleeve_on_peg::build(text, origin, seed, port_of),
-        "quick-connect" => quick_connect::build(text, origin, seed, port_of),
-        "lid" => lid::build(text, origin, seed, port_of),
-        "plug" => plug::build(text, origin, seed, port_of),
-        "socket-wrench" => socket_wrench::build(text, origin, seed, port_of),
-        "door" => door::build(text, origin, seed, port_of),
-        "berthing" => berthing::build(text, origin, seed, port_of),
-        "tool-stowage" => tool_stowage::build(text, origin, seed, port_of),
-        other => Err(ConfigError::about_file(
+    let Some(row) = find_kind(kind) else {
+        return Err(ConfigError::about_file(
             origin,
             format!(
-                "kind: unknown scene kind {other:?}; known kinds: {}",
+                "kind: unknown scene kind {kind:?}; known kinds: {}",
                 KINDS.join(", ")
             ),
-        )),
-    }
+        ));
+    };
+    (row.build)(text, origin, seed, port_of)
 }

@@ -1177,7 +1177,8 @@ impl Mounting<'_> {
     }
 }
 
-/// The `build` of every insertion scene: parse and validate the file, sample
+/// The builder of every contact scene made from its parameters alone (a row
+/// of [`SCENE_KINDS`](super::SCENE_KINDS)): parse and validate the file, sample
 /// the misalignment, and hand the parameters and context to `make`.
 pub fn build_scene<P, S>(
     text: &str,

@@ -24,18 +24,15 @@
 //! `inserted_margin_mm` of the full blade length.
 
 use std::collections::BTreeMap;
-use std::path::Path;
 
 use nalgebra::{Isometry3, Matrix3, Translation3, Unit, UnitQuaternion, Vector2, Vector3};
-use ptwl_common::config::load::ConfigError;
 use ptwl_common::config::{Invalid, Validate, check_range};
-use ptwl_common::spatial::{Base, Joints, Port, Pose, Wrench};
+use ptwl_common::spatial::{Base, Wrench};
 use serde::{Deserialize, Serialize};
 
-use super::Built;
 use super::insertion::{
     ContactConfig, Contacts, GraspConfig, HeldBody, Insertion, Mounting, Shape, Side, SlottedPlate,
-    add_point, axis_angle_between, build_scene, circle, facing_port, place_fixture, segment,
+    add_point, axis_angle_between, circle, facing_port, place_fixture, segment,
 };
 use crate::contact::{FrictionState, StickSlip, StickSlipParams};
 use crate::scene::{BuildContext, PortState, Scene, SceneStatus};
@@ -175,16 +172,6 @@ impl Validate for Params {
         }
         .check()
     }
-}
-
-/// Builds the scene from a scene file's text.
-pub fn build(
-    text: &str,
-    origin: &Path,
-    seed: u64,
-    port_of: &dyn Fn(&Joints) -> Pose<Base, Port>,
-) -> Result<Built, ConfigError> {
-    build_scene(text, origin, seed, port_of, PlugScene::new)
 }
 
 /// Sample points on the four long edges and the tip of a blade of

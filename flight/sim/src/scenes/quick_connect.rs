@@ -24,20 +24,17 @@
 //! (`latch_stiffness_n_per_m`) instead of the ramp.
 
 use std::collections::BTreeMap;
-use std::path::Path;
 
 use nalgebra::{Isometry3, Matrix3, Vector3};
-use ptwl_common::config::load::ConfigError;
 use ptwl_common::config::{Invalid, Validate, check_range};
-use ptwl_common::spatial::{Base, Joints, Port, Pose, Wrench};
+use ptwl_common::spatial::{Base, Wrench};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use super::Built;
 use super::insertion::{
     ContactConfig, Contacts, GraspConfig, HeldBody, Insertion, Mounting, Revolved, Shape, Side,
-    add_point, axis_angle_between, build_scene, check_samples, circle, facing_port, place_fixture,
+    add_point, axis_angle_between, check_samples, circle, facing_port, place_fixture,
 };
 use crate::scene::{BuildContext, PortState, Scene, SceneStatus};
 
@@ -189,16 +186,6 @@ impl Validate for Params {
         }
         .check()
     }
-}
-
-/// Builds the scene from a scene file's text.
-pub fn build(
-    text: &str,
-    origin: &Path,
-    seed: u64,
-    port_of: &dyn Fn(&Joints) -> Pose<Base, Port>,
-) -> Result<Built, ConfigError> {
-    build_scene(text, origin, seed, port_of, QuickConnect::new)
 }
 
 /// The latch's axial force law, metres and newtons.

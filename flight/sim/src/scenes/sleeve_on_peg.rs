@@ -33,18 +33,15 @@
 //! misalignment move it.
 
 use std::collections::BTreeMap;
-use std::path::Path;
 
 use nalgebra::{Isometry3, Vector3};
-use ptwl_common::config::load::ConfigError;
 use ptwl_common::config::{Invalid, Validate, check_range};
-use ptwl_common::spatial::{Base, Joints, Port, Pose, Wrench};
+use ptwl_common::spatial::{Base, Wrench};
 use serde::{Deserialize, Serialize};
 
-use super::Built;
 use super::insertion::{
     ContactConfig, Contacts, GraspConfig, HeldBody, INCH_M, Insertion, Mounting, Revolved, Shape,
-    Side, axis_angle_between, build_scene, check_samples, circle, facing_port, place_fixture,
+    Side, axis_angle_between, check_samples, circle, facing_port, place_fixture,
 };
 use crate::scene::{BuildContext, PortState, Scene, SceneStatus};
 
@@ -136,16 +133,6 @@ impl Validate for Params {
         }
         .check()
     }
-}
-
-/// Builds the scene from a scene file's text.
-pub fn build(
-    text: &str,
-    origin: &Path,
-    seed: u64,
-    port_of: &dyn Fn(&Joints) -> Pose<Base, Port>,
-) -> Result<Built, ConfigError> {
-    build_scene(text, origin, seed, port_of, SleeveOnPeg::new)
 }
 
 /// Indices of the contact pairs the state judgement reads.

@@ -39,19 +39,15 @@
 //! Success: seated — the tip `target_depth_mm` down the hole.
 
 use std::collections::BTreeMap;
-use std::path::Path;
 
 use nalgebra::{Isometry3, Matrix3, Translation3, UnitQuaternion, Vector3};
-use ptwl_common::config::load::ConfigError;
 use ptwl_common::config::{Invalid, Validate, check_range};
-use ptwl_common::spatial::{Base, Joints, Port, Pose, Wrench};
+use ptwl_common::spatial::{Base, Wrench};
 use serde::{Deserialize, Serialize};
 
-use super::Built;
 use super::insertion::{
     ContactConfig, Contacts, Cuboid, GraspConfig, HeldBody, Insertion, Mounting, Prism, Shape,
-    Side, add_point, axis_angle_between, build_scene, check_samples, facing_port, place_fixture,
-    segment,
+    Side, add_point, axis_angle_between, check_samples, facing_port, place_fixture, segment,
 };
 use crate::contact::HuntCrossley;
 use crate::scene::{BuildContext, PortState, Scene, SceneStatus};
@@ -167,16 +163,6 @@ impl Validate for Params {
         }
         .check()
     }
-}
-
-/// Builds the scene from a scene file's text.
-pub fn build(
-    text: &str,
-    origin: &Path,
-    seed: u64,
-    port_of: &dyn Fn(&Joints) -> Pose<Base, Port>,
-) -> Result<Built, ConfigError> {
-    build_scene(text, origin, seed, port_of, SocketWrench::new)
 }
 
 /// The spring-loaded detent ball, metres and newtons.
