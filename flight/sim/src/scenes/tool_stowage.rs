@@ -582,180 +582,265 @@ impl ToolStowage {
     }
 }
 
+impl ToolStowage {
+    /// One bore ring (`along` the tool axis: its tip or its legs' plane)
+    /// against the wall face it is deepest in: normal force and friction.
+    fn ring_contact(
+        &mut self,
+        k: usize,
+        along: f64,
+        rel: &Isometry3<f64>,
+        dt: f64,
+        load: &mut LoadSum,
+    ) {
+        let c = rel * Point3::new(0.0, 0.0, along);
+        let radial = c.coords.xy();
+        let rho = radial.norm();
+        let u = if rho > 1e-12 {
+            radial / rho
+        } else {
+            nalgebra::Vector2::x()
+        };
+        let s = -c.z - (-self.rim);
+        let (depth, normal, face) = self.nearest_face(rho + self.body_radius, s);
+        let point = &mut self.rings[k];
+        let at = Vector3::new(
+            c.x + u.x * self.body_radius,
+            c.y + u.y * self.body_radius,
+            c.z,
+        );
+        let n = Unit::new_normalize(Vector3::new(u.x * normal.0, u.y * normal.0, normal.1));
+        let rate = (depth - point.depth) / dt;
+        point.depth = depth;
+        let f_n = self.bore_law.force(depth, rate);
+        point.normal_n = f_n;
+        point.on_rim = face == RIM_TOP && f_n > 0.0;
+        let f_t = point.friction.update(at, n, f_n, dt);
+        if f_n > 0.0 || f_t != Vector3::zeros() {
+            load.apply(n.into_inner() * f_n + f_t, at);
+        }
+    }
+
+    /// The wall face a ring point at radial reach `reach` and depth `s`
+    /// below the rim leaves through: the one it penetrates least, with its
+    /// penetration, its `(n_r, n_z)` normal and its index.
+    fn nearest_face(&self, reach: f64, s: f64) -> (f64, (f64, f64), usize) {
+        let mut depth = f64::INFINITY;
+        let mut normal = (0.0, 0.0);
+        let mut face = 0;
+        for (j, f) in self.faces.iter().enumerate() {
+            let d = f.a * reach + f.b * s + f.c;
+            if d < depth {
+                depth = d;
+                normal = (f.n_r, f.n_z);
+                face = j;
+            }
+        }
+        (depth, normal, face)
+    }
+
+    /// Leg `i` (at `q`, bay frame) on the bay's bottom; returns its axial
+    /// force.
+    fn leg_on_bottom(&mut self, i: usize, q: &Point3<f64>, dt: f64, load: &mut LoadSum) -> f64 {
+        let depth = -q.z - self.bottom;
+        let b = &mut self.bottoms[i];
+        let rate = (depth - b.depth) / dt;
+        b.depth = depth;
+        let f_n = self.leg_law.force(depth, rate);
+        b.normal_n = f_n;
+        let f_t = b.friction.update(q.coords, Vector3::z_axis(), f_n, dt);
+        if f_n > 0.0 || f_t != Vector3::zeros() {
+            load.apply(Vector3::z() * f_n + f_t, q.coords);
+        }
+        f_n
+    }
+
+    /// Where leg `i` at depth `d` is against its lock's level, and whether
+    /// the lock is clear of it. An open lock lets the leg through; a
+    /// closing lock meets the leg's side while the leg is within the lock's
+    /// thickness, and passes over or under it once the leg is out of the
+    /// way.
+    fn track_level(&mut self, i: usize, d: f64) -> (bool, Level) {
+        let lock_clear = self.locks[i].angle >= self.clear_angle();
+        let level = &mut self.locks[i].level;
+        if lock_clear {
+            *level = if d <= 0.0 {
+                Level::Above
+            } else if d >= self.pawl {
+                Level::Below
+            } else {
+                Level::Within
+            };
+        } else if *level == Level::Within && d <= 0.0 {
+            *level = Level::Above;
+        } else if *level == Level::Within && d >= self.pawl {
+            *level = Level::Below;
+        }
+        (lock_clear, *level)
+    }
+
+    /// Leg `i` on its closed lock: resting on the upper stop, or held down
+    /// by the pawl. Returns the leg's level, the stop's force and its sign
+    /// along the bay's z (up on the stop, down under the pawl).
+    fn leg_on_lock(
+        &mut self,
+        i: usize,
+        q: &Point3<f64>,
+        dt: f64,
+        load: &mut LoadSum,
+    ) -> (Level, f64, f64) {
+        let d = -q.z;
+        let (lock_clear, level) = self.track_level(i, d);
+        let (depth, up) = match (lock_clear, level) {
+            (false, Level::Above) => (d, 1.0),
+            (false, Level::Below) => (self.pawl - d, -1.0),
+            _ => (f64::NEG_INFINITY, 1.0),
+        };
+        let st = &mut self.stops[i];
+        let rate = if depth.is_finite() && st.depth.is_finite() {
+            (depth - st.depth) / dt
+        } else {
+            0.0
+        };
+        st.depth = depth;
+        let f_stop = self.leg_law.force(depth, rate);
+        st.normal_n = f_stop;
+        if f_stop > 0.0 {
+            load.apply(Vector3::z() * (up * f_stop), q.coords);
+        }
+        (level, f_stop, up)
+    }
+
+    /// Lock `i` driven by the tool's twist once leg `i` (at `q`, at
+    /// `level`, pressing the lock with `f_stop`) is in its slot: the lock's
+    /// new angle, and its torque on the tool as a tangential force at the
+    /// leg. Returns that torque.
+    fn lock_reaction(
+        &mut self,
+        i: usize,
+        q: &Point3<f64>,
+        level: Level,
+        f_stop: f64,
+        dt: f64,
+        load: &mut LoadSum,
+    ) -> f64 {
+        let play = self.lock.play_deg.to_radians();
+        let entry = self.lock.slot_entry_mm * 1e-3;
+        let ramp = self.lock.slot_ramp_mm * 1e-3;
+        let r_leg = self.legs[0].norm();
+        let engaged = ((-q.z + entry) / ramp).clamp(0.0, 1.0);
+        let beta = if engaged > 0.0 {
+            (self.twist - play).max(0.0)
+        } else {
+            0.0
+        };
+        let beta_rate = (beta - self.locks[i].angle) / dt;
+        let resist = if engaged > 0.0 {
+            self.lock_resistance(beta, beta_rate, level)
+        } else {
+            0.0
+        };
+        // Pivot friction under the leg's load on the lock.
+        let pivot = self.locks[i].pivot.update(
+            Vector3::new(r_leg * beta, 0.0, 0.0),
+            Vector3::y_axis(),
+            f_stop,
+            dt,
+        );
+        let on_tool = -(resist * engaged) + pivot.x * r_leg * engaged;
+        let lock = &mut self.locks[i];
+        lock.angle = beta;
+        lock.angle_rate = beta_rate;
+        lock.torque = on_tool;
+        self.max_open[i] = self.max_open[i].max(beta);
+        if on_tool != 0.0 {
+            let radial = q.coords.xy();
+            let t = Vector3::new(-radial.y, radial.x, 0.0) / radial.norm().max(1e-9);
+            load.apply(t * (on_tool / r_leg), q.coords);
+        }
+        on_tool
+    }
+
+    /// An engaged lock's resistance at angle `β` (positive closing): its
+    /// spring and open end stop, the closed stop against a twist below the
+    /// play, and the lock's edge on a leg within its thickness.
+    fn lock_resistance(&self, beta: f64, beta_rate: f64, level: Level) -> f64 {
+        let play = self.lock.play_deg.to_radians();
+        let mut resist = 0.0;
+        if self.twist > play {
+            resist += self.lock_spring(beta)
+                + self
+                    .stop_law
+                    .force(beta - self.open_angle(), self.twist_rate);
+        } else if self.twist < -play {
+            resist -= self.stop_law.force(-play - self.twist, -self.twist_rate);
+        }
+        if level == Level::Within {
+            // The lock's edge on the leg's side holds it open.
+            resist -= self.stop_law.force(self.clear_angle() - beta, -beta_rate);
+        }
+        resist
+    }
+}
+
+/// The load on the tool, summed at the port in base axes one contact force
+/// at a time.
+struct LoadSum {
+    bay: Isometry3<f64>,
+    port: Vector3<f64>,
+    force: Vector3<f64>,
+    torque: Vector3<f64>,
+}
+
+impl LoadSum {
+    fn new(bay: Isometry3<f64>, port: Vector3<f64>) -> Self {
+        Self {
+            bay,
+            port,
+            force: Vector3::zeros(),
+            torque: Vector3::zeros(),
+        }
+    }
+
+    /// Adds a force on the tool (bay axes) at a point (bay frame).
+    fn apply(&mut self, f_bay: Vector3<f64>, at_bay: Vector3<f64>) {
+        let f = self.bay.rotation * f_bay;
+        let at = self.bay * Point3::from(at_bay);
+        self.force += f;
+        self.torque += (at.coords - self.port).cross(&f);
+    }
+}
+
 impl Scene for ToolStowage {
     fn step(&mut self, dt: f64, port: &PortState) -> Wrench<Base> {
         if !(dt > 0.0 && dt.is_finite()) {
             return self.load;
         }
-        let port_iso = port.pose.isometry();
-        let tool = port_iso * self.tool_in_port;
+        let tool = port.pose.isometry() * self.tool_in_port;
         let before = self.twist;
         self.measure(&tool);
         self.twist_rate = (self.twist - before) / dt;
         let rel = self.bay.inv_mul(&tool);
-        let bay_rot = self.bay.rotation;
-        let p_port = port.pose.position();
-        let mut force = Vector3::zeros();
-        let mut torque = Vector3::zeros();
-        // A force on the tool (bay axes) at a point (bay frame), summed at
-        // the port in base axes.
-        let mut apply = |f_bay: Vector3<f64>, at_bay: Vector3<f64>| {
-            let f = bay_rot * f_bay;
-            let at = self.bay * Point3::from(at_bay);
-            force += f;
-            torque += (at.coords - p_port).cross(&f);
-        };
-        let z = Vector3::z_axis();
-
+        let mut load = LoadSum::new(self.bay, port.pose.position());
         // Bore rings: at the tip and at the legs' plane.
         for (k, along) in [-self.tip, 0.0].into_iter().enumerate() {
-            let c = rel * Point3::new(0.0, 0.0, along);
-            let radial = c.coords.xy();
-            let rho = radial.norm();
-            let u = if rho > 1e-12 {
-                radial / rho
-            } else {
-                nalgebra::Vector2::x()
-            };
-            let s = -c.z - (-self.rim);
-            let reach = rho + self.body_radius;
-            let mut depth = f64::INFINITY;
-            let mut normal = (0.0, 0.0);
-            let mut face = 0;
-            for (j, f) in self.faces.iter().enumerate() {
-                let d = f.a * reach + f.b * s + f.c;
-                if d < depth {
-                    depth = d;
-                    normal = (f.n_r, f.n_z);
-                    face = j;
-                }
-            }
-            let point = &mut self.rings[k];
-            let at = Vector3::new(
-                c.x + u.x * self.body_radius,
-                c.y + u.y * self.body_radius,
-                c.z,
-            );
-            let n = Unit::new_normalize(Vector3::new(u.x * normal.0, u.y * normal.0, normal.1));
-            let rate = (depth - point.depth) / dt;
-            point.depth = depth;
-            let f_n = self.bore_law.force(depth, rate);
-            point.normal_n = f_n;
-            point.on_rim = face == RIM_TOP && f_n > 0.0;
-            let f_t = point.friction.update(at, n, f_n, dt);
-            if f_n > 0.0 || f_t != Vector3::zeros() {
-                apply(n.into_inner() * f_n + f_t, at);
-            }
+            self.ring_contact(k, along, &rel, dt, &mut load);
         }
-
         // Legs: bottom, upper stop or pawl, and their locks.
-        let open = self.open_angle();
-        let clear = self.clear_angle();
-        let play = self.lock.play_deg.to_radians();
-        let entry = self.lock.slot_entry_mm * 1e-3;
-        let ramp = self.lock.slot_ramp_mm * 1e-3;
-        let r_leg = self.legs[0].norm();
         let mut axial = 0.0;
         let mut lock_torque = 0.0;
         for i in 0..LEGS {
             let q = rel * Point3::from(self.legs[i]);
-            let d = -q.z;
-            // Bottom.
-            let depth = d - self.bottom;
-            let b = &mut self.bottoms[i];
-            let rate = (depth - b.depth) / dt;
-            b.depth = depth;
-            let f_n = self.leg_law.force(depth, rate);
-            b.normal_n = f_n;
-            let f_t = b.friction.update(q.coords, z, f_n, dt);
-            axial += f_n;
-            if f_n > 0.0 || f_t != Vector3::zeros() {
-                apply(Vector3::z() * f_n + f_t, q.coords);
-            }
-            // Where the leg is against its lock. An open lock lets the leg
-            // through; a closing lock meets the leg's side while the leg is
-            // within the lock's thickness, and passes over or under it
-            // once the leg is out of the way.
-            let lock_clear = self.locks[i].angle >= clear;
-            let level = &mut self.locks[i].level;
-            if lock_clear {
-                *level = if d <= 0.0 {
-                    Level::Above
-                } else if d >= self.pawl {
-                    Level::Below
-                } else {
-                    Level::Within
-                };
-            } else if *level == Level::Within && d <= 0.0 {
-                *level = Level::Above;
-            } else if *level == Level::Within && d >= self.pawl {
-                *level = Level::Below;
-            }
-            let level = *level;
-            let (depth, up) = match (lock_clear, level) {
-                (false, Level::Above) => (d, 1.0),
-                (false, Level::Below) => (self.pawl - d, -1.0),
-                _ => (f64::NEG_INFINITY, 1.0),
-            };
-            let st = &mut self.stops[i];
-            let rate = if depth.is_finite() && st.depth.is_finite() {
-                (depth - st.depth) / dt
-            } else {
-                0.0
-            };
-            st.depth = depth;
-            let f_stop = self.leg_law.force(depth, rate);
-            st.normal_n = f_stop;
-            if f_stop > 0.0 {
-                apply(Vector3::z() * (up * f_stop), q.coords);
-            }
+            axial += self.leg_on_bottom(i, &q, dt, &mut load);
+            let (level, f_stop, up) = self.leg_on_lock(i, &q, dt, &mut load);
             axial += up * f_stop;
-            // Engagement with the lock's slot, and the lock's reaction.
-            let engaged = ((d + entry) / ramp).clamp(0.0, 1.0);
-            let beta = if engaged > 0.0 {
-                (self.twist - play).max(0.0)
-            } else {
-                0.0
-            };
-            let beta_rate = (beta - self.locks[i].angle) / dt;
-            let mut resist = 0.0;
-            if engaged > 0.0 {
-                if self.twist > play {
-                    resist +=
-                        self.lock_spring(beta) + self.stop_law.force(beta - open, self.twist_rate);
-                } else if self.twist < -play {
-                    resist -= self.stop_law.force(-play - self.twist, -self.twist_rate);
-                }
-                if level == Level::Within {
-                    // The lock's edge on the leg's side holds it open.
-                    resist -= self.stop_law.force(clear - beta, -beta_rate);
-                }
-            }
-            // Pivot friction under the leg's load on the lock.
-            let pivot = self.locks[i].pivot.update(
-                Vector3::new(r_leg * beta, 0.0, 0.0),
-                Vector3::y_axis(),
-                f_stop,
-                dt,
-            );
-            let on_tool = -(resist * engaged) + pivot.x * r_leg * engaged;
-            let lock = &mut self.locks[i];
-            lock.angle = beta;
-            lock.angle_rate = beta_rate;
-            lock.torque = on_tool;
-            self.max_open[i] = self.max_open[i].max(beta);
-            lock_torque += on_tool;
-            if on_tool != 0.0 {
-                let radial = q.coords.xy();
-                let t = Vector3::new(-radial.y, radial.x, 0.0) / radial.norm().max(1e-9);
-                apply(t * (on_tool / r_leg), q.coords);
-            }
+            lock_torque += self.lock_reaction(i, &q, level, f_stop, dt, &mut load);
         }
         self.axial_n = axial;
         self.lock_torque = lock_torque;
-        self.load = Wrench::new(force, torque);
-        self.peak_force = self.peak_force.max(force.norm());
-        self.peak_torque = self.peak_torque.max(torque.norm());
+        self.load = Wrench::new(load.force, load.torque);
+        self.peak_force = self.peak_force.max(load.force.norm());
+        self.peak_torque = self.peak_torque.max(load.torque.norm());
         self.load
     }
 
