@@ -1106,101 +1106,168 @@ fn rwe<'a, 'c>(keyword: Word<'a>, rest: &[Word<'a>], ctx: &'c LanguageContext) -
 }
 
 fn dither<'a, 'c>(keyword: Word<'a>, rest: &[Word<'a>], ctx: &'c LanguageContext) -> Built<'a, 'c> {
-    use Dimension::{Angle, Frequency, Length, Time};
     let (name, rest) = match rest.split_first() {
         Some((w, r)) if split_pair(w).is_none() => (Some(*w), r),
         _ => (None, rest),
     };
     let mut l = Line::new("dither", name.unwrap_or(keyword), rest, DITHER_KEYS, ctx);
-    let known = || {
-        let mut names: Vec<&str> = DitherMode::ALL.iter().map(|m| m.name()).collect();
-        let custom: Vec<&str> = ctx.dither.names().filter(|n| !names.contains(n)).collect();
-        names.extend(custom);
-        names
-    };
     let Some(name) = name else {
         l.push(
             ErrorKind::Missing,
             &keyword,
             format!(
                 "`dither` needs a preset first, as in `dither torsional-push`; presets are {}",
-                known().join(", ")
+                dither_presets(ctx).join(", ")
             ),
         );
         return Err(l.issues);
     };
-    let preset = ctx.dither.get(name.text);
-    let named_mode = DitherMode::ALL.into_iter().find(|m| m.name() == name.text);
-    let base = preset.map(DitherPreset::to_params);
-    let mode = match (named_mode, &base) {
-        (Some(m), _) => m,
-        (None, Some(b)) => b.mode,
-        (None, None) => {
-            let names = known();
-            let hint = closest(name.text, &names)
-                .map(|n| format!(" (did you mean `{n}`?)"))
-                .unwrap_or_default();
-            l.push(
-                ErrorKind::UnknownName,
+    let base = ctx.dither.get(name.text).map(DitherPreset::to_params);
+    let Ok(mode) = l.dither_mode(name, base.as_ref()) else {
+        return Err(l.issues);
+    };
+    let params = l.dither_params(name, mode, base.as_ref());
+    l.finish(Command::Behaviour(BehaviourCommand::Dither(params)))
+}
+
+/// The names `dither` takes: the four modes, then the loaded presets that
+/// are not named after one.
+fn dither_presets(ctx: &LanguageContext) -> Vec<&str> {
+    let mut names: Vec<&str> = DitherMode::ALL.iter().map(|m| m.name()).collect();
+    let custom: Vec<&str> = ctx.dither.names().filter(|n| !names.contains(n)).collect();
+    names.extend(custom);
+    names
+}
+
+impl<'a> Line<'a, '_> {
+    /// The mode `dither NAME` runs: the mode so named, else the loaded
+    /// preset's; an unknown name is reported.
+    fn dither_mode(
+        &mut self,
+        name: Word<'a>,
+        base: Option<&DitherParams>,
+    ) -> Result<DitherMode, Reported> {
+        if let Some(m) = DitherMode::ALL.into_iter().find(|m| m.name() == name.text) {
+            return Ok(m);
+        }
+        if let Some(b) = base {
+            return Ok(b.mode);
+        }
+        let names = dither_presets(self.ctx);
+        let hint = closest(name.text, &names)
+            .map(|n| format!(" (did you mean `{n}`?)"))
+            .unwrap_or_default();
+        self.push(
+            ErrorKind::UnknownName,
+            &name,
+            format!(
+                "unknown dither preset `{}`{hint}; presets are {}",
+                name.text,
+                names.join(", ")
+            ),
+        );
+        Err(Reported)
+    }
+
+    /// The parameters of `dither NAME`: each key given on the line, else the
+    /// preset's value. Without a preset every parameter must be given (the
+    /// one the mode does not use defaults to zero); what is missing is
+    /// reported at the name.
+    fn dither_params(
+        &mut self,
+        name: Word<'a>,
+        mode: DitherMode,
+        base: Option<&DitherParams>,
+    ) -> DitherParams {
+        use Dimension::{Angle, Frequency, Length, Time};
+        let mut missing: Vec<&'static str> = Vec::new();
+        let axis = self.dither_axis(base, &mut missing);
+        let (radius_fallback, angle_fallback) = match base {
+            Some(b) => (Some(b.radius_m), Some(b.angle_rad)),
+            None if mode.is_torsional() => (Some(0.0), None),
+            None => (None, Some(0.0)),
+        };
+        let radius_m = self.required("r", Length, radius_fallback, &mut missing);
+        let angle_rad = self.required("angle", Angle, angle_fallback, &mut missing);
+        let frequency_hz =
+            self.required("f", Frequency, base.map(|b| b.frequency_hz), &mut missing);
+        let depth_m = self.required("depth", Length, base.map(|b| b.depth_m), &mut missing);
+        let duration_s = self.required("for", Time, base.map(|b| b.duration_s), &mut missing);
+        let thresholds = self.dither_limits(base, &mut missing);
+        let progress_m = match self.get("progress") {
+            Some(arg) if arg.value.text == "off" => None,
+            Some(arg) => self.single_quantity(arg, Length).ok(),
+            None => base.and_then(|b| b.progress_m),
+        };
+        let gains = self.gains().or_else(|| base.and_then(|b| b.gains.clone()));
+        let task_frame = self
+            .task_frame()
+            .or_else(|| base.map(|b| b.task_frame))
+            .unwrap_or_default();
+        if !missing.is_empty() {
+            self.push(
+                ErrorKind::Missing,
                 &name,
                 format!(
-                    "unknown dither preset `{}`{hint}; presets are {}",
+                    "no dither preset `{}` is loaded, so every parameter must be given (missing: {}); or add [presets.{}] to dither.toml",
                     name.text,
-                    names.join(", ")
+                    missing.join(", "),
+                    name.text
                 ),
             );
-            return Err(l.issues);
         }
-    };
-    let mut missing: Vec<&'static str> = Vec::new();
-    let axis = match l.get("axis") {
-        Some(a) => match l.word(a, &["x", "y", "z"]) {
-            Ok("x") => TaskAxis::X,
-            Ok("y") => TaskAxis::Y,
-            _ => TaskAxis::Z,
-        },
-        None => base.as_ref().map_or_else(
-            || {
-                missing.push("axis");
-                TaskAxis::Z
+        DitherParams {
+            mode,
+            axis,
+            radius_m,
+            angle_rad,
+            frequency_hz,
+            depth_m,
+            duration_s,
+            thresholds,
+            progress_m,
+            gains,
+            task_frame,
+        }
+    }
+
+    /// `axis=`, else the preset's axis (`missing` without one).
+    fn dither_axis(
+        &mut self,
+        base: Option<&DitherParams>,
+        missing: &mut Vec<&'static str>,
+    ) -> TaskAxis {
+        match self.get("axis") {
+            Some(a) => match self.word(a, &["x", "y", "z"]) {
+                Ok("x") => TaskAxis::X,
+                Ok("y") => TaskAxis::Y,
+                _ => TaskAxis::Z,
             },
-            |b| b.axis,
-        ),
-    };
-    // Without a preset, the parameter a mode does not use defaults to zero.
-    let (radius_fallback, angle_fallback) = match &base {
-        Some(b) => (Some(b.radius_m), Some(b.angle_rad)),
-        None if mode.is_torsional() => (Some(0.0), None),
-        None => (None, Some(0.0)),
-    };
-    let radius_m = l.required("r", Length, radius_fallback, &mut missing);
-    let angle_rad = l.required("angle", Angle, angle_fallback, &mut missing);
-    let frequency_hz = l.required(
-        "f",
-        Frequency,
-        base.as_ref().map(|b| b.frequency_hz),
-        &mut missing,
-    );
-    let depth_m = l.required(
-        "depth",
-        Length,
-        base.as_ref().map(|b| b.depth_m),
-        &mut missing,
-    );
-    let duration_s = l.required(
-        "for",
-        Time,
-        base.as_ref().map(|b| b.duration_s),
-        &mut missing,
-    );
-    let threshold_keys = ["force", "fx", "fy", "fz", "torque", "tx", "ty", "tz"];
-    let thresholds = match l.get("limits") {
-        Some(limits) => {
-            let ok = l.word(limits, &["default"]).is_ok();
-            if let Some(given) = l.first_of(&threshold_keys)
+            None => base.map_or_else(
+                || {
+                    missing.push("axis");
+                    TaskAxis::Z
+                },
+                |b| b.axis,
+            ),
+        }
+    }
+
+    /// The dither's wrench limits: `limits=default` (the flight side's, and
+    /// nothing else may be given), limits on the line over the preset's,
+    /// or the preset's (`missing` with neither).
+    fn dither_limits(
+        &mut self,
+        base: Option<&DitherParams>,
+        missing: &mut Vec<&'static str>,
+    ) -> Option<WrenchThresholds> {
+        let threshold_keys = ["force", "fx", "fy", "fz", "torque", "tx", "ty", "tz"];
+        if let Some(limits) = self.get("limits") {
+            let ok = self.word(limits, &["default"]).is_ok();
+            if let Some(given) = self.first_of(&threshold_keys)
                 && ok
             {
-                l.push(
+                self.push(
                     ErrorKind::Conflict,
                     &given.key,
                     format!(
@@ -1209,56 +1276,17 @@ fn dither<'a, 'c>(keyword: Word<'a>, rest: &[Word<'a>], ctx: &'c LanguageContext
                     ),
                 );
             }
-            None
+            return None;
         }
-        None => {
-            if base.is_none() && l.first_of(&threshold_keys).is_none() {
-                missing.push("force");
-                missing.push("torque");
-            }
-            l.thresholds(
-                base.as_ref().and_then(|b| b.thresholds),
-                "or give `limits=default` for the flight side's dither limits",
-            )
+        if base.is_none() && self.first_of(&threshold_keys).is_none() {
+            missing.push("force");
+            missing.push("torque");
         }
-    };
-    let progress_m = match l.get("progress") {
-        Some(arg) if arg.value.text == "off" => None,
-        Some(arg) => l.single_quantity(arg, Length).ok(),
-        None => base.as_ref().and_then(|b| b.progress_m),
-    };
-    let gains = l
-        .gains()
-        .or_else(|| base.as_ref().and_then(|b| b.gains.clone()));
-    let task_frame = l
-        .task_frame()
-        .or_else(|| base.as_ref().map(|b| b.task_frame))
-        .unwrap_or_default();
-    if !missing.is_empty() {
-        l.push(
-            ErrorKind::Missing,
-            &name,
-            format!(
-                "no dither preset `{}` is loaded, so every parameter must be given (missing: {}); or add [presets.{}] to dither.toml",
-                name.text,
-                missing.join(", "),
-                name.text
-            ),
-        );
+        self.thresholds(
+            base.and_then(|b| b.thresholds),
+            "or give `limits=default` for the flight side's dither limits",
+        )
     }
-    l.finish(Command::Behaviour(BehaviourCommand::Dither(DitherParams {
-        mode,
-        axis,
-        radius_m,
-        angle_rad,
-        frequency_hz,
-        depth_m,
-        duration_s,
-        thresholds,
-        progress_m,
-        gains,
-        task_frame,
-    })))
 }
 
 fn select_profile<'a, 'c>(
