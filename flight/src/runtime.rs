@@ -26,7 +26,8 @@
 //!
 //! # Layout
 //! - [`shutdown`]: the stop signal, raised by ctrl-c / SIGTERM.
-//! - [`status`]: the once-per-second status line and event log lines.
+//! - [`status`]: the once-per-second status line and event log lines, and
+//!   the loop of both run modes that logs them.
 
 pub mod shutdown;
 pub mod status;
@@ -36,7 +37,7 @@ use std::net::SocketAddr;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::mpsc::{self, Receiver, SyncSender, TrySendError};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use ptwl_common::command::Command;
 use ptwl_control::config::LoadedFlightConfig;
@@ -54,7 +55,7 @@ use ptwl_control::latest::{self, Latest};
 use ptwl_control::netft::{CountsPerUnit, NetFtError};
 
 use self::shutdown::ShutdownSignal;
-use self::status::{StatusReporter, log_event};
+use self::status::log_event;
 
 /// Commands that may wait for the EGM thread; a sender finding the channel
 /// full is told so at once ([`CommandSendError::Full`]).
@@ -369,49 +370,17 @@ impl Runtime {
 
     /// The real-robot mode's main loop: until `stop` is raised (or the EGM
     /// thread ends), logs every event and, every `status_every`, a status
-    /// line; then shuts down, logs the last events and the totals, and
-    /// reports.
+    /// line ([`status::watch`]); then shuts down, logs the last events and
+    /// the totals, and reports.
     pub fn serve(mut self, stop: &ShutdownSignal, status_every: Duration) -> ShutdownReport {
-        let egm = self.egm_stats();
-        let netft = self.netft_stats();
-        let netft_counters = || netft.as_ref().map(|n| n.counters());
-        let mut reporter = StatusReporter::new();
-        let start = Instant::now();
-        reporter.line(
-            start,
-            egm.counters(),
-            egm.take_window(),
-            netft_counters(),
-            &Telemetry::default(),
-        );
-        let mut next_status = start + status_every;
         tracing::info!(
             egm = %self.egm_addr(),
             wrench = self.wrench_source,
             "flight control loop running; waiting for the robot controller"
         );
-        while !stop.is_triggered() && self.is_running() {
-            for e in self.events.try_iter() {
-                log_event(&e);
-            }
-            let now = Instant::now();
-            if now >= next_status {
-                let telemetry = self.telemetry.get();
-                let line = reporter.line(
-                    now,
-                    egm.counters(),
-                    egm.take_window(),
-                    netft_counters(),
-                    &telemetry,
-                );
-                tracing::info!("{line}");
-                next_status += status_every;
-                if next_status < now {
-                    next_status = now + status_every;
-                }
-            }
-            stop.wait_timeout(Duration::from_millis(20));
-        }
+        // Why the loop ended is logged below, whether or not a stop came
+        // first.
+        let _ended_early = status::watch(&mut self, stop, status_every, &mut status::FlightView);
         if !self.is_running() {
             tracing::error!("the EGM thread ended unexpectedly");
         }

@@ -1,17 +1,26 @@
-//! What the real-robot mode logs: a status line once per second and one
-//! line per event.
+//! What the run modes log: a status line once per second and one line per
+//! event, and the loop that logs them ([`watch`]), shared by the
+//! real-robot mode ([`Runtime::serve`]) and `--sim`.
 //!
 //! The status line is computed from counter differences over the window
 //! (cycle rate, mean and longest step and turnaround, datagrams refused,
 //! messages lost) plus the newest telemetry (mode, latched safety stop) and
-//! the Net F/T counters, so it describes the last second, not the run.
+//! the Net F/T counters, so it describes the last second, not the run. A
+//! run mode with more to show (the simulator's view) says so through a
+//! [`StatusView`].
 
 use std::fmt;
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
+use super::Runtime;
+use super::shutdown::ShutdownSignal;
 use crate::io::egm_server::{EgmCounters, EgmEvent, Telemetry, WindowMax};
 use crate::io::netft_client::NetFtCounters;
 use ptwl_control::controller::Mode;
+
+/// How often [`watch`] looks at the stop signal, the threads and the
+/// events.
+const POLL: Duration = Duration::from_millis(20);
 
 /// One status line's figures.
 #[derive(Clone, Debug, PartialEq)]
@@ -138,6 +147,83 @@ impl StatusReporter {
             netft_lost: netft.map_or(0, |n| n.lost - netft_before.lost),
             netft_stale: netft.is_some_and(|n| n.stale),
         }
+    }
+}
+
+/// What a run mode adds to the status loop ([`watch`]).
+pub trait StatusView {
+    /// Why the loop must end now besides the EGM thread (a simulator
+    /// thread that ended on its own, say); asked on every pass.
+    fn failed(&mut self) -> Option<&'static str> {
+        None
+    }
+
+    /// The status line to log for the window `flight` describes, with the
+    /// newest telemetry.
+    fn line(&mut self, flight: &StatusLine, telemetry: &Telemetry) -> String {
+        let _ = telemetry;
+        flight.to_string()
+    }
+}
+
+/// The flight side's status line alone: the real-robot mode's view.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct FlightView;
+
+impl StatusView for FlightView {}
+
+/// The run modes' loop: until `stop` is raised or a thread ends, logs every
+/// event and, every `every`, the `view`'s status line. Returns why it ended
+/// early (`None` when stopped); shutting down is the caller's.
+pub fn watch(
+    runtime: &mut Runtime,
+    stop: &ShutdownSignal,
+    every: Duration,
+    view: &mut dyn StatusView,
+) -> Option<&'static str> {
+    let egm = runtime.egm_stats();
+    let netft = runtime.netft_stats();
+    let netft_counters = || netft.as_ref().map(|n| n.counters());
+    let mut reporter = StatusReporter::new();
+    let start = Instant::now();
+    reporter.line(
+        start,
+        egm.counters(),
+        egm.take_window(),
+        netft_counters(),
+        &Telemetry::default(),
+    );
+    let mut next = start + every;
+    loop {
+        if stop.is_triggered() {
+            return None;
+        }
+        if !runtime.is_running() {
+            return Some("the EGM thread ended unexpectedly");
+        }
+        if let Some(why) = view.failed() {
+            return Some(why);
+        }
+        for e in runtime.events().try_iter() {
+            log_event(&e);
+        }
+        let now = Instant::now();
+        if now >= next {
+            let telemetry = runtime.telemetry().get();
+            let line = reporter.line(
+                now,
+                egm.counters(),
+                egm.take_window(),
+                netft_counters(),
+                &telemetry,
+            );
+            tracing::info!("{}", view.line(&line, &telemetry));
+            next += every;
+            if next < now {
+                next = now + every;
+            }
+        }
+        stop.wait_timeout(POLL);
     }
 }
 

@@ -1,0 +1,308 @@
+//! The command line of `ptwl-flight` (part of the binary, not of the
+//! library): the clap definitions, the value checks clap runs, and the
+//! dispatch to [`ptwl_flight::app`].
+//!
+//! Invalid input (a wrong count, a non-number, NaN or infinity, a non-unit
+//! quaternion) is reported on stderr and exits with status 2, the same
+//! status clap uses for usage errors; other failures exit with 1.
+//!
+//! - `fk J1 … J6` (degrees): prints the `tool0` pose in base as
+//!   `{"position_mm":[x,y,z],"quaternion_wxyz":[w,x,y,z]}`.
+//! - `ik X Y Z QW QX QY QZ [--near J1,…,J6]` (mm, unit quaternion, degrees):
+//!   prints `{"solutions":[[j1,…,j6],…]}` in degrees, nearest to `--near` first.
+//! - `check-config FILE`: loads a `flight.toml` and every file it names,
+//!   cross-checks them, builds the control core from them and prints a
+//!   summary; a broken file is reported as `file:line: key: message`.
+//! - `--config FILE [--egm-listen HOST:PORT] [--netft HOST:PORT]`: the
+//!   real-robot mode. Loads the configuration, serves EGM on the configured
+//!   address (or `--egm-listen`), takes the wrench from the configured
+//!   source (`--netft` picks a Net F/T at that address), and runs until
+//!   ctrl-c or SIGTERM, logging session starts, faults and a status line
+//!   every second (`RUST_LOG` sets the level, default `info`). The stop is
+//!   clean: the arm is held while the EGM server winds down and the Net F/T
+//!   is told to stop streaming.
+//! - `--sim SCENE [--seed N] [--config FILE]`: the same run mode against
+//!   the simulated cell started in-process (`config/flight.toml` unless
+//!   `--config` says otherwise; the scene from `scenes/` and the simulator
+//!   parameters from `sim.toml` beside it). The simulator plays the IRC5
+//!   and the Net F/T over loopback UDP on ephemeral ports, with the real
+//!   EGM and RDT protocols, so the flight runtime is exactly the one a
+//!   robot cell runs. The status line adds the simulator's view (replies
+//!   missed, port pose, scene state).
+//! - The command link: with a `[link]` table in the configuration the
+//!   real-robot mode serves the zenoh link (the executor takes its commands
+//!   on the EGM thread); `--sim` serves it only with `--link`.
+//!   `--link-listen ENDPOINT` overrides the listen endpoint; `--no-link`
+//!   runs without it. `keygen FILE` writes a new shared key.
+//! - `--duration S` (either run mode): stop after S seconds and print a
+//!   one-line summary on stdout (`summary cycles=… rate_hz=… …`), exit 0.
+
+use std::io::Write;
+use std::net::{SocketAddr, ToSocketAddrs};
+use std::path::PathBuf;
+use std::time::Duration;
+
+use clap::{Args, Parser, Subcommand};
+use ptwl_flight::app::{self, AppError, IkTarget, RobotRun, SimRun};
+
+// The command line: a subcommand, or the options of a run mode. (Plain
+// comments on the clap types: a doc comment would become help text.)
+#[derive(Debug, Parser)]
+#[command(
+    name = "ptwl-flight",
+    version,
+    about = "PTWL flight side: compliant control of an ABB IRB120",
+    args_conflicts_with_subcommands = true
+)]
+pub struct Cli {
+    #[command(subcommand)]
+    command: Option<Command>,
+    #[command(flatten)]
+    run: RunArgs,
+}
+
+/// The run modes' options.
+#[derive(Debug, Args)]
+struct RunArgs {
+    /// Run the control loop against the robot with this flight
+    /// configuration (e.g. config/flight.toml), until ctrl-c. With `--sim`,
+    /// the configuration to use instead of config/flight.toml.
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
+    /// Listen for the robot controller's EGM messages here instead of the
+    /// configured `[egm] listen`.
+    #[arg(long, value_name = "HOST:PORT", requires = "config", conflicts_with = "sim", value_parser = socket_addr)]
+    egm_listen: Option<SocketAddr>,
+    /// Stream the wrench from the ATI Net F/T at this address instead of
+    /// the configured `[netft] sensor` (also when the configuration says
+    /// `wrench_source = "egm"`).
+    #[arg(long, value_name = "HOST:PORT", requires = "config", conflicts_with = "sim", value_parser = socket_addr)]
+    netft: Option<SocketAddr>,
+    /// Run against the simulated cell with this scene (a name in the
+    /// configuration's scenes/ directory, or a scene file), in-process over
+    /// loopback UDP.
+    #[arg(long, value_name = "SCENE")]
+    sim: Option<String>,
+    /// Seed of the simulated scene's misalignment and sensor noise.
+    #[arg(long, requires = "sim", default_value_t = 1)]
+    seed: u64,
+    /// With `--sim`: also serve the command link of the configuration's
+    /// `[link]` (the real-robot mode serves it whenever `[link]` is there).
+    #[arg(long, requires = "sim")]
+    link: bool,
+    /// Run without the command link even though the configuration has a
+    /// `[link]` (the arm then only holds).
+    #[arg(long, conflicts_with = "link")]
+    no_link: bool,
+    /// Listen for ground consoles on this zenoh endpoint instead of the
+    /// configured `[link.transport] listen` (e.g. tcp/127.0.0.1:7447).
+    #[arg(long, value_name = "ENDPOINT")]
+    link_listen: Option<String>,
+    /// Stop after this many seconds and print a summary.
+    #[arg(long, value_name = "S", value_parser = positive_seconds)]
+    duration: Option<f64>,
+}
+
+// The utilities beside the run modes.
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Write a new random link key (64 hex characters) to FILE, readable by
+    /// the owner only; never overwrites a file. Give the same file to
+    /// flight (`[link] key_file`) and to every console (`--key`).
+    Keygen {
+        /// Where to write the key.
+        file: PathBuf,
+    },
+    /// Forward kinematics: the tool0 pose in base for six joint angles (degrees).
+    #[command(allow_negative_numbers = true)]
+    Fk(FkArgs),
+    /// Inverse kinematics: every joint solution (degrees) placing tool0 at a pose.
+    #[command(allow_negative_numbers = true)]
+    Ik(IkArgs),
+    /// Load, validate and cross-check a flight configuration, and build the
+    /// control core from it.
+    CheckConfig {
+        /// The flight configuration file (e.g. config/flight.toml).
+        #[arg(value_name = "FILE")]
+        file: PathBuf,
+    },
+}
+
+// `fk`'s six joint angles.
+#[derive(Debug, Args)]
+struct FkArgs {
+    /// Joint 1, degrees.
+    #[arg(value_name = "J1", value_parser = finite)]
+    j1: f64,
+    /// Joint 2, degrees.
+    #[arg(value_name = "J2", value_parser = finite)]
+    j2: f64,
+    /// Joint 3, degrees.
+    #[arg(value_name = "J3", value_parser = finite)]
+    j3: f64,
+    /// Joint 4, degrees.
+    #[arg(value_name = "J4", value_parser = finite)]
+    j4: f64,
+    /// Joint 5, degrees.
+    #[arg(value_name = "J5", value_parser = finite)]
+    j5: f64,
+    /// Joint 6, degrees.
+    #[arg(value_name = "J6", value_parser = finite)]
+    j6: f64,
+}
+
+// `ik`'s pose and the joints to stay near.
+#[derive(Debug, Args)]
+struct IkArgs {
+    /// tool0 position x in base, mm.
+    #[arg(value_name = "X", value_parser = finite)]
+    x: f64,
+    /// tool0 position y in base, mm.
+    #[arg(value_name = "Y", value_parser = finite)]
+    y: f64,
+    /// tool0 position z in base, mm.
+    #[arg(value_name = "Z", value_parser = finite)]
+    z: f64,
+    /// Orientation quaternion, scalar part.
+    #[arg(value_name = "QW", value_parser = finite)]
+    qw: f64,
+    /// Orientation quaternion, x.
+    #[arg(value_name = "QX", value_parser = finite)]
+    qx: f64,
+    /// Orientation quaternion, y.
+    #[arg(value_name = "QY", value_parser = finite)]
+    qy: f64,
+    /// Orientation quaternion, z.
+    #[arg(value_name = "QZ", value_parser = finite)]
+    qz: f64,
+    /// Joint angles (degrees, six, comma-separated) the solutions are sorted
+    /// by closeness to, and whose joint 4 is kept at a singular wrist.
+    #[arg(
+        long,
+        value_name = "J1,J2,J3,J4,J5,J6",
+        value_parser = six_degrees,
+        allow_hyphen_values = true,
+        default_value = "0,0,0,0,0,0"
+    )]
+    near: SixDegrees,
+}
+
+/// Six joint angles in degrees, parsed from `a,b,c,d,e,f`.
+#[derive(Clone, Copy, Debug)]
+struct SixDegrees([f64; 6]);
+
+fn finite(s: &str) -> Result<f64, String> {
+    let v: f64 = s
+        .trim()
+        .parse()
+        .map_err(|_| format!("'{s}' is not a number"))?;
+    if v.is_finite() {
+        Ok(v)
+    } else {
+        Err(format!("must be a finite number, got {v}"))
+    }
+}
+
+fn positive_seconds(s: &str) -> Result<f64, String> {
+    let v = finite(s)?;
+    if v > 0.0 {
+        Ok(v)
+    } else {
+        Err(format!("must be a positive number of seconds, got {v}"))
+    }
+}
+
+fn socket_addr(s: &str) -> Result<SocketAddr, String> {
+    s.to_socket_addrs()
+        .map_err(|e| format!("'{s}' is not HOST:PORT: {e}"))?
+        .next()
+        .ok_or_else(|| format!("'{s}' resolves to no address"))
+}
+
+fn six_degrees(s: &str) -> Result<SixDegrees, String> {
+    let parts: Vec<&str> = s.split(',').collect();
+    if parts.len() != 6 {
+        return Err(format!(
+            "expected 6 comma-separated joint angles in degrees, got {}",
+            parts.len()
+        ));
+    }
+    let mut out = [0.0; 6];
+    for (i, (o, p)) in out.iter_mut().zip(parts).enumerate() {
+        *o = finite(p).map_err(|e| format!("joint {}: {e}", i + 1))?;
+    }
+    Ok(SixDegrees(out))
+}
+
+impl RunArgs {
+    /// The real-robot mode's settings (`--config` given, `--sim` not).
+    fn robot(&self, config: PathBuf) -> RobotRun {
+        RobotRun {
+            config,
+            egm_listen: self.egm_listen,
+            netft: self.netft,
+            no_link: self.no_link,
+            link_listen: self.link_listen.clone(),
+            duration: self.duration.map(Duration::from_secs_f64),
+        }
+    }
+
+    /// The simulated run's settings.
+    fn sim(&self, scene: &str) -> SimRun {
+        SimRun {
+            scene: scene.to_owned(),
+            seed: self.seed,
+            config: self
+                .config
+                .clone()
+                .unwrap_or_else(|| PathBuf::from(SimRun::DEFAULT_CONFIG)),
+            link: self.link,
+            link_listen: self.link_listen.clone(),
+            duration: self.duration.map(Duration::from_secs_f64),
+        }
+    }
+}
+
+/// Runs what the command line asks for, writing results to `out`.
+pub fn run(cli: Cli, out: &mut dyn Write) -> Result<(), AppError> {
+    match cli.command {
+        Some(Command::Fk(a)) => app::fk([a.j1, a.j2, a.j3, a.j4, a.j5, a.j6], out),
+        Some(Command::Ik(a)) => app::ik(
+            &IkTarget {
+                position_mm: [a.x, a.y, a.z],
+                quaternion_wxyz: [a.qw, a.qx, a.qy, a.qz],
+                near_deg: a.near.0,
+            },
+            out,
+        ),
+        Some(Command::CheckConfig { file }) => app::check_config(&file, out),
+        Some(Command::Keygen { file }) => app::keygen(&file, out),
+        None => match (&cli.run.sim, &cli.run.config) {
+            (Some(scene), _) => {
+                init_logging();
+                app::run_sim(&cli.run.sim(scene), out)
+            }
+            (None, Some(file)) => {
+                init_logging();
+                app::run_robot(&cli.run.robot(file.clone()), out)
+            }
+            (None, None) => Err(AppError::Invalid(
+                "no subcommand given; use `fk`, `ik`, `check-config`, `--config FILE` to run \
+                 the control loop, or `--sim SCENE` to run it against the simulator (see \
+                 `ptwl-flight --help`)"
+                    .into(),
+            )),
+        },
+    }
+}
+
+/// Logs to stderr at `RUST_LOG` (default `info`).
+fn init_logging() {
+    use tracing_subscriber::EnvFilter;
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info")),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+}
