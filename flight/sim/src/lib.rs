@@ -21,6 +21,34 @@
 //! The simulator needs only the control core's kinematics, codecs and
 //! joint-command and wrench types (`ptwl-control`); the flight program
 //! (`ptwl-flight`) wires it in for `--sim` and the ground demo.
+//!
+//! # Example
+//! One second of free space in lockstep: the control core and the cell in
+//! one loop, no sockets, much faster than real time.
+//! ```
+//! use std::path::Path;
+//!
+//! use ptwl_common::command::Command;
+//! use ptwl_control::config::FlightConfig;
+//! use ptwl_sim::cell::{Cell, SimParams};
+//! use ptwl_sim::lockstep::Lockstep;
+//!
+//! # fn main() -> Result<(), Box<dyn std::error::Error>> {
+//! let config = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config");
+//! let flight = FlightConfig::load(&config.join("flight.toml"))?;
+//! let params = SimParams::load(&config.join("sim.toml"))?;
+//! let scenes = config.join("scenes");
+//! let cell = Cell::from_scene(&scenes, "free-space", &flight.robot, &params, 1)?;
+//! let mut sim = Lockstep::from_config(&flight, cell)?;
+//! sim.run_for(0.2);
+//! sim.apply(&Command::Tare)?;
+//! sim.apply(&Command::Enable)?;
+//! sim.run_for(1.0);
+//! assert!(sim.trips().is_empty(), "{:?}", sim.trips());
+//! assert!(sim.last_command().is_some());
+//! # Ok(())
+//! # }
+//! ```
 
 pub mod cell;
 pub mod clock;
