@@ -178,6 +178,21 @@ pub fn parse_scene_file<P: DeserializeOwned + Validate>(
     parse_toml::<SceneFile<P>>(text, origin)
 }
 
+/// A scene file's text and what building its model needs besides: what a
+/// scene kind's builder ([`SceneKind::build`](crate::scenes::SceneKind))
+/// gets.
+#[derive(Clone, Copy)]
+pub struct SceneSource<'a> {
+    /// The file's text.
+    pub text: &'a str,
+    /// Where the text came from, for error messages.
+    pub origin: &'a Path,
+    /// Seed of the misalignment and of any other randomness of the scene.
+    pub seed: u64,
+    /// Joints to the port pose (FK with the robot description in use).
+    pub port_of: &'a dyn Fn(&Joints) -> Pose<Base, Port>,
+}
+
 /// Loads `path`, dispatches on its `kind`, samples the misalignment with
 /// `seed` and builds the model. `port_of` maps joints to the port pose (FK
 /// with the robot description in use).
@@ -193,25 +208,26 @@ pub fn load_scene(
         .file_stem()
         .map(|s| s.to_string_lossy().into_owned())
         .unwrap_or_default();
-    super::scenes::build(&kind.kind, &text, path, seed, port_of).map(
-        |(description, start_joints, scene)| LoadedScene {
-            name,
-            description,
-            start_joints,
-            scene,
-        },
-    )
+    let src = SceneSource {
+        text: &text,
+        origin: path,
+        seed,
+        port_of,
+    };
+    super::scenes::build(&kind.kind, &src).map(|(description, start_joints, scene)| LoadedScene {
+        name,
+        description,
+        start_joints,
+        scene,
+    })
 }
 
 /// The common part of every builder: parse, validate, make the context.
 pub fn prepare<P: DeserializeOwned + Validate>(
-    text: &str,
-    origin: &Path,
-    seed: u64,
-    port_of: &dyn Fn(&Joints) -> Pose<Base, Port>,
+    src: &SceneSource<'_>,
 ) -> Result<(SceneFile<P>, Joints, BuildContext), ConfigError> {
-    let file = parse_scene_file::<P>(text, origin)?;
+    let file = parse_scene_file::<P>(src.text, src.origin)?;
     let start = Joints::from_degrees(file.start_joints_deg);
-    let ctx = BuildContext::new(port_of(&start), &file.misalignment, seed);
+    let ctx = BuildContext::new((src.port_of)(&start), &file.misalignment, src.seed);
     Ok((file, start, ctx))
 }

@@ -2,19 +2,19 @@
 //! scene file's `kind` to its builder.
 //!
 //! [`SCENE_KINDS`] is the one list: a new kind is a module and one row
-//! there. A row's builder takes `(text, origin, seed, port_of)` and returns
-//! the scene's description, its start joints and the model; the contact
+//! there. A row's builder takes the file's text with what it needs besides
+//! ([`SceneSource`]) and returns the scene's description, its start joints
+//! and the model; the contact
 //! scenes whose model is made from its parameters alone share
 //! [`insertion::build_scene`], the others have a `build` of their own.
 
 use std::collections::BTreeMap;
-use std::path::Path;
 
 use ptwl_common::config::load::ConfigError;
-use ptwl_common::spatial::{Base, Joints, Port, Pose};
+use ptwl_common::spatial::Joints;
 
 use self::insertion::build_scene;
-use super::scene::{Scene, SceneStatus};
+use super::scene::{Scene, SceneSource, SceneStatus};
 
 pub mod berthing;
 pub mod door;
@@ -32,10 +32,8 @@ pub mod wall;
 /// What a builder returns: description, start joints, model.
 pub type Built = (String, Joints, Box<dyn Scene>);
 
-/// Builds a scene from its file's text: `(text, origin, seed, port_of)`,
-/// where `port_of` is forward kinematics to the port with the robot in use.
-pub type BuildFn =
-    fn(&str, &Path, u64, &dyn Fn(&Joints) -> Pose<Base, Port>) -> Result<Built, ConfigError>;
+/// Builds a scene from its file's text and the robot's forward kinematics.
+pub type BuildFn = fn(&SceneSource<'_>) -> Result<Built, ConfigError>;
 
 /// One scene kind: the `kind` a scene file names and the builder that reads
 /// the rest of the file.
@@ -59,45 +57,23 @@ pub const SCENE_KINDS: &[SceneKind] = &[
     },
     SceneKind {
         name: "sleeve-on-peg",
-        build: |text, origin, seed, port_of| {
-            build_scene(text, origin, seed, port_of, sleeve_on_peg::SleeveOnPeg::new)
-        },
+        build: |src| build_scene(src, sleeve_on_peg::SleeveOnPeg::new),
     },
     SceneKind {
         name: "quick-connect",
-        build: |text, origin, seed, port_of| {
-            build_scene(
-                text,
-                origin,
-                seed,
-                port_of,
-                quick_connect::QuickConnect::new,
-            )
-        },
+        build: |src| build_scene(src, quick_connect::QuickConnect::new),
     },
     SceneKind {
         name: "lid",
-        build: |text, origin, seed, port_of| {
-            build_scene(text, origin, seed, port_of, lid::Lid::new)
-        },
+        build: |src| build_scene(src, lid::Lid::new),
     },
     SceneKind {
         name: "plug",
-        build: |text, origin, seed, port_of| {
-            build_scene(text, origin, seed, port_of, plug::PlugScene::new)
-        },
+        build: |src| build_scene(src, plug::PlugScene::new),
     },
     SceneKind {
         name: "socket-wrench",
-        build: |text, origin, seed, port_of| {
-            build_scene(
-                text,
-                origin,
-                seed,
-                port_of,
-                socket_wrench::SocketWrench::new,
-            )
-        },
+        build: |src| build_scene(src, socket_wrench::SocketWrench::new),
     },
     SceneKind {
         name: "door",
@@ -162,21 +138,15 @@ impl Metrics {
 }
 
 /// Builds a scene of `kind` from the file text.
-pub fn build(
-    kind: &str,
-    text: &str,
-    origin: &Path,
-    seed: u64,
-    port_of: &dyn Fn(&Joints) -> Pose<Base, Port>,
-) -> Result<Built, ConfigError> {
+pub fn build(kind: &str, src: &SceneSource<'_>) -> Result<Built, ConfigError> {
     let Some(row) = find_kind(kind) else {
         return Err(ConfigError::about_file(
-            origin,
+            src.origin,
             format!(
                 "kind: unknown scene kind {kind:?}; known kinds: {}",
                 KINDS.join(", ")
             ),
         ));
     };
-    (row.build)(text, origin, seed, port_of)
+    (row.build)(src)
 }

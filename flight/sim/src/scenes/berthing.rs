@@ -69,19 +69,17 @@
 //! `missed`, `berthed`. Success: berthed — each post within
 //! `seat_tolerance_mm` of its seat corner.
 
-use std::path::Path;
-
 use nalgebra::{Rotation3, Unit, UnitQuaternion, Vector2, Vector3};
 use ptwl_common::config::load::ConfigError;
 use ptwl_common::config::{Invalid, Validate, check_finite, check_range};
-use ptwl_common::spatial::{Base, Joints, Port, Pose, Wrench};
+use ptwl_common::spatial::{Base, Pose, Wrench};
 use serde::{Deserialize, Serialize};
 
 use super::geometry::{horizontal_frame, reaction_at_port};
 use super::insertion::{ContactConfig, nested};
 use super::{Built, Metrics};
 use crate::contact::{HuntCrossley, StickSlip};
-use crate::scene::{BuildContext, PortState, Scene, SceneStatus, prepare};
+use crate::scene::{BuildContext, PortState, Scene, SceneSource, SceneStatus, prepare};
 
 /// The sled (`[params.sled]`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -230,17 +228,12 @@ impl Validate for Params {
 }
 
 /// Builds the scene from a `kind = "berthing"` file.
-pub fn build(
-    text: &str,
-    origin: &Path,
-    seed: u64,
-    port_of: &dyn Fn(&Joints) -> Pose<Base, Port>,
-) -> Result<Built, ConfigError> {
-    let (file, start, ctx) = prepare::<Params>(text, origin, seed, port_of)?;
+pub fn build(src: &SceneSource<'_>) -> Result<Built, ConfigError> {
+    let (file, start, ctx) = prepare::<Params>(src)?;
     let m = &file.misalignment;
     if m.position_mm[2] != 0.0 || m.rotation_deg[0] != 0.0 || m.rotation_deg[1] != 0.0 {
         return Err(ConfigError::about_file(
-            origin,
+            src.origin,
             "misalignment: berthing is planar: only position_mm[0], position_mm[1] and rotation_deg[2] may be non-zero",
         ));
     }

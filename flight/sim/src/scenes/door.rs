@@ -50,19 +50,17 @@
 //! Success: `task = "open"`, the door past `target_angle_deg`;
 //! `task = "close"`, latched shut.
 
-use std::path::Path;
-
 use nalgebra::{Matrix2, Matrix3, Unit, UnitQuaternion, Vector2, Vector3};
 use ptwl_common::config::load::ConfigError;
 use ptwl_common::config::{Invalid, Validate, check_finite, check_range};
-use ptwl_common::spatial::{Base, Joints, Port, Pose, Wrench};
+use ptwl_common::spatial::{Base, Pose, Wrench};
 use serde::{Deserialize, Serialize};
 
 use super::geometry::{reaction_at_port, rotated_diagonal};
 use super::insertion::{GraspConfig, nested};
 use super::{Built, Metrics};
 use crate::contact::{FrictionState, HuntCrossley, StickSlip, StickSlipParams};
-use crate::scene::{BuildContext, PortState, Scene, SceneStatus, prepare};
+use crate::scene::{BuildContext, PortState, Scene, SceneSource, SceneStatus, prepare};
 
 /// What the scene judges.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -251,15 +249,10 @@ impl Validate for Params {
 }
 
 /// Builds the scene from a `kind = "door"` file.
-pub fn build(
-    text: &str,
-    origin: &Path,
-    seed: u64,
-    port_of: &dyn Fn(&Joints) -> Pose<Base, Port>,
-) -> Result<Built, ConfigError> {
-    let (file, start, ctx) = prepare::<Params>(text, origin, seed, port_of)?;
+pub fn build(src: &SceneSource<'_>) -> Result<Built, ConfigError> {
+    let (file, start, ctx) = prepare::<Params>(src)?;
     let door = Door::new(&file.params, &ctx)
-        .map_err(|e| ConfigError::about_file(origin, format!("params.hinge_offset_mm: {e}")))?;
+        .map_err(|e| ConfigError::about_file(src.origin, format!("params.hinge_offset_mm: {e}")))?;
     Ok((file.description, start, Box::new(door)))
 }
 

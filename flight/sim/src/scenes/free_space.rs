@@ -4,15 +4,13 @@
 //! It puts no load on the tool and has no task, so it never reports
 //! success; its status carries the port's speed for tests.
 
-use std::path::Path;
-
 use ptwl_common::config::load::ConfigError;
 use ptwl_common::config::{Invalid, Validate};
-use ptwl_common::spatial::{Base, Joints, Port, Pose, Wrench};
+use ptwl_common::spatial::{Base, Wrench};
 use serde::{Deserialize, Serialize};
 
 use super::Built;
-use crate::scene::{PortState, Scene, SceneStatus, prepare};
+use crate::scene::{PortState, Scene, SceneSource, SceneStatus, prepare};
 
 /// Free space has no parameters; `[params]` must be present and empty.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -54,27 +52,31 @@ impl Scene for FreeSpace {
 }
 
 /// Builds the scene from a `kind = "free-space"` file.
-pub fn build(
-    text: &str,
-    origin: &Path,
-    seed: u64,
-    port_of: &dyn Fn(&Joints) -> Pose<Base, Port>,
-) -> Result<Built, ConfigError> {
-    let (file, start, _ctx) = prepare::<FreeSpaceParams>(text, origin, seed, port_of)?;
+pub fn build(src: &SceneSource<'_>) -> Result<Built, ConfigError> {
+    let (file, start, _ctx) = prepare::<FreeSpaceParams>(src)?;
     Ok((file.description, start, Box::new(FreeSpace::default())))
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::path::Path;
+
     use nalgebra::Vector3;
     use ptwl_common::spatial::Twist;
+    use ptwl_common::spatial::{Joints, Pose};
 
     #[test]
     fn no_load_and_no_success() {
         let text = "kind = \"free-space\"\ndescription = \"x\"\nstart_joints_deg = [0, 10, 20, 0, 60, 0]\n[params]\n";
-        let (_, start, mut scene) =
-            build(text, Path::new("t.toml"), 1, &|_| Pose::identity()).unwrap();
+        let port_of = |_: &Joints| Pose::identity();
+        let source = |text| SceneSource {
+            text,
+            origin: Path::new("t.toml"),
+            seed: 1,
+            port_of: &port_of,
+        };
+        let (_, start, mut scene) = build(&source(text)).unwrap();
         assert_eq!(
             start,
             Joints::from_degrees([0.0, 10.0, 20.0, 0.0, 60.0, 0.0])
@@ -88,6 +90,6 @@ mod tests {
         assert!(!s.success);
         assert!((s.metrics["speed_mm_s"] - 5.0).abs() < 1e-12);
         let bad = format!("{text}extra = 1\n");
-        assert!(build(&bad, Path::new("t.toml"), 1, &|_| Pose::identity()).is_err());
+        assert!(build(&source(&bad)).is_err());
     }
 }

@@ -56,17 +56,16 @@ use nalgebra::{
     Vector6,
 };
 use std::ops::Range;
-use std::path::Path;
 
 use ptwl_common::config::load::ConfigError;
 use ptwl_common::config::{Invalid, Validate, check_range};
-use ptwl_common::spatial::{Base, Joints, Port, Pose, Wrench};
+use ptwl_common::spatial::{Base, Port, Pose, Wrench};
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
 use super::Built;
 use crate::contact::{FrictionState, HuntCrossley, StickSlip, StickSlipParams};
-use crate::scene::{BuildContext, Scene, prepare};
+use crate::scene::{BuildContext, Scene, SceneSource, prepare};
 
 /// One inch, metres: the paper gives the sleeve and pegs in inches.
 pub const INCH_M: f64 = 0.0254;
@@ -1181,17 +1180,14 @@ impl Mounting<'_> {
 /// of [`SCENE_KINDS`](super::SCENE_KINDS)): parse and validate the file, sample
 /// the misalignment, and hand the parameters and context to `make`.
 pub fn build_scene<P, S>(
-    text: &str,
-    origin: &Path,
-    seed: u64,
-    port_of: &dyn Fn(&Joints) -> Pose<Base, Port>,
+    src: &SceneSource<'_>,
     make: fn(&P, &BuildContext) -> S,
 ) -> Result<Built, ConfigError>
 where
     P: DeserializeOwned + Validate,
     S: Scene + 'static,
 {
-    let (file, start, ctx) = prepare::<P>(text, origin, seed, port_of)?;
+    let (file, start, ctx) = prepare::<P>(src)?;
     Ok((
         file.description.clone(),
         start,

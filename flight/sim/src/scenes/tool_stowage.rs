@@ -69,19 +69,17 @@
 //! `bottomed`, `latched` (legs held under closed locks, off the bottom),
 //! `stowed`, `retrieved`.
 
-use std::path::Path;
-
 use nalgebra::{Isometry3, Point3, Unit, Vector3};
 use ptwl_common::config::load::ConfigError;
 use ptwl_common::config::{Invalid, Validate, check_range};
-use ptwl_common::spatial::{Base, Joints, Port, Pose, Wrench};
+use ptwl_common::spatial::{Base, Wrench};
 use serde::{Deserialize, Serialize};
 
 use super::geometry::twist_about_z;
 use super::insertion::{ContactConfig, facing_port, nested, place_fixture};
 use super::{Built, Metrics};
 use crate::contact::{HuntCrossley, StickSlip, StickSlipParams};
-use crate::scene::{BuildContext, PortState, Scene, SceneStatus, prepare};
+use crate::scene::{BuildContext, PortState, Scene, SceneSource, SceneStatus, prepare};
 
 /// What the scene judges.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -270,13 +268,8 @@ impl Validate for Params {
 }
 
 /// Builds the scene from a `kind = "tool-stowage"` file.
-pub fn build(
-    text: &str,
-    origin: &Path,
-    seed: u64,
-    port_of: &dyn Fn(&Joints) -> Pose<Base, Port>,
-) -> Result<Built, ConfigError> {
-    let (file, start, ctx) = prepare::<Params>(text, origin, seed, port_of)?;
+pub fn build(src: &SceneSource<'_>) -> Result<Built, ConfigError> {
+    let (file, start, ctx) = prepare::<Params>(src)?;
     let p = &file.params;
     let m = &file.misalignment;
     let drawn = m.position_mm[0].hypot(m.position_mm[1]);
@@ -299,7 +292,7 @@ pub fn build(
     };
     if lateral > limit || m.rotation_deg.iter().any(|r| r.abs() > 1.0) {
         return Err(ConfigError::about_file(
-            origin,
+            src.origin,
             format!(
                 "misalignment: lateral offsets up to {lateral:.2} mm exceed {why}, {limit:.2} mm, or a rotation bound exceeds 1°"
             ),

@@ -18,17 +18,15 @@
 //! Success: in contact with a steady force — at least `success_min_force_n`
 //! and within ±`success_band_n` of where it settled, for `success_hold_s`.
 
-use std::path::Path;
-
 use nalgebra::{Unit, UnitQuaternion, Vector3};
 use ptwl_common::config::load::ConfigError;
 use ptwl_common::config::{Invalid, Validate, check_finite, check_range};
-use ptwl_common::spatial::{Base, Joints, Port, Pose, Wrench};
+use ptwl_common::spatial::{Base, Pose, Wrench};
 use serde::{Deserialize, Serialize};
 
 use super::Built;
 use crate::contact::{FrictionState, HuntCrossley, StickSlip, StickSlipParams};
-use crate::scene::{PortState, Scene, SceneStatus, prepare};
+use crate::scene::{PortState, Scene, SceneSource, SceneStatus, prepare};
 
 /// `[params]` of a `kind = "wall"` scene file.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -198,13 +196,8 @@ impl Scene for Wall {
 }
 
 /// Builds the scene from a `kind = "wall"` file.
-pub fn build(
-    text: &str,
-    origin: &Path,
-    seed: u64,
-    port_of: &dyn Fn(&Joints) -> Pose<Base, Port>,
-) -> Result<Built, ConfigError> {
-    let (file, start, ctx) = prepare::<WallParams>(text, origin, seed, port_of)?;
+pub fn build(src: &SceneSource<'_>) -> Result<Built, ConfigError> {
+    let (file, start, ctx) = prepare::<WallParams>(src)?;
     let params = file.params;
     let toward = Unit::new_normalize(Vector3::from(params.direction));
     let point = ctx.start_port.position() + toward.into_inner() * params.distance_mm * 1e-3;
@@ -224,8 +217,11 @@ pub fn build(
 
 #[cfg(test)]
 mod tests {
+    use std::path::Path;
+
+    use ptwl_common::spatial::{Joints, Port, Twist};
+
     use super::*;
-    use ptwl_common::spatial::Twist;
 
     fn params() -> WallParams {
         WallParams {
@@ -310,7 +306,14 @@ success_hold_s = 0.5
 "#;
         let start =
             Pose::<Base, Port>::new(Vector3::new(0.3, 0.1, 0.4), UnitQuaternion::identity());
-        let (_, _, mut scene) = build(text, Path::new("w.toml"), 3, &|_| start).unwrap();
+        let port_of = |_: &Joints| start;
+        let source = |text| SceneSource {
+            text,
+            origin: Path::new("w.toml"),
+            seed: 3,
+            port_of: &port_of,
+        };
+        let (_, _, mut scene) = build(&source(text)).unwrap();
         // 1 mm past the plane (at y = 0.11) pushes back along −y with 30 N.
         let load = scene.step(1e-3, &at(0.4, 0.3).with_y(0.111));
         assert!(
@@ -318,7 +321,7 @@ success_hold_s = 0.5
             "{load:?}"
         );
         let bad = text.replace("mu_kinetic = 0.2", "mu_kinetic = 0.5");
-        let err = build(&bad, Path::new("w.toml"), 3, &|_| start).unwrap_err();
+        let err = build(&source(&bad)).unwrap_err();
         assert_eq!(err.key.as_deref(), Some("params.mu_kinetic"), "{err}");
     }
 
