@@ -235,6 +235,60 @@ pub struct Snapshot {
     pub rate_scale: f64,
 }
 
+impl Snapshot {
+    /// Copies `src` into `dst` reusing `dst`'s heap parts (the profile
+    /// name, a safety cause's text), so a driver that publishes the
+    /// snapshot every cycle does not allocate once its buffer is warm.
+    pub fn copy_into(dst: &mut Option<Snapshot>, src: Option<&Snapshot>) {
+        let (Some(d), Some(s)) = (dst.as_mut(), src) else {
+            *dst = src.cloned();
+            return;
+        };
+        // Destructured so a field added to `Snapshot` must be handled here.
+        let Snapshot {
+            now,
+            joints,
+            port,
+            attractor,
+            wrench,
+            wrench_port,
+            mode,
+            behaviour,
+            profile,
+            safety,
+            wrench_fault,
+            sigma_min,
+            rate_scale,
+        } = s;
+        d.now = *now;
+        d.joints = *joints;
+        d.port = *port;
+        d.attractor = *attractor;
+        d.wrench = *wrench;
+        d.wrench_port = *wrench_port;
+        d.mode = *mode;
+        d.behaviour = *behaviour;
+        d.profile.clone_from(profile);
+        copy_cause(&mut d.safety, safety.as_ref());
+        d.wrench_fault.clone_from(wrench_fault);
+        d.sigma_min = *sigma_min;
+        d.rate_scale = *rate_scale;
+    }
+}
+
+/// `clone_from` for a safety cause that reuses the string of the same
+/// variant.
+fn copy_cause(dst: &mut Option<SafetyCause>, src: Option<&SafetyCause>) {
+    match (dst.as_mut(), src) {
+        (Some(SafetyCause::NonFinite { what: d }), Some(SafetyCause::NonFinite { what: s }))
+        | (
+            Some(SafetyCause::ControllerNotReady { state: d }),
+            Some(SafetyCause::ControllerNotReady { state: s }),
+        ) => d.clone_from(s),
+        (_, s) => *dst = s.cloned(),
+    }
+}
+
 /// The whole sans-IO control core.
 #[derive(Debug)]
 pub struct Controller {
@@ -632,7 +686,7 @@ impl Controller {
         s.mode = self.mode;
         s.behaviour = behaviour;
         s.profile.clone_from(&self.profile);
-        s.safety.clone_from(&self.latched);
+        copy_cause(&mut s.safety, self.latched.as_ref());
         s.wrench_fault = fault;
         s.sigma_min = sigma_min;
         s.rate_scale = rate_scale;
@@ -913,5 +967,60 @@ impl Controller {
             Command::Tare => self.tare().map(|()| None),
             Command::ClearSafety => self.clear_safety().map(|()| None),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn snapshot(profile: &str, safety: Option<SafetyCause>) -> Snapshot {
+        Snapshot {
+            now: FlightTime(1.0),
+            joints: Joints::from_degrees([0.0, 10.0, 20.0, 0.0, 60.0, 0.0]),
+            port: Pose::identity(),
+            attractor: Pose::identity(),
+            wrench: Wrench::zero(),
+            wrench_port: Wrench::zero(),
+            mode: Mode::Hold,
+            behaviour: None,
+            profile: profile.to_owned(),
+            safety,
+            wrench_fault: None,
+            sigma_min: 0.5,
+            rate_scale: 1.0,
+        }
+    }
+
+    fn cause_text(s: &Snapshot) -> *const u8 {
+        match &s.safety {
+            Some(SafetyCause::ControllerNotReady { state }) => state.as_ptr(),
+            _ => std::ptr::null(),
+        }
+    }
+
+    #[test]
+    fn a_snapshot_copied_into_a_warm_slot_equals_its_source_and_keeps_the_buffers() {
+        let not_ready = |s: &str| SafetyCause::ControllerNotReady { state: s.into() };
+        let mut slot = None;
+        Snapshot::copy_into(
+            &mut slot,
+            Some(&snapshot("tool", Some(not_ready("MCI stopped")))),
+        );
+        let warm = slot.as_ref().map(|s| (s.profile.as_ptr(), cause_text(s)));
+
+        let src = snapshot("task", Some(not_ready("RAPID stop")));
+        Snapshot::copy_into(&mut slot, Some(&src));
+        assert_eq!(slot.as_ref(), Some(&src));
+        assert_eq!(
+            slot.as_ref().map(|s| (s.profile.as_ptr(), cause_text(s))),
+            warm
+        );
+
+        let stale = snapshot("task", Some(SafetyCause::StaleRobot { age_s: 0.1 }));
+        Snapshot::copy_into(&mut slot, Some(&stale));
+        assert_eq!(slot.as_ref(), Some(&stale));
+        Snapshot::copy_into(&mut slot, None);
+        assert_eq!(slot, None);
     }
 }
