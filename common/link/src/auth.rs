@@ -24,7 +24,7 @@ use std::path::{Path, PathBuf};
 use hmac::{Hmac, KeyInit, Mac};
 use sha2::Sha256;
 
-use super::envelope::{Message, Tag, WireError, attach_tag, decode, encode_canonical};
+use crate::envelope::{Message, Tag, WireError, attach_tag, decode, encode_canonical};
 
 type HmacSha256 = Hmac<Sha256>;
 
@@ -285,8 +285,11 @@ impl Authenticator {
 mod tests {
     use super::*;
     use crate::clock::LinkTime;
-    use crate::envelope::tests::console;
-    use crate::envelope::{EventRequest, FlightEpoch};
+    use crate::cop::CommandEnvelope;
+    use crate::events::EventRequest;
+    use crate::heartbeat::{Echo, GroundHeartbeat, HeartbeatTimes};
+    use crate::ids::{CommandId, FlightEpoch, Lane, SessionId};
+    use crate::test_support::{console, sample_commands};
 
     fn key() -> LinkKey {
         let mut b = [0u8; 32];
@@ -385,5 +388,52 @@ mod tests {
         assert_eq!(LinkKey::from_hex(&k.to_hex()).unwrap(), k);
         assert_eq!(format!("{k:?}"), "LinkKey(<redacted>)");
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn frames_are_compact_next_to_json() {
+        let a = Authenticator::keyed(LinkKey::from_bytes([1; 32]));
+        let big = 1_700_000_000_000_000;
+        let t = LinkTime(1.7e9);
+        let mut messages: Vec<Message> = sample_commands()
+            .into_iter()
+            .map(|command| {
+                Message::Command(CommandEnvelope {
+                    console: console("ops-1"),
+                    id: CommandId {
+                        session: SessionId(big),
+                        lane: Lane::Queued,
+                        seq: 1234,
+                    },
+                    flight_epoch: FlightEpoch(big),
+                    created_at: t,
+                    expires_at: t.plus(300.0),
+                    attempt: 1,
+                    command,
+                })
+            })
+            .collect();
+        messages.push(Message::GroundHeartbeat(GroundHeartbeat {
+            console: console("ops-1"),
+            session: SessionId(big),
+            times: HeartbeatTimes {
+                seq: 100,
+                sent_at: t,
+                echo: Some(Echo {
+                    peer_seq: 99,
+                    peer_sent_at: t,
+                    received_at: t,
+                }),
+            },
+        }));
+        for m in &messages {
+            let sealed = a.seal(m).unwrap().len();
+            let json = serde_json::to_string(m).unwrap().len();
+            assert!(
+                sealed <= 300 && 2 * sealed < json,
+                "{:?}: {sealed} vs json {json}",
+                m.kind()
+            );
+        }
     }
 }

@@ -22,9 +22,10 @@ use std::fmt;
 
 use serde::{Deserialize, Serialize};
 
-use super::clock::LinkTime;
-use super::cop::{CopConfig, RttEstimator};
-use super::envelope::{AuthorityReply, AuthorityRequest, ConsoleId, FlightEpoch, SessionId};
+use crate::clock::LinkTime;
+use crate::cop::CopConfig;
+use crate::ids::{ConsoleId, FlightEpoch, SessionId};
+use crate::rtt::RttEstimator;
 use ptwl_common::config::{Invalid, Validate, check_range};
 
 /// Who holds authority; `generation` grows with every change, so a console
@@ -119,6 +120,42 @@ pub enum AuthorityOutcome {
     Refused(AuthorityRefusal),
     /// The state, on a query.
     State,
+}
+
+/// Console → flight: take, confirm or release command authority.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct AuthorityRequest {
+    /// Sender.
+    pub console: ConsoleId,
+    /// Sender's run.
+    pub session: SessionId,
+    /// Per-session counter: a request not newer than the last one seen is
+    /// answered again but not acted on.
+    pub request_id: u64,
+    /// Send time.
+    pub sent_at: LinkTime,
+    /// A request older than this is refused (replay protection).
+    pub expires_at: LinkTime,
+    /// What is asked.
+    pub action: AuthorityAction,
+}
+
+/// Flight → one console or all: the outcome of an authority request, or a
+/// change everyone must hear about.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct AuthorityReply {
+    /// Addressee; `None` for all consoles.
+    pub to: Option<ConsoleId>,
+    /// Sender's run.
+    pub flight_epoch: FlightEpoch,
+    /// The request answered, when this is an answer.
+    pub request_id: Option<u64>,
+    /// What happened.
+    pub outcome: AuthorityOutcome,
+    /// Authority after it.
+    pub state: AuthorityState,
+    /// Send time.
+    pub sent_at: LinkTime,
 }
 
 /// Authority settings on flight.
@@ -555,7 +592,7 @@ impl AuthorityClient {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::envelope::tests::console;
+    use crate::test_support::console;
 
     fn req(c: &str, session: u64, id: u64, now: f64, action: AuthorityAction) -> AuthorityRequest {
         AuthorityRequest {

@@ -1,6 +1,8 @@
-//! The shape of COP-1-style commanding shared by both ends: verification
-//! stages, refusal reasons, executor reports, the protocol's configuration
-//! and the retransmission timer.
+//! The shape of COP-1-style commanding shared by both ends: the command
+//! messages (envelope, status report, status ack), verification stages,
+//! refusal reasons, executor reports and the protocol's configuration. The
+//! retransmission timer is [`crate::rtt`]; the resync exchange is
+//! [`crate::resync`].
 //!
 //! # The protocol in one page
 //! *Queued lane.* Ground numbers commands `1, 2, 3, …` per console (numbers
@@ -47,8 +49,9 @@ use std::fmt;
 
 use serde::{Deserialize, Serialize};
 
-use super::envelope::{ConsoleId, SessionId};
-use ptwl_common::command::{CommandError, ExitCondition};
+use crate::clock::LinkTime;
+use crate::ids::{CommandId, ConsoleId, FlightEpoch, Lane, SessionId};
+use ptwl_common::command::{Command, CommandError, ExitCondition};
 use ptwl_common::config::{Invalid, Validate, check_range};
 
 /// A command's verification stage, as the operator sees it.
@@ -198,6 +201,88 @@ impl ExecutorReport {
     }
 }
 
+/// A command on its way to flight.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CommandEnvelope {
+    /// The console that sent it.
+    pub console: ConsoleId,
+    /// Its identity (session, lane, sequence number).
+    pub id: CommandId,
+    /// The flight run it is addressed to: a restarted flight refuses
+    /// commands meant for its predecessor.
+    pub flight_epoch: FlightEpoch,
+    /// When the operator queued it (link clock).
+    pub created_at: LinkTime,
+    /// After this it must never start (link clock).
+    pub expires_at: LinkTime,
+    /// Transmission count, 1 for the first copy: tells a retransmission
+    /// (new attempt) from a replayed or duplicated frame (same attempt).
+    pub attempt: u32,
+    /// What to do.
+    pub command: Command,
+}
+
+impl CommandEnvelope {
+    /// True on the urgent lane.
+    pub fn urgent(&self) -> bool {
+        self.id.lane == Lane::Urgent
+    }
+}
+
+/// Flight's verdict on one command, as of `at`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct StageReport {
+    /// The command.
+    pub id: CommandId,
+    /// Its stage.
+    pub stage: Stage,
+    /// When it entered that stage (link clock, flight side).
+    pub at: LinkTime,
+}
+
+/// Flight → one console: cumulative acknowledgement plus the stage reports
+/// that console has not confirmed yet.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct StatusReport {
+    /// Addressee.
+    pub console: ConsoleId,
+    /// Sender's run.
+    pub flight_epoch: FlightEpoch,
+    /// The console session flight is tracking; `None` when flight has no
+    /// state for this console (a resync is needed before queued commands).
+    pub session: Option<SessionId>,
+    /// Every queued-lane number below this has been received and decided.
+    pub next_expected: u64,
+    /// Commands accepted and waiting for the executor, all consoles.
+    pub queued_for_execution: u32,
+    /// Unconfirmed stage changes, oldest first.
+    pub reports: Vec<StageReport>,
+    /// Send time (link clock).
+    pub sent_at: LinkTime,
+}
+
+/// "I have seen this stage of this command": lets flight stop repeating it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Confirmation {
+    /// The command.
+    pub id: CommandId,
+    /// [`Stage::ordinal`] of the stage seen.
+    pub ordinal: u8,
+}
+
+/// Console → flight: confirms stage reports.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct StatusAck {
+    /// Sender.
+    pub console: ConsoleId,
+    /// Sender's run.
+    pub session: SessionId,
+    /// The flight run the reports came from.
+    pub flight_epoch: FlightEpoch,
+    /// What was seen.
+    pub confirmed: Vec<Confirmation>,
+}
+
 /// Window, queue and timer settings of the command protocol; both ends read
 /// the same section so their windows agree.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -278,75 +363,6 @@ impl Validate for CopConfig {
     }
 }
 
-/// Retransmission timeout from measured round trips (RFC 6298: smoothed
-/// RTT plus four deviations), so timers follow the real link instead of a
-/// guess; until the first sample it works from the configured RTT.
-#[derive(Clone, Debug, PartialEq)]
-pub struct RttEstimator {
-    srtt: Option<f64>,
-    rttvar: f64,
-    initial_rtt_s: f64,
-    min_rto_s: f64,
-    max_rto_s: f64,
-}
-
-impl RttEstimator {
-    /// An estimator with no samples yet.
-    pub fn new(cfg: &CopConfig) -> Self {
-        Self {
-            srtt: None,
-            rttvar: 0.0,
-            initial_rtt_s: cfg.initial_rtt_s,
-            min_rto_s: cfg.min_rto_s,
-            max_rto_s: cfg.max_rto_s,
-        }
-    }
-
-    /// Adds one round-trip sample, seconds; non-finite or negative ones are
-    /// ignored.
-    pub fn observe(&mut self, rtt_s: f64) {
-        if !rtt_s.is_finite() || rtt_s < 0.0 {
-            return;
-        }
-        match self.srtt {
-            None => {
-                self.srtt = Some(rtt_s);
-                self.rttvar = rtt_s / 2.0;
-            }
-            Some(s) => {
-                self.rttvar = 0.75 * self.rttvar + 0.25 * (s - rtt_s).abs();
-                self.srtt = Some(0.875 * s + 0.125 * rtt_s);
-            }
-        }
-    }
-
-    /// Smoothed round trip, seconds, once measured.
-    pub fn srtt(&self) -> Option<f64> {
-        self.srtt
-    }
-
-    /// The round trip to plan with: measured, else configured.
-    pub fn rtt_or_initial(&self) -> f64 {
-        self.srtt.unwrap_or(self.initial_rtt_s)
-    }
-
-    /// Current retransmission timeout, seconds.
-    pub fn rto(&self) -> f64 {
-        let raw = match self.srtt {
-            None => 1.5 * self.initial_rtt_s,
-            // The floor term absorbs poll granularity and the peer's
-            // coalescing of acks into one status.
-            Some(s) => s + (4.0 * self.rttvar).max(0.1 * s + 0.05),
-        };
-        raw.clamp(self.min_rto_s, self.max_rto_s)
-    }
-
-    /// The cap on backoff, seconds.
-    pub fn max_rto(&self) -> f64 {
-        self.max_rto_s
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -378,30 +394,6 @@ mod tests {
             Stage::Rejected(r).to_string(),
             "rejected: console ops-1 holds command authority; take it over first"
         );
-    }
-
-    #[test]
-    fn rto_starts_from_the_configured_rtt_and_follows_samples() {
-        let cfg = CopConfig {
-            initial_rtt_s: 4.0,
-            ..CopConfig::default()
-        };
-        let mut e = RttEstimator::new(&cfg);
-        assert_eq!(e.rto(), 6.0);
-        e.observe(4.0);
-        assert_eq!(e.rto(), 4.0 + 8.0);
-        for _ in 0..60 {
-            e.observe(4.0);
-        }
-        let rto = e.rto();
-        assert!(rto > 4.0 && rto < 4.6, "{rto}");
-        e.observe(f64::NAN);
-        assert_eq!(e.rto(), rto);
-        let tiny = CopConfig {
-            initial_rtt_s: 0.001,
-            ..CopConfig::default()
-        };
-        assert_eq!(RttEstimator::new(&tiny).rto(), tiny.min_rto_s);
     }
 
     #[test]

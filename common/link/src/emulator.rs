@@ -16,8 +16,8 @@ use std::collections::BinaryHeap;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use super::clock::LinkTime;
-use super::profile::LinkProfile;
+use crate::clock::LinkTime;
+use crate::profile::LinkProfile;
 
 /// Why a message was lost.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

@@ -1,4 +1,11 @@
-//! The wire format: versioned, authenticated frames carrying one message.
+//! The wire format: versioned, authenticated frames carrying one message,
+//! and what an endpoint hands its driver to send.
+//!
+//! The envelope only frames, seals and dispatches: each sub-protocol owns
+//! its messages ([`crate::cop`] the command exchange, [`crate::resync`],
+//! [`crate::authority`], [`crate::heartbeat`], [`crate::events`],
+//! [`crate::telemetry`]) and [`Message`] is the one enum of them all that
+//! crosses the link.
 //!
 //! # Frame layout
 //! ```text
@@ -30,16 +37,20 @@
 //! Decoding never panics: truncated, oversized, trailing or malformed input,
 //! a wrong magic or version, and non-finite times are all [`WireError`]s.
 
-use std::fmt;
-
 use serde::{Deserialize, Serialize};
 
-use super::authority::{AuthorityAction, AuthorityOutcome, AuthorityState};
-use super::clock::LinkTime;
-use super::cop::Stage;
-use super::events::Event;
-use super::telemetry::Telemetry;
-use ptwl_common::command::Command;
+use crate::authority::{AuthorityReply, AuthorityRequest};
+use crate::clock::LinkTime;
+use crate::cop::{CommandEnvelope, StatusAck, StatusReport};
+use crate::events::{EventBatch, EventRequest};
+use crate::heartbeat::{FlightHeartbeat, GroundHeartbeat, HeartbeatTimes};
+use crate::resync::{ResyncRequest, ResyncResponse};
+use crate::telemetry::TelemetryFrame;
+
+/// The identifiers every frame carries, at the path they had when they
+/// lived here, so that `ptwl_link::envelope::ConsoleId` and the like keep
+/// working; they are defined in [`crate::ids`].
+pub use crate::ids::{CommandId, ConsoleId, FlightEpoch, InvalidConsoleId, Lane, SessionId};
 
 /// First two bytes of every frame.
 pub const MAGIC: [u8; 2] = *b"PL";
@@ -50,125 +61,6 @@ pub const MAX_FRAME_BYTES: usize = 64 * 1024;
 /// Magic plus version.
 const HEADER_LEN: usize = 3;
 
-/// A ground console's name, unique among the consoles of one mission:
-/// 1–32 characters of `A-Z a-z 0-9 - _`, so it prints safely in refusals.
-#[derive(Clone, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
-#[serde(try_from = "String", into = "String")]
-pub struct ConsoleId(String);
-
-/// A name of 1–`max_len` characters of `A-Z a-z 0-9 - _`: one key-expression
-/// chunk with no wildcard or reserved character, and safe to print. Console
-/// names and robot ids share the rule.
-pub(crate) fn is_plain_name(name: &str, max_len: usize) -> bool {
-    !name.is_empty()
-        && name.len() <= max_len
-        && name
-            .chars()
-            .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')
-}
-
-impl ConsoleId {
-    /// Checks and wraps a console name.
-    pub fn new(name: impl Into<String>) -> Result<Self, InvalidConsoleId> {
-        let name = name.into();
-        if is_plain_name(&name, 32) {
-            Ok(Self(name))
-        } else {
-            Err(InvalidConsoleId(name))
-        }
-    }
-
-    /// The name.
-    pub fn as_str(&self) -> &str {
-        &self.0
-    }
-}
-
-impl TryFrom<String> for ConsoleId {
-    type Error = InvalidConsoleId;
-    fn try_from(s: String) -> Result<Self, Self::Error> {
-        ConsoleId::new(s)
-    }
-}
-
-impl From<ConsoleId> for String {
-    fn from(c: ConsoleId) -> Self {
-        c.0
-    }
-}
-
-impl fmt::Display for ConsoleId {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(&self.0)
-    }
-}
-
-/// A console name that is empty, too long or has characters outside
-/// `A-Z a-z 0-9 - _`.
-#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
-#[error("{0:?} is not a valid console id (1–32 of A-Z, a-z, 0-9, '-', '_')")]
-pub struct InvalidConsoleId(pub String);
-
-/// One run of a ground console program. Must grow across restarts of the
-/// same console (the driver uses the start time in microseconds), so flight
-/// can refuse anything from an older run as stale or replayed.
-#[derive(
-    Clone, Copy, Debug, Default, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize,
-)]
-pub struct SessionId(pub u64);
-
-impl fmt::Display for SessionId {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "s{}", self.0)
-    }
-}
-
-/// One run of the flight program. Must grow across restarts (start time in
-/// microseconds, or a persisted boot counter): ground detects a restarted
-/// flight by a larger epoch and ignores late frames from an older one.
-#[derive(
-    Clone, Copy, Debug, Default, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize,
-)]
-pub struct FlightEpoch(pub u64);
-
-impl fmt::Display for FlightEpoch {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "e{}", self.0)
-    }
-}
-
-/// Which of a console's two sequence spaces a command travels in.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
-pub enum Lane {
-    /// In order, through the bounded window, into the executor's queue.
-    Queued,
-    /// Abort / Hold / Freeze: past the window and the queue, still
-    /// authenticated, deduplicated and acknowledged.
-    Urgent,
-}
-
-/// Names one command for its whole life, on both sides.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
-pub struct CommandId {
-    /// The ground run that numbered it.
-    pub session: SessionId,
-    /// Its sequence space.
-    pub lane: Lane,
-    /// Its number in that space (queued numbers continue across sessions;
-    /// urgent numbers start at 1 in each session).
-    pub seq: u64,
-}
-
-impl fmt::Display for CommandId {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        let lane = match self.lane {
-            Lane::Queued => "q",
-            Lane::Urgent => "u",
-        };
-        write!(f, "{}/{lane}{}", self.session, self.seq)
-    }
-}
-
 /// The authentication tag closing a frame.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub enum Tag {
@@ -176,276 +68,6 @@ pub enum Tag {
     None,
     /// HMAC-SHA256 over the canonical bytes.
     HmacSha256([u8; 32]),
-}
-
-/// A command on its way to flight.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct CommandEnvelope {
-    /// The console that sent it.
-    pub console: ConsoleId,
-    /// Its identity (session, lane, sequence number).
-    pub id: CommandId,
-    /// The flight run it is addressed to: a restarted flight refuses
-    /// commands meant for its predecessor.
-    pub flight_epoch: FlightEpoch,
-    /// When the operator queued it (link clock).
-    pub created_at: LinkTime,
-    /// After this it must never start (link clock).
-    pub expires_at: LinkTime,
-    /// Transmission count, 1 for the first copy: tells a retransmission
-    /// (new attempt) from a replayed or duplicated frame (same attempt).
-    pub attempt: u32,
-    /// What to do.
-    pub command: Command,
-}
-
-impl CommandEnvelope {
-    /// True on the urgent lane.
-    pub fn urgent(&self) -> bool {
-        self.id.lane == Lane::Urgent
-    }
-}
-
-/// Flight's verdict on one command, as of `at`.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct StageReport {
-    /// The command.
-    pub id: CommandId,
-    /// Its stage.
-    pub stage: Stage,
-    /// When it entered that stage (link clock, flight side).
-    pub at: LinkTime,
-}
-
-/// Flight → one console: cumulative acknowledgement plus the stage reports
-/// that console has not confirmed yet.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct StatusReport {
-    /// Addressee.
-    pub console: ConsoleId,
-    /// Sender's run.
-    pub flight_epoch: FlightEpoch,
-    /// The console session flight is tracking; `None` when flight has no
-    /// state for this console (a resync is needed before queued commands).
-    pub session: Option<SessionId>,
-    /// Every queued-lane number below this has been received and decided.
-    pub next_expected: u64,
-    /// Commands accepted and waiting for the executor, all consoles.
-    pub queued_for_execution: u32,
-    /// Unconfirmed stage changes, oldest first.
-    pub reports: Vec<StageReport>,
-    /// Send time (link clock).
-    pub sent_at: LinkTime,
-}
-
-/// "I have seen this stage of this command": lets flight stop repeating it.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-pub struct Confirmation {
-    /// The command.
-    pub id: CommandId,
-    /// [`Stage::ordinal`] of the stage seen.
-    pub ordinal: u8,
-}
-
-/// Console → flight: confirms stage reports.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct StatusAck {
-    /// Sender.
-    pub console: ConsoleId,
-    /// Sender's run.
-    pub session: SessionId,
-    /// The flight run the reports came from.
-    pub flight_epoch: FlightEpoch,
-    /// What was seen.
-    pub confirmed: Vec<Confirmation>,
-}
-
-/// The sender's echo of the last heartbeat it heard, NTP style: gives the
-/// round trip without synchronised clocks, and a clock offset estimate.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-pub struct Echo {
-    /// Sequence number of the heartbeat echoed.
-    pub peer_seq: u64,
-    /// Its send time, on the peer's clock.
-    pub peer_sent_at: LinkTime,
-    /// When it arrived here, on this side's clock.
-    pub received_at: LinkTime,
-}
-
-/// Timestamps common to both heartbeats.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-pub struct HeartbeatTimes {
-    /// Per-sender heartbeat counter: gaps measure loss.
-    pub seq: u64,
-    /// Send time on the sender's clock.
-    pub sent_at: LinkTime,
-    /// Echo of the peer's latest heartbeat, once one has been heard.
-    pub echo: Option<Echo>,
-}
-
-/// Console → flight keep-alive and timing probe.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct GroundHeartbeat {
-    /// Sender.
-    pub console: ConsoleId,
-    /// Sender's run.
-    pub session: SessionId,
-    /// Timing.
-    pub times: HeartbeatTimes,
-}
-
-/// Flight → one console keep-alive, timing probe and summary.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct FlightHeartbeat {
-    /// Addressee (the echo is per console).
-    pub to: ConsoleId,
-    /// Sender's run.
-    pub flight_epoch: FlightEpoch,
-    /// Timing.
-    pub times: HeartbeatTimes,
-    /// Who holds command authority.
-    pub authority: AuthorityState,
-    /// Highest event number logged: a console behind it recovers the rest.
-    pub last_event_seq: u64,
-    /// Commands waiting for the executor, all consoles.
-    pub queued_for_execution: u32,
-    /// False when flight runs in development mode, without authentication.
-    pub authenticated: bool,
-}
-
-/// Console → flight: "tell me your state for my console", after either side
-/// restarted or whenever the console wants a fresh view.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct ResyncRequest {
-    /// Sender.
-    pub console: ConsoleId,
-    /// Sender's run: a newer run than flight knows takes the console's
-    /// channel over.
-    pub session: SessionId,
-    /// Echoed in the response, so a late answer to an older request is ignored.
-    pub nonce: u64,
-    /// Send time.
-    pub sent_at: LinkTime,
-    /// A request older than this is refused (replay protection).
-    pub expires_at: LinkTime,
-    /// The next queued-lane number the console would use; adopted only by a
-    /// flight that has no state for this console (it has just started).
-    pub proposed_next: u64,
-}
-
-/// One command in flight's queue, for a console rebuilding its view.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct QueueEntry {
-    /// The console that sent it.
-    pub console: ConsoleId,
-    /// Its identity.
-    pub id: CommandId,
-    /// Short command name for display.
-    pub name: String,
-    /// Its stage on flight.
-    pub stage: Stage,
-}
-
-/// Flight → console: the truth after a resync.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct ResyncResponse {
-    /// Addressee.
-    pub console: ConsoleId,
-    /// The session now tracked for this console.
-    pub session: SessionId,
-    /// Echo of the request's nonce.
-    pub nonce: u64,
-    /// Sender's run.
-    pub flight_epoch: FlightEpoch,
-    /// The next queued-lane number flight will accept from this console.
-    pub next_expected: u64,
-    /// Every command flight holds that has not finished, all consoles, in
-    /// execution order (running first).
-    pub queue: Vec<QueueEntry>,
-    /// Commands of an older session that were buffered ahead of a gap and
-    /// dropped by this resync (they never ran).
-    pub discarded: Vec<CommandId>,
-    /// Who holds command authority.
-    pub authority: AuthorityState,
-    /// Highest event number logged.
-    pub last_event_seq: u64,
-    /// Send time.
-    pub sent_at: LinkTime,
-}
-
-/// Console → flight: take, confirm or release command authority.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct AuthorityRequest {
-    /// Sender.
-    pub console: ConsoleId,
-    /// Sender's run.
-    pub session: SessionId,
-    /// Per-session counter: a request not newer than the last one seen is
-    /// answered again but not acted on.
-    pub request_id: u64,
-    /// Send time.
-    pub sent_at: LinkTime,
-    /// A request older than this is refused (replay protection).
-    pub expires_at: LinkTime,
-    /// What is asked.
-    pub action: AuthorityAction,
-}
-
-/// Flight → one console or all: the outcome of an authority request, or a
-/// change everyone must hear about.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct AuthorityReply {
-    /// Addressee; `None` for all consoles.
-    pub to: Option<ConsoleId>,
-    /// Sender's run.
-    pub flight_epoch: FlightEpoch,
-    /// The request answered, when this is an answer.
-    pub request_id: Option<u64>,
-    /// What happened.
-    pub outcome: AuthorityOutcome,
-    /// Authority after it.
-    pub state: AuthorityState,
-    /// Send time.
-    pub sent_at: LinkTime,
-}
-
-/// Flight → all: one decimated telemetry sample.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct TelemetryFrame {
-    /// Sender's run.
-    pub flight_epoch: FlightEpoch,
-    /// Per-epoch counter: gaps show telemetry loss.
-    pub seq: u64,
-    /// Send time (link clock): ground shows the sample's age from it.
-    pub sent_at: LinkTime,
-    /// The sample.
-    pub sample: Telemetry,
-}
-
-/// Flight → one console or all: reliable events, in order.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct EventBatch {
-    /// Addressee; `None` for all consoles (new events).
-    pub to: Option<ConsoleId>,
-    /// Sender's run (event numbers restart with it).
-    pub flight_epoch: FlightEpoch,
-    /// Oldest event flight still holds: anything older is lost for good.
-    pub first_available: u64,
-    /// Highest event number logged.
-    pub last_seq: u64,
-    /// Events, ascending.
-    pub events: Vec<Event>,
-}
-
-/// Console → flight: "send me events from this number on".
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct EventRequest {
-    /// Sender.
-    pub console: ConsoleId,
-    /// The run whose events are asked for.
-    pub flight_epoch: FlightEpoch,
-    /// First event number wanted.
-    pub from_seq: u64,
 }
 
 /// Everything that crosses the link.
@@ -603,6 +225,29 @@ impl Message {
     }
 }
 
+/// Where an outgoing frame goes: the one addressing both endpoints use, so
+/// a driver maps it to its keys without knowing which endpoint produced it.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum Destination {
+    /// Ground → flight.
+    Flight,
+    /// Flight → every console.
+    AllConsoles,
+    /// Flight → one console.
+    Console(ConsoleId),
+}
+
+/// One sealed frame to send, as an endpoint's `poll` returns it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Outgoing {
+    /// Addressee.
+    pub to: Destination,
+    /// What it is (drivers may pick a key or QoS by kind).
+    pub kind: MessageKind,
+    /// The sealed frame.
+    pub bytes: Vec<u8>,
+}
+
 /// Why bytes are not a frame this build can read.
 #[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
 pub enum WireError {
@@ -718,61 +363,14 @@ pub fn decode(bytes: &[u8]) -> Result<Decoded<'_>, WireError> {
 }
 
 #[cfg(test)]
-pub(crate) mod tests {
+mod tests {
     use super::*;
+    use crate::test_support::{console, sample_commands};
     use proptest::prelude::*;
-    use ptwl_common::command::Command;
 
     use nalgebra::Vector3;
-    use ptwl_common::command::{
-        BehaviourCommand, DitherMode, DitherParams, ExitCondition, ExitReason, FlightTime,
-        GainSpec, PtwlParams, RweParams, SafetyCause, TaskAxis, TaskFrameSpec, WrenchThresholds,
-    };
-    use ptwl_common::spatial::{Axis6, AxisMask, Pose, Wrench};
-
-    pub(crate) fn sample_commands() -> Vec<Command> {
-        let mut ptwl = PtwlParams::new(Vector3::new(0.0, 0.0, -0.03), Vector3::new(0.0, 0.1, 0.0));
-        ptwl.gains = Some(GainSpec::Profile { name: "peg".into() });
-        ptwl.thresholds = Some(WrenchThresholds::uniform(15.0, 1.5));
-        ptwl.task_frame = TaskFrameSpec::Fixed {
-            pose: Pose::new(
-                Vector3::new(0.3, 0.0, 0.2),
-                nalgebra::UnitQuaternion::identity(),
-            ),
-        };
-        vec![
-            Command::Behaviour(BehaviourCommand::Ptwl(ptwl)),
-            Command::Behaviour(BehaviourCommand::Rwe(RweParams {
-                keep: AxisMask::of(&[Axis6::Fz]),
-                duration_s: 5.0,
-                early_exit: Some(WrenchThresholds::uniform(1.0, 0.1)),
-                task_frame: TaskFrameSpec::Base,
-            })),
-            Command::Behaviour(BehaviourCommand::Dither(DitherParams {
-                mode: DitherMode::TranslationalPush,
-                axis: TaskAxis::Z,
-                radius_m: 0.005,
-                angle_rad: 0.0,
-                frequency_hz: 1.0,
-                depth_m: 0.01,
-                duration_s: 5.0,
-                thresholds: None,
-                progress_m: Some(0.004),
-                gains: Some(GainSpec::Diagonal {
-                    stiffness: [500.0, 500.0, 500.0, 20.0, 20.0, 20.0],
-                    damping: [900.0, 900.0, 900.0, 30.0, 30.0, 30.0],
-                }),
-                task_frame: TaskFrameSpec::Port,
-            })),
-            Command::SelectProfile { name: "peg".into() },
-            Command::Enable,
-            Command::Freeze,
-            Command::Hold,
-            Command::Abort,
-            Command::Tare,
-            Command::ClearSafety,
-        ]
-    }
+    use ptwl_common::command::{Command, ExitCondition, ExitReason, FlightTime, SafetyCause};
+    use ptwl_common::spatial::{Axis6, Pose, Wrench};
 
     #[test]
     fn every_command_shape_round_trips_through_postcard() {
@@ -826,10 +424,6 @@ pub(crate) mod tests {
             let bytes = postcard::to_stdvec(&e).unwrap();
             assert_eq!(postcard::from_bytes::<ExitCondition>(&bytes).unwrap(), e);
         }
-    }
-
-    pub(crate) fn console(name: &str) -> ConsoleId {
-        ConsoleId::new(name).unwrap()
     }
 
     fn heartbeat() -> Message {
@@ -953,53 +547,6 @@ pub(crate) mod tests {
     fn any_command() -> impl Strategy<Value = Command> {
         let all = sample_commands();
         (0..all.len()).prop_map(move |i| all[i].clone())
-    }
-
-    #[test]
-    fn frames_are_compact_next_to_json() {
-        let a = crate::auth::Authenticator::keyed(crate::auth::LinkKey::from_bytes([1; 32]));
-        let big = 1_700_000_000_000_000;
-        let t = LinkTime(1.7e9);
-        let mut messages: Vec<Message> = sample_commands()
-            .into_iter()
-            .map(|command| {
-                Message::Command(CommandEnvelope {
-                    console: console("ops-1"),
-                    id: CommandId {
-                        session: SessionId(big),
-                        lane: Lane::Queued,
-                        seq: 1234,
-                    },
-                    flight_epoch: FlightEpoch(big),
-                    created_at: t,
-                    expires_at: t.plus(300.0),
-                    attempt: 1,
-                    command,
-                })
-            })
-            .collect();
-        messages.push(Message::GroundHeartbeat(GroundHeartbeat {
-            console: console("ops-1"),
-            session: SessionId(big),
-            times: HeartbeatTimes {
-                seq: 100,
-                sent_at: t,
-                echo: Some(Echo {
-                    peer_seq: 99,
-                    peer_sent_at: t,
-                    received_at: t,
-                }),
-            },
-        }));
-        for m in &messages {
-            let sealed = a.seal(m).unwrap().len();
-            let json = serde_json::to_string(m).unwrap().len();
-            assert!(
-                sealed <= 300 && 2 * sealed < json,
-                "{:?}: {sealed} vs json {json}",
-                m.kind()
-            );
-        }
     }
 
     proptest! {

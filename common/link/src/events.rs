@@ -16,10 +16,11 @@ use std::fmt;
 
 use serde::{Deserialize, Serialize};
 
-use super::clock::LinkTime;
-use super::cop::{CopConfig, RejectReason, RttEstimator};
-use super::envelope::{CommandId, ConsoleId, EventBatch, EventRequest, FlightEpoch, SessionId};
-use super::policy::LinkLossAction;
+use crate::clock::LinkTime;
+use crate::cop::{CopConfig, RejectReason};
+use crate::ids::{CommandId, ConsoleId, FlightEpoch, SessionId};
+use crate::policy::LinkLossAction;
+use crate::rtt::RttEstimator;
 use ptwl_common::command::{ExitCondition, SafetyCause};
 
 /// What happened.
@@ -195,6 +196,32 @@ pub struct Event {
     pub at: LinkTime,
     /// What.
     pub kind: EventKind,
+}
+
+/// Flight → one console or all: reliable events, in order.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EventBatch {
+    /// Addressee; `None` for all consoles (new events).
+    pub to: Option<ConsoleId>,
+    /// Sender's run (event numbers restart with it).
+    pub flight_epoch: FlightEpoch,
+    /// Oldest event flight still holds: anything older is lost for good.
+    pub first_available: u64,
+    /// Highest event number logged.
+    pub last_seq: u64,
+    /// Events, ascending.
+    pub events: Vec<Event>,
+}
+
+/// Console → flight: "send me events from this number on".
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EventRequest {
+    /// Sender.
+    pub console: ConsoleId,
+    /// The run whose events are asked for.
+    pub flight_epoch: FlightEpoch,
+    /// First event number wanted.
+    pub from_seq: u64,
 }
 
 /// Flight's bounded event history.
@@ -414,7 +441,7 @@ impl EventInbox {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::envelope::tests::console;
+    use crate::test_support::console;
 
     fn batch(log: &EventLog, events: Vec<Event>, to: Option<ConsoleId>) -> EventBatch {
         EventBatch {

@@ -3,13 +3,14 @@
 //! so the same executor runs against the zenoh driver's port on the robot
 //! (`ptwl-link-zenoh`) and against a [`FlightLink`] in lockstep tests.
 
+use crate::clock::LinkTime;
 use crate::cop::ExecutorReport;
-use crate::envelope::{CommandId, ConsoleId};
 use crate::events::EventKind;
+use crate::flight::FlightLink;
+use crate::ids::{CommandId, ConsoleId};
 use crate::receiver::Delivered;
 use crate::status::LinkHealth;
 use crate::telemetry::Telemetry;
-use crate::{FlightLink, LinkTime};
 
 /// What the executor needs from the link, as one trait so the same
 /// executor runs against the zenoh driver's `ExecutorPort` on the robot

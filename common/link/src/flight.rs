@@ -15,41 +15,23 @@ use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};
 
-use super::auth::Authenticator;
-use super::authority::{AuthorityArbiter, AuthorityConfig, AuthorityState};
-use super::clock::{LinkTime, earliest};
-use super::cop::{CopConfig, ExecutorReport};
-use super::envelope::{
-    CommandId, ConsoleId, EventBatch, FlightEpoch, FlightHeartbeat, HeartbeatTimes, Message,
-    MessageKind, ResyncResponse, TelemetryFrame, decode,
-};
-use super::events::{EventKind, EventLog};
-use super::receiver::{CommandReceiver, Delivered, ReceiverInput, ReceiverOutput, ReportError};
-use super::status::{LinkHealth, LinkMonitor, LinkStatus, MonitorConfig};
-use super::telemetry::Telemetry;
+use crate::auth::Authenticator;
+use crate::authority::{AuthorityArbiter, AuthorityConfig, AuthorityState};
+use crate::clock::{LinkTime, earliest};
+use crate::cop::{CopConfig, ExecutorReport};
+use crate::envelope::{Message, decode};
+use crate::events::{Event, EventBatch, EventKind, EventLog};
+use crate::heartbeat::{FlightHeartbeat, HeartbeatTimes};
+use crate::ids::{CommandId, ConsoleId, FlightEpoch};
+use crate::receiver::{CommandReceiver, Delivered, ReceiverInput, ReceiverOutput, ReportError};
+use crate::resync::ResyncResponse;
+use crate::status::{LinkHealth, LinkMonitor, LinkStatus, MonitorConfig};
+use crate::telemetry::{Telemetry, TelemetryFrame};
+
+/// Kept at the path they had when flight defined them; they are
+/// [`crate::envelope`]'s, shared with the ground endpoint.
+pub use crate::envelope::{Destination, Outgoing};
 use ptwl_common::config::{Invalid, Validate, check_range};
-
-/// Where an outgoing frame goes.
-#[derive(Clone, Debug, PartialEq, Eq)]
-pub enum Destination {
-    /// Ground → flight.
-    Flight,
-    /// Flight → every console.
-    AllConsoles,
-    /// Flight → one console.
-    Console(ConsoleId),
-}
-
-/// One frame to send.
-#[derive(Clone, Debug, PartialEq)]
-pub struct Outgoing {
-    /// Addressee.
-    pub to: Destination,
-    /// What it is (drivers may pick a key or QoS by kind).
-    pub kind: MessageKind,
-    /// The sealed frame.
-    pub bytes: Vec<u8>,
-}
 
 /// Flight link settings.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -252,7 +234,7 @@ impl FlightLink {
         self.collect_receiver_events();
     }
 
-    fn event_batch(&self, to: Option<ConsoleId>, events: Vec<super::events::Event>) -> EventBatch {
+    fn event_batch(&self, to: Option<ConsoleId>, events: Vec<Event>) -> EventBatch {
         EventBatch {
             to,
             flight_epoch: self.epoch,
@@ -504,8 +486,9 @@ fn sender_of(m: &Message) -> Option<&ConsoleId> {
 mod tests {
     use super::*;
     use crate::auth::{DevelopmentMode, LinkKey};
-    use crate::envelope::tests::console;
-    use crate::envelope::{GroundHeartbeat, HeartbeatTimes, SessionId};
+    use crate::heartbeat::GroundHeartbeat;
+    use crate::ids::SessionId;
+    use crate::test_support::console;
 
     #[test]
     fn forged_and_misdirected_frames_become_events() {

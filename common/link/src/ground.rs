@@ -8,17 +8,17 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::auth::Authenticator;
-use super::authority::{AuthorityClient, AuthorityNotice};
-use super::clock::{LinkTime, earliest};
-use super::cop::CopConfig;
-use super::envelope::{
-    ConsoleId, FlightEpoch, GroundHeartbeat, HeartbeatTimes, Message, SessionId, TelemetryFrame,
-};
-use super::events::{Event, EventInbox};
-use super::flight::{Destination, Outgoing};
-use super::sender::{CommandSender, SenderInput, SenderNotice, SenderOutput, Ticket};
-use super::status::{LinkMonitor, LinkStatus, MonitorConfig};
+use crate::auth::Authenticator;
+use crate::authority::{AuthorityClient, AuthorityNotice};
+use crate::clock::{LinkTime, earliest};
+use crate::cop::CopConfig;
+use crate::envelope::{Destination, Message, Outgoing};
+use crate::events::{Event, EventInbox};
+use crate::heartbeat::{GroundHeartbeat, HeartbeatTimes};
+use crate::ids::{ConsoleId, FlightEpoch, SessionId};
+use crate::sender::{CommandSender, SenderInput, SenderNotice, SenderOutput, Ticket};
+use crate::status::{LinkMonitor, LinkStatus, MonitorConfig};
+use crate::telemetry::TelemetryFrame;
 use ptwl_common::command::{Command, CommandError};
 use ptwl_common::config::{Invalid, Validate};
 

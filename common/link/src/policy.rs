@@ -9,7 +9,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::status::LinkHealth;
+use crate::status::LinkHealth;
 use ptwl_common::config::{Invalid, Validate, check_range};
 
 /// The configured behaviour on link loss.

@@ -19,7 +19,7 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
-use super::clock::LinkTime;
+use crate::clock::LinkTime;
 use ptwl_common::config::load::{ConfigError, join_key, load_toml, parse_toml};
 use ptwl_common::config::{Invalid, Validate, check_range};
 

@@ -21,13 +21,15 @@
 
 use std::collections::{BTreeMap, VecDeque};
 
-use super::clock::LinkTime;
-use super::cop::{CopConfig, ExecutorReport, RejectReason, RttEstimator, Stage};
-use super::envelope::{
-    CommandEnvelope, CommandId, ConsoleId, FlightEpoch, Lane, QueueEntry, ResyncRequest, SessionId,
-    StageReport, StatusAck, StatusReport,
+use crate::clock::LinkTime;
+use crate::cop::{
+    CommandEnvelope, CopConfig, ExecutorReport, RejectReason, Stage, StageReport, StatusAck,
+    StatusReport,
 };
-use super::events::EventKind;
+use crate::events::EventKind;
+use crate::ids::{CommandId, ConsoleId, FlightEpoch, Lane, SessionId};
+use crate::resync::{QueueEntry, ResyncRequest};
+use crate::rtt::RttEstimator;
 use ptwl_common::command::Command;
 
 /// A command handed to the executor.
@@ -839,8 +841,8 @@ impl CommandReceiver {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::envelope::Confirmation;
-    use crate::envelope::tests::console;
+    use crate::cop::Confirmation;
+    use crate::test_support::console;
     use ptwl_common::command::{BehaviourCommand, RweParams};
 
     const E: FlightEpoch = FlightEpoch(100);

@@ -12,12 +12,13 @@
 use std::collections::{BTreeMap, VecDeque};
 use std::fmt;
 
-use super::clock::{LinkTime, earliest};
-use super::cop::{CopConfig, RttEstimator, Stage};
-use super::envelope::{
-    CommandEnvelope, CommandId, Confirmation, ConsoleId, FlightEpoch, Lane, QueueEntry,
-    ResyncRequest, ResyncResponse, SessionId, StageReport, StatusAck, StatusReport,
+use crate::clock::{LinkTime, earliest};
+use crate::cop::{
+    CommandEnvelope, Confirmation, CopConfig, Stage, StageReport, StatusAck, StatusReport,
 };
+use crate::ids::{CommandId, ConsoleId, FlightEpoch, Lane, SessionId};
+use crate::resync::{QueueEntry, ResyncRequest, ResyncResponse};
+use crate::rtt::RttEstimator;
 use ptwl_common::command::{Command, CommandError};
 
 /// Ground's handle on a command from the moment it is queued (before it
@@ -822,7 +823,7 @@ impl CommandSender {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::envelope::tests::console;
+    use crate::test_support::console;
     use ptwl_common::command::{BehaviourCommand, RweParams};
 
     const E: FlightEpoch = FlightEpoch(50);

@@ -19,13 +19,16 @@
 //! and `development_unauthenticated = true` must be given, so a file that
 //! forgets its key is refused rather than run open.
 
-use std::fmt;
 use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
 use crate::flight::FlightLinkConfig;
 use crate::policy::LinkLossConfig;
+
+/// Kept at the path they had when they lived here; they are
+/// [`crate::ids`]'s, beside the console names that share their rule.
+pub use crate::ids::{InvalidRobotId, RobotId};
 use ptwl_common::config::{Invalid, Validate, check_range};
 
 /// The `[link.transport]` settings both programs read.
@@ -105,53 +108,6 @@ impl Validate for TransportConfig {
         check_endpoints("listen", &self.listen)?;
         check_endpoints("connect", &self.connect)?;
         check_range("one_way_delay_s", self.one_way_delay_s, 0.0, 3600.0)
-    }
-}
-
-/// Which robot a link serves: scopes every key expression.
-#[derive(Clone, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
-#[serde(try_from = "String", into = "String")]
-pub struct RobotId(String);
-
-/// A robot id outside 1–64 characters of `A-Z a-z 0-9 - _`.
-#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
-#[error("{0:?} is not a valid robot id (1–64 of A-Z, a-z, 0-9, '-', '_')")]
-pub struct InvalidRobotId(pub String);
-
-impl RobotId {
-    /// Checks and wraps a robot id. The character set keeps it a single
-    /// key-expression chunk with no wildcard or reserved characters.
-    pub fn new(name: impl Into<String>) -> Result<Self, InvalidRobotId> {
-        let name = name.into();
-        if crate::envelope::is_plain_name(&name, 64) {
-            Ok(Self(name))
-        } else {
-            Err(InvalidRobotId(name))
-        }
-    }
-
-    /// The id.
-    pub fn as_str(&self) -> &str {
-        &self.0
-    }
-}
-
-impl TryFrom<String> for RobotId {
-    type Error = InvalidRobotId;
-    fn try_from(s: String) -> Result<Self, Self::Error> {
-        RobotId::new(s)
-    }
-}
-
-impl From<RobotId> for String {
-    fn from(r: RobotId) -> Self {
-        r.0
-    }
-}
-
-impl fmt::Display for RobotId {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(&self.0)
     }
 }
 

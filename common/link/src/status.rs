@@ -20,8 +20,8 @@ use std::fmt;
 
 use serde::{Deserialize, Serialize};
 
-use super::clock::LinkTime;
-use super::envelope::{Echo, HeartbeatTimes};
+use crate::clock::LinkTime;
+use crate::heartbeat::{Echo, HeartbeatTimes};
 use ptwl_common::config::{Invalid, Validate, check_range};
 
 /// Heartbeat and blackout settings.

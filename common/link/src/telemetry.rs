@@ -8,7 +8,8 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::envelope::CommandId;
+use crate::clock::LinkTime;
+use crate::ids::{CommandId, FlightEpoch};
 use ptwl_common::command::{FlightTime, SafetyCause};
 use ptwl_common::spatial::{Attractor, Base, Joints, Port, Pose, Task, Wrench};
 
@@ -88,10 +89,23 @@ impl Telemetry {
     }
 }
 
+/// Flight → all: one decimated telemetry sample.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TelemetryFrame {
+    /// Sender's run.
+    pub flight_epoch: FlightEpoch,
+    /// Per-epoch counter: gaps show telemetry loss.
+    pub seq: u64,
+    /// Send time (link clock): ground shows the sample's age from it.
+    pub sent_at: LinkTime,
+    /// The sample.
+    pub sample: Telemetry,
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::envelope::{Lane, SessionId};
+    use crate::ids::{Lane, SessionId};
     use nalgebra::Vector3;
 
     #[derive(Debug, PartialEq, Serialize, Deserialize)]

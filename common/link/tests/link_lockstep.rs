@@ -12,16 +12,17 @@ use ptwl_common::command::{
 use ptwl_common::spatial::{Pose, Wrench};
 use ptwl_link::auth::{Authenticator, LinkKey};
 use ptwl_link::authority::{AuthorityNotice, AuthorityRefusal};
-use ptwl_link::envelope::QueueEntry;
 use ptwl_link::events::{Event, EventKind};
-use ptwl_link::flight::{Destination, FlightLinkConfig};
+use ptwl_link::flight::FlightLinkConfig;
 use ptwl_link::ground::{GroundLinkConfig, GroundNotice};
 use ptwl_link::profile::Blackout;
 use ptwl_link::receiver::Delivered;
+use ptwl_link::resync::QueueEntry;
 use ptwl_link::sender::{Origin, SenderNotice, Ticket};
 use ptwl_link::{
-    CommandId, ConsoleId, CopConfig, ExecutorReport, FlightEpoch, FlightLink, GroundLink,
-    LinkEmulator, LinkPresets, LinkProfile, LinkTime, Message, RejectReason, SessionId, Stage,
+    CommandId, ConsoleId, CopConfig, Destination, ExecutorReport, FlightEpoch, FlightLink,
+    GroundLink, LinkEmulator, LinkPresets, LinkProfile, LinkTime, Message, RejectReason, SessionId,
+    Stage,
 };
 
 const KEY: [u8; 32] = [0x5a; 32];

@@ -61,6 +61,10 @@ impl WallClock {
     }
 }
 
+/// Sleep at least this long when every deadline is already due, so a
+/// deadline stuck in the past cannot make a driver spin.
+pub(crate) const MIN_SLEEP_S: f64 = 0.0005;
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -31,7 +31,7 @@ use ptwl_common::config::Validate;
 
 use zenoh::Config;
 
-use super::TransportError;
+use crate::error::TransportError;
 pub use ptwl_link::settings::TransportConfig;
 
 /// Which program opens the session.
@@ -116,7 +116,7 @@ fn current_ms(config: &Config, key: &str) -> Option<u64> {
 /// what is set and how the JSON5 file merges).
 pub fn session_config(cfg: &TransportConfig, role: Role) -> Result<Config, TransportError> {
     cfg.validate()
-        .map_err(|e| TransportError::Config(format!("{}: {}", e.key, e.message)))?;
+        .map_err(|e| TransportError::Config(e.to_string()))?;
     let mut config = match &cfg.zenoh_config {
         Some(path) => Config::from_file(path).map_err(|e| zerr(&path.display().to_string(), e))?,
         None => Config::default(),

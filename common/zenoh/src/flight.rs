@@ -31,18 +31,19 @@ use std::collections::VecDeque;
 
 use tokio::sync::{mpsc, oneshot};
 
-use super::clock::WallClock;
-use super::config::{Role, TransportConfig, session_config};
-use super::emulation::{EmulationConfig, LegStats, Legs};
-use super::keys::{Channel, Keys};
-use super::wire::{Wire, WireStats};
-use super::{MIN_SLEEP_S, TransportError};
+use crate::clock::{MIN_SLEEP_S, WallClock};
+use crate::config::{Role, TransportConfig, session_config};
+use crate::emulation::{EmulationConfig, LegStats, Legs};
+use crate::error::TransportError;
+use crate::keys::{Channel, Keys};
+use crate::wire::{Wire, WireStats};
 use ptwl_link::auth::Authenticator;
 use ptwl_link::clock::{LinkTime, earliest};
 use ptwl_link::cop::ExecutorReport;
-use ptwl_link::envelope::{CommandId, ConsoleId, FlightEpoch};
+use ptwl_link::envelope::Outgoing;
 use ptwl_link::events::EventKind;
-use ptwl_link::flight::{FlightLink, FlightLinkConfig, Outgoing};
+use ptwl_link::flight::{FlightLink, FlightLinkConfig};
+use ptwl_link::ids::{CommandId, ConsoleId, FlightEpoch};
 use ptwl_link::profile::LinkProfile;
 use ptwl_link::receiver::Delivered;
 use ptwl_link::status::LinkHealth;
@@ -665,7 +666,7 @@ impl ptwl_link::executor::ExecutorLink for ExecutorPort {
 mod tests {
     use super::*;
     use ptwl_common::command::{Command, FlightTime};
-    use ptwl_link::envelope::{Lane, SessionId};
+    use ptwl_link::ids::{Lane, SessionId};
 
     fn delivered(seq: u64) -> Delivered {
         Delivered {

@@ -13,20 +13,20 @@ use std::collections::HashMap;
 
 use tokio::sync::{broadcast, mpsc, oneshot};
 
-use super::clock::WallClock;
-use super::config::{Role, TransportConfig, session_config};
-use super::emulation::{EmulationConfig, LegStats, Legs};
-use super::keys::{Channel, Keys};
-use super::wire::{Wire, WireStats};
-use super::{MIN_SLEEP_S, TransportError};
+use crate::clock::{MIN_SLEEP_S, WallClock};
+use crate::config::{Role, TransportConfig, session_config};
+use crate::emulation::{EmulationConfig, LegStats, Legs};
+use crate::error::TransportError;
+use crate::keys::{Channel, Keys};
+use crate::wire::{Wire, WireStats};
 use ptwl_common::command::Command;
 use ptwl_link::auth::Authenticator;
 use ptwl_link::clock::{LinkTime, earliest};
 use ptwl_link::cop::Stage;
-use ptwl_link::envelope::{CommandId, ConsoleId, FlightEpoch, SessionId};
+use ptwl_link::envelope::Outgoing;
 use ptwl_link::events::Event;
-use ptwl_link::flight::Outgoing;
 use ptwl_link::ground::{GroundLink, GroundLinkConfig, GroundNotice, ReceivedTelemetry};
+use ptwl_link::ids::{CommandId, ConsoleId, FlightEpoch, SessionId};
 use ptwl_link::profile::LinkProfile;
 use ptwl_link::sender::Ticket;
 use ptwl_link::status::{LinkHealth, LinkStatus};

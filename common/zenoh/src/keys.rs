@@ -32,10 +32,10 @@
 
 use zenoh::qos::{CongestionControl, Priority};
 
-use ptwl_link::envelope::{ConsoleId, Lane, Message, MessageKind, decode};
-use ptwl_link::flight::Destination;
+use ptwl_link::envelope::{Destination, Message, MessageKind, decode};
+use ptwl_link::ids::{ConsoleId, Lane};
 
-pub use ptwl_link::settings::{InvalidRobotId, RobotId};
+pub use ptwl_link::ids::{InvalidRobotId, RobotId};
 
 /// One logical channel: a key suffix with its QoS.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]

@@ -47,6 +47,7 @@
 //! # Layout
 //! - [`keys`]: robot ids, key expressions, channels and their QoS.
 //! - [`config`]: `[link.transport]` settings → zenoh `Config`; timeouts.
+//! - [`error`]: [`TransportError`], what a transport call can fail with.
 //! - [`clock`]: [`clock::WallClock`], link time for real runs.
 //! - [`emulation`]: the emulator legs inside the drivers.
 //! - `wire` (private): the session as a non-blocking byte pipe.
@@ -56,6 +57,7 @@
 pub mod clock;
 pub mod config;
 pub mod emulation;
+pub mod error;
 pub mod flight;
 pub mod ground;
 pub mod keys;
@@ -64,36 +66,8 @@ mod wire;
 pub use clock::WallClock;
 pub use config::{Role, TransportConfig};
 pub use emulation::{EmulationConfig, LegStats};
+pub use error::TransportError;
 pub use flight::{ExecutorPort, FlightHandle, FlightSettings};
 pub use ground::{GroundHandle, GroundSettings, GroundUpdate};
 pub use keys::{Channel, Keys, RobotId};
 pub use wire::{ChannelStats, WireStats};
-
-use ptwl_common::command::CommandError;
-
-/// Why a transport call failed.
-#[derive(Debug, thiserror::Error)]
-pub enum TransportError {
-    /// The settings (ours or the zenoh JSON5 file) are unusable.
-    #[error("link transport configuration: {0}")]
-    Config(String),
-    /// Zenoh refused to open, subscribe or publish.
-    #[error("zenoh: {0}")]
-    Zenoh(String),
-    /// The driver task has ended (shut down, or its runtime stopped).
-    #[error("the link driver has stopped")]
-    Stopped,
-    /// The command was refused before it was queued.
-    #[error("command refused: {0}")]
-    Command(#[from] CommandError),
-}
-
-impl From<keys::InvalidRobotId> for TransportError {
-    fn from(e: keys::InvalidRobotId) -> Self {
-        TransportError::Config(e.to_string())
-    }
-}
-
-/// Sleep at least this long when every deadline is already due, so a
-/// deadline stuck in the past cannot make a driver spin.
-pub(crate) const MIN_SLEEP_S: f64 = 0.0005;

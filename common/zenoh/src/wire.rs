@@ -17,8 +17,8 @@ use tokio::task::JoinHandle;
 use zenoh::Session;
 use zenoh::pubsub::{Publisher, Subscriber};
 
-use super::TransportError;
-use super::keys::Channel;
+use crate::error::TransportError;
+use crate::keys::Channel;
 
 /// Frames waiting for the publisher task.
 const OUTBOUND_CAPACITY: usize = 4096;
