@@ -254,93 +254,21 @@ impl AuthorityArbiter {
         }
     }
 
-    /// Acts on one (authenticated) request; returns the replies to send.
+    /// Acts on one (authenticated) request; returns the replies to send
+    /// (the answer first, then a revocation for a holder it displaced).
     /// The state changed when `state().generation` moved.
+    #[must_use = "the replies tell consoles who holds authority; send them"]
     pub fn handle(&mut self, now: LinkTime, req: &AuthorityRequest) -> Vec<AuthorityReply> {
-        let me = req.console.clone();
+        let me = &req.console;
         let rid = Some(req.request_id);
-        if now >= req.expires_at {
-            return vec![self.reply(
-                now,
-                Some(me),
-                rid,
-                AuthorityOutcome::Refused(AuthorityRefusal::Stale),
-            )];
+        if let Some(again) = self.answer_without_acting(now, req) {
+            return vec![self.reply(now, Some(me.clone()), rid, again)];
         }
-        if let Some(last) = self.last.get(&me) {
-            if req.session < last.session {
-                let refused = AuthorityOutcome::Refused(AuthorityRefusal::Stale);
-                return vec![self.reply(now, Some(me), rid, refused)];
-            }
-            if req.session == last.session && req.request_id <= last.request_id {
-                // A retransmission: answer again, do not act again.
-                let again = if req.request_id == last.request_id {
-                    last.outcome.clone()
-                } else {
-                    AuthorityOutcome::Refused(AuthorityRefusal::Stale)
-                };
-                return vec![self.reply(now, Some(me), rid, again)];
-            }
-        }
-        let mut out = Vec::new();
-        let outcome = match req.action {
-            AuthorityAction::Query => AuthorityOutcome::State,
-            AuthorityAction::Take { force } => match &self.state.holder {
-                Some(h) if *h == me => AuthorityOutcome::Granted { holder: me.clone() },
-                Some(h) if !force => AuthorityOutcome::Refused(AuthorityRefusal::HeldBy(h.clone())),
-                _ => {
-                    let token = self.next_token;
-                    self.next_token += 1;
-                    let expires_at = now.plus(self.cfg.offer_timeout_s);
-                    self.offers.insert(
-                        me.clone(),
-                        Offer {
-                            token,
-                            force,
-                            expires_at,
-                        },
-                    );
-                    AuthorityOutcome::Offer { token, expires_at }
-                }
-            },
-            AuthorityAction::Confirm { token } => match self.offers.get(&me) {
-                Some(o) if o.token != token => AuthorityOutcome::Refused(AuthorityRefusal::NoOffer),
-                None => AuthorityOutcome::Refused(AuthorityRefusal::NoOffer),
-                Some(o) if now >= o.expires_at => {
-                    self.offers.remove(&me);
-                    AuthorityOutcome::Refused(AuthorityRefusal::OfferExpired)
-                }
-                Some(o) => match self.state.holder.clone() {
-                    // Someone else took it between offer and confirmation.
-                    Some(h) if h != me && !o.force => {
-                        self.offers.remove(&me);
-                        AuthorityOutcome::Refused(AuthorityRefusal::HeldBy(h))
-                    }
-                    previous => {
-                        self.offers.remove(&me);
-                        self.state.holder = Some(me.clone());
-                        self.state.generation += 1;
-                        if let Some(p) = previous.filter(|p| *p != me) {
-                            out.push(self.reply(
-                                now,
-                                Some(p),
-                                None,
-                                AuthorityOutcome::Revoked { by: me.clone() },
-                            ));
-                        }
-                        AuthorityOutcome::Granted { holder: me.clone() }
-                    }
-                },
-            },
-            AuthorityAction::Release => {
-                if self.state.holder.as_ref() == Some(&me) {
-                    self.state.holder = None;
-                    self.state.generation += 1;
-                    AuthorityOutcome::Released { by: me.clone() }
-                } else {
-                    AuthorityOutcome::Refused(AuthorityRefusal::NotHolder)
-                }
-            }
+        let (outcome, revoked) = match req.action {
+            AuthorityAction::Query => (AuthorityOutcome::State, None),
+            AuthorityAction::Take { force } => (self.take(now, me, force), None),
+            AuthorityAction::Confirm { token } => self.confirm(now, me, token),
+            AuthorityAction::Release => (self.release(me), None),
         };
         self.last.insert(
             me.clone(),
@@ -353,10 +281,107 @@ impl AuthorityArbiter {
         // Changes go to everyone; everything else only to the requester.
         let to = match outcome {
             AuthorityOutcome::Granted { .. } | AuthorityOutcome::Released { .. } => None,
-            _ => Some(me),
+            _ => Some(me.clone()),
         };
-        out.insert(0, self.reply(now, to, rid, outcome));
+        let mut out = vec![self.reply(now, to, rid, outcome)];
+        out.extend(revoked.map(|previous| {
+            let revoked = AuthorityOutcome::Revoked { by: me.clone() };
+            self.reply(now, Some(previous), None, revoked)
+        }));
         out
+    }
+
+    /// The answer to a request that must not be acted on: expired, from an
+    /// older session of its console, or not newer than the last one seen
+    /// (a retransmission is answered again, not acted on again).
+    fn answer_without_acting(
+        &self,
+        now: LinkTime,
+        req: &AuthorityRequest,
+    ) -> Option<AuthorityOutcome> {
+        let stale = AuthorityOutcome::Refused(AuthorityRefusal::Stale);
+        if now >= req.expires_at {
+            return Some(stale);
+        }
+        let last = self.last.get(&req.console)?;
+        if req.session < last.session {
+            return Some(stale);
+        }
+        if req.session == last.session && req.request_id <= last.request_id {
+            let again = if req.request_id == last.request_id {
+                last.outcome.clone()
+            } else {
+                stale
+            };
+            return Some(again);
+        }
+        None
+    }
+
+    /// `Take`: granted at once to the holder itself, refused over another
+    /// holder without `force`, else an offer to confirm.
+    fn take(&mut self, now: LinkTime, me: &ConsoleId, force: bool) -> AuthorityOutcome {
+        match &self.state.holder {
+            Some(h) if h == me => AuthorityOutcome::Granted { holder: me.clone() },
+            Some(h) if !force => AuthorityOutcome::Refused(AuthorityRefusal::HeldBy(h.clone())),
+            _ => {
+                let token = self.next_token;
+                self.next_token += 1;
+                let expires_at = now.plus(self.cfg.offer_timeout_s);
+                let offer = Offer {
+                    token,
+                    force,
+                    expires_at,
+                };
+                self.offers.insert(me.clone(), offer);
+                AuthorityOutcome::Offer { token, expires_at }
+            }
+        }
+    }
+
+    /// `Confirm`: grants authority for a matching, live offer (unless
+    /// another console took it meanwhile and the offer was not forced);
+    /// returns the outcome and the holder it displaced, to tell it so. A
+    /// matching offer is used up whatever the outcome.
+    fn confirm(
+        &mut self,
+        now: LinkTime,
+        me: &ConsoleId,
+        token: u64,
+    ) -> (AuthorityOutcome, Option<ConsoleId>) {
+        let refused = |why| (AuthorityOutcome::Refused(why), None);
+        let Some(offer) = self.offers.get(me).filter(|o| o.token == token).cloned() else {
+            return refused(AuthorityRefusal::NoOffer);
+        };
+        self.offers.remove(me);
+        if now >= offer.expires_at {
+            return refused(AuthorityRefusal::OfferExpired);
+        }
+        match self.state.holder.clone() {
+            // Someone else took it between offer and confirmation.
+            Some(h) if h != *me && !offer.force => refused(AuthorityRefusal::HeldBy(h)),
+            previous => {
+                self.set_holder(Some(me.clone()));
+                let granted = AuthorityOutcome::Granted { holder: me.clone() };
+                (granted, previous.filter(|p| p != me))
+            }
+        }
+    }
+
+    /// `Release`: only the holder can give authority up.
+    fn release(&mut self, me: &ConsoleId) -> AuthorityOutcome {
+        if self.state.holder.as_ref() == Some(me) {
+            self.set_holder(None);
+            AuthorityOutcome::Released { by: me.clone() }
+        } else {
+            AuthorityOutcome::Refused(AuthorityRefusal::NotHolder)
+        }
+    }
+
+    /// Changes the holder, counting the change.
+    fn set_holder(&mut self, holder: Option<ConsoleId>) {
+        self.state.holder = holder;
+        self.state.generation += 1;
     }
 }
 
@@ -559,7 +584,11 @@ impl AuthorityClient {
         self.notices.extend(notice);
     }
 
-    /// The request to (re)transmit now, if any.
+    /// The request to (re)transmit now, if any. Call after
+    /// [`take`](Self::take), [`confirm`](Self::confirm),
+    /// [`release`](Self::release) and [`handle`](Self::handle), and when
+    /// [`next_deadline`](Self::next_deadline) comes.
+    #[must_use = "the retransmission timer has moved on; send the request"]
     pub fn poll(&mut self, now: LinkTime) -> Option<AuthorityRequest> {
         let max = self.rtt.max_rto();
         let p = self.pending.as_mut()?;
@@ -584,6 +613,7 @@ impl AuthorityClient {
     }
 
     /// Notices since the last call, oldest first.
+    #[must_use = "drained notices are gone; show them to the operator"]
     pub fn drain_notices(&mut self) -> Vec<AuthorityNotice> {
         std::mem::take(&mut self.notices)
     }

@@ -208,7 +208,9 @@ impl<M> LinkEmulator<M> {
         Fate::Scheduled(due)
     }
 
-    /// Everything due by `now`, in delivery order.
+    /// Everything due by `now`, in delivery order. Call when
+    /// [`next_due`](Self::next_due) comes.
+    #[must_use = "delivered messages have left the emulator; pass them on"]
     pub fn deliver(&mut self, now: LinkTime) -> Vec<M> {
         let mut out = Vec::new();
         while self.in_flight.peek().is_some_and(|m| m.due <= now) {

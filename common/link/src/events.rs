@@ -281,6 +281,7 @@ impl EventLog {
     }
 
     /// Events not yet broadcast, in batches; marks them broadcast.
+    #[must_use = "these events are marked broadcast; send them"]
     pub fn take_new(&mut self) -> Vec<Vec<Event>> {
         let new = self.range_from(self.broadcast_up_to + 1, usize::MAX);
         self.broadcast_up_to = self.last_seq();
@@ -400,6 +401,10 @@ impl EventInbox {
     }
 
     /// The request to send now, if events are missing and the timer is due.
+    /// Call after [`on_batch`](Self::on_batch) and
+    /// [`on_last_seq`](Self::on_last_seq), and when
+    /// [`next_deadline`](Self::next_deadline) comes.
+    #[must_use = "the timer has moved on; send the request"]
     pub fn poll(&mut self, now: LinkTime) -> Option<EventRequest> {
         let due = self.next_request_at?;
         if now < due || !self.missing() {
@@ -422,6 +427,7 @@ impl EventInbox {
     }
 
     /// Events ready, in order, each once.
+    #[must_use = "drained events are gone from the inbox; show or log them"]
     pub fn drain(&mut self) -> Vec<Event> {
         self.ready.drain(..).collect()
     }

@@ -18,12 +18,15 @@ use crate::telemetry::Telemetry;
 /// return at once.
 pub trait ExecutorLink {
     /// The next urgent command, if any.
+    #[must_use = "the command is handed over once; dropped, it never runs and is never reported"]
     fn take_urgent(&mut self, now: LinkTime) -> Option<Delivered>;
     /// The next queued command, when the executor would start one now.
+    #[must_use = "the command is handed over once; dropped, it never runs and is never reported"]
     fn take_next(&mut self, now: LinkTime) -> Option<Delivered>;
     /// The executor will not start a queued command now.
     fn hold_next(&mut self, now: LinkTime);
     /// A command handed over but not yet taken (the port's kept one).
+    #[must_use = "the command is handed over once; dropped, it never runs and is never reported"]
     fn take_kept(&mut self, now: LinkTime) -> Option<Delivered>;
     /// A stage report on a command the executor was handed.
     fn report(&mut self, now: LinkTime, console: &ConsoleId, id: CommandId, report: ExecutorReport);

@@ -16,14 +16,16 @@ use std::collections::BTreeMap;
 use serde::{Deserialize, Serialize};
 
 use crate::auth::Authenticator;
-use crate::authority::{AuthorityArbiter, AuthorityConfig, AuthorityState};
+use crate::authority::{AuthorityArbiter, AuthorityConfig, AuthorityRequest, AuthorityState};
 use crate::clock::{LinkTime, earliest};
 use crate::cop::{CopConfig, ExecutorReport};
 use crate::envelope::{Message, decode};
 use crate::events::{Event, EventBatch, EventKind, EventLog};
 use crate::heartbeat::{FlightHeartbeat, HeartbeatTimes};
 use crate::ids::{CommandId, ConsoleId, FlightEpoch};
-use crate::receiver::{CommandReceiver, Delivered, ReceiverInput, ReceiverOutput, ReportError};
+use crate::receiver::{
+    CommandReceiver, Delivered, ReceiverInput, ReceiverOutput, ReportError, ResyncAnswer,
+};
 use crate::resync::ResyncResponse;
 use crate::status::{LinkHealth, LinkMonitor, LinkStatus, MonitorConfig};
 use crate::telemetry::{Telemetry, TelemetryFrame};
@@ -168,6 +170,8 @@ impl FlightLink {
     }
 
     /// Takes in one received frame. Never fails: problems become events.
+    /// Call [`poll`](Self::poll) after it: the frame may have produced
+    /// answers.
     pub fn handle(&mut self, now: LinkTime, bytes: &[u8]) {
         let message = match self.auth.open(bytes) {
             Ok(m) => m,
@@ -179,59 +183,72 @@ impl FlightLink {
         };
         self.peer(now, &console).monitor.on_frame(now);
         match message {
-            Message::GroundHeartbeat(hb) => {
-                let peer = self.peer(now, &console);
-                if let Some(rtt) = peer.monitor.on_heartbeat(now, &hb.times) {
-                    self.receiver.observe_rtt(&console, rtt);
-                }
-            }
+            Message::GroundHeartbeat(hb) => self.on_heartbeat(now, &console, &hb.times),
             Message::Command(c) => self.receiver.handle(now, ReceiverInput::Command(c)),
             Message::StatusAck(a) => self.receiver.handle(now, ReceiverInput::StatusAck(a)),
             Message::ResyncRequest(r) => self.receiver.handle(now, ReceiverInput::Resync(r)),
-            Message::Authority(req) => {
-                let before = self.authority.state().generation;
-                for reply in self.authority.handle(now, &req) {
-                    let to = reply
-                        .to
-                        .clone()
-                        .map_or(Destination::AllConsoles, Destination::Console);
-                    self.outbox.push((to, Message::AuthorityReply(reply)));
-                }
-                let state = self.authority.state().clone();
-                if state.generation != before {
-                    self.receiver.set_authority(state.holder.clone());
-                    self.events.push(
-                        now,
-                        EventKind::AuthorityChanged {
-                            holder: state.holder,
-                            generation: state.generation,
-                        },
-                    );
-                }
-            }
+            Message::Authority(req) => self.on_authority(now, &req),
             Message::EventRequest(r) if r.flight_epoch == self.epoch => {
-                let max = EventLog::BATCH * EventLog::BATCHES_PER_REQUEST;
-                let events = self.events.range_from(r.from_seq, max);
-                if events.is_empty() {
-                    // Evicted, or not logged yet: the batch still says
-                    // what is available.
-                    let batch = self.event_batch(Some(console.clone()), Vec::new());
-                    self.outbox.push((
-                        Destination::Console(console.clone()),
-                        Message::Events(batch),
-                    ));
-                }
-                for chunk in events.chunks(EventLog::BATCH) {
-                    let batch = self.event_batch(Some(console.clone()), chunk.to_vec());
-                    self.outbox.push((
-                        Destination::Console(console.clone()),
-                        Message::Events(batch),
-                    ));
-                }
+                self.on_event_request(&console, r.from_seq);
             }
             _ => {}
         }
         self.collect_receiver_events();
+    }
+
+    /// A console's heartbeat: its round trip feeds that console's timers.
+    fn on_heartbeat(&mut self, now: LinkTime, console: &ConsoleId, times: &HeartbeatTimes) {
+        let peer = self.peer(now, console);
+        if let Some(rtt) = peer.monitor.on_heartbeat(now, times) {
+            self.receiver.observe_rtt(console, rtt);
+        }
+    }
+
+    /// An authority request: queues the replies, and tells the receiver and
+    /// the event log when the holder changed.
+    fn on_authority(&mut self, now: LinkTime, req: &AuthorityRequest) {
+        let before = self.authority.state().generation;
+        for reply in self.authority.handle(now, req) {
+            let to = reply
+                .to
+                .clone()
+                .map_or(Destination::AllConsoles, Destination::Console);
+            self.outbox.push((to, Message::AuthorityReply(reply)));
+        }
+        let state = self.authority.state().clone();
+        if state.generation != before {
+            self.receiver.set_authority(state.holder.clone());
+            self.events.push(
+                now,
+                EventKind::AuthorityChanged {
+                    holder: state.holder,
+                    generation: state.generation,
+                },
+            );
+        }
+    }
+
+    /// A console recovering events: queues what the log still holds from
+    /// `from_seq` on, in batches, to that console alone.
+    fn on_event_request(&mut self, console: &ConsoleId, from_seq: u64) {
+        let max = EventLog::BATCH * EventLog::BATCHES_PER_REQUEST;
+        let events = self.events.range_from(from_seq, max);
+        if events.is_empty() {
+            // Evicted, or not logged yet: the batch still says what is
+            // available.
+            let batch = self.event_batch(Some(console.clone()), Vec::new());
+            self.outbox.push((
+                Destination::Console(console.clone()),
+                Message::Events(batch),
+            ));
+        }
+        for chunk in events.chunks(EventLog::BATCH) {
+            let batch = self.event_batch(Some(console.clone()), chunk.to_vec());
+            self.outbox.push((
+                Destination::Console(console.clone()),
+                Message::Events(batch),
+            ));
+        }
     }
 
     fn event_batch(&self, to: Option<ConsoleId>, events: Vec<Event>) -> EventBatch {
@@ -250,103 +267,149 @@ impl FlightLink {
         }
     }
 
-    /// Everything to send now.
+    /// Everything to send now, sealed: answers to what came in, stage
+    /// reports, heartbeats, new events and telemetry at its rate. Call
+    /// after every [`handle`](Self::handle) and every executor call
+    /// ([`take_next`](Self::take_next), [`report`](Self::report),
+    /// [`log_event`](Self::log_event), …), and when
+    /// [`next_deadline`](Self::next_deadline) comes; send every frame, by
+    /// [`Outgoing::to`].
+    #[must_use = "the frames carry command reports and events; send them"]
     pub fn poll(&mut self, now: LinkTime) -> Vec<Outgoing> {
         let mut messages = std::mem::take(&mut self.outbox);
-        for out in self.receiver.poll(now) {
-            match out {
-                ReceiverOutput::Status(s) => {
-                    messages.push((Destination::Console(s.console.clone()), Message::Status(s)));
-                }
-                ReceiverOutput::Resync(a) => {
-                    let r = ResyncResponse {
-                        console: a.console.clone(),
-                        session: a.session,
-                        nonce: a.nonce,
-                        flight_epoch: self.epoch,
-                        next_expected: a.next_expected,
-                        queue: a.queue,
-                        discarded: a.discarded,
-                        authority: self.authority.state().clone(),
-                        last_event_seq: self.events.last_seq(),
-                        sent_at: now,
-                    };
-                    messages.push((Destination::Console(a.console), Message::ResyncResponse(r)));
-                }
-            }
-        }
+        messages.extend(self.receiver_messages(now));
         self.collect_receiver_events();
-        let interval = self.cfg.monitor.heartbeat_interval_s;
         let consoles: Vec<ConsoleId> = self.peers.keys().cloned().collect();
-        for console in consoles {
-            let state = self.authority.state().clone();
-            let last_event_seq = self.events.last_seq();
-            let queued = self.receiver.queued_len() as u32;
-            let authenticated = self.auth.is_authenticated();
-            let epoch = self.epoch;
-            let peer = self.peer(now, &console);
-            let change = peer.monitor.transition(now);
-            let was_lost = peer.was_lost;
-            match change {
-                Some(false) => {
-                    peer.was_lost = true;
-                    self.events.push(
-                        now,
-                        EventKind::ConsoleLinkLost {
-                            console: console.clone(),
-                        },
-                    );
-                }
-                Some(true) if was_lost => {
-                    peer.was_lost = false;
-                    self.events.push(
-                        now,
-                        EventKind::ConsoleLinkRestored {
-                            console: console.clone(),
-                        },
-                    );
-                }
-                _ => {}
-            }
-            let peer = self.peer(now, &console);
-            if now >= peer.next_hb_at {
-                peer.hb_seq += 1;
-                peer.next_hb_at = now.plus(interval);
-                let hb = FlightHeartbeat {
-                    to: console.clone(),
-                    flight_epoch: epoch,
-                    times: HeartbeatTimes {
-                        seq: peer.hb_seq,
-                        sent_at: now,
-                        echo: peer.monitor.echo(),
-                    },
-                    authority: state,
-                    last_event_seq,
-                    queued_for_execution: queued,
-                    authenticated,
-                };
-                messages.push((Destination::Console(console), Message::FlightHeartbeat(hb)));
-            }
+        for console in &consoles {
+            // The heartbeat tells the state from before this console's
+            // link change is logged.
+            messages.extend(self.heartbeat_due(now, console));
+            self.log_link_change(now, console);
         }
-        for batch in self.events.take_new() {
-            messages.push((
-                Destination::AllConsoles,
-                Message::Events(self.event_batch(None, batch)),
-            ));
+        messages.extend(self.new_event_batches());
+        messages.extend(self.telemetry_due(now));
+        self.seal(now, messages)
+    }
+
+    /// The receiver's status reports and resync answers, addressed.
+    fn receiver_messages(&mut self, now: LinkTime) -> Vec<(Destination, Message)> {
+        let outputs = self.receiver.poll(now);
+        outputs
+            .into_iter()
+            .map(|out| match out {
+                ReceiverOutput::Status(s) => {
+                    (Destination::Console(s.console.clone()), Message::Status(s))
+                }
+                ReceiverOutput::Resync(a) => self.resync_response(now, a),
+            })
+            .collect()
+    }
+
+    /// A resync answer completed with what the endpoint owns: its epoch,
+    /// who holds authority and the last event number.
+    fn resync_response(&self, now: LinkTime, a: ResyncAnswer) -> (Destination, Message) {
+        let r = ResyncResponse {
+            console: a.console.clone(),
+            session: a.session,
+            nonce: a.nonce,
+            flight_epoch: self.epoch,
+            next_expected: a.next_expected,
+            queue: a.queue,
+            discarded: a.discarded,
+            authority: self.authority.state().clone(),
+            last_event_seq: self.events.last_seq(),
+            sent_at: now,
+        };
+        (Destination::Console(a.console), Message::ResyncResponse(r))
+    }
+
+    /// `console`'s heartbeat, when its interval has passed.
+    fn heartbeat_due(
+        &mut self,
+        now: LinkTime,
+        console: &ConsoleId,
+    ) -> Option<(Destination, Message)> {
+        let interval = self.cfg.monitor.heartbeat_interval_s;
+        let peer = self.peers.get_mut(console)?;
+        if now < peer.next_hb_at {
+            return None;
         }
-        if now >= self.next_telemetry_at
-            && let Some(sample) = self.telemetry.take()
-        {
-            self.telemetry_seq += 1;
-            self.next_telemetry_at = now.plus(1.0 / self.cfg.telemetry_rate_hz);
-            let frame = TelemetryFrame {
-                flight_epoch: self.epoch,
-                seq: self.telemetry_seq,
+        peer.hb_seq += 1;
+        peer.next_hb_at = now.plus(interval);
+        let hb = FlightHeartbeat {
+            to: console.clone(),
+            flight_epoch: self.epoch,
+            times: HeartbeatTimes {
+                seq: peer.hb_seq,
                 sent_at: now,
-                sample,
-            };
-            messages.push((Destination::AllConsoles, Message::Telemetry(frame)));
+                echo: peer.monitor.echo(),
+            },
+            authority: self.authority.state().clone(),
+            last_event_seq: self.events.last_seq(),
+            queued_for_execution: self.receiver.queued_len() as u32,
+            authenticated: self.auth.is_authenticated(),
+        };
+        Some((
+            Destination::Console(console.clone()),
+            Message::FlightHeartbeat(hb),
+        ))
+    }
+
+    /// Logs the loss of `console`'s link, or its return after a loss.
+    fn log_link_change(&mut self, now: LinkTime, console: &ConsoleId) {
+        let Some(peer) = self.peers.get_mut(console) else {
+            return;
+        };
+        let kind = match peer.monitor.transition(now) {
+            Some(false) => {
+                peer.was_lost = true;
+                EventKind::ConsoleLinkLost {
+                    console: console.clone(),
+                }
+            }
+            Some(true) if peer.was_lost => {
+                peer.was_lost = false;
+                EventKind::ConsoleLinkRestored {
+                    console: console.clone(),
+                }
+            }
+            _ => return,
+        };
+        self.events.push(now, kind);
+    }
+
+    /// Events not broadcast yet, in batches to every console.
+    fn new_event_batches(&mut self) -> Vec<(Destination, Message)> {
+        let batches = self.events.take_new();
+        batches
+            .into_iter()
+            .map(|batch| {
+                let batch = self.event_batch(None, batch);
+                (Destination::AllConsoles, Message::Events(batch))
+            })
+            .collect()
+    }
+
+    /// The newest telemetry sample, when one is offered and the rate
+    /// allows.
+    fn telemetry_due(&mut self, now: LinkTime) -> Option<(Destination, Message)> {
+        if now < self.next_telemetry_at {
+            return None;
         }
+        let sample = self.telemetry.take()?;
+        self.telemetry_seq += 1;
+        self.next_telemetry_at = now.plus(1.0 / self.cfg.telemetry_rate_hz);
+        let frame = TelemetryFrame {
+            flight_epoch: self.epoch,
+            seq: self.telemetry_seq,
+            sent_at: now,
+            sample,
+        };
+        Some((Destination::AllConsoles, Message::Telemetry(frame)))
+    }
+
+    /// Seals each message; one that cannot be encoded becomes an event.
+    fn seal(&mut self, now: LinkTime, messages: Vec<(Destination, Message)>) -> Vec<Outgoing> {
         let mut out = Vec::with_capacity(messages.len());
         for (to, m) in messages {
             match self.auth.seal(&m) {
@@ -356,19 +419,16 @@ impl FlightLink {
                     bytes,
                 }),
                 Err(e) => {
-                    self.events.push(
-                        now,
-                        EventKind::Note {
-                            text: format!("could not encode a {:?} frame: {e}", m.kind()),
-                        },
-                    );
+                    let text = format!("could not encode a {:?} frame: {e}", m.kind());
+                    self.events.push(now, EventKind::Note { text });
                 }
             }
         }
         out
     }
 
-    /// When [`poll`](Self::poll) next has something to send.
+    /// When [`poll`](Self::poll) next has something to send. Call after
+    /// `poll`, and sleep until then or until a frame arrives.
     pub fn next_deadline(&self, now: LinkTime) -> Option<LinkTime> {
         let mut d = self.receiver.next_deadline(now);
         if !self.outbox.is_empty() {
@@ -384,14 +444,18 @@ impl FlightLink {
         d
     }
 
-    /// The next urgent command (take these every cycle).
+    /// The next urgent command (take these every cycle). Call
+    /// [`poll`](Self::poll) after it: its acknowledgement is due.
+    #[must_use = "the command is handed over once; dropped, it never runs and is never reported"]
     pub fn take_urgent(&mut self, now: LinkTime) -> Option<Delivered> {
         let d = self.receiver.take_urgent(now);
         self.collect_receiver_events();
         d
     }
 
-    /// The next queued command, in order, exactly once.
+    /// The next queued command, in order, exactly once. Call
+    /// [`poll`](Self::poll) after it.
+    #[must_use = "the command is handed over once; dropped, it never runs and is never reported"]
     pub fn take_next(&mut self, now: LinkTime) -> Option<Delivered> {
         let d = self.receiver.take_next(now);
         self.collect_receiver_events();

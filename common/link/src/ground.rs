@@ -14,7 +14,7 @@ use crate::clock::{LinkTime, earliest};
 use crate::cop::CopConfig;
 use crate::envelope::{Destination, Message, Outgoing};
 use crate::events::{Event, EventInbox};
-use crate::heartbeat::{GroundHeartbeat, HeartbeatTimes};
+use crate::heartbeat::{FlightHeartbeat, GroundHeartbeat, HeartbeatTimes};
 use crate::ids::{ConsoleId, FlightEpoch, SessionId};
 use crate::sender::{CommandSender, SenderInput, SenderNotice, SenderOutput, Ticket};
 use crate::status::{LinkMonitor, LinkStatus, MonitorConfig};
@@ -216,7 +216,8 @@ impl GroundLink {
         self.inbox.observe_rtt(rtt);
     }
 
-    /// Takes in one received frame.
+    /// Takes in one received frame. Problems become notices. Call
+    /// [`poll`](Self::poll) after it: the frame may have produced answers.
     pub fn handle(&mut self, now: LinkTime, bytes: &[u8]) {
         let message = match self.auth.open(bytes) {
             Ok(m) => m,
@@ -233,21 +234,7 @@ impl GroundLink {
         }
         self.monitor.on_frame(now);
         match message {
-            Message::FlightHeartbeat(hb) => {
-                self.saw_epoch(now, hb.flight_epoch);
-                self.authority.observe_state(hb.flight_epoch, &hb.authority);
-                if hb.to == self.console {
-                    if let Some(rtt) = self.monitor.on_heartbeat(now, &hb.times) {
-                        self.rtt_sample(rtt);
-                    }
-                    self.inbox
-                        .on_last_seq(now, hb.flight_epoch, hb.last_event_seq);
-                    if !hb.authenticated && self.flight_authenticated != Some(false) {
-                        self.notices.push(GroundNotice::FlightUnauthenticated);
-                    }
-                    self.flight_authenticated = Some(hb.authenticated);
-                }
-            }
+            Message::FlightHeartbeat(hb) => self.on_heartbeat(now, &hb),
             Message::Status(s) => {
                 self.sender.handle(now, SenderInput::Status(&s));
             }
@@ -261,19 +248,7 @@ impl GroundLink {
                 self.saw_epoch(now, r.flight_epoch);
                 self.authority.handle(&r);
             }
-            Message::Telemetry(t) => {
-                self.saw_epoch(now, t.flight_epoch);
-                let newer = self.telemetry.as_ref().is_none_or(|old| {
-                    t.flight_epoch > old.frame.flight_epoch
-                        || (t.flight_epoch == old.frame.flight_epoch && t.seq > old.frame.seq)
-                });
-                if newer {
-                    self.telemetry = Some(ReceivedTelemetry {
-                        frame: t,
-                        received_at: now,
-                    });
-                }
-            }
+            Message::Telemetry(t) => self.on_telemetry(now, t),
             Message::Events(b) => {
                 self.saw_epoch(now, b.flight_epoch);
                 self.inbox.on_batch(now, &b);
@@ -283,20 +258,49 @@ impl GroundLink {
         self.collect_notices();
     }
 
-    /// Everything to send now.
-    pub fn poll(&mut self, now: LinkTime) -> Vec<Outgoing> {
-        match self.monitor.transition(now) {
-            Some(false) => {
-                self.was_lost = true;
-                self.notices.push(GroundNotice::LinkLost);
-            }
-            Some(true) if self.was_lost => {
-                self.was_lost = false;
-                self.sender.on_link_recovered(now);
-                self.notices.push(GroundNotice::LinkRestored);
-            }
-            _ => {}
+    /// Flight's heartbeat: its epoch and authority state always; its
+    /// timing, event counter and authentication when addressed to us.
+    fn on_heartbeat(&mut self, now: LinkTime, hb: &FlightHeartbeat) {
+        self.saw_epoch(now, hb.flight_epoch);
+        self.authority.observe_state(hb.flight_epoch, &hb.authority);
+        if hb.to != self.console {
+            return;
         }
+        if let Some(rtt) = self.monitor.on_heartbeat(now, &hb.times) {
+            self.rtt_sample(rtt);
+        }
+        self.inbox
+            .on_last_seq(now, hb.flight_epoch, hb.last_event_seq);
+        if !hb.authenticated && self.flight_authenticated != Some(false) {
+            self.notices.push(GroundNotice::FlightUnauthenticated);
+        }
+        self.flight_authenticated = Some(hb.authenticated);
+    }
+
+    /// A telemetry frame: kept when newer than the one held.
+    fn on_telemetry(&mut self, now: LinkTime, t: TelemetryFrame) {
+        self.saw_epoch(now, t.flight_epoch);
+        let newer = self.telemetry.as_ref().is_none_or(|old| {
+            t.flight_epoch > old.frame.flight_epoch
+                || (t.flight_epoch == old.frame.flight_epoch && t.seq > old.frame.seq)
+        });
+        if newer {
+            self.telemetry = Some(ReceivedTelemetry {
+                frame: t,
+                received_at: now,
+            });
+        }
+    }
+
+    /// Everything to send now, sealed, for flight: commands and their
+    /// retransmissions, confirmations, resync, authority and event
+    /// requests, heartbeats. Call after every [`handle`](Self::handle) and
+    /// every operator call ([`enqueue`](Self::enqueue),
+    /// [`take_authority`](Self::take_authority), …), and when
+    /// [`next_deadline`](Self::next_deadline) comes; send every frame.
+    #[must_use = "the frames carry commands and their acknowledgements; send them"]
+    pub fn poll(&mut self, now: LinkTime) -> Vec<Outgoing> {
+        self.note_link_change(now);
         let mut messages: Vec<Message> = self
             .sender
             .poll(now)
@@ -309,20 +313,49 @@ impl GroundLink {
             .collect();
         messages.extend(self.authority.poll(now).map(Message::Authority));
         messages.extend(self.inbox.poll(now).map(Message::EventRequest));
-        if now >= self.next_hb_at {
-            self.hb_seq += 1;
-            self.next_hb_at = now.plus(self.cfg.monitor.heartbeat_interval_s);
-            messages.push(Message::GroundHeartbeat(GroundHeartbeat {
-                console: self.console.clone(),
-                session: self.session,
-                times: HeartbeatTimes {
-                    seq: self.hb_seq,
-                    sent_at: now,
-                    echo: self.monitor.echo(),
-                },
-            }));
-        }
+        messages.extend(self.heartbeat_due(now));
         self.collect_notices();
+        self.seal(messages)
+    }
+
+    /// Tells the operator the link was lost, or is back after a loss (and
+    /// lets the sender resend at once).
+    fn note_link_change(&mut self, now: LinkTime) {
+        match self.monitor.transition(now) {
+            Some(false) => {
+                self.was_lost = true;
+                self.notices.push(GroundNotice::LinkLost);
+            }
+            Some(true) if self.was_lost => {
+                self.was_lost = false;
+                self.sender.on_link_recovered(now);
+                self.notices.push(GroundNotice::LinkRestored);
+            }
+            _ => {}
+        }
+    }
+
+    /// Our heartbeat, when its interval has passed.
+    fn heartbeat_due(&mut self, now: LinkTime) -> Option<Message> {
+        if now < self.next_hb_at {
+            return None;
+        }
+        self.hb_seq += 1;
+        self.next_hb_at = now.plus(self.cfg.monitor.heartbeat_interval_s);
+        Some(Message::GroundHeartbeat(GroundHeartbeat {
+            console: self.console.clone(),
+            session: self.session,
+            times: HeartbeatTimes {
+                seq: self.hb_seq,
+                sent_at: now,
+                echo: self.monitor.echo(),
+            },
+        }))
+    }
+
+    /// Seals each message for flight; one that cannot be encoded becomes a
+    /// notice.
+    fn seal(&mut self, messages: Vec<Message>) -> Vec<Outgoing> {
         let mut out = Vec::with_capacity(messages.len());
         for m in messages {
             match self.auth.seal(&m) {
@@ -339,7 +372,8 @@ impl GroundLink {
         out
     }
 
-    /// When [`poll`](Self::poll) next has something to send.
+    /// When [`poll`](Self::poll) next has something to send. Call after
+    /// `poll`, and sleep until then or until a frame arrives.
     pub fn next_deadline(&self, now: LinkTime) -> Option<LinkTime> {
         let mut d = earliest(self.sender.next_deadline(now), Some(self.next_hb_at));
         d = earliest(d, self.authority.next_deadline());
@@ -424,7 +458,9 @@ impl GroundLink {
         })
     }
 
-    /// Flight's events, in order, each once.
+    /// Flight's events, in order, each once. Call after
+    /// [`handle`](Self::handle).
+    #[must_use = "drained events are gone from the link; show or log them"]
     pub fn drain_events(&mut self) -> Vec<Event> {
         self.inbox.drain()
     }
@@ -434,7 +470,9 @@ impl GroundLink {
         self.inbox.lost_ranges()
     }
 
-    /// Notices since the last call.
+    /// Notices since the last call. Call after [`handle`](Self::handle)
+    /// and [`poll`](Self::poll).
+    #[must_use = "drained notices are gone from the link; show or log them"]
     pub fn drain_notices(&mut self) -> Vec<GroundNotice> {
         std::mem::take(&mut self.notices)
     }

@@ -647,12 +647,14 @@ impl CommandReceiver {
 
     /// The next urgent command, if any: take these every cycle, even while
     /// a behaviour runs.
+    #[must_use = "the command is handed over once; dropped, it never runs and is never reported"]
     pub fn take_urgent(&mut self, now: LinkTime) -> Option<Delivered> {
         self.take_from(now, true)
     }
 
     /// The next queued command, in order, each exactly once; one whose
     /// expiry passed while it waited is reported `Expired` instead.
+    #[must_use = "the command is handed over once; dropped, it never runs and is never reported"]
     pub fn take_next(&mut self, now: LinkTime) -> Option<Delivered> {
         let d = self.take_from(now, false);
         if d.is_none() {
@@ -737,6 +739,7 @@ impl CommandReceiver {
     }
 
     /// Events since the last call, with their times.
+    #[must_use = "drained events are gone; log them"]
     pub fn drain_events(&mut self) -> Vec<(LinkTime, EventKind)> {
         std::mem::take(&mut self.events)
     }
@@ -759,7 +762,10 @@ impl CommandReceiver {
         }
     }
 
-    /// Status and resync answers due now.
+    /// Status and resync answers due now. Call after every
+    /// [`handle`](Self::handle) and executor call, and when
+    /// [`next_deadline`](Self::next_deadline) comes.
+    #[must_use = "the outputs carry stage reports; send them"]
     pub fn poll(&mut self, now: LinkTime) -> Vec<ReceiverOutput> {
         let mut out = Vec::new();
         let consoles: Vec<ConsoleId> = self.consoles.keys().cloned().collect();
@@ -894,7 +900,7 @@ mod tests {
         let mut r = CommandReceiver::new(E, cfg);
         r.set_authority(Some(console("ops-1")));
         r.handle(LinkTime(0.0), resync("ops-1", 1, 0.0, 1));
-        r.poll(LinkTime(0.0));
+        let _ = r.poll(LinkTime(0.0));
         r
     }
 

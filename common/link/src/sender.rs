@@ -402,6 +402,7 @@ impl CommandSender {
     }
 
     /// Notices since the last call.
+    #[must_use = "drained notices are gone; show or log them"]
     pub fn drain_notices(&mut self) -> Vec<SenderNotice> {
         std::mem::take(&mut self.notices)
     }
@@ -678,7 +679,10 @@ impl CommandSender {
     }
 
     /// Everything to send now: a resync request, new commands as the window
-    /// allows, urgent commands, retransmissions, confirmations.
+    /// allows, urgent commands, retransmissions, confirmations. Call after
+    /// every [`handle`](Self::handle) and [`enqueue`](Self::enqueue), and
+    /// when [`next_deadline`](Self::next_deadline) comes.
+    #[must_use = "the outputs carry commands and confirmations; send them"]
     pub fn poll(&mut self, now: LinkTime) -> Vec<SenderOutput> {
         let mut out = Vec::new();
         let max = self.rtt.max_rto();
@@ -952,7 +956,7 @@ mod tests {
         sync(&mut s, LinkTime(0.0), 1);
         s.enqueue(LinkTime(0.0), rwe()).unwrap();
         s.enqueue(LinkTime(0.0), rwe()).unwrap();
-        s.poll(LinkTime(0.0));
+        let _ = s.poll(LinkTime(0.0));
         s.handle(
             LinkTime(2.5),
             SenderInput::Status(&status(1, vec![report(2, Stage::Received)])),
@@ -965,7 +969,7 @@ mod tests {
         let mut s = sender(4);
         let t = LinkTime(0.0);
         let never_sent = s.enqueue_with_expiry(t, rwe(), 1.0).unwrap();
-        s.poll(LinkTime(2.0));
+        let _ = s.poll(LinkTime(2.0));
         assert_eq!(s.entry(never_sent).unwrap().stage, Stage::Expired);
         sync(&mut s, LinkTime(2.0), 1);
         assert!(
@@ -975,7 +979,7 @@ mod tests {
 
         let sent = s.enqueue_with_expiry(LinkTime(2.0), rwe(), 1.0).unwrap();
         assert_eq!(commands(&s.poll(LinkTime(2.0))), vec![(1, 1)]);
-        s.poll(LinkTime(3.5));
+        let _ = s.poll(LinkTime(3.5));
         assert_eq!(s.entry(sent).unwrap().stage, Stage::Expired);
         // Still resent so flight can decide number 1.
         assert_eq!(commands(&s.poll(LinkTime(20.0))), vec![(1, 2)]);
@@ -1019,7 +1023,7 @@ mod tests {
         let a = s.enqueue(t, rwe()).unwrap();
         let b = s.enqueue(t, rwe()).unwrap();
         let c = s.enqueue(t, rwe()).unwrap();
-        s.poll(t);
+        let _ = s.poll(t);
         s.handle(
             t,
             SenderInput::Status(&status(

@@ -255,7 +255,8 @@ impl LinkMonitor {
 
     /// Reports a change between lost and not lost since the last call:
     /// `Some(false)` when the link was just lost, `Some(true)` when it just
-    /// came back (or was first heard).
+    /// came back (or was first heard). Each change is reported once.
+    #[must_use = "each change is reported once; tell the operator"]
     pub fn transition(&mut self, now: LinkTime) -> Option<bool> {
         let up = !matches!(self.health(now), LinkHealth::Lost | LinkHealth::NeverHeard);
         if up == self.reported_up {
