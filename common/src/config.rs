@@ -58,6 +58,26 @@ impl Invalid {
             message: message.into(),
         }
     }
+
+    /// The same error seen from the table that holds the checked one:
+    /// `under("link")` turns `cop.window` into `link.cop.window`. A
+    /// section's `validate` reports keys relative to itself; whoever
+    /// validates it as part of a larger file prefixes them with this, so
+    /// the loader can find the line.
+    ///
+    /// ```
+    /// use ptwl_common::config::Invalid;
+    ///
+    /// let e = Invalid::new("window", "0 is outside [1, 1024]").under("cop").under("link");
+    /// assert_eq!(e.key, "link.cop.window");
+    /// ```
+    #[must_use]
+    pub fn under(self, prefix: &str) -> Self {
+        Self {
+            key: format!("{prefix}.{}", self.key),
+            message: self.message,
+        }
+    }
 }
 
 /// Checks `v` is finite and within `[lo, hi]`.

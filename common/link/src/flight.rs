@@ -65,15 +65,13 @@ impl Default for FlightLinkConfig {
     }
 }
 
-fn prefixed(prefix: &str, r: Result<(), Invalid>) -> Result<(), Invalid> {
-    r.map_err(|e| Invalid::new(format!("{prefix}.{}", e.key), e.message))
-}
-
 impl Validate for FlightLinkConfig {
     fn validate(&self) -> Result<(), Invalid> {
-        prefixed("cop", self.cop.validate())?;
-        prefixed("monitor", self.monitor.validate())?;
-        prefixed("authority", self.authority.validate())?;
+        self.cop.validate().map_err(|e| e.under("cop"))?;
+        self.monitor.validate().map_err(|e| e.under("monitor"))?;
+        self.authority
+            .validate()
+            .map_err(|e| e.under("authority"))?;
         check_range("telemetry_rate_hz", self.telemetry_rate_hz, 0.01, 250.0)?;
         let c = self.event_log_capacity;
         if !(16..=1_000_000).contains(&c) {

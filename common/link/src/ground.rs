@@ -34,11 +34,8 @@ pub struct GroundLinkConfig {
 
 impl Validate for GroundLinkConfig {
     fn validate(&self) -> Result<(), Invalid> {
-        let pre = |p: &str, r: Result<(), Invalid>| {
-            r.map_err(|e| Invalid::new(format!("{p}.{}", e.key), e.message))
-        };
-        pre("cop", self.cop.validate())?;
-        pre("monitor", self.monitor.validate())
+        self.cop.validate().map_err(|e| e.under("cop"))?;
+        self.monitor.validate().map_err(|e| e.under("monitor"))
     }
 }
 

@@ -214,8 +214,7 @@ impl Validate for LinkPresets {
             if !ok {
                 return Err(Invalid::new(at, "preset names are lower-case kebab-case"));
             }
-            p.validate()
-                .map_err(|e| Invalid::new(format!("{at}.{}", e.key), e.message))?;
+            p.validate().map_err(|e| e.under(&at))?;
         }
         Ok(())
     }

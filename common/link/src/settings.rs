@@ -169,18 +169,17 @@ impl Validate for FlightLinkSection {
             }
             _ => {}
         }
-        let prefixed = |prefix: &str, r: Result<(), Invalid>| {
-            r.map_err(|e| Invalid::new(format!("{prefix}.{}", e.key), e.message))
-        };
-        prefixed("transport", self.transport.validate())?;
+        self.transport
+            .validate()
+            .map_err(|e| e.under("transport"))?;
         if self.transport.listen.is_empty() {
             return Err(Invalid::new(
                 "transport.listen",
                 "flight listens for consoles: give at least one endpoint (tcp/0.0.0.0:7447)",
             ));
         }
-        prefixed("loss", self.loss.validate())?;
-        prefixed("protocol", self.protocol.validate())
+        self.loss.validate().map_err(|e| e.under("loss"))?;
+        self.protocol.validate().map_err(|e| e.under("protocol"))
     }
 }
 

@@ -163,17 +163,11 @@ impl Validate for FlightConfig {
                 return Err(Invalid::new(key, "must name a file"));
             }
         }
-        self.control
-            .validate()
-            .map_err(|e| Invalid::new(format!("control.{}", e.key), e.message))?;
-        Validate::validate(&self.egm)
-            .map_err(|e| Invalid::new(format!("egm.{}", e.key), e.message))?;
-        self.netft
-            .validate()
-            .map_err(|e| Invalid::new(format!("netft.{}", e.key), e.message))?;
+        self.control.validate().map_err(|e| e.under("control"))?;
+        Validate::validate(&self.egm).map_err(|e| e.under("egm"))?;
+        self.netft.validate().map_err(|e| e.under("netft"))?;
         if let Some(link) = &self.link {
-            link.validate()
-                .map_err(|e| Invalid::new(format!("link.{}", e.key), e.message))?;
+            link.validate().map_err(|e| e.under("link"))?;
         }
         if self.netft.restart_after_s < self.control.wrench_stale_s {
             return Err(Invalid::new(

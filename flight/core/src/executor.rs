@@ -107,7 +107,7 @@ impl Validate for ExecutorConfig {
     fn validate(&self) -> Result<(), Invalid> {
         self.link_loss
             .validate()
-            .map_err(|e| Invalid::new(format!("link_loss.{}", e.key), e.message))?;
+            .map_err(|e| e.under("link_loss"))?;
         check_range("telemetry_rate_hz", self.telemetry_rate_hz, 0.01, 250.0)
     }
 }
