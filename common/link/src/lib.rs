@@ -41,6 +41,63 @@
 //!
 //! The zenoh driver under the two endpoints is the `ptwl-link-zenoh` crate;
 //! nothing here touches a socket, a clock or an async runtime.
+//!
+//! # Example
+//! Both endpoints in one process, in virtual time, with the frames handed
+//! across by hand where a driver would publish them: one command goes up,
+//! flight's executor takes and completes it, and ground sees it completed.
+//!
+//! ```
+//! use ptwl_common::command::{BehaviourCommand, Command, ExitCondition, ExitReason, FlightTime};
+//! use ptwl_common::command::RweParams;
+//! use ptwl_common::spatial::{Pose, Wrench};
+//! use ptwl_link::auth::{Authenticator, LinkKey};
+//! use ptwl_link::flight::FlightLinkConfig;
+//! use ptwl_link::ground::GroundLinkConfig;
+//! use ptwl_link::{ConsoleId, ExecutorReport, FlightEpoch, FlightLink, GroundLink};
+//! use ptwl_link::{LinkTime, SessionId, Stage};
+//!
+//! let key = LinkKey::from_bytes([7; 32]);
+//! let ops = ConsoleId::new("ops-1")?;
+//! let mut cfg = FlightLinkConfig::default();
+//! cfg.authority.initial_holder = Some(ops.clone());
+//! let mut now = LinkTime::ZERO;
+//! let mut flight = FlightLink::new(now, FlightEpoch(1), Authenticator::keyed(key.clone()), cfg);
+//! let mut ground = GroundLink::new(
+//!     now,
+//!     ops,
+//!     SessionId(1),
+//!     Authenticator::keyed(key),
+//!     GroundLinkConfig::default(),
+//! );
+//!
+//! let relieve = Command::Behaviour(BehaviourCommand::Rwe(RweParams::all(1.0)));
+//! let ticket = ground.enqueue(now, relieve)?;
+//! for _ in 0..100 {
+//!     now = now.plus(0.1);
+//!     for frame in ground.poll(now) {
+//!         flight.handle(now, &frame.bytes);
+//!     }
+//!     // Flight's executor: run the next command and say how it ended.
+//!     if let Some(cmd) = flight.take_next(now) {
+//!         flight.report(now, &cmd.console, cmd.id, ExecutorReport::Executing)?;
+//!         let exit = ExitCondition {
+//!             reason: ExitReason::DurationElapsed,
+//!             final_pose: Pose::identity(),
+//!             final_wrench: Wrench::zero(),
+//!             at: FlightTime(now.secs()),
+//!             elapsed_s: 1.0,
+//!         };
+//!         flight.report(now, &cmd.console, cmd.id, ExecutorReport::Completed(exit))?;
+//!     }
+//!     for frame in flight.poll(now) {
+//!         ground.handle(now, &frame.bytes);
+//!     }
+//! }
+//! let entry = ground.sender().entry(ticket).expect("queued above");
+//! assert!(matches!(entry.stage, Stage::Completed(_)), "{}", entry.stage);
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
 
 pub mod auth;
 pub mod authority;

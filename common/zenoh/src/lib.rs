@@ -44,6 +44,65 @@
 //! whose `set_link_profile` changes both directions of its console's path
 //! at once; see [`emulation`].
 //!
+//! # Example
+//! A console that dials flight, takes command authority (confirming the
+//! offer, as the operator would), sends one command and waits for its
+//! outcome; and flight's side, whose executor thread polls the port.
+//!
+//! ```no_run
+//! use ptwl_common::command::{BehaviourCommand, Command, RweParams};
+//! use ptwl_link::authority::AuthorityNotice;
+//! use ptwl_link::ground::GroundNotice;
+//! use ptwl_link::{Authenticator, ConsoleId, ExecutorReport, LinkKey};
+//! use ptwl_link_zenoh::{FlightHandle, FlightSettings, GroundHandle, GroundSettings};
+//! use ptwl_link_zenoh::{GroundUpdate, TransportConfig};
+//!
+//! type Error = Box<dyn std::error::Error>;
+//!
+//! async fn console(key: LinkKey) -> Result<(), Error> {
+//!     let transport = TransportConfig {
+//!         connect: vec!["tcp/flight.lab:7447".into()],
+//!         ..TransportConfig::default()
+//!     };
+//!     let settings = GroundSettings::new(transport, ConsoleId::new("ops-1")?);
+//!     let ground = GroundHandle::start(settings, Authenticator::keyed(key)).await?;
+//!     let mut updates = ground.subscribe();
+//!     ground.take_authority(false).await?;
+//!     let relieve = Command::Behaviour(BehaviourCommand::Rwe(RweParams::all(5.0)));
+//!     let mut ticket = None;
+//!     while let Ok(update) = updates.recv().await {
+//!         match update {
+//!             GroundUpdate::Notice(GroundNotice::Authority(AuthorityNotice::Offered { .. })) => {
+//!                 ground.confirm_authority().await?;
+//!             }
+//!             GroundUpdate::Notice(GroundNotice::Authority(AuthorityNotice::Granted)) => {
+//!                 ticket = Some(ground.enqueue(relieve.clone()).await?);
+//!             }
+//!             GroundUpdate::Stage(s) if Some(s.ticket) == ticket && s.stage.is_final() => {
+//!                 println!("{}: {}", s.name, s.stage);
+//!                 break;
+//!             }
+//!             _ => {}
+//!         }
+//!     }
+//!     Ok(ground.shutdown().await?)
+//! }
+//!
+//! async fn flight(key: LinkKey) -> Result<FlightHandle, Error> {
+//!     let settings = FlightSettings::new(TransportConfig::default());
+//!     let (flight, mut port) = FlightHandle::start(settings, Authenticator::keyed(key)).await?;
+//!     // The executor's thread: every call on the port returns at once.
+//!     std::thread::spawn(move || loop {
+//!         if let Some(cmd) = port.take_next() {
+//!             port.report(&cmd.console, cmd.id, ExecutorReport::Executing);
+//!             // … run it, then report `Completed` with its exit condition.
+//!         }
+//!         std::thread::sleep(std::time::Duration::from_millis(4));
+//!     });
+//!     Ok(flight)
+//! }
+//! ```
+//!
 //! # Layout
 //! - [`keys`]: robot ids, key expressions, channels and their QoS.
 //! - [`config`]: `[link.transport]` settings → zenoh `Config`; timeouts.
