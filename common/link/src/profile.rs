@@ -19,7 +19,7 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
-use super::clock::LinkTime;
+use crate::clock::LinkTime;
 use ptwl_common::config::load::{ConfigError, join_key, load_toml, parse_toml};
 use ptwl_common::config::{Invalid, Validate, check_range};
 
@@ -214,8 +214,7 @@ impl Validate for LinkPresets {
             if !ok {
                 return Err(Invalid::new(at, "preset names are lower-case kebab-case"));
             }
-            p.validate()
-                .map_err(|e| Invalid::new(format!("{at}.{}", e.key), e.message))?;
+            p.validate().map_err(|e| e.under(&at))?;
         }
         Ok(())
     }
