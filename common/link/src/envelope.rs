@@ -5,7 +5,8 @@
 //! its messages ([`crate::cop`] the command exchange, [`crate::resync`],
 //! [`crate::authority`], [`crate::heartbeat`], [`crate::events`],
 //! [`crate::telemetry`]) and [`Message`] is the one enum of them all that
-//! crosses the link.
+//! crosses the link. They are re-exported here, where the first layout
+//! defined them, so their old paths keep working.
 //!
 //! # Frame layout
 //! ```text
@@ -39,18 +40,26 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::authority::{AuthorityReply, AuthorityRequest};
 use crate::clock::LinkTime;
-use crate::cop::{CommandEnvelope, StatusAck, StatusReport};
-use crate::events::{EventBatch, EventRequest};
-use crate::heartbeat::{FlightHeartbeat, GroundHeartbeat, HeartbeatTimes};
-use crate::resync::{ResyncRequest, ResyncResponse};
-use crate::telemetry::TelemetryFrame;
 
-/// The identifiers every frame carries, at the path they had when they
-/// lived here, so that `ptwl_link::envelope::ConsoleId` and the like keep
-/// working; they are defined in [`crate::ids`].
+// What a frame carries, at the paths these had when they were defined
+// here (`ptwl_link::envelope::ConsoleId`, `…::TelemetryFrame`), so users
+// of the first layout keep working. Each is defined by the sub-protocol
+// that owns it: the identifiers in `ids`, the messages in their modules.
+#[doc(no_inline)]
+pub use crate::authority::{AuthorityReply, AuthorityRequest};
+#[doc(no_inline)]
+pub use crate::cop::{CommandEnvelope, Confirmation, StageReport, StatusAck, StatusReport};
+#[doc(no_inline)]
+pub use crate::events::{EventBatch, EventRequest};
+#[doc(no_inline)]
+pub use crate::heartbeat::{Echo, FlightHeartbeat, GroundHeartbeat, HeartbeatTimes};
+#[doc(no_inline)]
 pub use crate::ids::{CommandId, ConsoleId, FlightEpoch, InvalidConsoleId, Lane, SessionId};
+#[doc(no_inline)]
+pub use crate::resync::{QueueEntry, ResyncRequest, ResyncResponse};
+#[doc(no_inline)]
+pub use crate::telemetry::TelemetryFrame;
 
 /// First two bytes of every frame.
 pub const MAGIC: [u8; 2] = *b"PL";
