@@ -16,10 +16,11 @@ use std::fmt;
 
 use serde::{Deserialize, Serialize};
 
-use super::clock::LinkTime;
-use super::cop::{CopConfig, RejectReason, RttEstimator};
-use super::envelope::{CommandId, ConsoleId, EventBatch, EventRequest, FlightEpoch, SessionId};
-use super::policy::LinkLossAction;
+use crate::clock::LinkTime;
+use crate::cop::{CopConfig, RejectReason};
+use crate::ids::{CommandId, ConsoleId, FlightEpoch, SessionId};
+use crate::policy::LinkLossAction;
+use crate::rtt::RttEstimator;
 use ptwl_common::command::{ExitCondition, SafetyCause};
 
 /// What happened.
@@ -197,6 +198,32 @@ pub struct Event {
     pub kind: EventKind,
 }
 
+/// Flight → one console or all: reliable events, in order.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EventBatch {
+    /// Addressee; `None` for all consoles (new events).
+    pub to: Option<ConsoleId>,
+    /// Sender's run (event numbers restart with it).
+    pub flight_epoch: FlightEpoch,
+    /// Oldest event flight still holds: anything older is lost for good.
+    pub first_available: u64,
+    /// Highest event number logged.
+    pub last_seq: u64,
+    /// Events, ascending.
+    pub events: Vec<Event>,
+}
+
+/// Console → flight: "send me events from this number on".
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EventRequest {
+    /// Sender.
+    pub console: ConsoleId,
+    /// The run whose events are asked for.
+    pub flight_epoch: FlightEpoch,
+    /// First event number wanted.
+    pub from_seq: u64,
+}
+
 /// Flight's bounded event history.
 #[derive(Clone, Debug, PartialEq)]
 pub struct EventLog {
@@ -254,6 +281,7 @@ impl EventLog {
     }
 
     /// Events not yet broadcast, in batches; marks them broadcast.
+    #[must_use = "these events are marked broadcast; send them"]
     pub fn take_new(&mut self) -> Vec<Vec<Event>> {
         let new = self.range_from(self.broadcast_up_to + 1, usize::MAX);
         self.broadcast_up_to = self.last_seq();
@@ -373,6 +401,10 @@ impl EventInbox {
     }
 
     /// The request to send now, if events are missing and the timer is due.
+    /// Call after [`on_batch`](Self::on_batch) and
+    /// [`on_last_seq`](Self::on_last_seq), and when
+    /// [`next_deadline`](Self::next_deadline) comes.
+    #[must_use = "the timer has moved on; send the request"]
     pub fn poll(&mut self, now: LinkTime) -> Option<EventRequest> {
         let due = self.next_request_at?;
         if now < due || !self.missing() {
@@ -395,6 +427,7 @@ impl EventInbox {
     }
 
     /// Events ready, in order, each once.
+    #[must_use = "drained events are gone from the inbox; show or log them"]
     pub fn drain(&mut self) -> Vec<Event> {
         self.ready.drain(..).collect()
     }
@@ -414,7 +447,7 @@ impl EventInbox {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::envelope::tests::console;
+    use crate::test_support::console;
 
     fn batch(log: &EventLog, events: Vec<Event>, to: Option<ConsoleId>) -> EventBatch {
         EventBatch {

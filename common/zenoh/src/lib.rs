@@ -44,9 +44,69 @@
 //! whose `set_link_profile` changes both directions of its console's path
 //! at once; see [`emulation`].
 //!
+//! # Example
+//! A console that dials flight, takes command authority (confirming the
+//! offer, as the operator would), sends one command and waits for its
+//! outcome; and flight's side, whose executor thread polls the port.
+//!
+//! ```no_run
+//! use ptwl_common::command::{BehaviourCommand, Command, RweParams};
+//! use ptwl_link::authority::AuthorityNotice;
+//! use ptwl_link::ground::GroundNotice;
+//! use ptwl_link::{Authenticator, ConsoleId, ExecutorReport, LinkKey};
+//! use ptwl_link_zenoh::{FlightHandle, FlightSettings, GroundHandle, GroundSettings};
+//! use ptwl_link_zenoh::{GroundUpdate, TransportConfig};
+//!
+//! type Error = Box<dyn std::error::Error>;
+//!
+//! async fn console(key: LinkKey) -> Result<(), Error> {
+//!     let transport = TransportConfig {
+//!         connect: vec!["tcp/flight.lab:7447".into()],
+//!         ..TransportConfig::default()
+//!     };
+//!     let settings = GroundSettings::new(transport, ConsoleId::new("ops-1")?);
+//!     let ground = GroundHandle::start(settings, Authenticator::keyed(key)).await?;
+//!     let mut updates = ground.subscribe();
+//!     ground.take_authority(false).await?;
+//!     let relieve = Command::Behaviour(BehaviourCommand::Rwe(RweParams::all(5.0)));
+//!     let mut ticket = None;
+//!     while let Ok(update) = updates.recv().await {
+//!         match update {
+//!             GroundUpdate::Notice(GroundNotice::Authority(AuthorityNotice::Offered { .. })) => {
+//!                 ground.confirm_authority().await?;
+//!             }
+//!             GroundUpdate::Notice(GroundNotice::Authority(AuthorityNotice::Granted)) => {
+//!                 ticket = Some(ground.enqueue(relieve.clone()).await?);
+//!             }
+//!             GroundUpdate::Stage(s) if Some(s.ticket) == ticket && s.stage.is_final() => {
+//!                 println!("{}: {}", s.name, s.stage);
+//!                 break;
+//!             }
+//!             _ => {}
+//!         }
+//!     }
+//!     Ok(ground.shutdown().await?)
+//! }
+//!
+//! async fn flight(key: LinkKey) -> Result<FlightHandle, Error> {
+//!     let settings = FlightSettings::new(TransportConfig::default());
+//!     let (flight, mut port) = FlightHandle::start(settings, Authenticator::keyed(key)).await?;
+//!     // The executor's thread: every call on the port returns at once.
+//!     std::thread::spawn(move || loop {
+//!         if let Some(cmd) = port.take_next() {
+//!             port.report(&cmd.console, cmd.id, ExecutorReport::Executing);
+//!             // … run it, then report `Completed` with its exit condition.
+//!         }
+//!         std::thread::sleep(std::time::Duration::from_millis(4));
+//!     });
+//!     Ok(flight)
+//! }
+//! ```
+//!
 //! # Layout
 //! - [`keys`]: robot ids, key expressions, channels and their QoS.
 //! - [`config`]: `[link.transport]` settings → zenoh `Config`; timeouts.
+//! - [`error`]: [`TransportError`], what a transport call can fail with.
 //! - [`clock`]: [`clock::WallClock`], link time for real runs.
 //! - [`emulation`]: the emulator legs inside the drivers.
 //! - `wire` (private): the session as a non-blocking byte pipe.
@@ -56,6 +116,7 @@
 pub mod clock;
 pub mod config;
 pub mod emulation;
+pub mod error;
 pub mod flight;
 pub mod ground;
 pub mod keys;
@@ -64,36 +125,8 @@ mod wire;
 pub use clock::WallClock;
 pub use config::{Role, TransportConfig};
 pub use emulation::{EmulationConfig, LegStats};
+pub use error::TransportError;
 pub use flight::{ExecutorPort, FlightHandle, FlightSettings};
 pub use ground::{GroundHandle, GroundSettings, GroundUpdate};
 pub use keys::{Channel, Keys, RobotId};
 pub use wire::{ChannelStats, WireStats};
-
-use ptwl_common::command::CommandError;
-
-/// Why a transport call failed.
-#[derive(Debug, thiserror::Error)]
-pub enum TransportError {
-    /// The settings (ours or the zenoh JSON5 file) are unusable.
-    #[error("link transport configuration: {0}")]
-    Config(String),
-    /// Zenoh refused to open, subscribe or publish.
-    #[error("zenoh: {0}")]
-    Zenoh(String),
-    /// The driver task has ended (shut down, or its runtime stopped).
-    #[error("the link driver has stopped")]
-    Stopped,
-    /// The command was refused before it was queued.
-    #[error("command refused: {0}")]
-    Command(#[from] CommandError),
-}
-
-impl From<keys::InvalidRobotId> for TransportError {
-    fn from(e: keys::InvalidRobotId) -> Self {
-        TransportError::Config(e.to_string())
-    }
-}
-
-/// Sleep at least this long when every deadline is already due, so a
-/// deadline stuck in the past cannot make a driver spin.
-pub(crate) const MIN_SLEEP_S: f64 = 0.0005;
