@@ -22,9 +22,9 @@ use ptwl_control::egm::{
     Feedback, MAX_DATAGRAM, MciState, MeasuredForce, MessageType, MotorState, RapidState,
     RobotMessage, SensorMessage, SensorTarget, decode_sensor, encode_robot,
 };
+use ptwl_control::egm_endpoint::SessionStart;
 use ptwl_control::latest::{self, Latest};
 use ptwl_control::netft::{self, Command as RdtCommand, RdtRecord, WrenchCounts};
-use ptwl_control::session::SessionStart;
 use ptwl_control::wrench::WrenchSample;
 use ptwl_flight::io::FlightClock;
 use ptwl_flight::io::egm_server::{

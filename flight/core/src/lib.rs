@@ -17,7 +17,10 @@
 //! - [`executor`]: delivered commands → controller, one at a time; urgent
 //!   stops; stage reports; the link-loss policy.
 //! - [`egm`]: ABB Externally Guided Motion wire codec.
-//! - [`session`]: EGM session tracking (seqno / `tm` restarts).
+//! - [`egm_endpoint`]: the one set of EGM session rules (session restarts,
+//!   controller not ready, staleness, the non-finite hold, the reply)
+//!   around a control step, shared by the UDP server and the lockstep
+//!   harness.
 //! - [`netft`]: ATI Net F/T RDT wire codec.
 //! - [`config`]: `flight.toml`, which ties the robot, profile and dither
 //!   files to the program's `[control]`, `[egm]`, `[netft]` and `[link]`.
@@ -29,11 +32,11 @@ pub mod behaviour;
 pub mod config;
 pub mod controller;
 pub mod egm;
+pub mod egm_endpoint;
 pub mod executor;
 pub mod kinematics;
 pub mod latest;
 pub mod netft;
 pub mod rrmc;
 pub mod safety;
-pub mod session;
 pub mod wrench;

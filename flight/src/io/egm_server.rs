@@ -9,35 +9,24 @@
 //! slow consumer nor a burst of commands can delay a reply.
 //!
 //! # Per datagram
+//! The session rules live in the control core's
+//! [`EgmEndpoint`] (the lockstep harness drives the same one); this
+//! server is the thin driver around it:
 //! 1. Receive into a buffer larger than any UDP payload, so the decoder's
 //!    [`MAX_DATAGRAM`](ptwl_control::egm::MAX_DATAGRAM) check sees the true size.
-//! 2. [`decode_robot`]. A datagram that does not decode is counted by kind
-//!    ([`BadDatagram`]) and gets no reply — with one exception: an `EgmRobot`
-//!    from the session's controller that decodes structurally but holds
-//!    NaN or infinity is answered with a hold at the last good measured
-//!    joints and zero speed, and reported to the core as
-//!    [`SafetyCause::NonFinite`]. The controller does send it and expects
-//!    an answer; silence would leave a velocity-mode robot moving at the
-//!    last speed, while the hold stops it without a jump. NaN never reaches
-//!    the wire: the encoder refuses it.
-//! 3. Session tracking ([`SessionTracker`]): a duplicate `seqno` is dropped
-//!    unanswered (its original was answered); a new session (seqno back to
-//!    0, backwards, `tm` reset, another address) calls
-//!    [`Controller::reset_session`] and restarts our own reply `seqno` at 0.
-//!    The core then seeds its hold position with this message's feedback,
-//!    so the first reply of every session equals the measured joints with
-//!    zero speed: the robot does not jump.
-//! 4. Motors off, MCI stopped or in error, or RAPID stopped: reported once
-//!    per change as [`SafetyCause::ControllerNotReady`] right after the
-//!    step, so the core latches its hold at this cycle's measured joints and
-//!    this cycle's reply is already that hold (measured joints, zero
-//!    speed); re-reported if anything re-enables compliance while the
-//!    controller is still not ready.
-//! 5. The newest wrench from the [`WrenchSource`], one control step at the
-//!    receive time on the shared [`FlightClock`], and the reply:
-//!    `planned.joints` and `speedRef.joints` from the core's
-//!    [`JointCommand`], or — if the core has nothing trustworthy to send —
-//!    the measured joints with zero speed.
+//! 2. [`decode_robot`], and hand the message (or the decode error) to the
+//!    endpoint with the source address and the receive time on the shared
+//!    [`FlightClock`]. The endpoint tracks the session, applies the
+//!    not-ready rule (motors off, MCI stopped or in error, RAPID stopped),
+//!    asks the [`WrenchSource`] for the newest wrench, steps the core once,
+//!    and decides the one reply — or none for a duplicate or a datagram
+//!    that does not decode (a non-finite one from the session's controller
+//!    gets a hold). See [`ptwl_control::egm_endpoint`] for the rules.
+//! 3. [`EgmEndpoint::poll_transmit`] encodes the reply into the send
+//!    buffer; it goes to the datagram's source address at once.
+//! 4. After the reply has left: the endpoint's counters are copied into
+//!    [`EgmStats`], its events forwarded as [`EgmEvent`]s, the
+//!    [`Supervisor`] runs, and the step's own trips and exits are reported.
 //!
 //! # Supervisor
 //! A [`Supervisor`] attached with [`EgmServer::with_supervisor`] (on the
@@ -49,10 +38,10 @@
 //!
 //! # Between datagrams
 //! After every receive or read timeout (the staleness limit
-//! `control.robot_stale_s`, capped at 100 ms) the server checks how long
-//! ago the last good `EgmRobot` arrived. When that exceeds the limit (a
-//! silent controller, or only garbage arriving), the core is told once per
-//! silence
+//! `control.robot_stale_s`, capped at 100 ms) the server calls
+//! [`EgmEndpoint::handle_timeout`] with the time now: when the last good
+//! `EgmRobot` is older than the limit (a silent controller, or only
+//! garbage arriving), the core is told once per silence
 //! ([`SafetyCause::StaleRobot`]) so that when messages resume the arm holds
 //! where it was instead of lunging toward an old target.
 //!
@@ -63,12 +52,13 @@
 //! before we fall silent is a standstill. A server with no live session
 //! stops at once.
 //!
-//! # Allocation
+//! # Allocation and locks
 //! The driver reuses its receive and send buffers and allocates nothing per
-//! cycle; events (session starts, faults, command results) allocate when
-//! they happen. The codec's `decode_robot` (prost) and the core's
-//! `Controller::step` (its snapshot) allocate small amounts inside their own
-//! code.
+//! cycle, and takes no lock: counters are relaxed atomics, channels are
+//! `try_send` / `try_recv`. Events (session starts, faults, command
+//! results) allocate when they happen. The codec's `decode_robot` (prost)
+//! and the core's `Controller::step` (its snapshot) allocate small amounts
+//! inside their own code.
 
 use std::io;
 use std::net::{SocketAddr, UdpSocket};
@@ -79,20 +69,22 @@ use std::thread::{self, JoinHandle};
 use std::time::{Duration, Instant};
 
 use ptwl_common::command::{Command, ExitCondition, FlightTime, SafetyCause};
-use ptwl_common::spatial::{JointRates, Joints};
 
 use ptwl_control::controller::{
-    Controller, JointCommand, Mode, Refusal as CommandRefusal, Snapshot, StepInput, StepOutput,
+    Controller, JointCommand, Refusal as CommandRefusal, Snapshot, StepOutput,
 };
-use ptwl_control::egm::{
-    EgmDecodeError, MciState, MotorState, RapidState, RobotMessage, SensorMessage, SensorTarget,
-    decode_robot, encode_sensor,
+use ptwl_control::egm::decode_robot;
+use ptwl_control::egm_endpoint::{
+    EgmEndpoint, EndpointConfig, EndpointCounters, EndpointEvent, Handled, SessionStart,
 };
 
 use super::clock::FlightClock;
 use super::wrench_source::WrenchSource;
 use ptwl_control::latest::Publisher;
-use ptwl_control::session::{Arrival, SessionStart, SessionTracker};
+
+/// The refusal kinds, counted per kind in [`EgmCounters`]; defined with
+/// the session rules in the control core.
+pub use ptwl_control::egm_endpoint::BadDatagram;
 
 /// Receive buffer size: larger than any UDP payload (65 507 bytes), so the
 /// kernel never cuts a datagram and an oversized one is seen as oversized.
@@ -118,44 +110,6 @@ pub struct EgmServerConfig {
     pub stale_after: Duration,
     /// How long to keep answering with holds after the stop flag is raised.
     pub shutdown_hold: Duration,
-}
-
-/// Why a datagram was refused: the per-kind counters.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
-pub enum BadDatagram {
-    /// Longer than [`MAX_DATAGRAM`](ptwl_control::egm::MAX_DATAGRAM).
-    Oversized,
-    /// A field runs past the end of the datagram.
-    Truncated,
-    /// Not protobuf, or not the `EgmRobot` schema.
-    Malformed,
-    /// Protobuf of the right shape whose contents are unusable (a missing
-    /// required field, a bad enum, a wrong joint count, a non-unit
-    /// quaternion, no `feedBack` joints).
-    Invalid,
-    /// NaN or infinity in a field.
-    NonFinite,
-}
-
-impl BadDatagram {
-    /// The kind of a decode error.
-    pub fn of(e: &EgmDecodeError) -> Self {
-        match e {
-            EgmDecodeError::Oversized { .. } => BadDatagram::Oversized,
-            EgmDecodeError::Truncated { .. } => BadDatagram::Truncated,
-            EgmDecodeError::Malformed { .. } | EgmDecodeError::Protobuf(_) => {
-                BadDatagram::Malformed
-            }
-            EgmDecodeError::NonFinite(_) => BadDatagram::NonFinite,
-            EgmDecodeError::MissingField(_)
-            | EgmDecodeError::BadEnum { .. }
-            | EgmDecodeError::WrongCount { .. }
-            | EgmDecodeError::NotUnitQuaternion { .. }
-            | EgmDecodeError::MixedForceSchemas
-            | EgmDecodeError::AmbiguousTarget
-            | EgmDecodeError::UnexpectedMessageType { .. } => BadDatagram::Invalid,
-        }
-    }
 }
 
 /// A command for the core, as the link driver (or a test) sends it.
@@ -242,7 +196,9 @@ pub struct CycleTiming {
     pub received: Instant,
     /// `send_to` returned.
     pub sent: Instant,
-    /// Time inside [`Controller::step`].
+    /// Time inside the endpoint's handling of the message: the
+    /// [`Controller::step`] and the session rules around it (nanoseconds
+    /// of those). Zero for a hold answering a datagram that did not decode.
     pub step: Duration,
 }
 
@@ -443,14 +399,42 @@ impl EgmStats {
         }
     }
 
-    fn refused(&self, kind: BadDatagram) {
-        bump(match kind {
-            BadDatagram::Oversized => &self.oversized,
-            BadDatagram::Truncated => &self.truncated,
-            BadDatagram::Malformed => &self.malformed,
-            BadDatagram::Invalid => &self.invalid,
-            BadDatagram::NonFinite => &self.non_finite,
-        });
+    /// Copies the endpoint's counters in. Only the EGM thread writes, so
+    /// plain stores suffice; a handful of relaxed stores per cycle.
+    fn copy_endpoint(&self, c: &EndpointCounters) {
+        // Destructured so a counter added to the endpoint must be handled
+        // here.
+        let EndpointCounters {
+            robot_messages,
+            steps,
+            hold_replies,
+            oversized,
+            truncated,
+            malformed,
+            invalid,
+            non_finite,
+            duplicates,
+            lost,
+            sessions,
+            stale_events,
+            not_ready_events,
+            encode_errors,
+        } = *c;
+        let w = |a: &AtomicU64, v: u64| a.store(v, Ordering::Relaxed);
+        w(&self.robot_messages, robot_messages);
+        w(&self.steps, steps);
+        w(&self.hold_replies, hold_replies);
+        w(&self.oversized, oversized);
+        w(&self.truncated, truncated);
+        w(&self.malformed, malformed);
+        w(&self.invalid, invalid);
+        w(&self.non_finite, non_finite);
+        w(&self.duplicates, duplicates);
+        w(&self.lost, lost);
+        w(&self.sessions, sessions);
+        w(&self.stale_events, stale_events);
+        w(&self.not_ready_events, not_ready_events);
+        w(&self.encode_errors, encode_errors);
     }
 
     fn timed(total: &AtomicU64, max: &AtomicU64, window: &AtomicU64, d: Duration) {
@@ -463,44 +447,6 @@ impl EgmStats {
 
 fn bump(a: &AtomicU64) {
     a.fetch_add(1, Ordering::Relaxed);
-}
-
-/// Which of the controller's states say it is not following us.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-struct NotReady {
-    motors_off: bool,
-    mci: Option<MciState>,
-    rapid_stopped: bool,
-}
-
-impl NotReady {
-    /// `None` when the controller is ready (or does not say).
-    fn of(m: &RobotMessage) -> Option<Self> {
-        let n = NotReady {
-            motors_off: m.motor == MotorState::Off,
-            mci: matches!(m.mci, MciState::Error | MciState::Stopped).then_some(m.mci),
-            rapid_stopped: m.rapid == RapidState::Stopped,
-        };
-        (n.motors_off || n.mci.is_some() || n.rapid_stopped).then_some(n)
-    }
-
-    fn cause(&self) -> SafetyCause {
-        let mut parts = Vec::with_capacity(3);
-        if self.motors_off {
-            parts.push("motors off");
-        }
-        match self.mci {
-            Some(MciState::Error) => parts.push("EGM motion (MCI) in error"),
-            Some(_) => parts.push("EGM motion (MCI) stopped"),
-            None => {}
-        }
-        if self.rapid_stopped {
-            parts.push("RAPID stopped");
-        }
-        SafetyCause::ControllerNotReady {
-            state: parts.join(", "),
-        }
-    }
 }
 
 /// What sequences the core from outside: called on the EGM thread after
@@ -538,14 +484,7 @@ pub struct EgmServer {
     links: Links,
     rx: Vec<u8>,
     tx: Vec<u8>,
-    tracker: SessionTracker,
-    reply_seqno: u32,
-    last_good: Option<Joints>,
-    last_rx: Option<Instant>,
-    stale: bool,
-    not_ready: Option<NotReady>,
-    non_finite_reported: bool,
-    reference: Option<JointCommand>,
+    endpoint: EgmEndpoint,
 }
 
 impl std::fmt::Debug for EgmServer {
@@ -554,7 +493,7 @@ impl std::fmt::Debug for EgmServer {
             .field("local", &self.socket.local_addr().ok())
             .field("config", &self.config)
             .field("wrench", &self.wrench.name())
-            .field("sessions", &self.tracker.sessions())
+            .field("sessions", &self.endpoint.sessions())
             .finish_non_exhaustive()
     }
 }
@@ -570,6 +509,9 @@ impl EgmServer {
     ) -> io::Result<Self> {
         let socket = UdpSocket::bind(config.listen)?;
         socket.set_read_timeout(Some(Self::wait_limit(&config)))?;
+        let endpoint = EgmEndpoint::new(EndpointConfig {
+            stale_after_s: config.stale_after.as_secs_f64(),
+        });
         Ok(Self {
             socket,
             config,
@@ -580,14 +522,7 @@ impl EgmServer {
             links: Links::default(),
             rx: vec![0; RECEIVE_BUFFER],
             tx: Vec::with_capacity(256),
-            tracker: SessionTracker::new(),
-            reply_seqno: 0,
-            last_good: None,
-            last_rx: None,
-            stale: false,
-            not_ready: None,
-            non_finite_reported: false,
-            reference: None,
+            endpoint,
         })
     }
 
@@ -724,235 +659,80 @@ impl EgmServer {
     }
 
     fn session_live(&self) -> bool {
-        self.last_rx.is_some() && !self.stale
+        self.endpoint.session_live()
     }
 
     /// Handles one datagram; returns whether a reply was sent.
     fn on_datagram(&mut self, n: usize, from: SocketAddr, received: Instant) -> bool {
         bump(&self.stats.datagrams);
         let now = self.clock.at(received);
-        let msg = match decode_robot(&self.rx[..n]) {
-            Ok(m) => m,
-            Err(e) => return self.on_refused(&e, from, now, received),
-        };
-        let Some(feedback) = msg.feedback else {
-            self.stats.refused(BadDatagram::Invalid);
-            return false;
-        };
-        bump(&self.stats.robot_messages);
-        match self.tracker.observe(msg.seqno, msg.tm_ms, from) {
-            Arrival::Duplicate => {
-                bump(&self.stats.duplicates);
-                return false;
-            }
-            Arrival::Next { lost } => {
-                self.stats
-                    .lost
-                    .fetch_add(u64::from(lost), Ordering::Relaxed);
-            }
-            Arrival::New(why) => self.new_session(now, why, from),
-        }
-        if self.stale {
-            self.stale = false;
-            let silent_s = self
-                .last_rx
-                .map_or(0.0, |t| received.saturating_duration_since(t).as_secs_f64());
-            self.event(EgmEvent::RobotResumed { at: now, silent_s });
-        }
-        self.last_rx = Some(received);
-        self.non_finite_reported = false;
-        let not_ready = self.check_ready(&msg, now);
-
-        let wrench = self.wrench.sample(&msg, now);
         let t0 = Instant::now();
-        let out = self.controller.step(&StepInput {
-            now,
-            joints: feedback.joints,
-            wrench,
-        });
-        let step = t0.elapsed();
-        EgmStats::timed(
-            &self.stats.step_ns_total,
-            &self.stats.step_ns_max,
-            &self.stats.window_step_ns_max,
-            step,
-        );
-        bump(&self.stats.steps);
-        self.last_good = Some(feedback.joints);
-        let hold_here = JointCommand {
-            position: feedback.joints,
-            speed: JointRates::default(),
-        };
-        let mut command = out.command.unwrap_or(hold_here);
-        if let Some(cause) = not_ready {
-            // After the step, so the core latches its hold at this cycle's
-            // measured joints; if the step left it compliant, this cycle's
-            // reply is that hold too.
-            let was_compliant = self.controller.mode() == Mode::Compliant;
-            self.fault(now, cause);
-            if was_compliant {
-                command = hold_here;
+        let (handled, seqno) = match decode_robot(&self.rx[..n]) {
+            Ok(msg) => {
+                let wrench = &mut self.wrench;
+                let handled = self
+                    .endpoint
+                    .handle(&mut self.controller, now, from, &msg, |m| {
+                        wrench.sample(m, now)
+                    });
+                (handled, msg.seqno)
             }
-        }
-        let replied = self.reply(command, feedback.joints, from, now);
+            // `u32::MAX` marks a hold answering a datagram that did not
+            // decode in the timing record.
+            Err(e) => (
+                self.endpoint
+                    .handle_undecodable(&mut self.controller, now, from, &e),
+                u32::MAX,
+            ),
+        };
+        // The session rules around the step take nanoseconds; this is the
+        // step's time as closely as a driver can measure it.
+        let step = match &handled {
+            Handled::Stepped(_) => {
+                let step = t0.elapsed();
+                EgmStats::timed(
+                    &self.stats.step_ns_total,
+                    &self.stats.step_ns_max,
+                    &self.stats.window_step_ns_max,
+                    step,
+                );
+                step
+            }
+            Handled::Held | Handled::Ignored => Duration::ZERO,
+        };
+        let replied = self.transmit();
         if replied {
-            self.record_timing(msg.seqno, received, step);
+            self.record_timing(seqno, received, step);
         }
-        // After the reply has left: the supervisor's work (link hand-off,
-        // telemetry) never delays it.
-        if let Some(sup) = self.links.supervisor.as_mut() {
-            sup.after_step(now, &mut self.controller, &out);
-        }
-        if let Some(cause) = out.tripped {
-            self.event(EgmEvent::Tripped { at: now, cause });
-        }
-        if let Some(exit) = out.exit {
-            self.event(EgmEvent::BehaviourExit(exit));
+        // After the reply has left: counters, events and the supervisor's
+        // work (link hand-off, telemetry) never delay it.
+        self.after_endpoint();
+        if let Handled::Stepped(out) = handled {
+            if let Some(sup) = self.links.supervisor.as_mut() {
+                sup.after_step(now, &mut self.controller, &out);
+            }
+            if let Some(cause) = out.tripped {
+                self.event(EgmEvent::Tripped { at: now, cause });
+            }
+            if let Some(exit) = out.exit {
+                self.event(EgmEvent::BehaviourExit(exit));
+            }
         }
         replied
     }
-
-    fn on_refused(
-        &mut self,
-        e: &EgmDecodeError,
-        from: SocketAddr,
-        now: FlightTime,
-        received: Instant,
-    ) -> bool {
-        let kind = BadDatagram::of(e);
-        self.stats.refused(kind);
-        if kind != BadDatagram::NonFinite || self.tracker.peer() != Some(from) {
-            return false;
-        }
-        let Some(q) = self.last_good else {
+    /// Encodes and sends the reply the endpoint decided on, if any;
+    /// returns whether one left.
+    fn transmit(&mut self) -> bool {
+        let now = self.clock.now();
+        let Some(reply) = self
+            .endpoint
+            .poll_transmit(&mut self.controller, now, &mut self.tx)
+        else {
             return false;
         };
-        if !self.non_finite_reported {
-            self.non_finite_reported = true;
-            self.fault(
-                now,
-                SafetyCause::NonFinite {
-                    what: "EGM feedback".into(),
-                },
-            );
-        }
-        let hold = JointCommand {
-            position: q,
-            speed: JointRates::default(),
-        };
-        let replied = self.reply(hold, q, from, now);
-        if replied {
-            bump(&self.stats.hold_replies);
-            self.record_timing(u32::MAX, received, Duration::ZERO);
-        }
-        replied
-    }
-
-    fn new_session(&mut self, now: FlightTime, why: SessionStart, peer: SocketAddr) {
-        if let Some(exit) = self.controller.reset_session(now) {
-            self.exit_outside_step(now, exit);
-        }
-        self.reply_seqno = 0;
-        self.last_good = None;
-        self.not_ready = None;
-        bump(&self.stats.sessions);
-        self.event(EgmEvent::SessionStarted {
-            at: now,
-            session: self.tracker.sessions(),
-            peer,
-            why,
-        });
-    }
-
-    /// The not-ready fault to report this cycle: on each change of state,
-    /// and again whenever something re-enabled compliance while the
-    /// controller still is not ready.
-    fn check_ready(&mut self, msg: &RobotMessage, now: FlightTime) -> Option<SafetyCause> {
-        let state = NotReady::of(msg);
-        let changed = state != self.not_ready;
-        let prior = std::mem::replace(&mut self.not_ready, state);
-        match state {
-            Some(n) if changed || self.controller.mode() != Mode::Hold => {
-                bump(&self.stats.not_ready_events);
-                Some(n.cause())
-            }
-            None if prior.is_some() => {
-                self.event(EgmEvent::RobotReady { at: now });
-                None
-            }
-            _ => None,
-        }
-    }
-
-    fn check_stale(&mut self) {
-        let Some(last) = self.last_rx else {
-            return;
-        };
-        if self.stale {
-            return;
-        }
-        let t = Instant::now();
-        let age = t.saturating_duration_since(last);
-        if age > self.config.stale_after {
-            self.stale = true;
-            bump(&self.stats.stale_events);
-            self.fault(
-                self.clock.at(t),
-                SafetyCause::StaleRobot {
-                    age_s: age.as_secs_f64(),
-                },
-            );
-        }
-    }
-
-    fn fault(&mut self, now: FlightTime, cause: SafetyCause) {
-        let exit = self.controller.robot_fault(now, cause.clone());
-        self.event(EgmEvent::RobotFault { at: now, cause });
-        if let Some(exit) = exit {
-            self.exit_outside_step(now, exit);
-        }
-    }
-
-    /// Encodes and sends one reply; on an encoder refusal falls back to a
-    /// hold at `measured`, and sends nothing if even that is refused.
-    fn reply(
-        &mut self,
-        command: JointCommand,
-        measured: Joints,
-        to: SocketAddr,
-        now: FlightTime,
-    ) -> bool {
-        let tm_ms = self.clock.millis_u32(Instant::now());
-        let message = |c: &JointCommand, seqno| SensorMessage {
-            seqno,
-            tm_ms,
-            target: SensorTarget::Joints {
-                position: c.position,
-                speed: Some(c.speed),
-            },
-        };
-        let mut sent_command = command;
-        if encode_sensor(&message(&command, self.reply_seqno), &mut self.tx).is_err() {
-            bump(&self.stats.encode_errors);
-            self.fault(
-                now,
-                SafetyCause::NonFinite {
-                    what: "joint reference".into(),
-                },
-            );
-            sent_command = JointCommand {
-                position: measured,
-                speed: JointRates::default(),
-            };
-            if encode_sensor(&message(&sent_command, self.reply_seqno), &mut self.tx).is_err() {
-                return false;
-            }
-        }
-        match self.socket.send_to(&self.tx, to) {
+        match self.socket.send_to(&self.tx, reply.destination) {
             Ok(_) => {
                 bump(&self.stats.replies);
-                self.reply_seqno = self.reply_seqno.wrapping_add(1);
-                self.reference = Some(sent_command);
                 true
             }
             Err(_) => {
@@ -960,6 +740,40 @@ impl EgmServer {
                 false
             }
         }
+    }
+
+    /// Copies the endpoint's counters and forwards its events, in order.
+    fn after_endpoint(&mut self) {
+        self.stats.copy_endpoint(&self.endpoint.counters());
+        while let Some(e) = self.endpoint.poll_event() {
+            match e {
+                EndpointEvent::SessionStarted {
+                    at,
+                    session,
+                    peer,
+                    why,
+                } => self.event(EgmEvent::SessionStarted {
+                    at,
+                    session,
+                    peer,
+                    why,
+                }),
+                EndpointEvent::RobotFault { at, cause } => {
+                    self.event(EgmEvent::RobotFault { at, cause });
+                }
+                EndpointEvent::RobotResumed { at, silent_s } => {
+                    self.event(EgmEvent::RobotResumed { at, silent_s });
+                }
+                EndpointEvent::RobotReady { at } => self.event(EgmEvent::RobotReady { at }),
+                EndpointEvent::BehaviourExit(exit) => self.exit_outside_step(exit.at, exit),
+            }
+        }
+    }
+
+    fn check_stale(&mut self) {
+        let now = self.clock.now();
+        self.endpoint.handle_timeout(&mut self.controller, now);
+        self.after_endpoint();
     }
 
     fn record_timing(&mut self, seqno: u32, received: Instant, step: Duration) {
@@ -1018,9 +832,9 @@ impl EgmServer {
         };
         let at = self.clock.now();
         let counters = self.stats.counters();
-        let session = self.tracker.sessions();
+        let session = self.endpoint.sessions();
         let snapshot = self.controller.snapshot();
-        let reference = self.reference;
+        let reference = self.endpoint.reference();
         let wrench_source = self.wrench.name();
         tx.publish_with(|t| {
             t.at = at;
@@ -1154,74 +968,6 @@ impl Drop for EgmServerHandle {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use ptwl_common::spatial::Joints;
-    use ptwl_control::egm::{Feedback, MessageType};
-
-    fn robot(motor: MotorState, mci: MciState, rapid: RapidState) -> RobotMessage {
-        RobotMessage {
-            seqno: 1,
-            tm_ms: 1,
-            mtype: MessageType::Data,
-            feedback: Some(Feedback {
-                joints: Joints::default(),
-                pose: None,
-                clock: None,
-            }),
-            planned: None,
-            motor,
-            mci,
-            mci_convergence_met: None,
-            rapid,
-            measured_force: None,
-            utilization_rate: None,
-            move_index: None,
-        }
-    }
-
-    #[test]
-    fn readiness_names_every_reason() {
-        use MciState as M;
-        use MotorState as Mo;
-        use RapidState as R;
-        assert_eq!(NotReady::of(&robot(Mo::On, M::Running, R::Running)), None);
-        // States a controller does not report are not held against it.
-        assert_eq!(
-            NotReady::of(&robot(Mo::Undefined, M::Undefined, R::Undefined)),
-            None
-        );
-        let cases = [
-            ((Mo::Off, M::Running, R::Running), "motors off"),
-            ((Mo::On, M::Stopped, R::Running), "EGM motion (MCI) stopped"),
-            ((Mo::On, M::Error, R::Running), "EGM motion (MCI) in error"),
-            ((Mo::On, M::Running, R::Stopped), "RAPID stopped"),
-            (
-                (Mo::Off, M::Stopped, R::Stopped),
-                "motors off, EGM motion (MCI) stopped, RAPID stopped",
-            ),
-        ];
-        for ((mo, m, r), want) in cases {
-            let n = NotReady::of(&robot(mo, m, r)).expect("not ready");
-            assert_eq!(
-                n.cause(),
-                SafetyCause::ControllerNotReady { state: want.into() }
-            );
-        }
-    }
-
-    #[test]
-    fn decode_errors_map_to_their_kind() {
-        let e = decode_robot(&vec![0u8; ptwl_control::egm::MAX_DATAGRAM + 1]).unwrap_err();
-        assert_eq!(BadDatagram::of(&e), BadDatagram::Oversized);
-        // Field 1, length 10, but only 2 bytes follow.
-        let e = decode_robot(&[0x0a, 10, 0x08, 0x01]).unwrap_err();
-        assert_eq!(BadDatagram::of(&e), BadDatagram::Truncated);
-        // Field number 0.
-        let e = decode_robot(&[0x00, 0x01]).unwrap_err();
-        assert_eq!(BadDatagram::of(&e), BadDatagram::Malformed);
-        // Valid protobuf, but no header.
-        let e = decode_robot(&[]).unwrap_err();
-        assert_eq!(BadDatagram::of(&e), BadDatagram::Invalid);
-    }
 
     #[test]
     fn a_snapshot_copy_is_a_faithful_copy() {

@@ -6,10 +6,11 @@
 //! `tm` is its send time in milliseconds. Between sessions the arm may have
 //! been moved by other means, so the core must re-seed its hold position
 //! from the next feedback ([`Controller::reset_session`]) and our own reply
-//! `seqno` restarts at 0. Pure and deterministic: the EGM server feeds it
-//! the header and the source address, tests feed it tables.
+//! `seqno` restarts at 0. Pure and deterministic: the
+//! [`EgmEndpoint`](super::EgmEndpoint) feeds it the header and the source
+//! address, tests feed it tables.
 //!
-//! [`Controller::reset_session`]: ptwl_control::controller::Controller::reset_session
+//! [`Controller::reset_session`]: crate::controller::Controller::reset_session
 
 use std::net::SocketAddr;
 
