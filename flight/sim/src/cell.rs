@@ -27,6 +27,7 @@ use super::scene::{LoadedScene, PortState, Scene, SceneStatus, load_scene};
 use super::sensor::{FtSensor, SensorParams, SensorReading};
 use super::servo::{Servo, ServoParams, ServoState};
 use ptwl_control::controller::JointCommand;
+use ptwl_control::egm::{ControllerClock, Feedback, MessageType, RobotMessage};
 use ptwl_control::kinematics::{ArmState, Kinematics, KinematicsError};
 use ptwl_control::wrench::WrenchSample;
 
@@ -377,6 +378,43 @@ impl Cell {
     pub fn restart_egm(&mut self) {
         self.servo.restart();
         self.output.servo = self.servo.state();
+    }
+
+    /// The `EgmRobot` the IRC5 would send now, with header `seqno` and
+    /// `tm_ms` (the caller's session counter and clock): feedback joints and
+    /// `tool0` pose, the servo's reference as `planned`, motor / MCI / RAPID
+    /// state and convergence, and the sensor's newest sample as
+    /// `measuredForce`. One builder for the real-time driver and the
+    /// lockstep harness, so both hand the flight side the same message.
+    pub fn egm_robot(&self, seqno: u32, tm_ms: u32) -> RobotMessage {
+        let out = &self.output;
+        let t = out.time.secs();
+        let clock = ControllerClock {
+            sec: t.trunc() as u64,
+            usec: (t.fract() * 1e6).round() as u64,
+        };
+        RobotMessage {
+            seqno,
+            tm_ms,
+            mtype: MessageType::Data,
+            feedback: Some(Feedback {
+                joints: out.joints,
+                pose: Some(out.feedback_pose),
+                clock: Some(clock),
+            }),
+            planned: Some(Feedback {
+                joints: self.servo.reference().position,
+                pose: None,
+                clock: Some(clock),
+            }),
+            motor: out.servo.motor,
+            mci: out.servo.mci,
+            mci_convergence_met: Some(out.servo.converged),
+            rapid: out.servo.rapid,
+            measured_force: Some(self.sensor.measured_force()),
+            utilization_rate: None,
+            move_index: None,
+        }
     }
 }
 

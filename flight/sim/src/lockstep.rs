@@ -1,26 +1,47 @@
 //! Lockstep: the control core and the simulated cell in one loop, no
 //! sockets, no clocks — what tests and benchmarks run.
 //!
-//! One [`Lockstep::tick`] is one EGM exchange: the core steps on the cell's
-//! last output (joints and newest F/T sample, stamped with simulated time),
-//! and the cell advances 4 ms with the reference the core answered. The
-//! harness also plays the EGM driver's part of watching the controller
-//! state: when the cell stops following references (MCI not RUNNING or
-//! motors off) it reports `ControllerNotReady` to the core once.
+//! One [`Lockstep::tick`] is one EGM exchange: the cell's `EgmRobot`
+//! ([`Cell::egm_robot`], the message the real-time driver sends too) goes
+//! to the control core's [`EgmEndpoint`] — the same session rules the
+//! flight program's UDP server runs — with the newest F/T sample, stamped
+//! with simulated time; the cell then advances 4 ms with the reference the
+//! endpoint answered. So lockstep tests exercise the production rules:
+//! session restarts, the not-ready rule (motors off, MCI stopped or in
+//! error, RAPID stopped; reported on each change and again while
+//! compliance is re-enabled), staleness and the reply.
 //!
-//! The tick path allocates nothing of its own; an optional [`Trace`]
-//! records the bit patterns of time, joints and wrench per tick for
-//! byte-exact determinism checks.
+//! The message is handed over as the decoded struct, not encoded and
+//! decoded again: the decoder (prost) allocates, and the tick path
+//! allocates nothing of its own. The reply does go through the real
+//! encoder, into a reused buffer, so NaN never reaches the cell.
+//!
+//! The harness plays the IRC5's header: `seqno` counts from 0 and restarts
+//! at 0 when EGM runs again after it stopped (MCI back to RUNNING, the
+//! RAPID retry around `EGMRunJoint`), `tm` is simulated milliseconds.
+//! Ticks the endpoint did not see (a test driving [`Cell::tick`] directly,
+//! playing a broken or silent sensor side) are silence to it: the next
+//! tick first calls [`EgmEndpoint::handle_timeout`], as the UDP server's
+//! read timeout would have during the gap, so a gap longer than
+//! `control.robot_stale_s` reports the robot stale.
+//!
+//! An optional [`Trace`] records the bit patterns of time, joints and
+//! wrench per tick for byte-exact determinism checks.
+
+use std::net::{Ipv4Addr, SocketAddr, SocketAddrV4};
 
 use ptwl_common::command::{BehaviourCommand, Command, ExitCondition, FlightTime, SafetyCause};
 use ptwl_control::config::LoadedFlightConfig;
 
 use super::cell::{Cell, CellOutput};
 use super::clock::TICK_S;
-use ptwl_control::controller::{
-    Controller, GainTable, JointCommand, Refusal, SetupError, StepInput,
-};
-use ptwl_control::egm::{MciState, MotorState};
+use ptwl_control::controller::{Controller, GainTable, JointCommand, Refusal, SetupError};
+use ptwl_control::egm::{MciState, RobotMessage};
+use ptwl_control::egm_endpoint::{EgmEndpoint, EndpointConfig, EndpointEvent, Handled};
+
+/// The address the simulated IRC5 sends from, as far as the endpoint can
+/// tell: one controller, one fixed address (ROB_1's conventional port).
+pub const LOCKSTEP_PEER: SocketAddr = SocketAddr::V4(SocketAddrV4::new(Ipv4Addr::LOCALHOST, 6510));
 
 /// Words recorded per tick in a [`Trace`]: time, six joints, six wrench
 /// components.
@@ -87,42 +108,62 @@ pub enum RunError {
     },
 }
 
-/// The control core and the cell, stepped together.
+/// The control core and the cell, stepped together through the EGM
+/// endpoint.
 #[derive(Debug)]
 pub struct Lockstep {
     /// The control core, as the flight program runs it.
     pub controller: Controller,
     /// The simulated cell.
     pub cell: Cell,
+    endpoint: EgmEndpoint,
     exits: Vec<ExitCondition>,
     trips: Vec<SafetyCause>,
+    events: Vec<EndpointEvent>,
     last_command: Option<JointCommand>,
+    last_message: Option<RobotMessage>,
     trace: Option<Trace>,
-    reported_not_ready: bool,
+    seqno: u32,
+    egm_running: bool,
+    tx: Vec<u8>,
 }
 
 impl Lockstep {
-    /// Couples `controller` to `cell`; nothing is stepped yet.
+    /// Couples `controller` to `cell` through an endpoint with the default
+    /// staleness limit; nothing is stepped yet.
     pub fn new(controller: Controller, cell: Cell) -> Self {
+        Self::with_endpoint(controller, cell, EndpointConfig::default())
+    }
+
+    /// Couples `controller` to `cell` through an endpoint configured by
+    /// `config`; nothing is stepped yet.
+    pub fn with_endpoint(controller: Controller, cell: Cell, config: EndpointConfig) -> Self {
         Self {
             controller,
             cell,
+            endpoint: EgmEndpoint::new(config),
             exits: Vec::new(),
             trips: Vec::new(),
+            events: Vec::new(),
             last_command: None,
+            last_message: None,
             trace: None,
-            reported_not_ready: false,
+            seqno: 0,
+            egm_running: false,
+            tx: Vec::with_capacity(256),
         }
     }
 
-    /// A core built from a loaded flight configuration, coupled to `cell`.
+    /// A core built from a loaded flight configuration, coupled to `cell`
+    /// through an endpoint with the configuration's staleness limit.
     pub fn from_config(config: &LoadedFlightConfig, cell: Cell) -> Result<Self, SetupError> {
         let controller = Controller::new(
             &config.robot,
             config.control(),
             GainTable::from(&config.profiles),
         )?;
-        Ok(Self::new(controller, cell))
+        let endpoint = EndpointConfig::from_control(config.control());
+        Ok(Self::with_endpoint(controller, cell, endpoint))
     }
 
     /// Simulated (and flight) time now.
@@ -135,9 +176,21 @@ impl Lockstep {
         self.cell.output()
     }
 
-    /// The reference the core sent last.
+    /// The reference the endpoint sent last (`None` when the last message
+    /// got no reply).
     pub fn last_command(&self) -> Option<&JointCommand> {
         self.last_command.as_ref()
+    }
+
+    /// The `EgmRobot` the endpoint was handed last, so a test can replay
+    /// the same sequence elsewhere (over UDP, to the real server).
+    pub fn last_message(&self) -> Option<&RobotMessage> {
+        self.last_message.as_ref()
+    }
+
+    /// The endpoint, for its counters and session state.
+    pub fn endpoint(&self) -> &EgmEndpoint {
+        &self.endpoint
     }
 
     /// Starts recording a trace, with room for `ticks` ticks.
@@ -155,53 +208,79 @@ impl Lockstep {
         self.trace.take()
     }
 
-    /// Every behaviour exit so far, oldest first.
+    /// Every behaviour exit so far, oldest first: the endpoint's (session
+    /// restart, robot fault), the steps' and the applied commands'.
     pub fn exits(&self) -> &[ExitCondition] {
         &self.exits
     }
 
-    /// Every safety trip so far, oldest first.
+    /// Every safety trip so far, oldest first: the robot faults the
+    /// endpoint reported (not ready, stale, non-finite) and the steps'
+    /// own trips. Of one tick, the endpoint's come first, as the UDP
+    /// server reports them.
     pub fn trips(&self) -> &[SafetyCause] {
         &self.trips
     }
 
-    /// One EGM exchange: core step on the last output, then 4 ms of cell.
+    /// Every event the endpoint reported so far, oldest first.
+    pub fn events(&self) -> &[EndpointEvent] {
+        &self.events
+    }
+
+    /// One EGM exchange: the cell's message through the endpoint (one core
+    /// step), then 4 ms of cell with the reply.
     pub fn tick(&mut self) {
         let out = *self.cell.output();
         let now = out.time;
-        let servo = out.servo;
-        if servo.mci != MciState::Running || servo.motor != MotorState::On {
-            if !self.reported_not_ready {
-                self.reported_not_ready = true;
-                let state = SafetyCause::ControllerNotReady {
-                    state: format!(
-                        "motors {:?}, MCI {:?}, RAPID {:?}",
-                        servo.motor, servo.mci, servo.rapid
-                    ),
-                };
-                if let Some(e) = self.controller.robot_fault(now, state.clone()) {
-                    self.exits.push(e);
-                }
-                self.trips.push(state);
+        // EGM running again after it stopped is a new session on the
+        // controller side: seqno restarts at 0 (the real-time driver does
+        // the same when it restarts the servo).
+        let running = out.servo.mci == MciState::Running;
+        if running && !self.egm_running {
+            self.seqno = 0;
+        }
+        self.egm_running = running;
+        let msg = self.cell.egm_robot(self.seqno, millis_u32(now));
+        self.seqno = self.seqno.wrapping_add(1);
+
+        self.endpoint.handle_timeout(&mut self.controller, now);
+        let handled = self
+            .endpoint
+            .handle(&mut self.controller, now, LOCKSTEP_PEER, &msg, |_| {
+                Some(out.wrench)
+            });
+        let reply = self
+            .endpoint
+            .poll_transmit(&mut self.controller, now, &mut self.tx);
+        self.drain_events();
+        if let Handled::Stepped(step) = handled {
+            if let Some(e) = step.exit {
+                self.exits.push(e);
             }
-        } else {
-            self.reported_not_ready = false;
+            if let Some(c) = step.tripped {
+                self.trips.push(c);
+            }
         }
-        let step = self.controller.step(&StepInput {
-            now,
-            joints: out.joints,
-            wrench: Some(out.wrench),
-        });
-        if let Some(e) = step.exit {
-            self.exits.push(e);
-        }
-        if let Some(c) = step.tripped {
-            self.trips.push(c);
-        }
-        self.last_command = step.command;
-        let next = self.cell.tick(step.command);
+        self.last_message = Some(msg);
+        self.last_command = reply.map(|r| r.command);
+        let next = self.cell.tick(self.last_command);
         if let Some(t) = self.trace.as_mut() {
             t.push(next);
+        }
+    }
+
+    /// Records the endpoint's events; faults count as trips, exits as
+    /// exits.
+    fn drain_events(&mut self) {
+        while let Some(e) = self.endpoint.poll_event() {
+            match &e {
+                EndpointEvent::RobotFault { cause, .. } => self.trips.push(cause.clone()),
+                EndpointEvent::BehaviourExit(exit) => self.exits.push(exit.clone()),
+                EndpointEvent::SessionStarted { .. }
+                | EndpointEvent::RobotResumed { .. }
+                | EndpointEvent::RobotReady { .. } => {}
+            }
+            self.events.push(e);
         }
     }
 
@@ -257,4 +336,9 @@ impl Lockstep {
 /// Whole ticks in `seconds`.
 fn ticks_in(seconds: f64) -> u64 {
     (seconds / TICK_S).round().max(0.0) as u64
+}
+
+/// Simulated time in whole milliseconds, wrapping like `tm`.
+fn millis_u32(t: FlightTime) -> u32 {
+    ((t.secs().max(0.0) * 1e3).round() as u64 % (1u64 << 32)) as u32
 }

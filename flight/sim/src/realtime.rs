@@ -63,10 +63,7 @@ use super::cell::{Cell, CellOutput};
 use super::scene::SceneStatus;
 use super::servo::ServoFault;
 use ptwl_control::controller::JointCommand;
-use ptwl_control::egm::{
-    ControllerClock, Feedback, MciState, MessageType, RobotMessage, SensorTarget, decode_sensor,
-    encode_robot,
-};
+use ptwl_control::egm::{MciState, RobotMessage, SensorTarget, decode_sensor, encode_robot};
 use ptwl_control::latest::{self, Latest, Publisher};
 use ptwl_control::netft::{self, RdtRecord, WrenchCounts};
 
@@ -472,7 +469,7 @@ impl RealtimeSim {
             self.send_record(&out);
         }
         let now = Instant::now();
-        let msg = self.robot_message(&out, now);
+        let msg = self.robot_message(now);
         if encode_robot(&msg, &mut self.tx).is_err() {
             bump(&self.stats.send_errors);
             return;
@@ -525,36 +522,10 @@ impl RealtimeSim {
         }
     }
 
-    fn robot_message(&self, out: &CellOutput, now: Instant) -> RobotMessage {
-        let t = out.time.secs();
-        let clock = ControllerClock {
-            sec: t.trunc() as u64,
-            usec: (t.fract() * 1e6).round() as u64,
-        };
+    fn robot_message(&self, now: Instant) -> RobotMessage {
         // Wrapping is what `tm` does (every ~49.7 days).
         let tm_ms = (now.saturating_duration_since(self.epoch).as_millis() % (1u128 << 32)) as u32;
-        RobotMessage {
-            seqno: self.seqno,
-            tm_ms,
-            mtype: MessageType::Data,
-            feedback: Some(Feedback {
-                joints: out.joints,
-                pose: Some(out.feedback_pose),
-                clock: Some(clock),
-            }),
-            planned: Some(Feedback {
-                joints: self.cell.servo().reference().position,
-                pose: None,
-                clock: Some(clock),
-            }),
-            motor: out.servo.motor,
-            mci: out.servo.mci,
-            mci_convergence_met: Some(out.servo.converged),
-            rapid: out.servo.rapid,
-            measured_force: Some(self.cell.sensor().measured_force()),
-            utilization_rate: None,
-            move_index: None,
-        }
+        self.cell.egm_robot(self.seqno, tm_ms)
     }
 
     fn publish_status(&mut self) {

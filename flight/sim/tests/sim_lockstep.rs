@@ -261,10 +261,16 @@ fn a_joint_limit_error_in_the_cell_holds_the_core() {
     assert_eq!(out.joints.0[2], 70f64.to_radians());
     ls.run_for(0.1);
     assert_eq!(ls.controller.mode(), Mode::Hold);
+    // The endpoint saw no message while the broken sensor side drove the
+    // cell (0.8 s): stale first, as the UDP server's read timeout would
+    // report it, then the controller's state, naming every reason.
     assert!(
         matches!(
-            ls.trips().first(),
-            Some(SafetyCause::ControllerNotReady { .. })
+            ls.trips(),
+            [
+                SafetyCause::StaleRobot { .. },
+                SafetyCause::ControllerNotReady { state },
+            ] if state == "motors off, EGM motion (MCI) in error, RAPID stopped"
         ),
         "{:?}",
         ls.trips()
