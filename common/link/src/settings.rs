@@ -18,14 +18,24 @@
 //! Authentication is not optional by accident: exactly one of `key_file`
 //! and `development_unauthenticated = true` must be given, so a file that
 //! forgets its key is refused rather than run open.
+//!
+//! The transport settings ([`TransportConfig`], `[link.transport]`) live
+//! here, beside the protocol's, so that `check-config` validates a whole
+//! `flight.toml` without a zenoh build; the zenoh driver
+//! (`ptwl-link-zenoh`) turns them into a session. Endpoints are checked
+//! for their shape here and parsed for real by zenoh when the session
+//! opens.
 
-use std::fmt;
 use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
 use crate::flight::FlightLinkConfig;
 use crate::policy::LinkLossConfig;
+
+/// Kept at the path they had when they lived here; they are
+/// [`crate::ids`]'s, beside the console names that share their rule.
+pub use crate::ids::{InvalidRobotId, RobotId};
 use ptwl_common::config::{Invalid, Validate, check_range};
 
 /// The `[link.transport]` settings both programs read.
@@ -108,53 +118,6 @@ impl Validate for TransportConfig {
     }
 }
 
-/// Which robot a link serves: scopes every key expression.
-#[derive(Clone, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
-#[serde(try_from = "String", into = "String")]
-pub struct RobotId(String);
-
-/// A robot id outside 1–64 characters of `A-Z a-z 0-9 - _`.
-#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
-#[error("{0:?} is not a valid robot id (1–64 of A-Z, a-z, 0-9, '-', '_')")]
-pub struct InvalidRobotId(pub String);
-
-impl RobotId {
-    /// Checks and wraps a robot id. The character set keeps it a single
-    /// key-expression chunk with no wildcard or reserved characters.
-    pub fn new(name: impl Into<String>) -> Result<Self, InvalidRobotId> {
-        let name = name.into();
-        if crate::envelope::is_plain_name(&name, 64) {
-            Ok(Self(name))
-        } else {
-            Err(InvalidRobotId(name))
-        }
-    }
-
-    /// The id.
-    pub fn as_str(&self) -> &str {
-        &self.0
-    }
-}
-
-impl TryFrom<String> for RobotId {
-    type Error = InvalidRobotId;
-    fn try_from(s: String) -> Result<Self, Self::Error> {
-        RobotId::new(s)
-    }
-}
-
-impl From<RobotId> for String {
-    fn from(r: RobotId) -> Self {
-        r.0
-    }
-}
-
-impl fmt::Display for RobotId {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(&self.0)
-    }
-}
-
 /// `[link]` as written.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -213,18 +176,17 @@ impl Validate for FlightLinkSection {
             }
             _ => {}
         }
-        let prefixed = |prefix: &str, r: Result<(), Invalid>| {
-            r.map_err(|e| Invalid::new(format!("{prefix}.{}", e.key), e.message))
-        };
-        prefixed("transport", self.transport.validate())?;
+        self.transport
+            .validate()
+            .map_err(|e| e.under("transport"))?;
         if self.transport.listen.is_empty() {
             return Err(Invalid::new(
                 "transport.listen",
                 "flight listens for consoles: give at least one endpoint (tcp/0.0.0.0:7447)",
             ));
         }
-        prefixed("loss", self.loss.validate())?;
-        prefixed("protocol", self.protocol.validate())
+        self.loss.validate().map_err(|e| e.under("loss"))?;
+        self.protocol.validate().map_err(|e| e.under("protocol"))
     }
 }
 
