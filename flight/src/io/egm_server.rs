@@ -839,7 +839,7 @@ impl EgmServer {
         tx.publish_with(|t| {
             t.at = at;
             t.session = session;
-            copy_snapshot(&mut t.snapshot, snapshot);
+            Snapshot::copy_into(&mut t.snapshot, snapshot);
             t.reference = reference;
             t.counters = counters;
             t.wrench_source = wrench_source;
@@ -860,57 +860,6 @@ impl EgmServer {
         {
             bump(&self.stats.events_dropped);
         }
-    }
-}
-
-/// Copies a snapshot into a telemetry buffer reusing its heap parts, so
-/// publishing every cycle does not allocate once the buffers are warm.
-fn copy_snapshot(dst: &mut Option<Snapshot>, src: Option<&Snapshot>) {
-    let (Some(d), Some(s)) = (dst.as_mut(), src) else {
-        *dst = src.cloned();
-        return;
-    };
-    // Destructured so a field added to `Snapshot` must be handled here.
-    let Snapshot {
-        now,
-        joints,
-        port,
-        attractor,
-        wrench,
-        wrench_port,
-        mode,
-        behaviour,
-        profile,
-        safety,
-        wrench_fault,
-        sigma_min,
-        rate_scale,
-    } = s;
-    d.now = *now;
-    d.joints = *joints;
-    d.port = *port;
-    d.attractor = *attractor;
-    d.wrench = *wrench;
-    d.wrench_port = *wrench_port;
-    d.mode = *mode;
-    d.behaviour = *behaviour;
-    d.profile.clone_from(profile);
-    copy_cause(&mut d.safety, safety.as_ref());
-    d.wrench_fault.clone_from(wrench_fault);
-    d.sigma_min = *sigma_min;
-    d.rate_scale = *rate_scale;
-}
-
-/// `clone_from` for a safety cause that reuses the string of the same
-/// variant.
-fn copy_cause(dst: &mut Option<SafetyCause>, src: Option<&SafetyCause>) {
-    match (dst.as_mut(), src) {
-        (Some(SafetyCause::NonFinite { what: d }), Some(SafetyCause::NonFinite { what: s }))
-        | (
-            Some(SafetyCause::ControllerNotReady { state: d }),
-            Some(SafetyCause::ControllerNotReady { state: s }),
-        ) => d.clone_from(s),
-        (_, s) => *dst = s.cloned(),
     }
 }
 
@@ -962,22 +911,5 @@ impl Drop for EgmServerHandle {
         {
             tracing::error!("the EGM thread panicked");
         }
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn a_snapshot_copy_is_a_faithful_copy() {
-        let cause = |s: &str| SafetyCause::ControllerNotReady { state: s.into() };
-        let mut d = Some(cause("motors off"));
-        copy_cause(&mut d, Some(&cause("RAPID stopped")));
-        assert_eq!(d, Some(cause("RAPID stopped")));
-        copy_cause(&mut d, Some(&SafetyCause::StaleRobot { age_s: 0.1 }));
-        assert_eq!(d, Some(SafetyCause::StaleRobot { age_s: 0.1 }));
-        copy_cause(&mut d, None);
-        assert_eq!(d, None);
     }
 }
