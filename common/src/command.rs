@@ -18,34 +18,10 @@ use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
 use crate::spatial::{Axis6, AxisMask, Base, GainKind, Port, Pose, SpdMatrix6, Task, Wrench};
+use crate::time::{FlightClock, Time};
 
 /// Time on the flight clock, seconds since the flight program started.
-#[derive(Clone, Copy, Debug, Default, PartialEq, PartialOrd, Serialize, Deserialize)]
-#[serde(transparent)]
-pub struct FlightTime(pub f64);
-
-impl FlightTime {
-    /// Seconds since flight start.
-    pub fn secs(self) -> f64 {
-        self.0
-    }
-
-    /// This time plus `dt` seconds.
-    pub fn plus(self, dt_s: f64) -> FlightTime {
-        FlightTime(self.0 + dt_s)
-    }
-
-    /// Seconds from `earlier` to `self` (negative if `earlier` is later).
-    pub fn since(self, earlier: FlightTime) -> f64 {
-        self.0 - earlier.0
-    }
-}
-
-impl fmt::Display for FlightTime {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "T+{:.3}s", self.0)
-    }
-}
+pub type FlightTime = Time<FlightClock>;
 
 /// Per-axis absolute limits on the contact wrench, in the task frame.
 /// A behaviour exits when `|w_i| > limit_i` for any axis.

@@ -6,6 +6,7 @@
 //!
 //! # Layout
 //! - [`spatial`]: poses, twists and wrenches tagged with their frame; 6×6 gains.
+//! - [`time`]: seconds tagged with their clock (flight or link).
 //! - [`command`]: behaviour commands, their validation, exit conditions.
 //! - [`config`]: robot description, control parameters, gain profiles and
 //!   dither presets, parsed strictly with file/line/key errors.
@@ -39,3 +40,4 @@ pub mod command;
 pub mod config;
 pub mod language;
 pub mod spatial;
+pub mod time;

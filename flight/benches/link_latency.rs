@@ -161,7 +161,7 @@ async fn run(delay_s: f64, commands: usize, interval_ms: f64) {
             let mut next_tm = t0;
             while !stop.load(Ordering::Relaxed) {
                 let now = Instant::now();
-                let ft = FlightTime(now.duration_since(t0).as_secs_f64());
+                let ft = FlightTime::from_secs(now.duration_since(t0).as_secs_f64());
                 while let Some(d) = port.take_next() {
                     arrivals
                         .lock()

@@ -12,8 +12,8 @@
 //! - [`robot`]: `--config FILE`, the real-robot run mode.
 //! - [`sim`]: `--sim SCENE`, the same run mode against the simulated cell.
 //! - [`kinematics`]: `fk` and `ik`, JSON out.
-//! - [`check_config`]: `check-config FILE`, the configuration summary.
-//! - [`keygen`]: `keygen FILE`, a new link key.
+//! - [`check_config()`]: `check-config FILE`, the configuration summary.
+//! - [`keygen()`]: `keygen FILE`, a new link key.
 
 pub mod check_config;
 pub mod keygen;

@@ -107,7 +107,9 @@ fn robot() -> RobotMessage {
 }
 
 fn newest(source: &mut NetFtWrench) -> WrenchSample {
-    source.sample(&robot(), FlightTime(0.0)).expect("a sample")
+    source
+        .sample(&robot(), FlightTime::from_secs(0.0))
+        .expect("a sample")
 }
 
 fn counts(fx: i32, ty: i32) -> WrenchCounts {
@@ -135,7 +137,7 @@ fn records_are_converted_and_gaps_duplicates_and_bad_records_counted() {
     );
     assert_eq!(sensor.client, Some(client.local_addr()));
     assert_eq!(
-        source.sample(&robot(), FlightTime(0.0)),
+        source.sample(&robot(), FlightTime::from_secs(0.0)),
         None,
         "nothing yet"
     );

@@ -76,7 +76,7 @@ fn exit(reason: ExitReason, at: f64, elapsed: f64, fz: f64) -> ExitCondition {
         reason,
         final_pose: Pose::new(Vector3::new(0.343, 0.0, 0.43), UnitQuaternion::identity()),
         final_wrench: Wrench::new(Vector3::new(0.4, -0.2, fz), Vector3::zeros()),
-        at: FlightTime(at),
+        at: FlightTime::from_secs(at),
         elapsed_s: elapsed,
     }
 }
@@ -109,12 +109,12 @@ fn item(
             Lane::Queued
         },
         command: Some(command),
-        created_at: LinkTime(history[0].0),
-        expires_at: LinkTime(history[0].0 + 120.0),
+        created_at: LinkTime::from_secs(history[0].0),
+        expires_at: LinkTime::from_secs(history[0].0 + 120.0),
         stage,
         history: history
             .iter()
-            .map(|(t, s)| (LinkTime(*t), s.clone()))
+            .map(|(t, s)| (LinkTime::from_secs(*t), s.clone()))
             .collect(),
         transmissions: 1,
         inherited: false,
@@ -249,7 +249,7 @@ fn telemetry(app: &mut App, until: f64, fz_last: f64) {
             8.0 * (phase / 3.0).sin() + 4.0
         };
         let sample = Telemetry {
-            flight_time: FlightTime(1000.0 + phase),
+            flight_time: FlightTime::from_secs(1000.0 + phase),
             port_pose: port,
             attractor_pose: Pose::new(
                 port.position() + port.rotation() * Vector3::new(0.0, 0.0, 0.012),
@@ -276,14 +276,14 @@ fn telemetry(app: &mut App, until: f64, fz_last: f64) {
         let frame = TelemetryFrame {
             flight_epoch: FlightEpoch(1),
             seq: k as u64,
-            sent_at: LinkTime(sent),
+            sent_at: LinkTime::from_secs(sent),
             sample,
         };
         app.update(
-            LinkTime(sent + 2.0),
+            LinkTime::from_secs(sent + 2.0),
             Event::Telemetry(Box::new(ReceivedTelemetry {
                 frame,
-                received_at: LinkTime(sent + 2.0),
+                received_at: LinkTime::from_secs(sent + 2.0),
             })),
         );
     }
@@ -322,10 +322,10 @@ fn events(app: &mut App) {
     ];
     for (seq, (at, kind)) in kinds.into_iter().enumerate() {
         app.update(
-            LinkTime(at),
+            LinkTime::from_secs(at),
             Event::Link(LinkEvent::Flight(FlightEvent {
                 seq: seq as u64 + 1,
-                at: LinkTime(at),
+                at: LinkTime::from_secs(at),
                 kind,
             })),
         );
@@ -334,13 +334,13 @@ fn events(app: &mut App) {
 
 /// The console with everything going on, seen from the commanding console.
 fn busy(console: &str, holds: bool, holder: Option<&str>) -> App {
-    let mut app = App::new(config(console), LinkTime(T0));
+    let mut app = App::new(config(console), LinkTime::from_secs(T0));
     app.update(
-        LinkTime(T0 + 1.0),
+        LinkTime::from_secs(T0 + 1.0),
         Event::Link(LinkEvent::Status(status(LinkHealth::Up, false, 0.2))),
     );
     app.update(
-        LinkTime(T0 + 1.0),
+        LinkTime::from_secs(T0 + 1.0),
         Event::Link(LinkEvent::Snapshot(Box::new(snapshot(
             holds,
             holder,
@@ -351,16 +351,16 @@ fn busy(console: &str, holds: bool, holder: Option<&str>) -> App {
     events(&mut app);
     telemetry(&mut app, NOW, 5.2);
     app.update(
-        LinkTime(NOW),
+        LinkTime::from_secs(NOW),
         Event::Link(LinkEvent::Status(status(LinkHealth::Up, false, 0.02))),
     );
-    app.update(LinkTime(NOW), Event::Tick);
+    app.update(LinkTime::from_secs(NOW), Event::Tick);
     app
 }
 
 fn at(app: &mut App, events: impl IntoIterator<Item = Event>) {
     for e in events {
-        app.update(LinkTime(NOW), e);
+        app.update(LinkTime::from_secs(NOW), e);
     }
 }
 
@@ -410,7 +410,7 @@ fn a_red_wrench_stays_latched_until_acknowledged() {
     // The RWE running has no limits: the hard limit (60 N) is the red.
     telemetry(&mut app, NOW, 61.0);
     telemetry(&mut app, NOW, 3.0);
-    app.update(LinkTime(NOW), Event::Tick);
+    app.update(LinkTime::from_secs(NOW), Event::Tick);
     let alarm = app.alarm.clone().expect("a latched alarm");
     assert!(alarm.what.contains("Fz"), "{}", alarm.what);
     let text = to_text(&app, 80, 24);
@@ -425,9 +425,12 @@ fn a_red_wrench_stays_latched_until_acknowledged() {
 fn a_blackout_shows_on_the_link_panel_and_ages_the_values() {
     let mut app = busy("ops", true, Some("ops"));
     let lost = status(LinkHealth::Lost, true, 9.5);
-    app.update(LinkTime(NOW + 9.5), Event::Link(LinkEvent::Status(lost)));
     app.update(
-        LinkTime(NOW + 9.5),
+        LinkTime::from_secs(NOW + 9.5),
+        Event::Link(LinkEvent::Status(lost)),
+    );
+    app.update(
+        LinkTime::from_secs(NOW + 9.5),
         Event::Link(LinkEvent::Snapshot(Box::new(snapshot(
             true,
             Some("ops"),
@@ -435,7 +438,7 @@ fn a_blackout_shows_on_the_link_panel_and_ages_the_values() {
             true,
         )))),
     );
-    app.update(LinkTime(NOW + 9.5), Event::Tick);
+    app.update(LinkTime::from_secs(NOW + 9.5), Event::Tick);
     let text = to_text(&app, 80, 24);
     assert!(text.contains("BLACKOUT"), "{text}");
     assert!(text.contains("age 11.5 s"), "{text}");
@@ -447,7 +450,7 @@ fn a_blackout_shows_on_the_link_panel_and_ages_the_values() {
 fn a_console_without_authority_refuses_and_says_why() {
     let mut app = busy("ops-2", false, Some("ops-1"));
     at(&mut app, [key(':'), key('t'), key('a'), key('r'), key('e')]);
-    let effects = app.update(LinkTime(NOW), code(KeyCode::Enter));
+    let effects = app.update(LinkTime::from_secs(NOW), code(KeyCode::Enter));
     assert!(effects.is_empty(), "nothing is sent: {effects:?}");
     let text = to_text(&app, 80, 24);
     assert!(
@@ -470,7 +473,7 @@ fn the_help_overlay_lists_the_keys_of_the_tab_under_it() {
 fn a_parse_error_on_the_command_line_points_at_its_column() {
     let mut app = busy("ops", true, Some("ops"));
     at(&mut app, ":ptwl z=40 force=12N".chars().map(key));
-    let effects = app.update(LinkTime(NOW), code(KeyCode::Enter));
+    let effects = app.update(LinkTime::from_secs(NOW), code(KeyCode::Enter));
     assert!(effects.is_empty());
     let (col, _) = app.cmdline.error.clone().expect("an error");
     assert_eq!(col, 8, "the bare 40 of z=40 is at column 8");
@@ -505,10 +508,10 @@ fn any_size_renders_without_panicking() {
 fn a_critical_command_asks_first() {
     let mut app = busy("ops", true, Some("ops"));
     at(&mut app, ":ptwl z=150mm".chars().map(key));
-    let effects = app.update(LinkTime(NOW), code(KeyCode::Enter));
+    let effects = app.update(LinkTime::from_secs(NOW), code(KeyCode::Enter));
     assert!(effects.is_empty(), "asks before sending");
     assert!(to_text(&app, 80, 24).contains("a move of 150 mm"));
-    let effects = app.update(LinkTime(NOW), key('y'));
+    let effects = app.update(LinkTime::from_secs(NOW), key('y'));
     assert!(
         matches!(
             effects.as_slice(),

@@ -201,7 +201,7 @@ impl ArmRig {
                     if let Some(wait) = due.checked_duration_since(Instant::now()) {
                         std::thread::sleep(wait);
                     }
-                    let flight = FlightTime(k as f64 * DT_S);
+                    let flight = FlightTime::from_secs(k as f64 * DT_S);
                     let out = ctl.step(&StepInput {
                         now: flight,
                         joints: q,

@@ -394,7 +394,7 @@ mod tests {
     fn frames_are_compact_next_to_json() {
         let a = Authenticator::keyed(LinkKey::from_bytes([1; 32]));
         let big = 1_700_000_000_000_000;
-        let t = LinkTime(1.7e9);
+        let t = LinkTime::from_secs(1.7e9);
         let mut messages: Vec<Message> = sample_commands()
             .into_iter()
             .map(|command| {

@@ -629,8 +629,8 @@ mod tests {
             console: console(c),
             session: SessionId(session),
             request_id: id,
-            sent_at: LinkTime(now),
-            expires_at: LinkTime(now + 60.0),
+            sent_at: LinkTime::from_secs(now),
+            expires_at: LinkTime::from_secs(now + 60.0),
             action,
         }
     }
@@ -642,7 +642,7 @@ mod tests {
     #[test]
     fn take_needs_a_confirmation_and_hand_over_needs_force() {
         let mut a = AuthorityArbiter::new(FlightEpoch(1), AuthorityConfig::default());
-        let t0 = LinkTime(0.0);
+        let t0 = LinkTime::from_secs(0.0);
         let r = a.handle(
             t0,
             &req("ops-1", 1, 1, 0.0, AuthorityAction::Take { force: false }),
@@ -730,17 +730,17 @@ mod tests {
     fn retransmissions_are_answered_not_acted_on_and_stale_requests_refused() {
         let mut a = AuthorityArbiter::new(FlightEpoch(1), AuthorityConfig::default());
         let take = req("ops-1", 1, 1, 0.0, AuthorityAction::Take { force: false });
-        let first = a.handle(LinkTime(0.0), &take);
-        let again = a.handle(LinkTime(1.0), &take);
+        let first = a.handle(LinkTime::from_secs(0.0), &take);
+        let again = a.handle(LinkTime::from_secs(1.0), &take);
         assert_eq!(outcome(&first), outcome(&again), "same offer, same token");
-        let late = a.handle(LinkTime(61.0), &take);
+        let late = a.handle(LinkTime::from_secs(61.0), &take);
         assert_eq!(
             outcome(&late),
             &AuthorityOutcome::Refused(AuthorityRefusal::Stale)
         );
         let old_session = req("ops-1", 0, 5, 0.0, AuthorityAction::Release);
         assert_eq!(
-            outcome(&a.handle(LinkTime(0.0), &old_session)),
+            outcome(&a.handle(LinkTime::from_secs(0.0), &old_session)),
             &AuthorityOutcome::Refused(AuthorityRefusal::Stale)
         );
         let AuthorityOutcome::Offer { token, .. } = outcome(&first).clone() else {
@@ -748,7 +748,7 @@ mod tests {
         };
         let confirm = req("ops-1", 1, 2, 61.0, AuthorityAction::Confirm { token });
         assert_eq!(
-            outcome(&a.handle(LinkTime(61.0), &confirm)),
+            outcome(&a.handle(LinkTime::from_secs(61.0), &confirm)),
             &AuthorityOutcome::Refused(AuthorityRefusal::OfferExpired)
         );
     }
@@ -758,15 +758,18 @@ mod tests {
         let cfg = CopConfig::default();
         let mut arb = AuthorityArbiter::new(FlightEpoch(4), AuthorityConfig::default());
         let mut c = AuthorityClient::new(console("ops-1"), SessionId(2), &cfg);
-        c.take(LinkTime(0.0), false);
-        let r1 = c.poll(LinkTime(0.0)).unwrap();
-        assert!(c.poll(LinkTime(0.1)).is_none(), "waits one timeout");
-        let r2 = c.poll(LinkTime(2.0)).unwrap();
+        c.take(LinkTime::from_secs(0.0), false);
+        let r1 = c.poll(LinkTime::from_secs(0.0)).unwrap();
+        assert!(
+            c.poll(LinkTime::from_secs(0.1)).is_none(),
+            "waits one timeout"
+        );
+        let r2 = c.poll(LinkTime::from_secs(2.0)).unwrap();
         assert_eq!(
             r1.request_id, r2.request_id,
             "a retransmission is the same request"
         );
-        for reply in arb.handle(LinkTime(2.0), &r2) {
+        for reply in arb.handle(LinkTime::from_secs(2.0), &r2) {
             c.handle(&reply);
         }
         assert!(!c.is_waiting());
@@ -776,13 +779,13 @@ mod tests {
                 current_holder: None
             }]
         );
-        assert!(c.confirm(LinkTime(3.0)));
-        let r = c.poll(LinkTime(3.0)).unwrap();
-        for reply in arb.handle(LinkTime(3.0), &r) {
+        assert!(c.confirm(LinkTime::from_secs(3.0)));
+        let r = c.poll(LinkTime::from_secs(3.0)).unwrap();
+        for reply in arb.handle(LinkTime::from_secs(3.0), &r) {
             c.handle(&reply);
         }
         assert!(c.holds_authority());
         assert_eq!(c.drain_notices(), vec![AuthorityNotice::Granted]);
-        assert!(!c.confirm(LinkTime(4.0)), "the offer was used");
+        assert!(!c.confirm(LinkTime::from_secs(4.0)), "the offer was used");
     }
 }

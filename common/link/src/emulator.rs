@@ -80,8 +80,8 @@ impl<M> Ord for InFlight<M> {
     fn cmp(&self, other: &Self) -> Ordering {
         other
             .due
-            .0
-            .total_cmp(&self.due.0)
+            .secs()
+            .total_cmp(&self.due.secs())
             .then(other.order.cmp(&self.order))
     }
 }
@@ -120,7 +120,7 @@ impl<M> LinkEmulator<M> {
             rng: ChaCha8Rng::seed_from_u64(seed),
             in_flight: BinaryHeap::new(),
             next_order: 0,
-            last_due: LinkTime(f64::NEG_INFINITY),
+            last_due: LinkTime::from_secs(f64::NEG_INFINITY),
             in_burst: false,
             stats: EmulatorStats::default(),
         }
@@ -234,12 +234,12 @@ mod tests {
     use crate::profile::{Blackout, BurstLoss};
 
     fn run(profile: LinkProfile, seed: u64, n: u64, dt: f64) -> (Vec<Fate>, Vec<(u64, f64)>) {
-        let mut e = LinkEmulator::new(profile, seed, LinkTime(0.0));
+        let mut e = LinkEmulator::new(profile, seed, LinkTime::from_secs(0.0));
         let mut fates = Vec::new();
         let mut got = Vec::new();
         let mut sent_at = Vec::new();
         for i in 0..n {
-            let now = LinkTime(i as f64 * dt);
+            let now = LinkTime::from_secs(i as f64 * dt);
             fates.push(e.submit(now, i));
             sent_at.push(now);
             for m in e.deliver(now) {
@@ -269,11 +269,11 @@ mod tests {
             ..LinkProfile::fixed_delay(2.0)
         };
         // Deliveries are polled at each send time, so sample at a fine step.
-        let mut e = LinkEmulator::new(p, 7, LinkTime(0.0));
+        let mut e = LinkEmulator::new(p, 7, LinkTime::from_secs(0.0));
         let mut delays = Vec::new();
         for i in 0..20_000u64 {
-            if let Fate::Scheduled(due) = e.submit(LinkTime(i as f64 * 0.01), i) {
-                delays.push(due.since(LinkTime(i as f64 * 0.01)));
+            if let Fate::Scheduled(due) = e.submit(LinkTime::from_secs(i as f64 * 0.01), i) {
+                delays.push(due.since(LinkTime::from_secs(i as f64 * 0.01)));
             }
         }
         let (m, sd) = mean_sd(&delays);
@@ -400,14 +400,23 @@ mod tests {
 
     #[test]
     fn the_profile_can_change_at_run_time() {
-        let mut e = LinkEmulator::new(LinkProfile::fixed_delay(2.0), 1, LinkTime(0.0));
-        assert_eq!(e.submit(LinkTime(0.0), 1), Fate::Scheduled(LinkTime(2.0)));
+        let mut e = LinkEmulator::new(LinkProfile::fixed_delay(2.0), 1, LinkTime::from_secs(0.0));
+        assert_eq!(
+            e.submit(LinkTime::from_secs(0.0), 1),
+            Fate::Scheduled(LinkTime::from_secs(2.0))
+        );
         e.set_profile(LinkProfile::fixed_delay(0.5));
         // FIFO: the faster link cannot overtake what is already in flight.
-        assert_eq!(e.submit(LinkTime(1.0), 2), Fate::Scheduled(LinkTime(2.0)));
-        assert_eq!(e.submit(LinkTime(3.0), 3), Fate::Scheduled(LinkTime(3.5)));
-        assert_eq!(e.deliver(LinkTime(2.0)), vec![1, 2]);
-        assert_eq!(e.next_due(), Some(LinkTime(3.5)));
+        assert_eq!(
+            e.submit(LinkTime::from_secs(1.0), 2),
+            Fate::Scheduled(LinkTime::from_secs(2.0))
+        );
+        assert_eq!(
+            e.submit(LinkTime::from_secs(3.0), 3),
+            Fate::Scheduled(LinkTime::from_secs(3.5))
+        );
+        assert_eq!(e.deliver(LinkTime::from_secs(2.0)), vec![1, 2]);
+        assert_eq!(e.next_due(), Some(LinkTime::from_secs(3.5)));
         assert_eq!(e.in_flight(), 1);
     }
 }

@@ -187,12 +187,12 @@ impl Message {
     /// expiry would compare as "never expires").
     fn check_times(&self) -> Result<(), WireError> {
         fn finite(what: &'static str, t: LinkTime) -> Result<(), WireError> {
-            if t.0.is_finite() {
+            if t.secs().is_finite() {
                 Ok(())
             } else {
                 Err(WireError::Invalid(format!(
                     "{what} is not finite ({})",
-                    t.0
+                    t.secs()
                 )))
             }
         }
@@ -427,7 +427,7 @@ mod tests {
                     Vector3::new(1.0, 2.0, -3.0),
                     Vector3::new(0.1, 0.0, 0.0),
                 ),
-                at: FlightTime(12.5),
+                at: FlightTime::from_secs(12.5),
                 elapsed_s: 3.25,
             };
             let bytes = postcard::to_stdvec(&e).unwrap();
@@ -441,7 +441,7 @@ mod tests {
             session: SessionId(7),
             times: HeartbeatTimes {
                 seq: 3,
-                sent_at: LinkTime(1.5),
+                sent_at: LinkTime::from_secs(1.5),
                 echo: None,
             },
         })
@@ -481,8 +481,8 @@ mod tests {
                 seq: 42,
             },
             flight_epoch: FlightEpoch(9),
-            created_at: LinkTime(10.0),
-            expires_at: LinkTime(70.0),
+            created_at: LinkTime::from_secs(10.0),
+            expires_at: LinkTime::from_secs(70.0),
             attempt: 1,
             command: sample_commands()[0].clone(),
         });
@@ -536,8 +536,8 @@ mod tests {
             console: console("ops-1"),
             session: SessionId(1),
             nonce: 1,
-            sent_at: LinkTime(0.0),
-            expires_at: LinkTime(f64::NAN),
+            sent_at: LinkTime::from_secs(0.0),
+            expires_at: LinkTime::from_secs(f64::NAN),
             proposed_next: 1,
         });
         assert!(matches!(decode(&frame(&m)), Err(WireError::Invalid(_))));
@@ -574,8 +574,8 @@ mod tests {
                     seq,
                 },
                 flight_epoch: FlightEpoch(epoch),
-                created_at: LinkTime(created),
-                expires_at: LinkTime(created + ttl),
+                created_at: LinkTime::from_secs(created),
+                expires_at: LinkTime::from_secs(created + ttl),
                 attempt,
                 command,
             });

@@ -469,7 +469,7 @@ mod tests {
     fn missed_events_are_recovered_in_order_exactly_once() {
         let mut log = EventLog::new(100);
         let mut inbox = EventInbox::new(console("ops-1"), &CopConfig::default());
-        let t = LinkTime(0.0);
+        let t = LinkTime::from_secs(0.0);
         for i in 1..=5 {
             log.push(t, note(i));
         }
@@ -506,7 +506,7 @@ mod tests {
     fn a_lost_tail_is_found_from_the_heartbeat_and_evicted_events_reported() {
         let mut log = EventLog::new(3);
         let mut inbox = EventInbox::new(console("ops-1"), &CopConfig::default());
-        let t = LinkTime(0.0);
+        let t = LinkTime::from_secs(0.0);
         for i in 1..=6 {
             log.push(t, note(i));
         }

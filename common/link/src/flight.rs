@@ -556,7 +556,7 @@ mod tests {
     fn forged_and_misdirected_frames_become_events() {
         let key = LinkKey::from_bytes([1; 32]);
         let mut f = FlightLink::new(
-            LinkTime(0.0),
+            LinkTime::from_secs(0.0),
             FlightEpoch(1),
             Authenticator::keyed(key),
             FlightLinkConfig::default(),
@@ -566,15 +566,15 @@ mod tests {
             session: SessionId(1),
             times: HeartbeatTimes {
                 seq: 1,
-                sent_at: LinkTime(0.0),
+                sent_at: LinkTime::from_secs(0.0),
                 echo: None,
             },
         });
         let forged = Authenticator::keyed(LinkKey::from_bytes([2; 32]))
             .seal(&hb)
             .unwrap();
-        f.handle(LinkTime(1.0), &forged);
-        f.handle(LinkTime(1.0), b"garbage");
+        f.handle(LinkTime::from_secs(1.0), &forged);
+        f.handle(LinkTime::from_secs(1.0), b"garbage");
         let kinds: Vec<_> = f.events().iter().map(|e| e.kind.clone()).collect();
         assert!(
             matches!(&kinds[0], EventKind::FrameRejected { claimed_console: Some(c), reason }
@@ -588,7 +588,8 @@ mod tests {
             }
         ));
         assert!(
-            f.console_status(LinkTime(1.0), &console("ops-9")).is_none(),
+            f.console_status(LinkTime::from_secs(1.0), &console("ops-9"))
+                .is_none(),
             "forged frames prove nothing"
         );
     }
@@ -597,7 +598,7 @@ mod tests {
     fn development_mode_is_logged_and_announced() {
         let auth = Authenticator::development(DevelopmentMode::accept_unauthenticated_link());
         let f = FlightLink::new(
-            LinkTime(0.0),
+            LinkTime::from_secs(0.0),
             FlightEpoch(1),
             auth,
             FlightLinkConfig::default(),
@@ -612,7 +613,7 @@ mod tests {
     fn telemetry_is_decimated_to_the_configured_rate_newest_first() {
         let auth = Authenticator::keyed(LinkKey::from_bytes([3; 32]));
         let mut f = FlightLink::new(
-            LinkTime(0.0),
+            LinkTime::from_secs(0.0),
             FlightEpoch(1),
             auth.clone(),
             FlightLinkConfig {
@@ -622,10 +623,10 @@ mod tests {
         );
         let mut frames = Vec::new();
         for i in 0..=250 {
-            let now = LinkTime(i as f64 / 250.0);
-            f.offer_telemetry(Telemetry::at_rest(ptwl_common::command::FlightTime(
-                now.secs(),
-            )));
+            let now = LinkTime::from_secs(i as f64 / 250.0);
+            f.offer_telemetry(Telemetry::at_rest(
+                ptwl_common::command::FlightTime::from_secs(now.secs()),
+            ));
             for o in f.poll(now) {
                 if let Ok(Message::Telemetry(t)) = auth.open(&o.bytes) {
                     assert_eq!(o.to, Destination::AllConsoles);

@@ -85,7 +85,7 @@
 //!             reason: ExitReason::DurationElapsed,
 //!             final_pose: Pose::identity(),
 //!             final_wrench: Wrench::zero(),
-//!             at: FlightTime(now.secs()),
+//!             at: FlightTime::from_secs(now.secs()),
 //!             elapsed_s: 1.0,
 //!         };
 //!         flight.report(now, &cmd.console, cmd.id, ExecutorReport::Completed(exit))?;

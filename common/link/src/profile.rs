@@ -272,10 +272,13 @@ mod tests {
             ..LinkProfile::ideal()
         };
         assert_eq!(
-            p.blackout_end(LinkTime(100.0), LinkTime(112.0)),
-            Some(LinkTime(115.0))
+            p.blackout_end(LinkTime::from_secs(100.0), LinkTime::from_secs(112.0)),
+            Some(LinkTime::from_secs(115.0))
         );
-        assert_eq!(p.blackout_end(LinkTime(100.0), LinkTime(116.0)), None);
+        assert_eq!(
+            p.blackout_end(LinkTime::from_secs(100.0), LinkTime::from_secs(116.0)),
+            None
+        );
     }
 
     #[test]

@@ -873,8 +873,8 @@ mod tests {
                 seq,
             },
             flight_epoch: E,
-            created_at: LinkTime(0.0),
-            expires_at: LinkTime(100.0),
+            created_at: LinkTime::from_secs(0.0),
+            expires_at: LinkTime::from_secs(100.0),
             attempt,
             command,
         }
@@ -885,8 +885,8 @@ mod tests {
             console: console(c),
             session: SessionId(session),
             nonce: 1,
-            sent_at: LinkTime(now),
-            expires_at: LinkTime(now + 30.0),
+            sent_at: LinkTime::from_secs(now),
+            expires_at: LinkTime::from_secs(now + 30.0),
             proposed_next: proposed,
         })
     }
@@ -899,8 +899,8 @@ mod tests {
         };
         let mut r = CommandReceiver::new(E, cfg);
         r.set_authority(Some(console("ops-1")));
-        r.handle(LinkTime(0.0), resync("ops-1", 1, 0.0, 1));
-        let _ = r.poll(LinkTime(0.0));
+        r.handle(LinkTime::from_secs(0.0), resync("ops-1", 1, 0.0, 1));
+        let _ = r.poll(LinkTime::from_secs(0.0));
         r
     }
 
@@ -911,7 +911,7 @@ mod tests {
     #[test]
     fn out_of_order_commands_are_buffered_and_delivered_in_order_once() {
         let mut r = synced(8, 64);
-        let t = LinkTime(1.0);
+        let t = LinkTime::from_secs(1.0);
         for seq in [3, 2, 5] {
             r.handle(t, q(seq, 1));
         }
@@ -947,7 +947,7 @@ mod tests {
     #[test]
     fn exact_copies_stale_epochs_and_old_sessions_are_replays() {
         let mut r = synced(8, 64);
-        let t = LinkTime(1.0);
+        let t = LinkTime::from_secs(1.0);
         r.handle(t, q(1, 1));
         r.handle(t, q(1, 1));
         let mut stale = env("ops-1", 1, Lane::Queued, 2, 1, rwe());
@@ -973,19 +973,19 @@ mod tests {
     fn expired_refused_and_invalid_commands_consume_their_number() {
         let mut r = synced(8, 64);
         let mut late = env("ops-1", 1, Lane::Queued, 1, 1, rwe());
-        late.expires_at = LinkTime(0.5);
-        r.handle(LinkTime(1.0), ReceiverInput::Command(late));
+        late.expires_at = LinkTime::from_secs(0.5);
+        r.handle(LinkTime::from_secs(1.0), ReceiverInput::Command(late));
         r.handle(
-            LinkTime(1.0),
+            LinkTime::from_secs(1.0),
             ReceiverInput::Command(env("ops-2", 1, Lane::Queued, 1, 1, rwe())),
         );
         let bad = Command::Behaviour(BehaviourCommand::Rwe(RweParams::all(-1.0)));
         r.handle(
-            LinkTime(1.0),
+            LinkTime::from_secs(1.0),
             ReceiverInput::Command(env("ops-1", 1, Lane::Queued, 2, 1, bad)),
         );
         assert_eq!(r.next_expected(&console("ops-1")), Some(3));
-        assert!(r.take_next(LinkTime(1.0)).is_none());
+        assert!(r.take_next(LinkTime::from_secs(1.0)).is_none());
         let id = |seq| CommandId {
             session: SessionId(1),
             lane: Lane::Queued,
@@ -997,7 +997,7 @@ mod tests {
             Some(Stage::Rejected(RejectReason::Invalid(e))) if e.field == "rwe.duration_s"
         ));
         // ops-2 never resynced: it is told so (status with no session).
-        let out = r.poll(LinkTime(1.0));
+        let out = r.poll(LinkTime::from_secs(1.0));
         assert!(out.iter().any(|o| matches!(o,
             ReceiverOutput::Status(s) if s.console == console("ops-2") && s.session.is_none())));
     }
@@ -1006,10 +1006,10 @@ mod tests {
     fn a_command_that_expires_in_the_queue_never_starts() {
         let mut r = synced(8, 64);
         let mut e = env("ops-1", 1, Lane::Queued, 1, 1, rwe());
-        e.expires_at = LinkTime(5.0);
-        r.handle(LinkTime(1.0), ReceiverInput::Command(e));
+        e.expires_at = LinkTime::from_secs(5.0);
+        r.handle(LinkTime::from_secs(1.0), ReceiverInput::Command(e));
         assert_eq!(r.queued_len(), 1);
-        assert!(r.take_next(LinkTime(5.0)).is_none());
+        assert!(r.take_next(LinkTime::from_secs(5.0)).is_none());
         let id = CommandId {
             session: SessionId(1),
             lane: Lane::Queued,
@@ -1021,7 +1021,7 @@ mod tests {
     #[test]
     fn urgent_commands_skip_a_full_queue_and_a_gap() {
         let mut r = synced(4, 2);
-        let t = LinkTime(1.0);
+        let t = LinkTime::from_secs(1.0);
         for seq in [1, 2, 3, 5] {
             r.handle(t, q(seq, 1));
         }
@@ -1064,7 +1064,7 @@ mod tests {
     #[test]
     fn stage_reports_repeat_until_confirmed_and_then_are_forgotten() {
         let mut r = synced(8, 64);
-        let t = LinkTime(1.0);
+        let t = LinkTime::from_secs(1.0);
         r.handle(t, q(1, 1));
         let d = r.take_next(t).unwrap();
         r.report(t, &d.console, d.id, ExecutorReport::Executing)
@@ -1123,7 +1123,7 @@ mod tests {
     #[test]
     fn a_newer_session_takes_over_and_drops_what_was_buffered() {
         let mut r = synced(8, 64);
-        let t = LinkTime(1.0);
+        let t = LinkTime::from_secs(1.0);
         r.handle(t, q(1, 1));
         r.handle(t, q(3, 1));
         r.handle(t, resync("ops-1", 2, 1.0, 1));

@@ -195,7 +195,7 @@ impl CommandSender {
             session,
             flight_epoch: None,
             sync: Sync::Unsynced {
-                next_try: LinkTime(f64::NEG_INFINITY),
+                next_try: LinkTime::from_secs(f64::NEG_INFINITY),
                 interval_s: rtt.rto(),
                 nonce: 1,
             },
@@ -550,7 +550,7 @@ impl CommandSender {
                 name: name.to_string(),
                 lane: id.lane,
                 created_at: at,
-                expires_at: LinkTime(f64::INFINITY),
+                expires_at: LinkTime::from_secs(f64::INFINITY),
                 stage: stage.clone(),
                 history: vec![(at, stage.clone())],
                 transmissions: 0,
@@ -884,7 +884,7 @@ mod tests {
             next_expected: next,
             queued_for_execution: 0,
             reports,
-            sent_at: LinkTime(0.0),
+            sent_at: LinkTime::from_secs(0.0),
         }
     }
 
@@ -896,7 +896,7 @@ mod tests {
                 seq,
             },
             stage,
-            at: LinkTime(0.0),
+            at: LinkTime::from_secs(0.0),
         }
     }
 
@@ -905,16 +905,19 @@ mod tests {
         let mut s = sender(4);
         let bad = Command::Behaviour(BehaviourCommand::Rwe(RweParams::all(f64::NAN)));
         assert_eq!(
-            s.enqueue(LinkTime(0.0), bad).unwrap_err().field,
+            s.enqueue(LinkTime::from_secs(0.0), bad).unwrap_err().field,
             "rwe.duration_s"
         );
-        assert!(s.enqueue_with_expiry(LinkTime(0.0), rwe(), 0.0).is_err());
+        assert!(
+            s.enqueue_with_expiry(LinkTime::from_secs(0.0), rwe(), 0.0)
+                .is_err()
+        );
     }
 
     #[test]
     fn nothing_queued_goes_before_the_resync_and_the_window_bounds_the_rest() {
         let mut s = sender(4);
-        let t = LinkTime(0.0);
+        let t = LinkTime::from_secs(0.0);
         for _ in 0..10 {
             s.enqueue(t, rwe()).unwrap();
         }
@@ -931,69 +934,74 @@ mod tests {
     #[test]
     fn retransmission_backs_off_and_stops_when_received() {
         let mut s = sender(4);
-        sync(&mut s, LinkTime(0.0), 1);
-        s.enqueue(LinkTime(0.0), rwe()).unwrap();
-        assert_eq!(commands(&s.poll(LinkTime(0.0))), vec![(1, 1)]);
+        sync(&mut s, LinkTime::from_secs(0.0), 1);
+        s.enqueue(LinkTime::from_secs(0.0), rwe()).unwrap();
+        assert_eq!(commands(&s.poll(LinkTime::from_secs(0.0))), vec![(1, 1)]);
         let rto = s.rto();
-        assert!(commands(&s.poll(LinkTime(rto - 0.01))).is_empty());
-        assert_eq!(commands(&s.poll(LinkTime(rto))), vec![(1, 2)]);
+        assert!(commands(&s.poll(LinkTime::from_secs(rto - 0.01))).is_empty());
+        assert_eq!(commands(&s.poll(LinkTime::from_secs(rto))), vec![(1, 2)]);
         assert!(
-            commands(&s.poll(LinkTime(rto + 1.5 * rto))).is_empty(),
+            commands(&s.poll(LinkTime::from_secs(rto + 1.5 * rto))).is_empty(),
             "doubled"
         );
-        assert_eq!(commands(&s.poll(LinkTime(3.0 * rto))), vec![(1, 3)]);
+        assert_eq!(
+            commands(&s.poll(LinkTime::from_secs(3.0 * rto))),
+            vec![(1, 3)]
+        );
         s.handle(
-            LinkTime(10.0),
+            LinkTime::from_secs(10.0),
             SenderInput::Status(&status(1, vec![report(1, Stage::Received)])),
         );
-        assert!(commands(&s.poll(LinkTime(1000.0))).is_empty());
+        assert!(commands(&s.poll(LinkTime::from_secs(1000.0))).is_empty());
         assert_eq!(s.entry(Ticket(1)).unwrap().stage, Stage::Received);
     }
 
     #[test]
     fn a_gap_is_filled_at_once_when_later_numbers_are_reported() {
         let mut s = sender(4);
-        sync(&mut s, LinkTime(0.0), 1);
-        s.enqueue(LinkTime(0.0), rwe()).unwrap();
-        s.enqueue(LinkTime(0.0), rwe()).unwrap();
-        let _ = s.poll(LinkTime(0.0));
+        sync(&mut s, LinkTime::from_secs(0.0), 1);
+        s.enqueue(LinkTime::from_secs(0.0), rwe()).unwrap();
+        s.enqueue(LinkTime::from_secs(0.0), rwe()).unwrap();
+        let _ = s.poll(LinkTime::from_secs(0.0));
         s.handle(
-            LinkTime(2.5),
+            LinkTime::from_secs(2.5),
             SenderInput::Status(&status(1, vec![report(2, Stage::Received)])),
         );
-        assert_eq!(commands(&s.poll(LinkTime(2.5))), vec![(1, 2)]);
+        assert_eq!(commands(&s.poll(LinkTime::from_secs(2.5))), vec![(1, 2)]);
     }
 
     #[test]
     fn expiry_on_ground_and_flight_verdicts_replace_it() {
         let mut s = sender(4);
-        let t = LinkTime(0.0);
+        let t = LinkTime::from_secs(0.0);
         let never_sent = s.enqueue_with_expiry(t, rwe(), 1.0).unwrap();
-        let _ = s.poll(LinkTime(2.0));
+        let _ = s.poll(LinkTime::from_secs(2.0));
         assert_eq!(s.entry(never_sent).unwrap().stage, Stage::Expired);
-        sync(&mut s, LinkTime(2.0), 1);
+        sync(&mut s, LinkTime::from_secs(2.0), 1);
         assert!(
-            commands(&s.poll(LinkTime(2.0))).is_empty(),
+            commands(&s.poll(LinkTime::from_secs(2.0))).is_empty(),
             "never sent first after expiry"
         );
 
-        let sent = s.enqueue_with_expiry(LinkTime(2.0), rwe(), 1.0).unwrap();
-        assert_eq!(commands(&s.poll(LinkTime(2.0))), vec![(1, 1)]);
-        let _ = s.poll(LinkTime(3.5));
+        let sent = s
+            .enqueue_with_expiry(LinkTime::from_secs(2.0), rwe(), 1.0)
+            .unwrap();
+        assert_eq!(commands(&s.poll(LinkTime::from_secs(2.0))), vec![(1, 1)]);
+        let _ = s.poll(LinkTime::from_secs(3.5));
         assert_eq!(s.entry(sent).unwrap().stage, Stage::Expired);
         // Still resent so flight can decide number 1.
-        assert_eq!(commands(&s.poll(LinkTime(20.0))), vec![(1, 2)]);
+        assert_eq!(commands(&s.poll(LinkTime::from_secs(20.0))), vec![(1, 2)]);
         s.handle(
-            LinkTime(21.0),
+            LinkTime::from_secs(21.0),
             SenderInput::Status(&status(2, vec![report(1, Stage::Expired)])),
         );
-        assert!(commands(&s.poll(LinkTime(100.0))).is_empty());
+        assert!(commands(&s.poll(LinkTime::from_secs(100.0))).is_empty());
     }
 
     #[test]
     fn urgent_commands_ignore_the_window_and_the_hold() {
         let mut s = sender(1);
-        let t = LinkTime(0.0);
+        let t = LinkTime::from_secs(0.0);
         sync(&mut s, t, 1);
         s.enqueue(t, rwe()).unwrap();
         s.enqueue(t, rwe()).unwrap();
@@ -1018,7 +1026,7 @@ mod tests {
     #[test]
     fn a_flight_restart_fails_unknown_outcomes_and_holds_the_queue() {
         let mut s = sender(2);
-        let t = LinkTime(0.0);
+        let t = LinkTime::from_secs(0.0);
         sync(&mut s, t, 1);
         let a = s.enqueue(t, rwe()).unwrap();
         let b = s.enqueue(t, rwe()).unwrap();
@@ -1031,7 +1039,10 @@ mod tests {
                 vec![report(1, Stage::Completed(crate::test_support::exit()))],
             )),
         );
-        s.handle(LinkTime(5.0), SenderInput::Epoch(FlightEpoch(60)));
+        s.handle(
+            LinkTime::from_secs(5.0),
+            SenderInput::Epoch(FlightEpoch(60)),
+        );
         assert!(matches!(s.entry(a).unwrap().stage, Stage::Completed(_)));
         assert!(
             matches!(s.entry(b).unwrap().stage, Stage::Failed(ref m) if m.contains("restarted"))
@@ -1050,7 +1061,10 @@ mod tests {
             failed: 1
         }));
         // Frames from the old run are ignored from now on.
-        s.handle(LinkTime(6.0), SenderInput::Status(&status(3, vec![])));
+        s.handle(
+            LinkTime::from_secs(6.0),
+            SenderInput::Status(&status(3, vec![])),
+        );
         assert_eq!(s.acked_next(), 0);
     }
 }

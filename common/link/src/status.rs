@@ -296,7 +296,7 @@ mod tests {
     fn hb(seq: u64, sent: f64, echo: Option<Echo>) -> HeartbeatTimes {
         HeartbeatTimes {
             seq,
-            sent_at: LinkTime(sent),
+            sent_at: LinkTime::from_secs(sent),
             echo,
         }
     }
@@ -309,14 +309,14 @@ mod tests {
         // sent at their 112.5; we receive at our 14.5.
         let echo = Echo {
             peer_seq: 1,
-            peer_sent_at: LinkTime(10.0),
-            received_at: LinkTime(112.0),
+            peer_sent_at: LinkTime::from_secs(10.0),
+            received_at: LinkTime::from_secs(112.0),
         };
         let rtt = m
-            .on_heartbeat(LinkTime(14.5), &hb(1, 112.5, Some(echo)))
+            .on_heartbeat(LinkTime::from_secs(14.5), &hb(1, 112.5, Some(echo)))
             .unwrap();
         assert!((rtt - 4.0).abs() < 1e-9, "{rtt}");
-        let s = m.status(LinkTime(14.5));
+        let s = m.status(LinkTime::from_secs(14.5));
         assert!((s.round_trip_s.unwrap() - 4.0).abs() < 1e-9);
         assert!((s.clock_offset_s.unwrap() - 100.0).abs() < 1e-9);
         // The one-way figure is wrong by the clock offset, as labelled.
@@ -325,46 +325,46 @@ mod tests {
         let e = m.echo().unwrap();
         assert_eq!(
             (e.peer_seq, e.peer_sent_at, e.received_at),
-            (1, LinkTime(112.5), LinkTime(14.5))
+            (1, LinkTime::from_secs(112.5), LinkTime::from_secs(14.5))
         );
     }
 
     #[test]
     fn loss_blackout_and_transitions() {
         let mut m = LinkMonitor::new(MonitorConfig::default());
-        assert_eq!(m.health(LinkTime(0.0)), LinkHealth::NeverHeard);
-        assert_eq!(m.transition(LinkTime(0.0)), None);
+        assert_eq!(m.health(LinkTime::from_secs(0.0)), LinkHealth::NeverHeard);
+        assert_eq!(m.transition(LinkTime::from_secs(0.0)), None);
         // Heartbeats 1..=40, every 4th lost: 25 % loss.
         for s in 1..=40u64 {
             if s % 4 != 0 {
-                m.on_heartbeat(LinkTime(s as f64), &hb(s, s as f64, None));
+                m.on_heartbeat(LinkTime::from_secs(s as f64), &hb(s, s as f64, None));
             }
         }
         let l = m.loss_rate().unwrap();
         assert!((l - 0.25).abs() < 0.03, "{l}");
-        assert_eq!(m.health(LinkTime(39.5)), LinkHealth::Degraded);
-        assert_eq!(m.transition(LinkTime(39.5)), Some(true));
+        assert_eq!(m.health(LinkTime::from_secs(39.5)), LinkHealth::Degraded);
+        assert_eq!(m.transition(LinkTime::from_secs(39.5)), Some(true));
         assert_eq!(
-            m.health(LinkTime(42.0)),
+            m.health(LinkTime::from_secs(42.0)),
             LinkHealth::Degraded,
             "late, not lost"
         );
-        assert_eq!(m.health(LinkTime(44.0)), LinkHealth::Lost);
-        assert!(m.status(LinkTime(44.0)).blackout);
-        assert_eq!(m.transition(LinkTime(44.0)), Some(false));
-        assert_eq!(m.transition(LinkTime(45.0)), None);
-        m.on_frame(LinkTime(50.0));
-        assert_eq!(m.transition(LinkTime(50.0)), Some(true));
-        assert_eq!(m.next_deadline(), Some(LinkTime(54.0)));
+        assert_eq!(m.health(LinkTime::from_secs(44.0)), LinkHealth::Lost);
+        assert!(m.status(LinkTime::from_secs(44.0)).blackout);
+        assert_eq!(m.transition(LinkTime::from_secs(44.0)), Some(false));
+        assert_eq!(m.transition(LinkTime::from_secs(45.0)), None);
+        m.on_frame(LinkTime::from_secs(50.0));
+        assert_eq!(m.transition(LinkTime::from_secs(50.0)), Some(true));
+        assert_eq!(m.next_deadline(), Some(LinkTime::from_secs(54.0)));
     }
 
     #[test]
     fn a_full_window_without_loss_reads_zero() {
         let mut m = LinkMonitor::new(MonitorConfig::default());
         for s in 100..400u64 {
-            m.on_heartbeat(LinkTime(s as f64), &hb(s, s as f64, None));
+            m.on_heartbeat(LinkTime::from_secs(s as f64), &hb(s, s as f64, None));
         }
         assert_eq!(m.loss_rate(), Some(0.0));
-        assert_eq!(m.health(LinkTime(400.0)), LinkHealth::Up);
+        assert_eq!(m.health(LinkTime::from_secs(400.0)), LinkHealth::Up);
     }
 }

@@ -113,7 +113,7 @@ mod tests {
 
     #[test]
     fn a_full_sample_round_trips_and_stays_small() {
-        let mut t = Telemetry::at_rest(FlightTime(12.0));
+        let mut t = Telemetry::at_rest(FlightTime::from_secs(12.0));
         t.wrench = Wrench::new(Vector3::new(1.0, -2.0, 3.0), Vector3::new(0.1, 0.2, 0.3));
         t.behaviour = Some(BehaviourProgress {
             command: Some(CommandId {

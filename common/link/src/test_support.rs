@@ -66,7 +66,7 @@ pub fn exit() -> ExitCondition {
         reason: ExitReason::Reached,
         final_pose: Pose::new(Vector3::new(0.4, 0.0, 0.3), UnitQuaternion::identity()),
         final_wrench: Wrench::zero(),
-        at: FlightTime(1.0),
+        at: FlightTime::from_secs(1.0),
         elapsed_s: 1.0,
     }
 }

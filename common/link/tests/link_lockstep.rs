@@ -57,7 +57,7 @@ fn exit(now: LinkTime, reason: ExitReason) -> ExitCondition {
         reason,
         final_pose: Pose::identity(),
         final_wrench: Wrench::zero(),
-        at: FlightTime(now.secs()),
+        at: FlightTime::from_secs(now.secs()),
         elapsed_s: 0.0,
     }
 }

@@ -29,7 +29,7 @@ impl WallClock {
             .unwrap_or(Duration::ZERO);
         Self {
             origin: Instant::now(),
-            origin_link: LinkTime(since_epoch.as_secs_f64()),
+            origin_link: LinkTime::from_secs(since_epoch.as_secs_f64()),
         }
     }
 
@@ -79,8 +79,11 @@ mod tests {
         let back = c.instant_of(t);
         let err = back.max(later) - back.min(later);
         assert!(err < Duration::from_micros(5), "{err:?}");
-        assert_eq!(c.instant_of(LinkTime(0.0)), c.instant_of(now.plus(-1e6)));
-        assert!(c.instant_of(LinkTime(f64::INFINITY)) > later);
+        assert_eq!(
+            c.instant_of(LinkTime::from_secs(0.0)),
+            c.instant_of(now.plus(-1e6))
+        );
+        assert!(c.instant_of(LinkTime::from_secs(f64::INFINITY)) > later);
         let a = c.now();
         let b = c.now();
         assert!(b >= a);

@@ -140,27 +140,27 @@ mod tests {
 
     #[test]
     fn a_plain_leg_passes_through_and_an_emulated_one_delays() {
-        let mut plain: Leg<u32> = Leg::new(None, 0, LinkTime(0.0));
-        plain.send(LinkTime(1.0), 7);
+        let mut plain: Leg<u32> = Leg::new(None, 0, LinkTime::from_secs(0.0));
+        plain.send(LinkTime::from_secs(1.0), 7);
         assert_eq!(plain.next_due(), None);
-        assert_eq!(plain.due(LinkTime(1.0)), vec![7]);
+        assert_eq!(plain.due(LinkTime::from_secs(1.0)), vec![7]);
 
         let cfg = EmulationConfig {
             profile: LinkProfile::fixed_delay(2.0),
             seed: 1,
         };
-        let mut legs: Legs<u32, u32> = Legs::new(Some(&cfg), LinkTime(0.0));
-        legs.outbound.send(LinkTime(1.0), 1);
-        legs.inbound.send(LinkTime(1.5), 2);
-        assert_eq!(legs.next_due(), Some(LinkTime(3.0)));
-        assert!(legs.outbound.due(LinkTime(2.9)).is_empty());
-        assert_eq!(legs.outbound.due(LinkTime(3.0)), vec![1]);
-        assert_eq!(legs.inbound.due(LinkTime(3.5)), vec![2]);
+        let mut legs: Legs<u32, u32> = Legs::new(Some(&cfg), LinkTime::from_secs(0.0));
+        legs.outbound.send(LinkTime::from_secs(1.0), 1);
+        legs.inbound.send(LinkTime::from_secs(1.5), 2);
+        assert_eq!(legs.next_due(), Some(LinkTime::from_secs(3.0)));
+        assert!(legs.outbound.due(LinkTime::from_secs(2.9)).is_empty());
+        assert_eq!(legs.outbound.due(LinkTime::from_secs(3.0)), vec![1]);
+        assert_eq!(legs.inbound.due(LinkTime::from_secs(3.5)), vec![2]);
     }
 
     #[test]
     fn a_profile_change_applies_to_both_directions() {
-        let mut legs: Legs<u32, u32> = Legs::new(None, LinkTime(0.0));
+        let mut legs: Legs<u32, u32> = Legs::new(None, LinkTime::from_secs(0.0));
         let p = LinkProfile {
             blackouts: vec![Blackout {
                 start_s: 0.0,
@@ -169,17 +169,20 @@ mod tests {
             }],
             ..LinkProfile::fixed_delay(1.0)
         };
-        legs.set_profile(LinkTime(10.0), p.clone());
+        legs.set_profile(LinkTime::from_secs(10.0), p.clone());
         assert_eq!(legs.outbound.profile(), Some(&p));
         assert_eq!(legs.inbound.profile(), Some(&p));
         assert!(
-            legs.outbound.in_blackout(LinkTime(12.0)),
+            legs.outbound.in_blackout(LinkTime::from_secs(12.0)),
             "counted from the change"
         );
-        legs.outbound.send(LinkTime(12.0), 1);
-        legs.inbound.send(LinkTime(16.0), 2);
-        assert_eq!(legs.outbound.due(LinkTime(100.0)), Vec::<u32>::new());
-        assert_eq!(legs.inbound.due(LinkTime(17.0)), vec![2]);
+        legs.outbound.send(LinkTime::from_secs(12.0), 1);
+        legs.inbound.send(LinkTime::from_secs(16.0), 2);
+        assert_eq!(
+            legs.outbound.due(LinkTime::from_secs(100.0)),
+            Vec::<u32>::new()
+        );
+        assert_eq!(legs.inbound.due(LinkTime::from_secs(17.0)), vec![2]);
         let s = legs.stats();
         assert_eq!(s.outbound.dropped_blackout, 1);
         assert_eq!(s.inbound.delivered, 1);

@@ -677,7 +677,7 @@ mod tests {
                 seq,
             },
             command: Command::Tare,
-            expires_at: LinkTime(1e12),
+            expires_at: LinkTime::from_secs(1e12),
         }
     }
 
@@ -737,10 +737,13 @@ mod tests {
     fn telemetry_is_dropped_not_queued_when_the_driver_is_behind() {
         let (mut port, to, from, mut tm) = ExecutorPort::new(4);
         for i in 0..10 {
-            port.offer_telemetry(Telemetry::at_rest(FlightTime(i as f64)));
+            port.offer_telemetry(Telemetry::at_rest(FlightTime::from_secs(i as f64)));
         }
         assert_eq!(port.stats().telemetry_dropped, 6);
-        assert_eq!(tm.try_recv().unwrap().flight_time, FlightTime(0.0));
+        assert_eq!(
+            tm.try_recv().unwrap().flight_time,
+            FlightTime::from_secs(0.0)
+        );
         drop(to);
         drop(from);
         port.log_event(EventKind::Note { text: "x".into() });

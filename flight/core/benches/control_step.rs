@@ -58,25 +58,25 @@ fn bench_step(c: &mut Criterion) {
     let q = Joints::from_degrees([5.0, 15.0, 20.0, 10.0, 55.0, -20.0]);
     let mut t = 0.0;
     let input = |t: f64| StepInput {
-        now: FlightTime(t),
+        now: FlightTime::from_secs(t),
         joints: q,
         wrench: Some(WrenchSample {
             wrench: Wrench::new(
                 Vector3::new(0.3, -0.2, 1.5),
                 Vector3::new(0.01, 0.02, -0.01),
             ),
-            received: FlightTime(t),
+            received: FlightTime::from_secs(t),
         }),
     };
     let _seeding_cycle = ctl.step(&input(t));
-    ctl.start_behaviour(FlightTime(t), &long_move())
+    ctl.start_behaviour(FlightTime::from_secs(t), &long_move())
         .expect("start");
     c.bench_function("control_step (ptwl active)", |b| {
         b.iter(|| {
             t += 0.004;
             let out = ctl.step(black_box(&input(t)));
             if !ctl.is_busy() {
-                ctl.start_behaviour(FlightTime(t), &long_move())
+                ctl.start_behaviour(FlightTime::from_secs(t), &long_move())
                     .expect("restart");
             }
             black_box(out)

@@ -976,7 +976,7 @@ mod tests {
 
     fn snapshot(profile: &str, safety: Option<SafetyCause>) -> Snapshot {
         Snapshot {
-            now: FlightTime(1.0),
+            now: FlightTime::from_secs(1.0),
             joints: Joints::from_degrees([0.0, 10.0, 20.0, 0.0, 60.0, 0.0]),
             port: Pose::identity(),
             attractor: Pose::identity(),

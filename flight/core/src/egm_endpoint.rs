@@ -349,7 +349,7 @@ struct Pending {
 ///     move_index: None,
 /// };
 /// let mut buf = Vec::with_capacity(256);
-/// let now = FlightTime(1.0);
+/// let now = FlightTime::from_secs(1.0);
 /// let handled = endpoint.handle(controller, now, peer, &msg, |_| None);
 /// if let Some(reply) = endpoint.poll_transmit(controller, now, &mut buf) {
 ///     // socket.send_to(&buf, reply.destination)

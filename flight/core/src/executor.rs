@@ -17,10 +17,12 @@
 //! [`StepOutput`] and its link — an [`ExecutorLink`]:
 //!
 //! - on the robot, the `ExecutorPort` of the zenoh flight driver
-//!   ([`ptwl_link_zenoh::flight`]): bounded channels to the
+//!   (`ptwl_link_zenoh::flight`, a crate this one does not depend on):
+//!   bounded channels to the
 //!   tokio side, every call non-blocking, so a dead link or a slow console
 //!   can never stall the 250 Hz loop;
-//! - in tests and simulations, the [`FlightLink`] itself, in lockstep.
+//! - in tests and simulations, the sans-IO
+//!   [`FlightLink`](ptwl_link::flight::FlightLink) itself, in lockstep.
 //!
 //! ```text
 //! let out = controller.step(&input);
@@ -116,7 +118,7 @@ impl Validate for ExecutorConfig {
 /// for the controller.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Clocks {
-    /// Link time (wall clock; see [`ptwl_link_zenoh::WallClock`]).
+    /// Link time (the wall clock on the robot: `ptwl_link_zenoh::WallClock`).
     pub link: LinkTime,
     /// Flight time of this control cycle.
     pub flight: FlightTime,

@@ -194,7 +194,7 @@ mod tests {
     fn sample(w: Wrench<Sensor>, t: f64) -> WrenchSample {
         WrenchSample {
             wrench: w,
-            received: FlightTime(t),
+            received: FlightTime::from_secs(t),
         }
     }
 
@@ -213,8 +213,12 @@ mod tests {
         // offset + weight in sensor axes.
         let offset = Wrench::<Sensor>::new(Vector3::new(2.0, 0.0, 0.0), Vector3::zeros());
         let raw = |pose: &Pose<Base, Sensor>, p: &WrenchProcessor| offset + p.payload_load(pose);
-        p.update(Some(&sample(raw(&down, &p), 0.0)), &down, FlightTime(0.0))
-            .unwrap();
+        p.update(
+            Some(&sample(raw(&down, &p), 0.0)),
+            &down,
+            FlightTime::from_secs(0.0),
+        )
+        .unwrap();
         p.tare().unwrap();
         assert_relative_eq!(p.bias().force, offset.force, epsilon = 1e-12);
         // Turn the wrist: the compensated wrench stays zero.
@@ -222,7 +226,11 @@ mod tests {
         for i in 1..200 {
             let t = i as f64 * 0.004;
             w = p
-                .update(Some(&sample(raw(&tilted, &p), t)), &tilted, FlightTime(t))
+                .update(
+                    Some(&sample(raw(&tilted, &p), t)),
+                    &tilted,
+                    FlightTime::from_secs(t),
+                )
                 .unwrap();
         }
         assert!(w.force.norm() < 1e-9 && w.torque.norm() < 1e-9, "{w:?}");
@@ -241,7 +249,8 @@ mod tests {
             let noise = Vector3::from_fn(|_, _| rng.random_range(-1.0..=1.0));
             let w = Wrench::<Sensor>::new(offset + noise, Vector3::zeros());
             let t = i as f64 * 0.001;
-            p.update(Some(&sample(w, t)), &pose, FlightTime(t)).unwrap();
+            p.update(Some(&sample(w, t)), &pose, FlightTime::from_secs(t))
+                .unwrap();
         }
         p.tare().unwrap();
         let error = (p.bias().force - offset).amax();
@@ -252,8 +261,12 @@ mod tests {
     fn filter_has_the_configured_time_constant() {
         let mut p = processor(0.0);
         let pose = Pose::<Base, Sensor>::identity();
-        p.update(Some(&sample(Wrench::zero(), 0.0)), &pose, FlightTime(0.0))
-            .unwrap();
+        p.update(
+            Some(&sample(Wrench::zero(), 0.0)),
+            &pose,
+            FlightTime::from_secs(0.0),
+        )
+        .unwrap();
         let step = Wrench::<Sensor>::new(Vector3::new(0.0, 0.0, 10.0), Vector3::zeros());
         let tau = 1.0 / (2.0 * std::f64::consts::PI * 10.0);
         let dt = 0.0001;
@@ -262,7 +275,7 @@ mod tests {
         for i in 1..=n {
             let t = i as f64 * dt;
             w = p
-                .update(Some(&sample(step, t)), &pose, FlightTime(t))
+                .update(Some(&sample(step, t)), &pose, FlightTime::from_secs(t))
                 .unwrap();
         }
         // After one time constant a first-order filter reaches 1 − 1/e.
@@ -282,7 +295,7 @@ mod tests {
         // the same force has 1 N·m less torque about y.
         let w = Wrench::<Sensor>::new(Vector3::new(10.0, 0.0, 0.0), Vector3::zeros());
         let at_port = p
-            .update(Some(&sample(w, 0.0)), &pose, FlightTime(0.0))
+            .update(Some(&sample(w, 0.0)), &pose, FlightTime::from_secs(0.0))
             .unwrap();
         assert_relative_eq!(at_port.force, Vector3::new(10.0, 0.0, 0.0), epsilon = 1e-12);
         assert_relative_eq!(
@@ -297,25 +310,29 @@ mod tests {
         let mut p = processor(0.0);
         let pose = Pose::<Base, Sensor>::identity();
         assert_eq!(
-            p.update(None, &pose, FlightTime(0.0)),
+            p.update(None, &pose, FlightTime::from_secs(0.0)),
             Err(WrenchFault::NoData)
         );
         let bad = Wrench::<Sensor>::new(Vector3::new(f64::NAN, 0.0, 0.0), Vector3::zeros());
         assert_eq!(
-            p.update(Some(&sample(bad, 0.0)), &pose, FlightTime(0.0)),
+            p.update(Some(&sample(bad, 0.0)), &pose, FlightTime::from_secs(0.0)),
             Err(WrenchFault::NonFinite)
         );
-        p.update(Some(&sample(Wrench::zero(), 0.01)), &pose, FlightTime(0.01))
-            .unwrap();
-        assert!(p.update(None, &pose, FlightTime(0.05)).is_ok());
+        p.update(
+            Some(&sample(Wrench::zero(), 0.01)),
+            &pose,
+            FlightTime::from_secs(0.01),
+        )
+        .unwrap();
+        assert!(p.update(None, &pose, FlightTime::from_secs(0.05)).is_ok());
         assert!(matches!(
-            p.update(None, &pose, FlightTime(0.07)),
+            p.update(None, &pose, FlightTime::from_secs(0.07)),
             Err(WrenchFault::Stale { .. })
         ));
         // A repeat of the same old sample does not refresh it.
         let again = sample(Wrench::zero(), 0.01);
         assert!(matches!(
-            p.update(Some(&again), &pose, FlightTime(0.07)),
+            p.update(Some(&again), &pose, FlightTime::from_secs(0.07)),
             Err(WrenchFault::Stale { .. })
         ));
     }

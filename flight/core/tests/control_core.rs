@@ -113,11 +113,11 @@ impl Rig {
             wrench.force.x = f64::NAN;
         }
         let out = self.ctl.step(&StepInput {
-            now: FlightTime(self.t),
+            now: FlightTime::from_secs(self.t),
             joints: self.q,
             wrench: Some(WrenchSample {
                 wrench,
-                received: FlightTime(self.t),
+                received: FlightTime::from_secs(self.t),
             }),
         });
         if let Some(c) = &out.command {
@@ -155,7 +155,9 @@ impl Rig {
     }
 
     fn start(&mut self, b: BehaviourCommand) {
-        self.ctl.start_behaviour(FlightTime(self.t), &b).unwrap();
+        self.ctl
+            .start_behaviour(FlightTime::from_secs(self.t), &b)
+            .unwrap();
     }
 
     fn wrench(&self) -> Wrench<Task> {
@@ -372,7 +374,7 @@ fn abort_ends_a_move_and_a_hard_wrench_limit_relieves() {
     rig.run(0.5);
     let exit = rig
         .ctl
-        .apply(FlightTime(rig.t), &Command::Abort)
+        .apply(FlightTime::from_secs(rig.t), &Command::Abort)
         .unwrap()
         .unwrap();
     assert_eq!(exit.reason, ExitReason::Aborted);
@@ -410,7 +412,7 @@ fn abort_ends_a_move_and_a_hard_wrench_limit_relieves() {
     assert!(
         rig.ctl
             .start_behaviour(
-                FlightTime(rig.t),
+                FlightTime::from_secs(rig.t),
                 &BehaviourCommand::Rwe(RweParams::all(1.0))
             )
             .is_err()
@@ -633,7 +635,7 @@ fn enabling_in_contact_and_switching_profiles_are_bumpless() {
     let loaded = rig.ctl.snapshot().unwrap().wrench_port;
     let load = |rig: &Rig| rig.ctl.snapshot().unwrap().wrench_port;
     // Hold in contact, then enable: nothing moves, the load is kept.
-    rig.ctl.hold(FlightTime(rig.t));
+    rig.ctl.hold(FlightTime::from_secs(rig.t));
     rig.run(0.5);
     rig.ctl.enable().unwrap();
     let q_before = rig.q;
@@ -670,7 +672,7 @@ fn explicit_damping_below_the_floor_is_refused() {
     });
     let err = rig
         .ctl
-        .start_behaviour(FlightTime(rig.t), &BehaviourCommand::Ptwl(cmd))
+        .start_behaviour(FlightTime::from_secs(rig.t), &BehaviourCommand::Ptwl(cmd))
         .unwrap_err();
     assert!(
         matches!(

@@ -79,7 +79,7 @@ impl Rig {
     }
 
     fn now(&self) -> FlightTime {
-        FlightTime(self.t)
+        FlightTime::from_secs(self.t)
     }
 
     fn message(&self) -> RobotMessage {
@@ -211,7 +211,7 @@ fn the_first_message_starts_a_session_and_is_answered_with_a_hold_at_its_feedbac
     assert_eq!(
         rig.events,
         vec![EndpointEvent::SessionStarted {
-            at: FlightTime(1.0),
+            at: FlightTime::from_secs(1.0),
             session: 1,
             peer: rig.peer,
             why: SessionStart::First,
@@ -375,13 +375,13 @@ fn silence_longer_than_the_limit_is_reported_once_and_resuming_is_reported() {
     assert!((last - (rig.t - 0.004)).abs() < 1e-9);
     // Within the limit: nothing.
     rig.endpoint
-        .handle_timeout(&mut rig.ctl, FlightTime(last + 0.049));
+        .handle_timeout(&mut rig.ctl, FlightTime::from_secs(last + 0.049));
     rig.drain();
     assert!(rig.faults().is_empty());
     // Past it: once.
     for dt in [0.06, 0.2, 1.0] {
         rig.endpoint
-            .handle_timeout(&mut rig.ctl, FlightTime(last + dt));
+            .handle_timeout(&mut rig.ctl, FlightTime::from_secs(last + dt));
     }
     rig.drain();
     assert!(

@@ -88,8 +88,8 @@ impl Validate for SimParams {
                 format!("{n} is outside [1, 256]"),
             ));
         }
-        self.servo.validate().map_err(|e| prefixed("servo", e))?;
-        self.sensor.validate().map_err(|e| prefixed("sensor", e))?;
+        self.servo.validate().map_err(|e| e.under("servo"))?;
+        self.sensor.validate().map_err(|e| e.under("sensor"))?;
         let substep_rate = f64::from(n) / TICK_S;
         if self.sensor.rate_hz > substep_rate {
             return Err(Invalid::new(
@@ -114,11 +114,6 @@ pub fn scene_path(scenes_dir: &Path, scene: &str) -> PathBuf {
     } else {
         scenes_dir.join(format!("{scene}.toml"))
     }
-}
-
-/// `e` with its key moved under `section`.
-fn prefixed(section: &str, e: Invalid) -> Invalid {
-    Invalid::new(format!("{section}.{}", e.key), e.message)
 }
 
 /// Why a cell could not be built.
@@ -230,7 +225,7 @@ impl Cell {
         let load = Wrench::zero();
         let reading = sensor.sample(0.0, &load, &arm.port, &arm.sensor);
         let output = CellOutput {
-            time: FlightTime(0.0),
+            time: FlightTime::from_secs(0.0),
             tick: 0,
             joints: q0,
             speeds: JointRates::default(),
@@ -312,7 +307,7 @@ impl Cell {
         let q = self.servo.joints();
         let reading = self.sensor.last().copied().unwrap_or(self.output.reading);
         self.output = CellOutput {
-            time: FlightTime(self.clock.now()),
+            time: FlightTime::from_secs(self.clock.now()),
             tick: self.clock.ticks(),
             joints: q,
             speeds: self.servo.speeds(),
@@ -451,9 +446,9 @@ mod tests {
         let mut c = cell(&SimParams::ideal(), Vector3::new(0.0, 0.0, 5.0));
         let out = *c.tick(None);
         assert_eq!(out.tick, 1);
-        assert_eq!(out.time, FlightTime(0.004));
+        assert_eq!(out.time, FlightTime::from_secs(0.004));
         assert!(out.fresh_sample);
-        assert_eq!(out.wrench.received, FlightTime(0.004));
+        assert_eq!(out.wrench.received, FlightTime::from_secs(0.004));
         assert_eq!(out.reading.sequence, 1);
         // Sensor z is not base z; the magnitude survives the rotation.
         assert!((out.wrench.wrench.force.norm() - 5.0).abs() < 1e-5);

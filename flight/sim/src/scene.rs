@@ -101,9 +101,7 @@ impl<P: Validate> Validate for SceneFile<P> {
         for (i, b) in self.misalignment.rotation_deg.iter().enumerate() {
             check_range(&format!("misalignment.rotation_deg[{i}]"), *b, 0.0, 30.0)?;
         }
-        self.params
-            .validate()
-            .map_err(|e| Invalid::new(format!("params.{}", e.key), e.message))
+        self.params.validate().map_err(|e| e.under("params"))
     }
 }
 

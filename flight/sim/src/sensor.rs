@@ -156,7 +156,7 @@ impl SensorReading {
     pub fn sample(&self) -> WrenchSample {
         WrenchSample {
             wrench: self.wrench,
-            received: ptwl_common::command::FlightTime(self.time_s),
+            received: ptwl_common::command::FlightTime::from_secs(self.time_s),
         }
     }
 }

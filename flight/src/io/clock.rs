@@ -48,7 +48,7 @@ impl FlightClock {
     /// Flight time of an instant taken earlier (a receive time); instants
     /// before the epoch read as zero.
     pub fn at(&self, t: Instant) -> FlightTime {
-        FlightTime(t.saturating_duration_since(self.epoch).as_secs_f64())
+        FlightTime::from_secs(t.saturating_duration_since(self.epoch).as_secs_f64())
     }
 
     /// Flight time in whole milliseconds, wrapping like the EGM header's
@@ -70,9 +70,9 @@ mod tests {
         let epoch = Instant::now();
         let c = FlightClock::with_epoch(epoch);
         let later = epoch + Duration::from_millis(1500);
-        assert_eq!(c.at(later), FlightTime(1.5));
+        assert_eq!(c.at(later), FlightTime::from_secs(1.5));
         assert_eq!(c.millis_u32(later), 1500);
-        assert_eq!(c.at(epoch), FlightTime(0.0));
+        assert_eq!(c.at(epoch), FlightTime::from_secs(0.0));
         assert!(c.now().secs() >= 0.0);
         let copy = c;
         assert_eq!(copy.epoch(), epoch);

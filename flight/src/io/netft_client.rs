@@ -4,7 +4,7 @@
 //! The thread asks the sensor to stream (`start`, sample count 0 = endless),
 //! receives 36-byte records, converts counts with the configured
 //! [`CountsPerUnit`], stamps each sample with its receive time on the shared
-//! [`FlightClock`], and publishes it into a [`latest`](ptwl_control::latest) slot
+//! [`FlightClock`], and publishes it into a [`latest`] slot
 //! the EGM loop reads without waiting. It counts sequence gaps, duplicates,
 //! sequence restarts, undecodable records, records with a fault status and
 //! datagrams from elsewhere; flags the stream stale when no record has come

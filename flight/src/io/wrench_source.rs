@@ -114,24 +114,28 @@ mod tests {
     #[test]
     fn egm_force_is_stamped_when_it_arrives_and_kept_when_absent() {
         let mut s = EgmForceWrench::new();
-        assert_eq!(s.sample(&robot(None), FlightTime(1.0)), None);
+        assert_eq!(s.sample(&robot(None), FlightTime::from_secs(1.0)), None);
         let w = Wrench::new(Vector3::new(1.0, 2.0, 3.0), Vector3::new(0.1, 0.2, 0.3));
         let m = MeasuredForce {
             fc_active: Some(true),
             wrench: Some(w),
         };
-        let got = s.sample(&robot(Some(m)), FlightTime(2.0)).unwrap();
-        assert_eq!(got.received, FlightTime(2.0));
+        let got = s
+            .sample(&robot(Some(m)), FlightTime::from_secs(2.0))
+            .unwrap();
+        assert_eq!(got.received, FlightTime::from_secs(2.0));
         assert_eq!(got.wrench.force, w.force);
         // Nothing new: the old sample, with its old time, so it ages.
-        let again = s.sample(&robot(None), FlightTime(3.0)).unwrap();
-        assert_eq!(again.received, FlightTime(2.0));
+        let again = s.sample(&robot(None), FlightTime::from_secs(3.0)).unwrap();
+        assert_eq!(again.received, FlightTime::from_secs(2.0));
         let empty = MeasuredForce {
             fc_active: Some(false),
             wrench: None,
         };
-        let again = s.sample(&robot(Some(empty)), FlightTime(4.0)).unwrap();
-        assert_eq!(again.received, FlightTime(2.0));
+        let again = s
+            .sample(&robot(Some(empty)), FlightTime::from_secs(4.0))
+            .unwrap();
+        assert_eq!(again.received, FlightTime::from_secs(2.0));
         assert_eq!(s.name(), "egm");
     }
 
@@ -139,21 +143,23 @@ mod tests {
     fn netft_reads_the_newest_published_sample() {
         let (mut tx, rx) = latest::slot(None);
         let mut s = NetFtWrench::new(rx);
-        assert_eq!(s.sample(&robot(None), FlightTime(0.0)), None);
+        assert_eq!(s.sample(&robot(None), FlightTime::from_secs(0.0)), None);
         let sample = |t| WrenchSample {
             wrench: Wrench::zero(),
-            received: FlightTime(t),
+            received: FlightTime::from_secs(t),
         };
         tx.publish(Some(sample(1.0)));
         tx.publish(Some(sample(1.5)));
         assert_eq!(
-            s.sample(&robot(None), FlightTime(2.0)).map(|s| s.received),
-            Some(FlightTime(1.5))
+            s.sample(&robot(None), FlightTime::from_secs(2.0))
+                .map(|s| s.received),
+            Some(FlightTime::from_secs(1.5))
         );
         // Still the newest when nothing new came.
         assert_eq!(
-            s.sample(&robot(None), FlightTime(2.1)).map(|s| s.received),
-            Some(FlightTime(1.5))
+            s.sample(&robot(None), FlightTime::from_secs(2.1))
+                .map(|s| s.received),
+            Some(FlightTime::from_secs(1.5))
         );
         assert_eq!(s.name(), "netft");
     }

@@ -188,17 +188,17 @@ mod tests {
             command: Some(Command::Tare),
             name: "tare".into(),
             lane: Lane::Queued,
-            created_at: LinkTime(100.0),
-            expires_at: LinkTime(200.0),
+            created_at: LinkTime::from_secs(100.0),
+            expires_at: LinkTime::from_secs(200.0),
             stage: Stage::Sent,
             history: vec![
-                (LinkTime(100.0), Stage::Queued),
-                (LinkTime(100.5), Stage::Sent),
+                (LinkTime::from_secs(100.0), Stage::Queued),
+                (LinkTime::from_secs(100.5), Stage::Sent),
             ],
             transmissions: 1,
             inherited: false,
         };
-        let eta = Eta::of(&item, LinkTime(101.0), 4.0, false);
+        let eta = Eta::of(&item, LinkTime::from_secs(101.0), 4.0, false);
         assert_eq!(
             eta,
             Eta::OnItsWay {
@@ -207,6 +207,9 @@ mod tests {
             }
         );
         assert_eq!(eta.text(), "at flight in 1.5 s · verified ≥ 3.5 s");
-        assert_eq!(clock(LinkTime(3600.0 * 25.0 + 61.25)), "01:01:01.2");
+        assert_eq!(
+            clock(LinkTime::from_secs(3600.0 * 25.0 + 61.25)),
+            "01:01:01.2"
+        );
     }
 }

@@ -163,7 +163,7 @@ mod tests {
             UnitQuaternion::from_euler_angles(std::f64::consts::PI, 0.0, 0.7),
         );
         let task = TaskFrame::at_port(&start);
-        let mut d = Dither::start(&params(mode), FlightTime(10.0), &start, task);
+        let mut d = Dither::start(&params(mode), FlightTime::from_secs(10.0), &start, task);
         let now: Pose<Base, Port> = Pose::new(
             start.position() + Vector3::new(0.001, -0.002, 0.003),
             start.rotation(),
@@ -172,7 +172,7 @@ mod tests {
         let g = gains();
         let a: Pose<Base, Attractor> = start.relabel();
         let s = Sense {
-            now: FlightTime(10.0 + tau),
+            now: FlightTime::from_secs(10.0 + tau),
             port: &now,
             wrench: &w,
             attractor: &a,
@@ -239,13 +239,13 @@ mod tests {
         let quiet = Wrench::<Task>::zero();
         let d = Dither::start(
             &params(DitherMode::TorsionalPush),
-            FlightTime(0.0),
+            FlightTime::from_secs(0.0),
             &start,
             task,
         );
         let s = |d: &Dither, t: f64, p: &'_ Pose<Base, Port>, w: &'_ Wrench<Task>| -> Outcome {
             let sense = Sense {
-                now: FlightTime(t),
+                now: FlightTime::from_secs(t),
                 port: p,
                 wrench: w,
                 attractor: &a,
@@ -268,7 +268,7 @@ mod tests {
         ));
         let mut p = params(DitherMode::TranslationalPush);
         p.progress_m = Some(0.004);
-        let d = Dither::start(&p, FlightTime(0.0), &start, task);
+        let d = Dither::start(&p, FlightTime::from_secs(0.0), &start, task);
         let advanced: Pose<Base, Port> =
             Pose::new(Vector3::new(0.0, 0.0, 0.0041), start.rotation());
         assert_eq!(

@@ -158,7 +158,7 @@ mod tests {
         let a: Pose<Base, Attractor> = port().relabel();
         let mut b = Ptwl::start(
             &p,
-            FlightTime(0.0),
+            FlightTime::from_secs(0.0),
             &port(),
             &a,
             TaskFrame::at_port(&port()),
@@ -172,7 +172,7 @@ mod tests {
         let w = Wrench::<Task>::zero();
         let g = gains();
         let s = Sense {
-            now: FlightTime(1.0),
+            now: FlightTime::from_secs(1.0),
             port: &at,
             wrench: &w,
             attractor: &a,
@@ -188,7 +188,7 @@ mod tests {
         let task = TaskFrame::at_port(&port());
         let b = Ptwl::start(
             &p,
-            FlightTime(0.0),
+            FlightTime::from_secs(0.0),
             &port(),
             &a,
             task,

@@ -21,11 +21,11 @@ fn decode_errors_map_to_their_kind() {
 
 #[test]
 fn reply_time_is_whole_milliseconds_wrapping_like_tm() {
-    assert_eq!(millis_u32(FlightTime(1.5)), 1500);
-    assert_eq!(millis_u32(FlightTime(0.0)), 0);
-    assert_eq!(millis_u32(FlightTime(-1.0)), 0);
+    assert_eq!(millis_u32(FlightTime::from_secs(1.5)), 1500);
+    assert_eq!(millis_u32(FlightTime::from_secs(0.0)), 0);
+    assert_eq!(millis_u32(FlightTime::from_secs(-1.0)), 0);
     let wrap_s = (1u64 << 32) as f64 / 1e3;
-    assert_eq!(millis_u32(FlightTime(wrap_s + 0.25)), 250);
+    assert_eq!(millis_u32(FlightTime::from_secs(wrap_s + 0.25)), 250);
 }
 
 #[test]

@@ -73,7 +73,7 @@ impl Arm {
     }
 
     fn step(&mut self) -> StepOutput {
-        let now = FlightTime(self.t);
+        let now = FlightTime::from_secs(self.t);
         let out = self.ctl.step(&StepInput {
             now,
             joints: self.q,
@@ -111,7 +111,7 @@ fn delivered(seq: u64, command: Command) -> Delivered {
             seq,
         },
         command,
-        expires_at: LinkTime(1e9),
+        expires_at: LinkTime::from_secs(1e9),
     }
 }
 
@@ -212,8 +212,8 @@ impl Bench {
 
     fn now(&self) -> Clocks {
         Clocks {
-            link: LinkTime(1000.0 + self.arm.t),
-            flight: FlightTime(self.arm.t),
+            link: LinkTime::from_secs(1000.0 + self.arm.t),
+            flight: FlightTime::from_secs(self.arm.t),
         }
     }
 
@@ -489,7 +489,7 @@ impl Lockstep {
             cop: fcfg.cop.clone(),
             ..GroundLinkConfig::default()
         };
-        let t0 = LinkTime(0.0);
+        let t0 = LinkTime::from_secs(0.0);
         Self {
             bench: Arm::new(),
             exec: Executor::new(ExecutorConfig::default()),
@@ -499,14 +499,14 @@ impl Lockstep {
     }
 
     fn step(&mut self) {
-        let now = LinkTime(self.bench.t);
+        let now = LinkTime::from_secs(self.bench.t);
         for o in self.ground.poll(now) {
             self.flight.handle(now, &o.bytes);
         }
         let out = self.bench.step();
         let clocks = Clocks {
             link: now,
-            flight: FlightTime(self.bench.t),
+            flight: FlightTime::from_secs(self.bench.t),
         };
         self.exec
             .step(clocks, &mut self.bench.ctl, &out, &mut self.flight);
@@ -529,7 +529,7 @@ fn through_the_real_link_endpoints_every_stage_reaches_ground() {
         w.step();
     }
     assert!(w.ground.sender().is_synced());
-    let now = LinkTime(w.bench.t);
+    let now = LinkTime::from_secs(w.bench.t);
     let ok: Vec<Ticket> = (0..3)
         .map(|i| w.ground.enqueue(now, rwe(0.1 + 0.01 * i as f64)).unwrap())
         .collect();
@@ -548,7 +548,7 @@ fn through_the_real_link_endpoints_every_stage_reaches_ground() {
     for _ in 0..2000 {
         w.step();
         if abort.is_none() && w.stage(long) == Stage::Executing {
-            let now = LinkTime(w.bench.t);
+            let now = LinkTime::from_secs(w.bench.t);
             abort = Some(w.ground.enqueue(now, Command::Abort).unwrap());
         }
         if w.ground.sender().entries().all(|e| e.stage.is_final()) {

@@ -1206,8 +1206,7 @@ pub fn check_samples(key: &str, n: usize, lo: usize, hi: usize) -> Result<(), In
 
 /// Validates a nested table, prefixing its keys with `name.`.
 pub fn nested(name: &str, v: &dyn Validate) -> Result<(), Invalid> {
-    v.validate()
-        .map_err(|e| Invalid::new(format!("{name}.{}", e.key), e.message))
+    v.validate().map_err(|e| e.under(name))
 }
 
 /// A held body, its contacts with a fixed fixture, and the substep loop
