@@ -103,6 +103,7 @@ use std::path::Path;
 
 pub use error::{ErrorKind, ParseError};
 pub use format::format_command;
+pub use parse::{DITHER_KEYS, PTWL_KEYS, RWE_KEYS};
 
 use crate::command::Command;
 use crate::config::DitherPresets;

@@ -29,6 +29,7 @@ use ptwl_control::egm::{
     Feedback, MciState, MessageType, MotorState, RapidState, RobotMessage, SensorTarget,
     decode_sensor, encode_robot,
 };
+use ptwl_control::egm_endpoint::EndpointEvent;
 use ptwl_control::wrench::WrenchSample;
 use ptwl_flight::io::FlightClock;
 use ptwl_flight::io::egm_server::{
@@ -249,9 +250,8 @@ fn run(seconds: u64) -> Result<(), String> {
         .try_iter()
         .filter_map(|e| match e {
             EgmEvent::CommandResult { result: Err(r), .. } => Some(r.to_string()),
-            EgmEvent::RobotFault { cause, .. } | EgmEvent::Tripped { cause, .. } => {
-                Some(cause.to_string())
-            }
+            EgmEvent::Session(EndpointEvent::RobotFault { cause, .. })
+            | EgmEvent::Tripped { cause, .. } => Some(cause.to_string()),
             _ => None,
         })
         .collect();

@@ -22,7 +22,7 @@ use ptwl_control::egm::{
     Feedback, MAX_DATAGRAM, MciState, MeasuredForce, MessageType, MotorState, RapidState,
     RobotMessage, SensorMessage, SensorTarget, decode_sensor, encode_robot,
 };
-use ptwl_control::egm_endpoint::SessionStart;
+use ptwl_control::egm_endpoint::{EndpointEvent, SessionStart};
 use ptwl_control::latest::{self, Latest};
 use ptwl_control::netft::{self, Command as RdtCommand, RdtRecord, WrenchCounts};
 use ptwl_control::wrench::WrenchSample;
@@ -488,7 +488,7 @@ fn bad_datagrams_are_counted_by_kind_and_never_answered() {
     assert!(
         !rig.drain_events()
             .iter()
-            .any(|e| matches!(e, EgmEvent::RobotFault { .. })),
+            .any(|e| matches!(e, EgmEvent::Session(EndpointEvent::RobotFault { .. }))),
         "{:?}",
         rig.seen
     );
@@ -530,14 +530,14 @@ fn the_first_message_seeds_the_reference_with_the_feedback() {
     assert_joints_eq(&position(&first), &sent);
     assert!(is_still(&first));
     match rig.wait_event("session start", |e| {
-        matches!(e, EgmEvent::SessionStarted { .. })
+        matches!(e, EgmEvent::Session(EndpointEvent::SessionStarted { .. }))
     }) {
-        EgmEvent::SessionStarted {
+        EgmEvent::Session(EndpointEvent::SessionStarted {
             session,
             why,
             peer: p,
             ..
-        } => {
+        }) => {
             assert_eq!((session, why), (1, SessionStart::First));
             assert_eq!(p, peer.socket.local_addr().unwrap());
         }
@@ -569,11 +569,11 @@ fn a_session_restart_is_detected_and_holds_at_the_new_feedback() {
     rig.wait_event("second session", |e| {
         matches!(
             e,
-            EgmEvent::SessionStarted {
+            EgmEvent::Session(EndpointEvent::SessionStarted {
                 session: 2,
                 why: SessionStart::SeqnoZero,
                 ..
-            }
+            })
         )
     });
     rig.wait_event(
@@ -592,11 +592,11 @@ fn a_session_restart_is_detected_and_holds_at_the_new_feedback() {
     rig.wait_event("third session", |e| {
         matches!(
             e,
-            EgmEvent::SessionStarted {
+            EgmEvent::Session(EndpointEvent::SessionStarted {
                 session: 3,
                 why: SessionStart::SeqnoBackwards,
                 ..
-            }
+            })
         )
     });
     // A controller clock reset with seqno still counting up.
@@ -605,11 +605,11 @@ fn a_session_restart_is_detected_and_holds_at_the_new_feedback() {
     rig.wait_event("fourth session", |e| {
         matches!(
             e,
-            EgmEvent::SessionStarted {
+            EgmEvent::Session(EndpointEvent::SessionStarted {
                 session: 4,
                 why: SessionStart::ClockReset,
                 ..
-            }
+            })
         )
     });
     assert_eq!(rig.counters().sessions, 4);
@@ -636,10 +636,10 @@ fn a_controller_that_is_not_ready_gets_holds_and_the_fault_is_reported() {
     let held = position(&r);
     assert_joints_eq(&held, &peer.sent);
     let e = rig.wait_event("motors-off fault", |e| {
-        matches!(e, EgmEvent::RobotFault { .. })
+        matches!(e, EgmEvent::Session(EndpointEvent::RobotFault { .. }))
     });
     assert!(
-        matches!(&e, EgmEvent::RobotFault { cause: SafetyCause::ControllerNotReady { state }, .. } if state == "motors off"),
+        matches!(&e, EgmEvent::Session(EndpointEvent::RobotFault { cause: SafetyCause::ControllerNotReady { state }, .. }) if state == "motors off"),
         "{e:?}"
     );
     for _ in 0..20 {
@@ -656,7 +656,9 @@ fn a_controller_that_is_not_ready_gets_holds_and_the_fault_is_reported() {
     // Ready again: still held (the stop is latched) until cleared.
     peer.motor = MotorState::On;
     assert!(is_still(&peer.step()));
-    rig.wait_event("ready", |e| matches!(e, EgmEvent::RobotReady { .. }));
+    rig.wait_event("ready", |e| {
+        matches!(e, EgmEvent::Session(EndpointEvent::RobotReady { .. }))
+    });
     let refused = rig.command(&mut peer, Command::Enable).unwrap_err();
     assert!(refused.contains("safety stop latched"), "{refused}");
     rig.command(&mut peer, Command::ClearSafety).unwrap();
@@ -685,7 +687,7 @@ fn a_controller_that_is_not_ready_gets_holds_and_the_fault_is_reported() {
         peer.rapid = rapid;
         assert!(is_still(&peer.step()));
         rig.wait_event(state, |e| {
-            matches!(e, EgmEvent::RobotFault { cause: SafetyCause::ControllerNotReady { state: s }, .. } if s == state)
+            matches!(e, EgmEvent::Session(EndpointEvent::RobotFault { cause: SafetyCause::ControllerNotReady { state: s }, .. }) if s == state)
         });
     }
     assert_eq!(rig.counters().not_ready_events, 3);
@@ -713,9 +715,11 @@ fn silence_reports_the_robot_stale_and_resuming_holds() {
         assert!(Instant::now() < deadline, "staleness never reported");
         thread::sleep(Duration::from_millis(10));
     }
-    let e = rig.wait_event("stale", |e| matches!(e, EgmEvent::RobotFault { .. }));
+    let e = rig.wait_event("stale", |e| {
+        matches!(e, EgmEvent::Session(EndpointEvent::RobotFault { .. }))
+    });
     assert!(
-        matches!(e, EgmEvent::RobotFault { cause: SafetyCause::StaleRobot { age_s }, .. } if age_s > 0.1),
+        matches!(e, EgmEvent::Session(EndpointEvent::RobotFault { cause: SafetyCause::StaleRobot { age_s }, .. }) if age_s > 0.1),
         "{e:?}"
     );
     rig.wait_event("PTWL ended", |e| matches!(e, EgmEvent::BehaviourExit(_)));
@@ -727,7 +731,7 @@ fn silence_reports_the_robot_stale_and_resuming_holds() {
     assert_joints_eq(&position(&r), &last_measured);
     rig.wait_event(
         "resumed",
-        |e| matches!(e, EgmEvent::RobotResumed { silent_s, .. } if *silent_s > 0.1),
+        |e| matches!(e, EgmEvent::Session(EndpointEvent::RobotResumed { silent_s, .. }) if *silent_s > 0.1),
     );
     for _ in 0..10 {
         assert!(is_still(&peer.step()));
@@ -775,10 +779,10 @@ fn non_finite_feedback_is_answered_with_a_hold_at_the_last_good_joints() {
     rig.wait_event("non-finite fault", |e| {
         matches!(
             e,
-            EgmEvent::RobotFault {
+            EgmEvent::Session(EndpointEvent::RobotFault {
                 cause: SafetyCause::NonFinite { .. },
                 ..
-            }
+            })
         )
     });
     // A second one in a row: same hold, reported once.
@@ -796,7 +800,7 @@ fn non_finite_feedback_is_answered_with_a_hold_at_the_last_good_joints() {
     let faults = rig
         .drain_events()
         .iter()
-        .filter(|e| matches!(e, EgmEvent::RobotFault { .. }))
+        .filter(|e| matches!(e, EgmEvent::Session(EndpointEvent::RobotFault { .. })))
         .count();
     assert_eq!(faults, 1);
 

@@ -74,20 +74,15 @@ fn from_endpoint(e: &EndpointEvent) -> Option<Seen> {
     })
 }
 
+/// The server forwards the endpoint's session events as they are.
 fn from_server(e: &EgmEvent) -> Option<Seen> {
-    Some(match e {
-        EgmEvent::SessionStarted { session, why, .. } => Seen::Started {
-            session: *session,
-            why: *why,
-        },
-        EgmEvent::RobotFault { cause, .. } => fault(cause),
-        EgmEvent::RobotResumed { .. } => Seen::Resumed,
-        EgmEvent::RobotReady { .. } => Seen::Ready,
+    match e {
+        EgmEvent::Session(e) => from_endpoint(e),
         EgmEvent::Tripped { .. }
         | EgmEvent::BehaviourExit(_)
         | EgmEvent::CommandResult { .. }
-        | EgmEvent::ShuttingDown { .. } => return None,
-    })
+        | EgmEvent::ShuttingDown { .. } => None,
+    }
 }
 
 fn fault(cause: &SafetyCause) -> Seen {

@@ -25,7 +25,8 @@ use crate::spatial::{Axis6, AxisMask, Base, Pose, Task};
 const FORCE_AXES: [&str; 3] = ["fx", "fy", "fz"];
 const TORQUE_AXES: [&str; 3] = ["tx", "ty", "tz"];
 
-const PTWL_KEYS: &[&str] = &[
+/// Keys `ptwl` takes.
+pub const PTWL_KEYS: &[&str] = &[
     "x",
     "y",
     "z",
@@ -52,7 +53,8 @@ const PTWL_KEYS: &[&str] = &[
     "frame-quat",
 ];
 
-const RWE_KEYS: &[&str] = &[
+/// Keys `rwe` takes.
+pub const RWE_KEYS: &[&str] = &[
     "for",
     "keep",
     "until",
@@ -62,7 +64,8 @@ const RWE_KEYS: &[&str] = &[
     "frame-quat",
 ];
 
-const DITHER_KEYS: &[&str] = &[
+/// Keys `dither` takes.
+pub const DITHER_KEYS: &[&str] = &[
     "axis",
     "r",
     "angle",

@@ -75,7 +75,7 @@ use ptwl_control::controller::{
 };
 use ptwl_control::egm::decode_robot;
 use ptwl_control::egm_endpoint::{
-    EgmEndpoint, EndpointConfig, EndpointCounters, EndpointEvent, Handled, SessionStart,
+    EgmEndpoint, EndpointConfig, EndpointCounters, EndpointEvent, Handled,
 };
 
 use super::clock::FlightClock;
@@ -126,39 +126,11 @@ pub struct CommandRequest {
 /// the channel is full.
 #[derive(Clone, Debug, PartialEq)]
 pub enum EgmEvent {
-    /// A controller session started; the core re-seeded on its feedback.
-    SessionStarted {
-        /// Flight time of the first message.
-        at: FlightTime,
-        /// Sessions so far, this one included.
-        session: u64,
-        /// The controller's address.
-        peer: SocketAddr,
-        /// Why this is a new session.
-        why: SessionStart,
-    },
-    /// The server reported a robot-side fault to the core (stale feedback,
-    /// controller not ready, non-finite feedback); the core holds.
-    RobotFault {
-        /// When.
-        at: FlightTime,
-        /// What.
-        cause: SafetyCause,
-    },
-    /// `EgmRobot` messages arrive again after the robot was reported stale.
-    RobotResumed {
-        /// When.
-        at: FlightTime,
-        /// How long the controller was silent, seconds.
-        silent_s: f64,
-    },
-    /// The controller reports ready again (motors on, MCI running, RAPID
-    /// running) after [`EgmEvent::RobotFault`] said it was not; the latched
-    /// stop stays until cleared.
-    RobotReady {
-        /// When.
-        at: FlightTime,
-    },
+    /// What the EGM session rules decided: a session started, a robot
+    /// fault, the robot resumed or ready again. The endpoint's own
+    /// `BehaviourExit` comes as [`EgmEvent::BehaviourExit`] instead, so
+    /// every exit is reported one way.
+    Session(EndpointEvent),
     /// The core's own safety supervisor tripped during a step.
     Tripped {
         /// When.
@@ -747,25 +719,8 @@ impl EgmServer {
         self.stats.copy_endpoint(&self.endpoint.counters());
         while let Some(e) = self.endpoint.poll_event() {
             match e {
-                EndpointEvent::SessionStarted {
-                    at,
-                    session,
-                    peer,
-                    why,
-                } => self.event(EgmEvent::SessionStarted {
-                    at,
-                    session,
-                    peer,
-                    why,
-                }),
-                EndpointEvent::RobotFault { at, cause } => {
-                    self.event(EgmEvent::RobotFault { at, cause });
-                }
-                EndpointEvent::RobotResumed { at, silent_s } => {
-                    self.event(EgmEvent::RobotResumed { at, silent_s });
-                }
-                EndpointEvent::RobotReady { at } => self.event(EgmEvent::RobotReady { at }),
                 EndpointEvent::BehaviourExit(exit) => self.exit_outside_step(exit.at, exit),
+                session => self.event(EgmEvent::Session(session)),
             }
         }
     }

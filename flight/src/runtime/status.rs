@@ -17,6 +17,7 @@ use super::shutdown::ShutdownSignal;
 use crate::io::egm_server::{EgmCounters, EgmEvent, Telemetry, WindowMax};
 use crate::io::netft_client::NetFtCounters;
 use ptwl_control::controller::Mode;
+use ptwl_control::egm_endpoint::EndpointEvent;
 
 /// How often [`watch`] looks at the stop signal, the threads and the
 /// events.
@@ -230,23 +231,25 @@ pub fn watch(
 /// Logs one event at the level it deserves.
 pub fn log_event(e: &EgmEvent) {
     match e {
-        EgmEvent::SessionStarted {
+        EgmEvent::Session(EndpointEvent::SessionStarted {
             at,
             session,
             peer,
             why,
-        } => {
+        }) => {
             tracing::info!(%at, %peer, "EGM session {session} started ({}); holding at the measured joints", why.describe())
         }
-        EgmEvent::RobotFault { at, cause } => tracing::warn!(%at, "robot fault, holding: {cause}"),
-        EgmEvent::RobotResumed { at, silent_s } => {
+        EgmEvent::Session(EndpointEvent::RobotFault { at, cause }) => {
+            tracing::warn!(%at, "robot fault, holding: {cause}")
+        }
+        EgmEvent::Session(EndpointEvent::RobotResumed { at, silent_s }) => {
             tracing::info!(%at, "EGM messages resumed after {:.0} ms of silence", silent_s * 1e3)
         }
-        EgmEvent::RobotReady { at } => {
+        EgmEvent::Session(EndpointEvent::RobotReady { at }) => {
             tracing::info!(%at, "robot controller ready again; the safety stop stays latched until cleared")
         }
         EgmEvent::Tripped { at, cause } => tracing::warn!(%at, "safety stop: {cause}"),
-        EgmEvent::BehaviourExit(exit) => {
+        EgmEvent::BehaviourExit(exit) | EgmEvent::Session(EndpointEvent::BehaviourExit(exit)) => {
             tracing::info!(at = %exit.at, "behaviour ended after {:.2} s: {:?}", exit.elapsed_s, exit.reason)
         }
         EgmEvent::CommandResult { id, at, result } => match result {

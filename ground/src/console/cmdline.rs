@@ -9,71 +9,7 @@
 //! keeps its own private); a key offered here that the parser refused
 //! would show as a parse error, never be sent.
 
-use ptwl_common::language::KEYWORDS;
-
-/// Keys of `ptwl`.
-pub const PTWL_KEYS: &[&str] = &[
-    "x",
-    "y",
-    "z",
-    "rx",
-    "ry",
-    "rz",
-    "duration",
-    "force",
-    "fx",
-    "fy",
-    "fz",
-    "torque",
-    "tx",
-    "ty",
-    "tz",
-    "tol",
-    "watchdog",
-    "profile",
-    "stiffness",
-    "damping",
-    "frame",
-    "frame-origin",
-    "frame-rotation",
-    "frame-quat",
-];
-/// Keys of `rwe`.
-pub const RWE_KEYS: &[&str] = &[
-    "for",
-    "keep",
-    "until",
-    "frame",
-    "frame-origin",
-    "frame-rotation",
-    "frame-quat",
-];
-/// Keys of `dither`.
-pub const DITHER_KEYS: &[&str] = &[
-    "axis",
-    "r",
-    "angle",
-    "f",
-    "depth",
-    "for",
-    "force",
-    "fx",
-    "fy",
-    "fz",
-    "torque",
-    "tx",
-    "ty",
-    "tz",
-    "limits",
-    "progress",
-    "profile",
-    "stiffness",
-    "damping",
-    "frame",
-    "frame-origin",
-    "frame-rotation",
-    "frame-quat",
-];
+use ptwl_common::language::{DITHER_KEYS, KEYWORDS, PTWL_KEYS, RWE_KEYS};
 
 /// The most lines the history keeps.
 const HISTORY_LEN: usize = 200;
