@@ -93,14 +93,15 @@
 //! nearest 0.0001 m, not 0.1 × 0.001). [`format_command`] writes a command
 //! back as its canonical line, which parses to an equal command.
 
-mod error;
+pub(crate) mod error;
 mod format;
-mod lex;
-mod parse;
-mod units;
+pub(crate) mod lex;
+pub(crate) mod parse;
+pub(crate) mod units;
 
 use std::path::Path;
 
+pub use crate::program::{format_program, is_program, parse_program};
 pub use error::{ErrorKind, ParseError};
 pub use format::format_command;
 

@@ -12,6 +12,8 @@
 //!   dither presets, parsed strictly with file/line/key errors.
 //! - [`language`]: the operator command language of the console and of
 //!   script files: parsing with unit checks, and canonical formatting.
+//! - [`program`]: on-board programs (state machines of behaviours): their
+//!   model, checker, text form and the sans-IO runner flight drives.
 //!
 //! # Example
 //!
@@ -39,5 +41,6 @@
 pub mod command;
 pub mod config;
 pub mod language;
+pub mod program;
 pub mod spatial;
 pub mod time;

@@ -40,6 +40,28 @@ pub enum ErrorKind {
     UnknownName,
     /// The command parsed but is out of range (from `Command::validate`).
     OutOfRange,
+    /// Program: a target or `start=` names no state.
+    UnknownState,
+    /// Program: two states of one name, or a state named `success` or
+    /// `failure`.
+    DuplicateState,
+    /// Program: a state no path from the initial state enters.
+    UnreachableState,
+    /// Program: an outcome the state's action can end with has no
+    /// transition that answers it for certain, and there is no `else`.
+    MissingTransition,
+    /// Program: a transition on an outcome the action never ends with.
+    ImpossibleOutcome,
+    /// Program: a loop of states none of which has `max=`.
+    UnboundedLoop,
+    /// Program: a capture no `let` sets.
+    UnknownCapture,
+    /// Program: a capture used where some path has not set it.
+    CaptureNotSet,
+    /// Program: no reachable state leads to `success`.
+    NoSuccess,
+    /// Program: more states, transitions or predicates than allowed.
+    TooLarge,
 }
 
 /// One mistake in one line: where it is, what was typed, and what is wrong.

@@ -1,0 +1,1 @@
+//! Program files: every construct, every checker error, round trips.
