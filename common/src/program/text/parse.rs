@@ -246,16 +246,22 @@ impl Reader<'_> {
         Ok(())
     }
 
+    /// Marks the state as having its action after a mistake on the action
+    /// line, so only that mistake is reported.
+    fn mark_action(&mut self) {
+        if let Some(d) = self.drafts.last_mut() {
+            d.action.get_or_insert_with(placeholder);
+        }
+    }
+
     fn command_line(&mut self, words: &[Word<'_>]) -> Result<(), Issue> {
-        let (words, scaled) = split_scales(words)?;
+        let (words, scaled) = split_scales(words).inspect_err(|_| self.mark_action())?;
         let command = match parse::parse_words(&words, self.ctx) {
             Ok(c) => c.expect("a line with a keyword holds a command"),
             Err(mut issues) => {
                 // Mark the state as having its action, so only the
                 // command's own mistakes are reported.
-                if let Some(d) = self.drafts.last_mut() {
-                    d.action.get_or_insert_with(placeholder);
-                }
+                self.mark_action();
                 let last = issues.pop().expect("an error has at least one issue");
                 for issue in issues {
                     self.push(issue);
@@ -285,7 +291,7 @@ impl Reader<'_> {
     }
 
     fn wait_line(&mut self, c: &mut Cursor<'_>, column: usize) -> Result<(), Issue> {
-        let w = line::wait(c)?;
+        let w = line::wait(c).inspect_err(|_| self.mark_action())?;
         self.set_action(Action::Wait(w), column, "wait")
     }
 
