@@ -43,4 +43,4 @@ pub fn parse_program(
 }
 
 #[cfg(test)]
-mod tests;
+pub(crate) mod tests;

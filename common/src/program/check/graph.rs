@@ -90,6 +90,7 @@ impl Graph {
             ));
         }
         self.unbounded_loops(program, out);
+        circular_bounds(program, out);
     }
 
     /// Which states can be entered from `from` (itself included), through
@@ -166,6 +167,48 @@ fn unknown(program: &Program, site: Site, name: &str) -> Problem {
         ErrorKind::UnknownState,
         format!(
             "unknown state `{name}`; states are {}, and the ends `success` and `failure`",
+            names.join(", ")
+        ),
+    )
+}
+
+/// Used-up bounds that send to each other (`a max=1 else b`, `b max=1
+/// else a`) would pass control round for ever once both are used up.
+fn circular_bounds(program: &Program, out: &mut Vec<Problem>) {
+    let bound_next = |i: usize| match program.states[i].bound.as_ref().map(|b| &b.target) {
+        Some(Target::State(name)) => program.state(name).map(|(j, _)| j),
+        _ => None,
+    };
+    for start in 0..program.states.len() {
+        let mut chain = vec![start];
+        let mut at = start;
+        while let Some(next) = bound_next(at) {
+            if next == start {
+                // Reported once, at the cycle's first state.
+                if chain.iter().all(|&j| j >= start) {
+                    out.push(circle(program, start, &chain));
+                }
+                break;
+            }
+            if chain.contains(&next) || chain.len() > program.states.len() {
+                break;
+            }
+            chain.push(next);
+            at = next;
+        }
+    }
+}
+
+fn circle(program: &Program, start: usize, chain: &[usize]) -> Problem {
+    let names: Vec<String> = chain
+        .iter()
+        .map(|&j| format!("`{}`", program.states[j].name))
+        .collect();
+    Problem::new(
+        Site::BoundTarget(start),
+        ErrorKind::UnboundedLoop,
+        format!(
+            "the bounds of {} lead to each other: once all are used up, the program could not end",
             names.join(", ")
         ),
     )

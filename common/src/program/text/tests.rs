@@ -314,6 +314,10 @@ fn a_loop_without_a_bound_is_reported_once_at_its_first_state() {
     parse(&bounded);
     let self_loop = format!("{HEAD}state a\n  ptwl z=1mm\n  on reached -> success\n  else -> a\n");
     assert_eq!(errors(&self_loop), vec![(2, 7, ErrorKind::UnboundedLoop)]);
+    let circle = format!(
+        "{HEAD}state a max=1 else b\n  tare\n  else -> b\nstate b max=1 else a\n  ptwl z=1mm\n  on reached -> success\n  else -> a\n"
+    );
+    assert_eq!(errors(&circle), vec![(2, 20, ErrorKind::UnboundedLoop)]);
 }
 
 #[test]
