@@ -61,6 +61,9 @@ pub struct Bound {
 }
 
 /// What a state does while it is active.
+// Programs are uploaded once and hold a few dozen states: boxing the
+// command would only make every construction and match noisier.
+#[allow(clippy::large_enum_variant)]
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Action {

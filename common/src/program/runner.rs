@@ -25,6 +25,8 @@ use super::problem::ProgramError;
 use observe::Observation;
 
 /// What the runner asks of flight, or reports to ground, in order.
+// A handful per state change, moved straight into the caller's queue.
+#[allow(clippy::large_enum_variant)]
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum RunnerOutput {

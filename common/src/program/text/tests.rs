@@ -124,7 +124,7 @@ fn the_berthing_machine_parses_with_its_capture_and_scaled_slide() {
         ["gains", "approach", "press", "relieve", "slide", "seat"]
     );
     let approach = &p.states[1];
-    assert_eq!(approach.transitions[0].guards[0].abs, true);
+    assert!(approach.transitions[0].guards[0].abs);
     assert_eq!(
         approach.transitions[1].captures,
         vec![Capture {
