@@ -89,6 +89,13 @@
 //! script control lines (waits on telemetry and the like): they are refused
 //! today, so adding them later cannot change what a valid script means.
 //!
+//! # Programs
+//!
+//! A file whose first line is `program NAME` is an on-board program, a
+//! state machine of these commands with `state`, `on`, `else` and `wait`
+//! lines ([`is_program`], [`parse_program`], [`format_program`]); its
+//! reference is `docs/programs.md`, its model [`crate::program`].
+//!
 //! Values are converted to SI exactly as written (`0.1mm` is the double
 //! nearest 0.0001 m, not 0.1 × 0.001). [`format_command`] writes a command
 //! back as its canonical line, which parses to an equal command.
