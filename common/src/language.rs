@@ -89,18 +89,26 @@
 //! script control lines (waits on telemetry and the like): they are refused
 //! today, so adding them later cannot change what a valid script means.
 //!
+//! # Programs
+//!
+//! A file whose first line is `program NAME` is an on-board program, a
+//! state machine of these commands with `state`, `on`, `else` and `wait`
+//! lines ([`is_program`], [`parse_program`], [`format_program`]); its
+//! reference is `docs/programs.md`, its model [`crate::program`].
+//!
 //! Values are converted to SI exactly as written (`0.1mm` is the double
 //! nearest 0.0001 m, not 0.1 × 0.001). [`format_command`] writes a command
 //! back as its canonical line, which parses to an equal command.
 
-mod error;
+pub(crate) mod error;
 mod format;
-mod lex;
-mod parse;
-mod units;
+pub(crate) mod lex;
+pub(crate) mod parse;
+pub(crate) mod units;
 
 use std::path::Path;
 
+pub use crate::program::{format_program, is_program, parse_program};
 pub use error::{ErrorKind, ParseError};
 pub use format::format_command;
 pub use parse::{DITHER_KEYS, PTWL_KEYS, RWE_KEYS};
