@@ -17,6 +17,7 @@ use std::fmt;
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
+use crate::program::Program;
 use crate::spatial::{Axis6, AxisMask, Base, GainKind, Port, Pose, SpdMatrix6, Task, Wrench};
 use crate::time::{FlightClock, Time};
 
@@ -389,6 +390,16 @@ pub enum Command {
     Tare,
     /// Clear a latched safety stop once its cause is gone.
     ClearSafety,
+    /// Run a program (a state machine of behaviours) on board, queued like
+    /// a behaviour; it completes when the program ends, with exit reason
+    /// [`ExitReason::ProgramEnded`].
+    RunProgram(Program),
+    /// Stop the running program from issuing its next behaviour (the one
+    /// running finishes on its own exits); urgent, so it overtakes the
+    /// queue the program blocks.
+    PauseProgram,
+    /// Go on with a paused program; urgent, like `PauseProgram`.
+    ResumeProgram,
 }
 
 impl Command {
@@ -403,12 +414,21 @@ impl Command {
             Command::Abort => "abort",
             Command::Tare => "tare",
             Command::ClearSafety => "clear-safety",
+            Command::RunProgram(_) => "program",
+            Command::PauseProgram => "pause",
+            Command::ResumeProgram => "resume",
         }
     }
 
     /// Urgent commands bypass the queue (they still get authenticated and
     /// acknowledged by the link layer).
     pub fn is_urgent(&self) -> bool {
+        self.is_stop() || matches!(self, Command::PauseProgram | Command::ResumeProgram)
+    }
+
+    /// The urgent stops: they end the running behaviour (or program) and
+    /// clear the queue behind it.
+    pub fn is_stop(&self) -> bool {
         matches!(self, Command::Abort | Command::Hold | Command::Freeze)
     }
 
@@ -419,6 +439,9 @@ impl Command {
             Command::Behaviour(BehaviourCommand::Rwe(p)) => validate_rwe(p),
             Command::Behaviour(BehaviourCommand::Dither(p)) => validate_dither(p),
             Command::SelectProfile { name } => validate_name("profile", name),
+            Command::RunProgram(p) => p
+                .validate()
+                .map_err(|e| CommandError::new("program", e.to_string())),
             _ => Ok(()),
         }
     }
@@ -750,6 +773,16 @@ pub enum ExitReason {
         /// What tripped.
         cause: SafetyCause,
     },
+    /// A program (a [`Command::RunProgram`]) reached one of its end states.
+    ProgramEnded {
+        /// True for `success`, false for `failure` (an end state, a safety
+        /// stop with no transition of its own, a refused behaviour).
+        success: bool,
+        /// The state it ended from.
+        state: String,
+        /// Why, in words (the failure's reason, or the last transition).
+        reason: String,
+    },
 }
 
 impl ExitReason {
@@ -764,6 +797,8 @@ impl ExitReason {
             ExitReason::ProgressReached => "progress",
             ExitReason::Aborted => "aborted",
             ExitReason::SafetyStop { .. } => "safety-stop",
+            ExitReason::ProgramEnded { success: true, .. } => "success",
+            ExitReason::ProgramEnded { success: false, .. } => "failure",
         }
     }
 }
@@ -782,6 +817,14 @@ impl fmt::Display for ExitReason {
                 if *at_start { " (already at start)" } else { "" }
             ),
             ExitReason::SafetyStop { cause } => write!(f, "safety stop: {cause}"),
+            ExitReason::ProgramEnded {
+                success,
+                state,
+                reason,
+            } => {
+                let how = if *success { "success" } else { "failure" };
+                write!(f, "program {how} from state {state}: {reason}")
+            }
             other => f.write_str(other.label()),
         }
     }
@@ -897,10 +940,13 @@ mod tests {
     }
 
     #[test]
-    fn urgent_commands_are_abort_hold_freeze() {
-        assert!(
-            Command::Abort.is_urgent() && Command::Hold.is_urgent() && Command::Freeze.is_urgent()
-        );
+    fn urgent_commands_are_the_stops_and_program_pause_and_resume() {
+        for c in [Command::Abort, Command::Hold, Command::Freeze] {
+            assert!(c.is_urgent() && c.is_stop(), "{c:?}");
+        }
+        for c in [Command::PauseProgram, Command::ResumeProgram] {
+            assert!(c.is_urgent() && !c.is_stop(), "{c:?}");
+        }
         assert!(!Command::Tare.is_urgent());
         assert!(!Command::Behaviour(BehaviourCommand::Ptwl(ptwl())).is_urgent());
     }

@@ -28,7 +28,8 @@
 //! line        = [ command ] [ "#" comment ] ;
 //! command     = "ptwl" { param } | "rwe" { param } | "dither" preset { param }
 //!             | "profile" name
-//!             | "enable" | "hold" | "freeze" | "abort" | "tare" | "clear-safety" ;
+//!             | "enable" | "hold" | "freeze" | "abort" | "tare" | "clear-safety"
+//!             | "pause" | "resume" ;           (the running program, urgent)
 //! param       = key "=" value ;                 (no spaces around "=")
 //! value       = item { "," item } ;
 //! quantity    = number unit ;                   (no space: 30mm, -0.5rad)
@@ -83,9 +84,11 @@
 //!        (off) and the r or angle its mode does not use (0).
 //! profile NAME            switch the active gain profile
 //! enable | hold | freeze | abort | tare | clear-safety
+//! pause | resume          stop the running program issuing its next behaviour,
+//!                         and go on (both overtake the queue)
 //! ```
 //!
-//! The first words `wait`, `pause`, `expect` and `echo` are reserved for
+//! The first words `wait`, `expect` and `echo` are reserved for
 //! script control lines (waits on telemetry and the like): they are refused
 //! today, so adding them later cannot change what a valid script means.
 //!
@@ -128,10 +131,12 @@ pub const KEYWORDS: &[&str] = &[
     "abort",
     "tare",
     "clear-safety",
+    "pause",
+    "resume",
 ];
 
 /// First words held back for script control lines not yet in the language.
-pub const RESERVED: &[&str] = &["wait", "pause", "expect", "echo"];
+pub const RESERVED: &[&str] = &["wait", "expect", "echo"];
 
 /// Duration of an `rwe` written without `for=`, seconds: the lab GUI's
 /// default button (design/control.md, "RWE").

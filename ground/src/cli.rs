@@ -190,4 +190,8 @@ pub struct RunArgs {
         requires = "demo"
     )]
     pub flight_config: PathBuf,
+    /// Print one JSON object per line (every stage, program transition and
+    /// event) and a last line with the result, instead of text.
+    #[arg(long)]
+    pub json: bool,
 }

@@ -17,6 +17,7 @@ use ptwl_control::config::FlightConfig;
 use ptwl_flight::embedded::{SimFlightOptions, SimulatedFlight};
 use ptwl_link::auth::LinkKey;
 use ptwl_sim::realtime::scene_text;
+use ptwl_sim::scene::SceneStatus;
 
 /// A running demo flight side.
 #[derive(Debug)]
@@ -83,15 +84,32 @@ impl Demo {
         &self.flight.scene
     }
 
-    /// Stops everything; returns how the task stands, as one line.
-    pub fn stop(self) -> String {
+    /// Stops everything; returns how the task stands.
+    pub fn stop(self) -> DemoEnd {
         let Demo { flight, dir, .. } = self;
         let scene = flight.scene.clone();
         let report = flight.stop();
         let _ = std::fs::remove_dir_all(&dir);
-        match report.sim {
-            Some(sim) => format!("scene {scene}: {}", scene_text(&sim.cell().scene_status())),
+        let status = report.sim.map(|sim| sim.cell().scene_status());
+        let text = match &status {
+            Some(s) => format!("scene {scene}: {}", scene_text(s)),
             None => format!("scene {scene}: the simulator thread failed"),
+        };
+        DemoEnd {
+            scene,
+            status,
+            text,
         }
     }
+}
+
+/// How the demo's task stood when it stopped.
+#[derive(Clone, Debug, PartialEq)]
+pub struct DemoEnd {
+    /// The scene's name.
+    pub scene: String,
+    /// The scene's verdict; `None` when the simulator thread failed.
+    pub status: Option<SceneStatus>,
+    /// One line for the operator.
+    pub text: String,
 }

@@ -13,18 +13,27 @@
 //! failed, aborted or expired, or the run timed out (then the queue is
 //! left to flight, which is told nothing more).
 //!
+//! A file that starts with `program NAME` is a program (see
+//! `docs/programs.md`): it is checked whole, uploaded as one command and
+//! run on board, and the run succeeds only when the program ends in
+//! `success` (and, in a demo, the simulated cell agrees the task is done).
+//! `--json` prints one JSON object per line instead (see [`output`]).
+//!
 //! Link emulation (`--link PRESET` from `config/links.toml`) runs at this
 //! console on both directions, as in the delayed-link tests.
+
+mod output;
 
 use std::collections::BTreeMap;
 use std::io::{self, Write};
 use std::path::Path;
 use std::time::{Duration, Instant};
 
-use ptwl_common::language::{ScriptLine, format_command, parse_script};
+use ptwl_common::command::Command;
+use ptwl_common::language::{ParseError, ScriptLine, format_command, parse_script};
+use ptwl_common::program::{is_program, parse_program};
 use ptwl_link::LinkTime;
 use ptwl_link::auth::{Authenticator, DevelopmentMode, LinkKey};
-use ptwl_link::cop::Stage;
 use ptwl_link::envelope::ConsoleId;
 use ptwl_link::ground::{GroundLink, GroundLinkConfig};
 use ptwl_link::profile::{LinkPresets, LinkProfile};
@@ -38,6 +47,7 @@ use tokio::sync::broadcast::error::RecvError;
 use crate::check::language_context;
 use crate::cli::RunArgs;
 use crate::demo::Demo;
+use output::{Log, RunResult};
 
 /// How a run ended.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -61,45 +71,63 @@ impl Outcome {
     }
 }
 
-/// Runs the script, printing progress to `out` and problems to `err`.
+/// Runs the script or program, printing progress to `out` and problems
+/// to `err`.
 pub fn run(args: &RunArgs, out: &mut dyn Write, err: &mut dyn Write) -> io::Result<Outcome> {
-    let Some(scene) = &args.demo else {
-        return run_script(args, out, err);
+    let result = match &args.demo {
+        None => run_script(args, out, err)?,
+        Some(scene) => run_demo(args, scene, out, err)?,
     };
-    // The script is checked before anything starts.
+    output::print_result(out, args.json, &result)?;
+    Ok(match result.result {
+        "success" => Outcome::Completed,
+        "invalid" => Outcome::Invalid,
+        _ => Outcome::NotCompleted,
+    })
+}
+
+fn run_demo(
+    args: &RunArgs,
+    scene: &str,
+    out: &mut dyn Write,
+    err: &mut dyn Write,
+) -> io::Result<RunResult> {
+    // The file is checked before anything starts.
     if let Err(message) = prepare_script(args) {
         writeln!(err, "ptwl-ground run: {message}")?;
-        return Ok(Outcome::Invalid);
+        return Ok(RunResult::invalid(&message));
     }
     let demo = match Demo::start(&args.flight_config, scene, args.scene_seed) {
         Ok(d) => d,
         Err(message) => {
             writeln!(err, "ptwl-ground run --demo: {message}")?;
-            return Ok(Outcome::Invalid);
+            return Ok(RunResult::invalid(&message));
         }
     };
-    writeln!(
-        out,
+    let mut log = Log::new(out, args.json);
+    log.note(&format!(
         "demo: flight + simulated IRB120 ({}) on {}, link {}",
         demo.scene(),
         demo.endpoint,
         args.link.as_deref().unwrap_or("without emulation")
-    )?;
+    ))?;
     let mut args = args.clone();
     args.connect = demo.endpoint.clone();
     args.robot = demo.robot.clone();
     args.key = Some(demo.key.clone());
-    let outcome = run_script(&args, out, err);
-    writeln!(out, "{}", demo.stop())?;
-    outcome
+    let mut result = run_script(&args, out, err)?;
+    let end = demo.stop();
+    Log::new(out, args.json).note(&end.text)?;
+    output::judge_scene(&mut result, &end);
+    Ok(result)
 }
 
-fn run_script(args: &RunArgs, out: &mut dyn Write, err: &mut dyn Write) -> io::Result<Outcome> {
+fn run_script(args: &RunArgs, out: &mut dyn Write, err: &mut dyn Write) -> io::Result<RunResult> {
     let prepared = match prepare(args) {
         Ok(p) => p,
         Err(message) => {
             writeln!(err, "ptwl-ground run: {message}")?;
-            return Ok(Outcome::Invalid);
+            return Ok(RunResult::invalid(&message));
         }
     };
     let runtime = tokio::runtime::Builder::new_multi_thread()
@@ -116,11 +144,12 @@ struct Prepared {
     auth: Authenticator,
 }
 
+/// The file's commands: a script's lines, or a program as one command.
 fn prepare_script(args: &RunArgs) -> Result<Vec<ScriptLine>, String> {
     let ctx = language_context(args.dither.as_deref(), args.profiles.as_deref())?;
     let text = std::fs::read_to_string(&args.file)
-        .map_err(|e| format!("cannot read script {}: {e}", args.file.display()))?;
-    let lines = parse_script(&text, &args.file, &ctx).map_err(|errors| {
+        .map_err(|e| format!("cannot read {}: {e}", args.file.display()))?;
+    let listed = |errors: Vec<ParseError>| {
         let list: Vec<String> = errors.iter().map(ToString::to_string).collect();
         format!(
             "{}\n{} error{} in {}; nothing was sent",
@@ -129,7 +158,20 @@ fn prepare_script(args: &RunArgs) -> Result<Vec<ScriptLine>, String> {
             if errors.len() == 1 { "" } else { "s" },
             args.file.display()
         )
-    })?;
+    };
+    if is_program(&text) {
+        let program = parse_program(&text, &args.file, &ctx).map_err(listed)?;
+        let line = text
+            .lines()
+            .position(|l| l.trim_start().starts_with("program"))
+            .map_or(1, |i| i + 1);
+        return Ok(vec![ScriptLine {
+            line,
+            text: format!("program {}", program.name),
+            command: Command::RunProgram(program),
+        }]);
+    }
+    let lines = parse_script(&text, &args.file, &ctx).map_err(listed)?;
     if lines.is_empty() {
         return Err(format!("{} holds no command", args.file.display()));
     }
@@ -233,33 +275,14 @@ pub(crate) fn link_profile(
 }
 
 /// Ground's elapsed time, for the log.
-struct Log<'a> {
-    start: Instant,
-    out: &'a mut dyn Write,
-}
-
-impl Log<'_> {
-    fn line(&mut self, text: &str) -> io::Result<()> {
-        writeln!(
-            self.out,
-            "{:8.3}  {text}",
-            self.start.elapsed().as_secs_f64()
-        )?;
-        self.out.flush()
-    }
-}
-
 async fn session(
     args: &RunArgs,
     p: Prepared,
     out: &mut dyn Write,
     err: &mut dyn Write,
-) -> io::Result<Outcome> {
+) -> io::Result<RunResult> {
     let deadline = Instant::now() + Duration::from_secs_f64(args.timeout);
-    let mut log = Log {
-        start: Instant::now(),
-        out,
-    };
+    let mut log = Log::new(out, args.json);
     if !p.auth.is_authenticated() {
         writeln!(err, "ptwl-ground run: {}", DevelopmentMode::WARNING)?;
     }
@@ -267,11 +290,11 @@ async fn session(
         Ok(g) => g,
         Err(e) => {
             writeln!(err, "ptwl-ground run: {e}")?;
-            return Ok(Outcome::NotCompleted);
+            return Ok(RunResult::not_run(&e.to_string()));
         }
     };
     let mut updates = g.subscribe();
-    log.line(&format!(
+    log.note(&format!(
         "console {} dialling {} (robot {})",
         g.console(),
         args.connect,
@@ -282,7 +305,7 @@ async fn session(
         Ok(o) => o,
         Err(e) => {
             writeln!(err, "ptwl-ground run: {e}")?;
-            Outcome::NotCompleted
+            RunResult::stopped(matches!(e, RunError::Timeout(_)), &e.to_string())
         }
     };
     if g.with(|l, _| l.authority().holds_authority())
@@ -341,13 +364,13 @@ async fn drive(
     lines: &[ScriptLine],
     deadline: Instant,
     log: &mut Log<'_>,
-) -> Result<Outcome, RunError> {
+) -> Result<RunResult, RunError> {
     let none = BTreeMap::new();
     // Ask for authority at once: the request travels while the sender
     // synchronises, so the two round trips overlap.
     let held = g.with(|l, _| l.authority().holds_authority()).await?;
     if !held {
-        log.line("asking for command authority")?;
+        log.note("asking for command authority")?;
         g.take_authority(false).await?;
     }
     wait_for(
@@ -361,7 +384,7 @@ async fn drive(
     )
     .await?;
     if g.with(|l, _| l.flight_authenticated()).await? == Some(false) {
-        log.line("WARNING: flight runs its link UNAUTHENTICATED (development mode)")?;
+        log.note("WARNING: flight runs its link UNAUTHENTICATED (development mode)")?;
     }
     if !held {
         wait_for(
@@ -388,7 +411,7 @@ async fn drive(
         )
         .await?;
     }
-    log.line("holding command authority")?;
+    log.note("holding command authority")?;
 
     // Queued commands go out together (flight runs them in order, no
     // round trip between them). An urgent command (abort, hold, freeze)
@@ -402,12 +425,11 @@ async fn drive(
             wait_all_final(g, updates, deadline, log, &tickets, &watched).await?;
         }
         let t = g.enqueue(line.command.clone()).await?;
-        log.line(&format!(
-            "line {:>3}  {}   {}",
-            line.line,
-            if urgent { "urgent" } else { "queued" },
-            format_command(&line.command)
-        ))?;
+        let text = match &line.command {
+            Command::RunProgram(_) => line.text.clone(),
+            c => format_command(c),
+        };
+        log.sent(line.line, urgent, &text)?;
         tickets.insert(t, (line.line, line.command.name().to_string()));
         watched.push(t);
         if urgent {
@@ -419,21 +441,12 @@ async fn drive(
     while let Ok(u) = updates.try_recv() {
         report(Ok(u), log, &tickets)?;
     }
-    let mut completed = 0;
+    let mut stages = Vec::new();
     for t in &watched {
-        if matches!(g.stage(*t).await?, Some(Stage::Completed(_))) {
-            completed += 1;
-        }
+        stages.extend(g.stage(*t).await?);
     }
-    log.line(&format!(
-        "{completed} of {} commands completed",
-        watched.len()
-    ))?;
-    Ok(if completed == watched.len() {
-        Outcome::Completed
-    } else {
-        Outcome::NotCompleted
-    })
+    let result = RunResult::of_stages(watched.len(), &stages);
+    Ok(result)
 }
 
 /// Waits until every command in `watched` is in a final stage.
@@ -467,30 +480,15 @@ fn report(
     tickets: &BTreeMap<Ticket, (usize, String)>,
 ) -> io::Result<()> {
     match u {
-        Ok(GroundUpdate::Stage(s)) => {
-            let Some((line, name)) = tickets.get(&s.ticket) else {
-                return Ok(());
-            };
-            let detail = match &s.stage {
-                Stage::Completed(exit) => format!(
-                    "{} after {:.2} s, final force [{:.1} {:.1} {:.1}] N",
-                    s.stage,
-                    exit.elapsed_s,
-                    exit.final_wrench.force.x,
-                    exit.final_wrench.force.y,
-                    exit.final_wrench.force.z
-                ),
-                other => other.to_string(),
-            };
-            log.line(&format!("line {line:>3}  {name:<8} {detail}"))
-        }
-        Ok(GroundUpdate::Event(e)) => log.line(&format!("event    {}", e.kind)),
-        Ok(GroundUpdate::Notice(n)) => log.line(&format!("notice   {n}")),
-        Ok(GroundUpdate::Link(s)) if s.health != LinkHealth::Up || s.blackout => {
-            log.line(&format!("link     {s}"))
-        }
+        Ok(GroundUpdate::Stage(s)) => match tickets.get(&s.ticket) {
+            Some((line, name)) => log.stage(*line, name, &s),
+            None => Ok(()),
+        },
+        Ok(GroundUpdate::Event(e)) => log.event(&e),
+        Ok(GroundUpdate::Notice(n)) => log.notice(&n),
+        Ok(GroundUpdate::Link(s)) if s.health != LinkHealth::Up || s.blackout => log.link(&s),
         Ok(GroundUpdate::Link(_) | GroundUpdate::Telemetry(_)) => Ok(()),
-        Err(RecvError::Lagged(n)) => log.line(&format!("(missed {n} updates)")),
+        Err(RecvError::Lagged(n)) => log.lagged(n),
         Err(RecvError::Closed) => Ok(()),
     }
 }

@@ -173,3 +173,78 @@ fn flight_as_its_own_process_serves_a_console_with_the_shared_key() {
         show(&flight)
     );
 }
+
+#[test]
+fn a_task_program_runs_on_board_across_the_2s_link_and_reports_every_transition_in_json() {
+    let out = Command::new(binary("ptwl-ground"))
+        .current_dir(workspace_root())
+        .args([
+            "run",
+            "config/tasks/sleeve-on-peg.ptwl",
+            "--demo",
+            "sleeve-on-peg",
+            "--scene-seed",
+            "1",
+            "--link",
+            "lab-2s",
+            "--json",
+            "--timeout",
+            "180",
+        ])
+        .output()
+        .expect("run ptwl-ground");
+    let stdout = text(&out.stdout);
+    assert_eq!(out.status.code(), Some(0), "{}", show(&out));
+    let lines: Vec<serde_json::Value> = stdout
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("not JSON ({e}): {l}")))
+        .collect();
+    let last = lines.last().expect("a result line");
+    assert_eq!(last["result"], "success", "{stdout}");
+    assert_eq!(last["program"]["success"], true, "{stdout}");
+    assert_eq!(last["scene"]["name"], "sleeve-on-peg", "{stdout}");
+    assert_eq!(last["scene"]["success"], true, "{stdout}");
+    assert_eq!(last["scene"]["verdict"], "seated", "{stdout}");
+    // One command crossed the link: the whole program, checked and run on
+    // board; its states came back as transitions, in order, from the start
+    // state to success.
+    let kinds = |k: &str| lines.iter().filter(|l| l["kind"] == k).count();
+    assert_eq!(last["commands"], 1, "{stdout}");
+    assert!(kinds("stage") >= 3, "{stdout}");
+    let to: Vec<&str> = lines
+        .iter()
+        .filter(|l| l["kind"] == "transition")
+        .filter_map(|l| l["event"]["ProgramTransition"]["to"].as_str())
+        .collect();
+    assert_eq!(to.first(), Some(&"tare"), "{stdout}");
+    assert_eq!(to.last(), Some(&"success"), "{stdout}");
+    assert!(to.contains(&"approach"), "{to:?}");
+    // Every line carries ground's time, and time only moves forward.
+    let times: Vec<f64> = lines.iter().filter_map(|l| l["t"].as_f64()).collect();
+    assert!(times.windows(2).all(|w| w[0] <= w[1]), "{times:?}");
+}
+
+#[test]
+fn an_invalid_program_is_refused_with_its_position_and_nothing_is_sent() {
+    let dir = ScratchDir::new("bad-program");
+    let file = dir.path().join("bad.ptwl");
+    std::fs::write(
+        &file,
+        "program bad\nstate a\n  ptwl z=5mm force=10N torque=1Nm\n  on reached -> nowhere\n",
+    )
+    .unwrap();
+    let out = Command::new(binary("ptwl-ground"))
+        .current_dir(workspace_root())
+        .arg("run")
+        .arg(&file)
+        .args(["--demo", "free-space", "--json"])
+        .output()
+        .expect("run ptwl-ground");
+    assert_eq!(out.status.code(), Some(2), "{}", show(&out));
+    let stderr = text(&out.stderr);
+    assert!(stderr.contains("bad.ptwl:4:"), "{stderr}");
+    let stdout = text(&out.stdout);
+    let last: serde_json::Value = serde_json::from_str(stdout.lines().last().unwrap()).unwrap();
+    assert_eq!(last["result"], "invalid", "{stdout}");
+    assert_eq!(last["commands"], 0, "{stdout}");
+}

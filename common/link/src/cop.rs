@@ -144,7 +144,8 @@ pub enum RejectReason {
     },
     /// A parameter is out of range (flight validates again).
     Invalid(CommandError),
-    /// Only Abort, Hold and Freeze may use the urgent lane.
+    /// Only the stops (abort, hold, freeze) and a program's pause and resume
+    /// may use the urgent lane.
     NotUrgent,
     /// Buffered from a ground session that a newer one replaced; never ran.
     SessionSuperseded {
@@ -164,7 +165,7 @@ impl fmt::Display for RejectReason {
             }
             RejectReason::Invalid(e) => write!(f, "invalid parameter {e}"),
             RejectReason::NotUrgent => {
-                f.write_str("only abort, hold and freeze may use the urgent lane")
+                f.write_str("only abort, hold, freeze, pause and resume may use the urgent lane")
             }
             RejectReason::SessionSuperseded { by } => {
                 write!(

@@ -40,6 +40,28 @@ pub enum EventKind {
         /// How it ended.
         exit: ExitCondition,
     },
+    /// A running program went from one state to another (or to its end).
+    ProgramTransition {
+        /// The program's command.
+        command: CommandId,
+        /// The state left; `None` at the start.
+        from: Option<String>,
+        /// The state entered, or `success` / `failure`.
+        to: String,
+        /// The exit and guards that chose it, in words.
+        because: String,
+        /// Values captured by it (name, value).
+        captured: Vec<(String, f64)>,
+    },
+    /// A program was paused or resumed.
+    ProgramPaused {
+        /// The program's command.
+        command: CommandId,
+        /// True when it paused, false when it went on.
+        paused: bool,
+        /// Who or what: a console's command, or the link-loss policy.
+        by: String,
+    },
     /// The safety supervisor stopped the robot.
     SafetyStop {
         /// Why.
@@ -136,6 +158,30 @@ impl fmt::Display for EventKind {
                 exit.reason,
                 exit.elapsed_s
             ),
+            EventKind::ProgramTransition {
+                command,
+                from,
+                to,
+                because,
+                captured,
+            } => {
+                match from {
+                    Some(from) => write!(f, "program {command}: {from} -> {to} ({because})")?,
+                    None => write!(f, "program {command}: starts in {to}")?,
+                }
+                for (name, value) in captured {
+                    write!(f, "; {name} = {value}")?;
+                }
+                Ok(())
+            }
+            EventKind::ProgramPaused {
+                command,
+                paused,
+                by,
+            } => {
+                let what = if *paused { "paused" } else { "resumed" };
+                write!(f, "program {command} {what} by {by}")
+            }
             EventKind::SafetyStop { cause } => write!(f, "SAFETY STOP: {cause}"),
             EventKind::SafetyCleared => f.write_str("safety stop cleared"),
             EventKind::LinkPolicy { action } => write!(f, "link-loss policy: {action:?}"),

@@ -111,6 +111,8 @@ pub(crate) fn parse_words(
         "abort" => bare(*keyword, rest, ctx, Command::Abort)?,
         "tare" => bare(*keyword, rest, ctx, Command::Tare)?,
         "clear-safety" => bare(*keyword, rest, ctx, Command::ClearSafety)?,
+        "pause" => bare(*keyword, rest, ctx, Command::PauseProgram)?,
+        "resume" => bare(*keyword, rest, ctx, Command::ResumeProgram)?,
         w if RESERVED.contains(&w) => {
             return Err(vec![Issue::new(
                 ErrorKind::Reserved,

@@ -525,6 +525,8 @@ fn simple_commands_take_no_parameters() {
         ("abort", Command::Abort),
         ("tare", Command::Tare),
         ("clear-safety", Command::ClearSafety),
+        ("pause", Command::PauseProgram),
+        ("resume", Command::ResumeProgram),
     ];
     for (text, command) in cases {
         assert_eq!(ok(text), command);
@@ -797,6 +799,8 @@ fn canonical_text_is_short_and_reads_as_typed() {
         ),
         ("profile  peg", "profile peg"),
         ("clear-safety", "clear-safety"),
+        ("pause", "pause"),
+        ("resume", "resume"),
     ];
     for (input, canonical) in cases {
         let c = ok(input);

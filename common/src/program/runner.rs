@@ -99,7 +99,7 @@ struct Step {
 }
 
 /// Runs one program once. See the module documentation for the calls.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct Runner {
     program: Program,
     start_pose: Pose<Base, Port>,
@@ -328,6 +328,10 @@ impl Runner {
         let because = exit.reason.to_string();
         let outcome = match &exit.reason {
             ExitReason::Aborted => return self.fail_now(state, "aborted"),
+            // Programs do not nest: a behaviour never ends this way.
+            ExitReason::ProgramEnded { .. } => {
+                return self.fail_now(state, "a program ended inside a program");
+            }
             ExitReason::Reached => Outcome::Reached,
             ExitReason::Threshold { axis, .. } => Outcome::Threshold { axis: Some(*axis) },
             ExitReason::Watchdog => Outcome::Watchdog,

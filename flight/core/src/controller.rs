@@ -160,6 +160,10 @@ pub enum Refusal {
     /// The cause of the latched stop is still present.
     #[error("cannot clear: {0}")]
     CauseStillPresent(SafetyCause),
+    /// Programs (and their pause and resume) are run by the executor,
+    /// which starts their behaviours here one at a time.
+    #[error("`{0}` is run by the executor, not the control core")]
+    NotForTheCore(&'static str),
 }
 
 /// Control mode.
@@ -966,6 +970,9 @@ impl Controller {
             Command::Hold => Ok(self.hold(now)),
             Command::Tare => self.tare().map(|()| None),
             Command::ClearSafety => self.clear_safety().map(|()| None),
+            Command::RunProgram(_) | Command::PauseProgram | Command::ResumeProgram => {
+                Err(Refusal::NotForTheCore(cmd.name()))
+            }
         }
     }
 }

@@ -703,3 +703,16 @@ fn millis_u32(now: FlightTime) -> u32 {
 
 #[cfg(test)]
 mod tests;
+
+/// What sequences the core from outside (the executor): called after
+/// every control step, and for every behaviour exit the endpoint's driver
+/// causes outside a step, by the UDP server and by lockstep alike. Both
+/// calls must return at once (no blocking I/O: on the robot they run on
+/// the EGM thread).
+pub trait Supervisor: Send {
+    /// Right after [`Controller::step`], with its output.
+    fn after_step(&mut self, now: FlightTime, controller: &mut Controller, out: &StepOutput);
+    /// A behaviour ended outside a step (session restart, robot fault,
+    /// shutdown hold, a direct command).
+    fn on_exit(&mut self, now: FlightTime, controller: &mut Controller, exit: ExitCondition);
+}

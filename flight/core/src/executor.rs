@@ -63,6 +63,7 @@
 //!   an operator left loaded. Every change of the policy's action is
 //!   logged as a `LinkPolicy` event.
 
+mod program;
 #[cfg(test)]
 mod tests;
 
@@ -82,6 +83,7 @@ use ptwl_link::telemetry::{BehaviourProgress, ControlMode, QueueState, Telemetry
 use serde::{Deserialize, Serialize};
 
 use crate::controller::{Controller, Mode, StepOutput};
+use program::PauseSource;
 
 pub use ptwl_link::executor::ExecutorLink;
 
@@ -141,6 +143,7 @@ pub struct RunningCommand {
 enum Job {
     Command(RunningCommand),
     Relief { started: FlightTime },
+    Program(Box<program::ProgramJob>),
 }
 
 /// Counters, for status lines and tests.
@@ -212,6 +215,7 @@ impl Executor {
     pub fn running(&self) -> Option<&RunningCommand> {
         match &self.running {
             Some(Job::Command(r)) => Some(r),
+            Some(Job::Program(p)) => Some(&p.command),
             _ => None,
         }
     }
@@ -238,7 +242,7 @@ impl Executor {
 
     fn view(&self, ctl: &Controller) -> ExecutorView {
         let running = match &self.running {
-            Some(Job::Command(_)) => Running::Behaviour,
+            Some(Job::Command(_) | Job::Program(_)) => Running::Behaviour,
             Some(Job::Relief { .. }) => Running::Relief,
             None if ctl.is_busy() => Running::Behaviour,
             None => Running::Idle,
@@ -267,24 +271,39 @@ impl Executor {
             );
         }
         if let Some(exit) = &out.exit {
-            self.on_exit(now, exit.clone(), link);
+            self.exit(now, exit.clone(), ctl, link);
         }
         while let Some(d) = link.take_urgent(now.link) {
             self.urgent(now, d, ctl, link);
         }
         self.apply_policy(now, ctl, link);
+        self.program_cycle(now, ctl, link);
         self.telemetry(now, ctl, link);
     }
 
     /// A behaviour ended outside [`step`](Self::step) (the runtime called
     /// [`Controller::robot_fault`] or [`Controller::reset_session`]):
-    /// reports the command that was running.
+    /// reports the command that was running, or tells its program.
     pub fn on_exit<L: ExecutorLink + ?Sized>(
         &mut self,
         now: Clocks,
         exit: ExitCondition,
+        ctl: &mut Controller,
         link: &mut L,
     ) {
+        self.exit(now, exit, ctl, link);
+    }
+
+    fn exit<L: ExecutorLink + ?Sized>(
+        &mut self,
+        now: Clocks,
+        exit: ExitCondition,
+        ctl: &mut Controller,
+        link: &mut L,
+    ) {
+        if let Some(Job::Program(_)) = &self.running {
+            return self.program_exit(now, exit, ctl, link);
+        }
         match self.running.take() {
             Some(Job::Command(r)) => {
                 self.stats.completed += 1;
@@ -302,7 +321,7 @@ impl Executor {
                     },
                 );
             }
-            Some(Job::Relief { .. }) | None => {
+            Some(Job::Relief { .. } | Job::Program(_)) | None => {
                 link.log_event(
                     now.link,
                     EventKind::BehaviourExited {
@@ -329,6 +348,13 @@ impl Executor {
                 link.report(now.link, &r.console, r.id, ExecutorReport::Aborted(why));
                 Some(r.id)
             }
+            Some(Job::Program(p)) => {
+                Self::program_ended_from_outside(now, &p, &why, link);
+                self.stats.aborted += 1;
+                let r = &p.command;
+                link.report(now.link, &r.console, r.id, ExecutorReport::Aborted(why));
+                Some(r.id)
+            }
             Some(Job::Relief { .. }) | None => None,
         };
         if let Some(exit) = exit {
@@ -351,13 +377,17 @@ impl Executor {
             link.report(now.link, &d.console, d.id, ExecutorReport::Failed(why));
             return;
         }
+        if let Command::PauseProgram | Command::ResumeProgram = d.command {
+            let pause = d.command == Command::PauseProgram;
+            return self.operator_pause(now, &d, pause, ctl, link);
+        }
         match ctl.apply(now.flight, &d.command) {
             Ok(exit) => {
                 let why = format!("{} from console {}", d.command.name(), d.console);
                 if exit.is_some() || self.running.is_some() {
                     self.end_running(now, exit.clone(), why.clone(), link);
                 }
-                if d.command.is_urgent() {
+                if d.command.is_stop() {
                     let reason = format!("queue cleared by {why}");
                     link.abort_queued(now.link, &reason);
                     while let Some(kept) = link.take_kept(now.link) {
@@ -409,6 +439,12 @@ impl Executor {
         for _ in 0..3 {
             let action = decide(policy, health, self.view(ctl));
             self.set_action(now, action, link);
+            let hold_program = matches!(
+                action,
+                LinkLossAction::FinishCurrent | LinkLossAction::HoldQueue
+            );
+            let by = "the link-loss policy".to_string();
+            self.set_paused(now, PauseSource::LinkPolicy, hold_program, by, ctl, link);
             match action {
                 LinkLossAction::RunQueue => {
                     if self.running.is_none() && !ctl.is_busy() {
@@ -485,6 +521,7 @@ impl Executor {
             return;
         }
         match &d.command {
+            Command::RunProgram(p) => self.start_program(now, &d, p, ctl, link),
             Command::Behaviour(b) => match ctl.start_behaviour(now.flight, b) {
                 Ok(()) => {
                     self.stats.started += 1;
@@ -562,6 +599,7 @@ impl Executor {
         let (command, started) = match &self.running {
             Some(Job::Command(r)) => (Some(r.id), Some(r.started)),
             Some(Job::Relief { started }) => (None, Some(*started)),
+            Some(Job::Program(p)) => (Some(p.command.id), Some(p.command.started)),
             None => (None, None),
         };
         let behaviour = s.behaviour.map(|(name, progress)| BehaviourProgress {

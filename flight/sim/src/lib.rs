@@ -15,6 +15,9 @@
 //!   quantised counts, saturation).
 //! - [`cell`]: arm + servo + sensor + scene, one EGM tick at a time.
 //! - [`lockstep`]: the control core and the cell in one loop, no sockets.
+//! - [`program_run`]: a program run on board by flight's executor, in
+//!   lockstep (the task tests and `ptwl-sim sweep`).
+//! - [`sweep`]: a task program over many seeds, on every core.
 //! - [`realtime`]: the cell behind real sockets at 250 Hz, playing the
 //!   IRC5 (EGM) and the Net F/T (RDT) for a flight program.
 //!
@@ -54,8 +57,10 @@ pub mod cell;
 pub mod clock;
 pub mod contact;
 pub mod lockstep;
+pub mod program_run;
 pub mod realtime;
 pub mod scene;
 pub mod scenes;
 pub mod sensor;
 pub mod servo;
+pub mod sweep;

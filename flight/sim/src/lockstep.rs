@@ -37,7 +37,7 @@ use super::cell::{Cell, CellOutput};
 use super::clock::TICK_S;
 use ptwl_control::controller::{Controller, GainTable, JointCommand, Refusal, SetupError};
 use ptwl_control::egm::{MciState, RobotMessage};
-use ptwl_control::egm_endpoint::{EgmEndpoint, EndpointConfig, EndpointEvent, Handled};
+use ptwl_control::egm_endpoint::{EgmEndpoint, EndpointConfig, EndpointEvent, Handled, Supervisor};
 
 /// The address the simulated IRC5 sends from, as far as the endpoint can
 /// tell: one controller, one fixed address (ROB_1's conventional port).
@@ -230,6 +230,16 @@ impl Lockstep {
     /// One EGM exchange: the cell's message through the endpoint (one core
     /// step), then 4 ms of cell with the reply.
     pub fn tick(&mut self) {
+        self.exchange(None);
+    }
+
+    /// [`tick`](Self::tick) with a supervisor (the executor) told of the
+    /// step and of any exit outside it, as the UDP server tells it.
+    pub fn tick_supervised(&mut self, sup: &mut dyn Supervisor) {
+        self.exchange(Some(sup));
+    }
+
+    fn exchange(&mut self, mut sup: Option<&mut dyn Supervisor>) {
         let out = *self.cell.output();
         let now = out.time;
         // EGM running again after it stopped is a new session on the
@@ -249,10 +259,13 @@ impl Lockstep {
             .handle(&mut self.controller, now, LOCKSTEP_PEER, &msg, |_| {
                 Some(out.wrench)
             });
+        if let (Handled::Stepped(step), Some(sup)) = (&handled, sup.as_deref_mut()) {
+            sup.after_step(now, &mut self.controller, step);
+        }
         let reply = self
             .endpoint
             .poll_transmit(&mut self.controller, now, &mut self.tx);
-        self.drain_events();
+        self.drain_events(now, sup);
         if let Handled::Stepped(step) = handled {
             if let Some(e) = step.exit {
                 self.exits.push(e);
@@ -271,11 +284,16 @@ impl Lockstep {
 
     /// Records the endpoint's events; faults count as trips, exits as
     /// exits.
-    fn drain_events(&mut self) {
+    fn drain_events(&mut self, now: FlightTime, mut sup: Option<&mut dyn Supervisor>) {
         while let Some(e) = self.endpoint.poll_event() {
             match &e {
                 EndpointEvent::RobotFault { cause, .. } => self.trips.push(cause.clone()),
-                EndpointEvent::BehaviourExit(exit) => self.exits.push(exit.clone()),
+                EndpointEvent::BehaviourExit(exit) => {
+                    self.exits.push(exit.clone());
+                    if let Some(sup) = sup.as_deref_mut() {
+                        sup.on_exit(now, &mut self.controller, exit.clone());
+                    }
+                }
                 EndpointEvent::SessionStarted { .. }
                 | EndpointEvent::RobotResumed { .. }
                 | EndpointEvent::RobotReady { .. } => {}

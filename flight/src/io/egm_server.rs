@@ -70,9 +70,7 @@ use std::time::{Duration, Instant};
 
 use ptwl_common::command::{Command, ExitCondition, FlightTime, SafetyCause};
 
-use ptwl_control::controller::{
-    Controller, JointCommand, Refusal as CommandRefusal, Snapshot, StepOutput,
-};
+use ptwl_control::controller::{Controller, JointCommand, Refusal as CommandRefusal, Snapshot};
 use ptwl_control::egm::decode_robot;
 use ptwl_control::egm_endpoint::{
     EgmEndpoint, EndpointConfig, EndpointCounters, EndpointEvent, Handled,
@@ -421,16 +419,9 @@ fn bump(a: &AtomicU64) {
     a.fetch_add(1, Ordering::Relaxed);
 }
 
-/// What sequences the core from outside: called on the EGM thread after
-/// every control step, and for every behaviour exit the server causes
-/// outside a step. Both calls must return at once (no blocking I/O).
-pub trait Supervisor: Send {
-    /// Right after [`Controller::step`], with its output.
-    fn after_step(&mut self, now: FlightTime, controller: &mut Controller, out: &StepOutput);
-    /// A behaviour ended outside a step (session restart, robot fault,
-    /// shutdown hold, a direct command).
-    fn on_exit(&mut self, now: FlightTime, exit: ExitCondition);
-}
+/// What sequences the core from outside (on the robot, the executor over
+/// the link), called on the EGM thread.
+pub use ptwl_control::egm_endpoint::Supervisor;
 
 /// The channels a server may be connected to; each is optional so tests
 /// and benches attach only what they watch.
@@ -804,7 +795,7 @@ impl EgmServer {
     /// Reports an exit the server caused outside a control step.
     fn exit_outside_step(&mut self, now: FlightTime, exit: ExitCondition) {
         if let Some(sup) = self.links.supervisor.as_mut() {
-            sup.on_exit(now, exit.clone());
+            sup.on_exit(now, &mut self.controller, exit.clone());
         }
         self.event(EgmEvent::BehaviourExit(exit));
     }

@@ -92,9 +92,10 @@ impl Supervisor for LinkedExecutor {
         self.executor.step(clocks, controller, out, &mut self.port);
     }
 
-    fn on_exit(&mut self, now: FlightTime, exit: ExitCondition) {
+    fn on_exit(&mut self, now: FlightTime, controller: &mut Controller, exit: ExitCondition) {
         let clocks = self.clocks(now);
-        self.executor.on_exit(clocks, exit, &mut self.port);
+        self.executor
+            .on_exit(clocks, exit, controller, &mut self.port);
     }
 }
 

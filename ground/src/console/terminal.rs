@@ -94,7 +94,7 @@ pub fn run(args: &ConsoleArgs, out: &mut dyn Write, err: &mut dyn Write) -> io::
         }
     };
     if let Some(d) = demo {
-        writeln!(out, "{}", d.stop())?;
+        writeln!(out, "{}", d.stop().text)?;
     }
     Ok(code)
 }

@@ -33,8 +33,11 @@ pub(crate) fn outcomes(action: &Action) -> Result<Vec<Outcome>, &'static str> {
                 }
                 o
             }
-            Command::Abort => return Err("abort"),
-            Command::ClearSafety => return Err("clear-safety"),
+            c @ (Command::Abort
+            | Command::ClearSafety
+            | Command::RunProgram(_)
+            | Command::PauseProgram
+            | Command::ResumeProgram) => return Err(c.name()),
             _ => vec![Done],
         },
     })
@@ -59,7 +62,7 @@ pub(super) fn check(program: &Program, out: &mut Vec<Problem>) {
                 Site::Action(i),
                 ErrorKind::BadValue,
                 format!(
-                    "state `{}`: `{name}` cannot be a program's action (abort the program instead, or clear a safety stop from the console)",
+                    "state `{}`: `{name}` cannot be a program's action (a program runs behaviours, waits, profile, enable, freeze, hold and tare; stop, pause or clear it from the console)",
                     s.name
                 ),
             )),

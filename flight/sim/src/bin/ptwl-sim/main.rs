@@ -3,6 +3,7 @@
 //!
 //! ```text
 //! ptwl-sim --scene NAME --egm-target HOST:PORT --netft-listen HOST:PORT [--seed N] [--config-dir DIR]
+//! ptwl-sim sweep TASK --scene SCENE --seeds A..B [--jobs N] [--json] [--config-dir DIR]
 //! ```
 //! Sends `EgmRobot` at 250 Hz to `--egm-target` (the flight program's EGM
 //! port), applies the `EgmSensor` answers, and serves the Net F/T RDT stream
@@ -12,6 +13,13 @@
 //! second; ctrl-c or SIGTERM stops it. Bad arguments or configuration exit
 //! with status 2, other failures with 1. The driver itself is
 //! [`ptwl_sim::realtime`].
+//!
+//! `sweep` runs a task program (`config/tasks/*.ptwl`) on board against
+//! its scene over many seeds in lockstep ([`ptwl_sim::sweep`]): a table of
+//! the success rate, contact loads, time and behaviours, and the seeds that
+//! failed with their verdicts; `--json` prints one object per seed and a
+//! last line with the figures. Exit 0 when every seed succeeded, 1 when
+//! some did not, 2 for bad arguments or an invalid program.
 
 use std::net::{SocketAddr, ToSocketAddrs};
 use std::path::PathBuf;
@@ -26,27 +34,66 @@ use ptwl_sim::cell::{Cell, SimParams};
 use ptwl_sim::realtime::{RealtimeSim, SimReporter, find_scene, scene_text};
 use tracing_subscriber::EnvFilter;
 
+mod sweep;
+
 #[derive(Debug, Parser)]
 #[command(
     name = "ptwl-sim",
     version,
-    about = "Simulated IRB120 cell: speaks EGM as the IRC5 and serves the Net F/T stream"
+    about = "Simulated IRB120 cell: speaks EGM as the IRC5 and serves the Net F/T stream",
+    args_conflicts_with_subcommands = true,
+    subcommand_negates_reqs = true
 )]
 struct Cli {
+    #[command(subcommand)]
+    command: Option<Sub>,
     /// Scene name in DIR/scenes (e.g. free-space, wall, sleeve-on-peg), or
     /// a path to a scene file.
-    #[arg(long, value_name = "NAME")]
-    scene: String,
+    #[arg(long, value_name = "NAME", required = true)]
+    scene: Option<String>,
     /// Where to send EgmRobot (the flight program's EGM listen address).
-    #[arg(long, value_name = "HOST:PORT", value_parser = socket_addr)]
-    egm_target: SocketAddr,
+    #[arg(long, value_name = "HOST:PORT", value_parser = socket_addr, required = true)]
+    egm_target: Option<SocketAddr>,
     /// Where to serve the Net F/T RDT protocol.
-    #[arg(long, value_name = "HOST:PORT", value_parser = socket_addr)]
-    netft_listen: SocketAddr,
+    #[arg(long, value_name = "HOST:PORT", value_parser = socket_addr, required = true)]
+    netft_listen: Option<SocketAddr>,
     /// Seed for the scene's misalignment and the sensor's noise and drift.
     #[arg(long, default_value_t = 1)]
     seed: u64,
     /// Configuration directory (flight.toml, sim.toml, scenes/).
+    #[arg(long, value_name = "DIR", default_value = "config")]
+    config_dir: PathBuf,
+}
+
+#[derive(Debug, clap::Subcommand)]
+enum Sub {
+    /// Run a task program over many seeds of its scene, in lockstep.
+    Sweep(SweepArgs),
+}
+
+#[derive(Debug, clap::Args)]
+struct SweepArgs {
+    /// The task program: a file, or a name in DIR/tasks (`berthing`).
+    task: String,
+    /// The scene: a name in DIR/scenes, or a path to a scene file.
+    #[arg(long, value_name = "SCENE")]
+    scene: String,
+    /// Seeds, `A..B` inclusive, or one seed.
+    #[arg(long, value_name = "A..B", default_value = "1..20")]
+    seeds: String,
+    /// Threads (default: every core).
+    #[arg(long, value_name = "N")]
+    jobs: Option<usize>,
+    /// One JSON object per seed and a summary line, instead of a table.
+    #[arg(long)]
+    json: bool,
+    /// Also print each failed seed's path (transitions and exits).
+    #[arg(long)]
+    paths: bool,
+    /// Simulated seconds one seed may take.
+    #[arg(long, value_name = "S", default_value_t = 300.0)]
+    limit: f64,
+    /// Configuration directory (flight.toml, sim.toml, scenes/, tasks/).
     #[arg(long, value_name = "DIR", default_value = "config")]
     config_dir: PathBuf,
 }
@@ -86,7 +133,11 @@ fn main() -> ExitCode {
         )
         .with_writer(std::io::stderr)
         .init();
-    match run(&cli) {
+    let result = match &cli.command {
+        Some(Sub::Sweep(args)) => sweep::run(args),
+        None => run(&cli),
+    };
+    match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(f) => {
             eprintln!("error: {}", f.message);
@@ -97,7 +148,12 @@ fn main() -> ExitCode {
 
 fn run(cli: &Cli) -> Result<(), Failure> {
     let dir = &cli.config_dir;
-    let scene = find_scene(&dir.join("scenes"), &cli.scene).map_err(usage)?;
+    let (Some(scene), Some(egm_target), Some(netft_listen)) =
+        (&cli.scene, cli.egm_target, cli.netft_listen)
+    else {
+        return Err(usage("--scene, --egm-target and --netft-listen are needed"));
+    };
+    let scene = find_scene(&dir.join("scenes"), scene).map_err(usage)?;
     let flight = FlightConfig::load(&dir.join("flight.toml")).map_err(usage)?;
     let params = SimParams::load(&dir.join("sim.toml")).map_err(usage)?;
     let cell = Cell::from_scene_file(&scene, &flight.robot, &params, cli.seed).map_err(usage)?;
@@ -109,17 +165,17 @@ fn run(cli: &Cli) -> Result<(), Failure> {
     let flag = Arc::clone(&stop);
     ctrlc::set_handler(move || flag.store(true, Ordering::Relaxed))
         .map_err(|e| failure(format!("installing the ctrl-c handler: {e}")))?;
-    let egm_bind = RealtimeSim::any_local_for(cli.egm_target);
-    let sim = RealtimeSim::bind(cell, cli.netft_listen, egm_bind)
-        .map_err(|e| failure(format!("binding {} / {egm_bind}: {e}", cli.netft_listen)))?;
+    let egm_bind = RealtimeSim::any_local_for(egm_target);
+    let sim = RealtimeSim::bind(cell, netft_listen, egm_bind)
+        .map_err(|e| failure(format!("binding {} / {egm_bind}: {e}", netft_listen)))?;
     let netft = sim.netft_addr().map_err(failure)?;
     let mut handle = sim
-        .spawn(cli.egm_target)
+        .spawn(egm_target)
         .map_err(|e| failure(format!("starting the simulator thread: {e}")))?;
     tracing::info!(
         scene = %name,
         seed = cli.seed,
-        egm_target = %cli.egm_target,
+        egm_target = %egm_target,
         netft = %netft,
         "simulated IRC5 running: {description}"
     );
