@@ -23,7 +23,7 @@ use ptwl_common::spatial::{Base, JointRates, Joints, Pose, Tool0, Twist, Wrench}
 use serde::{Deserialize, Serialize};
 
 use super::clock::{DEFAULT_SUBSTEPS, SimClock, TICK_S};
-use super::scene::{LoadedScene, PortState, Scene, SceneStatus, load_scene};
+use super::scene::{Draw, LoadedScene, PortState, Sampling, Scene, SceneStatus, load_scene_with};
 use super::sensor::{FtSensor, SensorParams, SensorReading};
 use super::servo::{Servo, ServoParams, ServoState};
 use ptwl_control::controller::JointCommand;
@@ -175,6 +175,7 @@ pub struct CellOutput {
 pub struct Cell {
     name: String,
     description: String,
+    draw: Draw,
     kin: Kinematics,
     servo: Servo,
     sensor: FtSensor,
@@ -240,6 +241,7 @@ impl Cell {
         Ok(Self {
             name: scene.name,
             description: scene.description,
+            draw: scene.draw,
             kin,
             servo,
             sensor,
@@ -254,17 +256,54 @@ impl Cell {
         })
     }
 
-    /// Loads the scene file at `path` (misalignment sampled with `seed`) and
-    /// builds the cell around it.
+    /// Loads the scene file at `path` (misalignment and variation drawn
+    /// with `seed`) and builds the cell around it.
     pub fn from_scene_file(
         path: &Path,
         robot: &RobotDescription,
         params: &SimParams,
         seed: u64,
     ) -> Result<Self, CellError> {
+        Self::from_scene_file_with(path, robot, params, seed, Sampling::Drawn)
+    }
+
+    /// [`Cell::from_scene_file`] with the choice of the drawn or the
+    /// nominal cell ([`Sampling`]).
+    pub fn from_scene_file_with(
+        path: &Path,
+        robot: &RobotDescription,
+        params: &SimParams,
+        seed: u64,
+        sampling: Sampling,
+    ) -> Result<Self, CellError> {
         let kin = Kinematics::new(robot)?;
         let port_of = |q: &Joints| kin.port(q);
-        let scene = load_scene(path, seed, &port_of)?;
+        let scene = load_scene_with(path, seed, sampling, &port_of)?;
+        Self::new(robot, params, seed, scene)
+    }
+
+    /// Builds the cell from a scene file's text (`origin` names it in
+    /// errors, `name` in reports): for programs and tests that edit a
+    /// shipped scene before running it.
+    pub fn from_scene_text(
+        text: &str,
+        origin: &Path,
+        name: &str,
+        robot: &RobotDescription,
+        params: &SimParams,
+        seed: u64,
+        sampling: Sampling,
+    ) -> Result<Self, CellError> {
+        let kin = Kinematics::new(robot)?;
+        let port_of = |q: &Joints| kin.port(q);
+        let src = crate::scene::SceneSource {
+            text,
+            origin,
+            seed,
+            sampling,
+            port_of: &port_of,
+        };
+        let scene = src.load(name)?;
         Self::new(robot, params, seed, scene)
     }
 
@@ -335,6 +374,21 @@ impl Cell {
     /// The scene's judgement of the task now (allocates).
     pub fn scene_status(&self) -> SceneStatus {
         self.scene.status()
+    }
+
+    /// The verdict on the task: the scene's status with what the seed drew
+    /// added as `drawn_*` metrics (see [`Draw::put_metrics`]), so a run's
+    /// outcome and its cause travel together. Allocates, like
+    /// [`Cell::scene_status`].
+    pub fn verdict(&self) -> SceneStatus {
+        let mut s = self.scene.status();
+        self.draw.put_metrics(&mut s.metrics);
+        s
+    }
+
+    /// What the scene was built with: seed, misalignment, varied values.
+    pub fn draw(&self) -> &Draw {
+        &self.draw
     }
 
     /// Scene name (the file stem).
@@ -437,6 +491,7 @@ mod tests {
             description: "constant push".into(),
             start_joints: Joints::from_degrees([0.0, 10.0, 20.0, 0.0, 60.0, 0.0]),
             scene: Box::new(Push(force)),
+            draw: Default::default(),
         };
         Cell::new(&RobotDescription::irb120(), params, 9, scene).unwrap()
     }
@@ -536,6 +591,7 @@ mod tests {
             description: String::new(),
             start_joints: Joints::from_degrees([0.0, 0.0, 80.0, 0.0, 0.0, 0.0]),
             scene: Box::new(Push(Vector3::zeros())),
+            draw: Default::default(),
         };
         let err =
             Cell::new(&RobotDescription::irb120(), &SimParams::default(), 1, scene).unwrap_err();

@@ -92,6 +92,9 @@ pub enum Stream {
     /// Anything a scene draws while running (its build-time misalignment
     /// uses the seed directly, see `scene::BuildContext`).
     Scene = 3,
+    /// The scene file's `[variation]` draws (friction, clearance, grasp),
+    /// made once when the scene is built.
+    Variation = 4,
 }
 
 /// A seeded generator with the two distributions the models need.

@@ -3,8 +3,8 @@
 //!
 //! [`SCENE_KINDS`] is the one list: a new kind is a module and one row
 //! there. A row's builder takes the file's text with what it needs besides
-//! ([`SceneSource`]) and returns the scene's description, its start joints
-//! and the model; the contact
+//! ([`SceneSource`]) and returns the scene's description, its start
+//! joints, the model and what the seed drew ([`Built`]); the contact
 //! scenes whose model is made from its parameters alone share
 //! [`insertion::build_scene`], the others have a `build` of their own.
 
@@ -14,7 +14,10 @@ use ptwl_common::config::load::ConfigError;
 use ptwl_common::spatial::Joints;
 
 use self::insertion::build_scene;
-use super::scene::{Scene, SceneSource, SceneStatus};
+use super::scene::{Draw, Scene, SceneSource, SceneStatus};
+
+#[cfg(doc)]
+use super::scene::Prepared;
 
 pub mod berthing;
 pub mod door;
@@ -29,8 +32,18 @@ pub mod socket_wrench;
 pub mod tool_stowage;
 pub mod wall;
 
-/// What a builder returns: description, start joints, model.
-pub type Built = (String, Joints, Box<dyn Scene>);
+/// What a builder returns (see [`Prepared::built`]).
+#[derive(Debug)]
+pub struct Built {
+    /// The file's description.
+    pub description: String,
+    /// The arm's start joints.
+    pub start_joints: Joints,
+    /// The model.
+    pub scene: Box<dyn Scene>,
+    /// What the seed drew for it.
+    pub draw: Draw,
+}
 
 /// Builds a scene from its file's text and the robot's forward kinematics.
 pub type BuildFn = fn(&SceneSource<'_>) -> Result<Built, ConfigError>;

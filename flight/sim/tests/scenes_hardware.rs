@@ -5,7 +5,7 @@
 
 mod support;
 
-use support::{repo, scene_from};
+use support::{repo, scene_from, scene_sampled};
 
 use nalgebra::Vector3;
 use ptwl_common::command::{
@@ -18,7 +18,7 @@ use ptwl_control::config::FlightConfig;
 use ptwl_control::kinematics::Kinematics;
 use ptwl_sim::cell::{Cell, SimParams};
 use ptwl_sim::lockstep::Lockstep;
-use ptwl_sim::scene::{LoadedScene, SceneStatus, load_scene};
+use ptwl_sim::scene::{LoadedScene, Sampling, SceneStatus, load_scene};
 
 /// The cell and the core in lockstep; the sensor is tared before anything
 /// moves.
@@ -373,8 +373,8 @@ struct Berth {
 /// 4. RWE, then press forward with a bounded offset (12 N) and let RWE
 ///    relieve everything but the forward force, so the posts square the
 ///    sled into its berth.
-fn berth(edits: &[(&str, &str)], seed: u64, gains: Option<GainSpec>) -> Berth {
-    let mut rig = rig(BERTH, edits, seed);
+fn berth(edits: &[(&str, &str)], seed: u64, sampling: Sampling, gains: Option<GainSpec>) -> Berth {
+    let mut rig = Rig::new(scene_sampled(BERTH, edits, seed, sampling), seed);
     let start_lateral_mm = rig.metric("lateral_error_mm");
     let base = TaskFrameSpec::Base;
     let mut exits = Vec::new();
@@ -430,18 +430,30 @@ fn berth(edits: &[(&str, &str)], seed: u64, gains: Option<GainSpec>) -> Berth {
 
 #[test]
 fn the_berthing_state_machine_berths_the_sled_over_seeds_within_the_force_limit() {
+    // Drawn cells: lateral errors across the capture, friction, clearance
+    // and grasp as the file draws them, but the posts' yaw held to ±1°
+    // (this machine slides and squares; it has no step that turns the
+    // sled to larger yaw errors).
     for seed in 1..=5 {
-        let b = berth(&[], seed, None);
+        let b = berth(
+            &[("rotation_deg", "[0.0, 0.0, 1.0]")],
+            seed,
+            Sampling::Drawn,
+            None,
+        );
         let s = b.rig.status();
         assert!(s.success, "seed {seed}: {s:?}");
         assert_eq!(s.state, "berthed");
-        // Both posts in their corners: the berth's 1 mm of lateral play,
-        // square to the posts.
+        // Both posts in their corners: within the berth's drawn lateral
+        // play (half its clearance either way), square to the posts.
         let lat = b.rig.metric("lateral_error_mm");
         let yaw = b.rig.metric("yaw_deg");
+        let draw = b.rig.ls.cell.draw();
+        let play = 0.5 * draw.varied.clearance_mm.unwrap() + 0.1;
         assert!(
-            lat.abs() <= 0.6 && yaw.abs() < 0.1,
-            "seed {seed}: {lat} mm, {yaw}°"
+            lat.abs() <= play && yaw.abs() < 0.1,
+            "{}: {lat} mm (play {play} mm), {yaw}°",
+            draw.describe()
         );
         // The first contact torque points the way to slide (paper Fig. 3B):
         // posts to berth +x of the seats (error < 0) → τz > 0.
@@ -482,7 +494,7 @@ fn a_sled_beyond_the_capture_range_is_missed_and_stopped_by_the_force_limit() {
     // and the slide ends on the force limit with the clamp against the
     // wrong side of the post.
     for offset in ["[70.0, 0.0]", "[-70.0, 0.0]"] {
-        let b = berth(&[("post_offset_mm", offset)], 1, None);
+        let b = berth(&[("post_offset_mm", offset)], 1, Sampling::Nominal, None);
         let s = b.rig.status();
         let capture = b.rig.metric("capture_mm");
         assert!(
@@ -615,7 +627,7 @@ fn stowing_meets_the_stop_unlocks_bottoms_and_latches_the_tool() {
 fn retrieval(seed: u64) -> Rig {
     let rig = rig(
         STOW,
-        &[("task", "\"retrieve\""), ("position_mm", "[0.3, 0.3, 0.0]")],
+        &[("task", "\"retrieve\""), ("position_mm", "[0.2, 0.2, 0.0]")],
         seed,
     );
     assert_eq!(rig.status().state, "stowed");
@@ -744,7 +756,10 @@ fn the_same_seed_gives_the_same_run_bit_for_bit() {
         assert!(sa.state != "free", "{rel}: {sa:?}");
     }
     // A whole berthing run, every decision included, ends the same way.
-    let (a, b) = (berth(&[], 2, None), berth(&[], 2, None));
+    let (a, b) = (
+        berth(&[], 2, Sampling::Drawn, None),
+        berth(&[], 2, Sampling::Drawn, None),
+    );
     assert_eq!(a.rig.status(), b.rig.status());
     assert_eq!(a.exits, b.exits);
     assert_eq!(a.first_contact_tz.to_bits(), b.first_contact_tz.to_bits());

@@ -167,15 +167,11 @@ fn sleeve_push() -> BehaviourCommand {
 fn sleeve_aligned_ptwl_seats_with_low_force_over_seeds() {
     for seed in [1, 2, 3] {
         let mut rig = rig(SLEEVE, &[], seed);
-        // The seeded fixture error stays within the file's bounds
-        // (±0.3 mm per axis, ±0.1° per axis).
+        // The nominal fixture is aligned; the seeds differ in sensor noise.
         let lateral = rig.metric("lateral_mm");
         let tilt = rig.metric("tilt_deg");
-        assert!(
-            lateral <= 0.3 * 2f64.sqrt() + 1e-3,
-            "seed {seed}: {lateral} mm"
-        );
-        assert!(tilt <= 0.1 * 2f64.sqrt() + 1e-3, "seed {seed}: {tilt}°");
+        assert!(lateral < 1e-6, "seed {seed}: {lateral} mm");
+        assert!(tilt < 1e-6, "seed {seed}: {tilt}°");
         let (exit, measured_peak) = rig.run_behaviour(sleeve_push(), 20.0);
         assert!(!is_threshold(&exit), "seed {seed}: {}", exit.reason);
         // The attractor stays where PTWL left it, past the seat: the port

@@ -45,6 +45,7 @@ fn lockstep_with(scene: Box<dyn Scene>, params: &SimParams, seed: u64) -> Lockst
         description: "test scene".into(),
         start_joints: Joints::from_degrees([0.0, 10.0, 20.0, 0.0, 60.0, 0.0]),
         scene,
+        draw: Default::default(),
     };
     let cell = Cell::new(&cfg.robot, params, seed, loaded).unwrap();
     Lockstep::from_config(&cfg, cell).unwrap()

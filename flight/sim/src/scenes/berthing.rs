@@ -79,7 +79,9 @@ use super::geometry::{horizontal_frame, reaction_at_port};
 use super::insertion::{ContactConfig, nested};
 use super::{Built, Metrics};
 use crate::contact::{HuntCrossley, StickSlip};
-use crate::scene::{BuildContext, PortState, Scene, SceneSource, SceneStatus, prepare};
+use crate::scene::{
+    BuildContext, PortState, Scene, SceneSource, SceneStatus, Varied, Vary, prepare,
+};
 
 /// The sled (`[params.sled]`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -189,6 +191,38 @@ pub struct Params {
     pub contact: ContactConfig,
 }
 
+/// Varied: the post-on-clamp friction, the berth's total lateral
+/// clearance (`sled.clearance_mm`) and every grasp stiffness.
+impl Vary for Params {
+    fn nominal(&self) -> Varied {
+        Varied {
+            friction: Some(self.contact.friction_static),
+            clearance_mm: Some(self.sled.clearance_mm),
+            grasp_stiffness_scale: Some(1.0),
+        }
+    }
+
+    fn apply(&mut self, v: &Varied) {
+        if let Some(mu) = v.friction {
+            self.contact.set_friction(mu);
+        }
+        if let Some(c) = v.clearance_mm {
+            self.sled.clearance_mm = c;
+        }
+        if let Some(s) = v.grasp_stiffness_scale {
+            let g = &mut self.grasp;
+            for k in [
+                &mut g.planar_n_per_m,
+                &mut g.yaw_nm_per_rad,
+                &mut g.normal_n_per_m,
+                &mut g.tilt_nm_per_rad,
+            ] {
+                *k *= s;
+            }
+        }
+    }
+}
+
 impl Validate for Params {
     fn validate(&self) -> Result<(), Invalid> {
         check_finite("forward", &self.forward)?;
@@ -229,19 +263,15 @@ impl Validate for Params {
 
 /// Builds the scene from a `kind = "berthing"` file.
 pub fn build(src: &SceneSource<'_>) -> Result<Built, ConfigError> {
-    let (file, start, ctx) = prepare::<Params>(src)?;
-    let m = &file.misalignment;
+    let prepared = prepare::<Params>(src)?;
+    let m = &prepared.file.misalignment;
     if m.position_mm[2] != 0.0 || m.rotation_deg[0] != 0.0 || m.rotation_deg[1] != 0.0 {
         return Err(ConfigError::about_file(
             src.origin,
             "misalignment: berthing is planar: only position_mm[0], position_mm[1] and rotation_deg[2] may be non-zero",
         ));
     }
-    Ok((
-        file.description.clone(),
-        start,
-        Box::new(Berthing::new(&file.params, &ctx)),
-    ))
+    Ok(prepared.built(Box::new(Berthing::new(&prepared.params, &prepared.ctx))))
 }
 
 /// An axis-aligned rectangle in sled axes, metres.

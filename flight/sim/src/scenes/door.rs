@@ -57,10 +57,12 @@ use ptwl_common::spatial::{Base, Pose, Wrench};
 use serde::{Deserialize, Serialize};
 
 use super::geometry::{reaction_at_port, rotated_diagonal};
-use super::insertion::{GraspConfig, nested};
+use super::insertion::{GraspConfig, nested, set_friction};
 use super::{Built, Metrics};
 use crate::contact::{FrictionState, HuntCrossley, StickSlip, StickSlipParams};
-use crate::scene::{BuildContext, PortState, Scene, SceneSource, SceneStatus, prepare};
+use crate::scene::{
+    BuildContext, PortState, Scene, SceneSource, SceneStatus, Varied, Vary, prepare,
+};
 
 /// What the scene judges.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -225,6 +227,27 @@ pub struct Params {
     pub grasp: GraspConfig,
 }
 
+/// Varied: the hinge pin's friction and the grasp. A hinge is no fit.
+impl Vary for Params {
+    fn nominal(&self) -> Varied {
+        Varied {
+            friction: Some(self.hinge.friction_static),
+            clearance_mm: None,
+            grasp_stiffness_scale: Some(1.0),
+        }
+    }
+
+    fn apply(&mut self, v: &Varied) {
+        if let Some(mu) = v.friction {
+            let h = &mut self.hinge;
+            set_friction(&mut h.friction_static, &mut h.friction_kinetic, mu);
+        }
+        if let Some(s) = v.grasp_stiffness_scale {
+            self.grasp.scale(s);
+        }
+    }
+}
+
 impl Validate for Params {
     fn validate(&self) -> Result<(), Invalid> {
         check_finite("hinge_offset_mm", &self.hinge_offset_mm)?;
@@ -250,10 +273,10 @@ impl Validate for Params {
 
 /// Builds the scene from a `kind = "door"` file.
 pub fn build(src: &SceneSource<'_>) -> Result<Built, ConfigError> {
-    let (file, start, ctx) = prepare::<Params>(src)?;
-    let door = Door::new(&file.params, &ctx)
+    let prepared = prepare::<Params>(src)?;
+    let door = Door::new(&prepared.params, &prepared.ctx)
         .map_err(|e| ConfigError::about_file(src.origin, format!("params.hinge_offset_mm: {e}")))?;
-    Ok((file.description, start, Box::new(door)))
+    Ok(prepared.built(Box::new(door)))
 }
 
 /// Angular stops.

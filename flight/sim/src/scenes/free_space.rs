@@ -10,7 +10,7 @@ use ptwl_common::spatial::{Base, Wrench};
 use serde::{Deserialize, Serialize};
 
 use super::Built;
-use crate::scene::{PortState, Scene, SceneSource, SceneStatus, prepare};
+use crate::scene::{PortState, Scene, SceneSource, SceneStatus, Vary, prepare};
 
 /// Free space has no parameters; `[params]` must be present and empty.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -22,6 +22,9 @@ impl Validate for FreeSpaceParams {
         Ok(())
     }
 }
+
+/// Nothing to vary.
+impl Vary for FreeSpaceParams {}
 
 /// The free-space model.
 #[derive(Clone, Debug, Default)]
@@ -53,8 +56,8 @@ impl Scene for FreeSpace {
 
 /// Builds the scene from a `kind = "free-space"` file.
 pub fn build(src: &SceneSource<'_>) -> Result<Built, ConfigError> {
-    let (file, start, _ctx) = prepare::<FreeSpaceParams>(src)?;
-    Ok((file.description, start, Box::new(FreeSpace::default())))
+    let prepared = prepare::<FreeSpaceParams>(src)?;
+    Ok(prepared.built(Box::new(FreeSpace::default())))
 }
 
 #[cfg(test)]
@@ -74,9 +77,11 @@ mod tests {
             text,
             origin: Path::new("t.toml"),
             seed: 1,
+            sampling: crate::scene::Sampling::Drawn,
             port_of: &port_of,
         };
-        let (_, start, mut scene) = build(&source(text)).unwrap();
+        let built = build(&source(text)).unwrap();
+        let (start, mut scene) = (built.start_joints, built.scene);
         assert_eq!(
             start,
             Joints::from_degrees([0.0, 10.0, 20.0, 0.0, 60.0, 0.0])

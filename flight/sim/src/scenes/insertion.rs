@@ -65,7 +65,7 @@ use serde::{Deserialize, Serialize};
 
 use super::Built;
 use crate::contact::{FrictionState, HuntCrossley, StickSlip, StickSlipParams};
-use crate::scene::{BuildContext, Scene, SceneSource, prepare};
+use crate::scene::{BuildContext, Scene, SceneSource, Varied, Vary, prepare};
 
 /// One inch, metres: the paper gives the sleeve and pegs in inches.
 pub const INCH_M: f64 = 0.0254;
@@ -94,6 +94,20 @@ pub struct GraspConfig {
     pub stiffness_nm_per_rad: [f64; 3],
     /// Damping expressed as the time constant `D/K` of every axis, ms.
     pub time_constant_ms: f64,
+}
+
+impl GraspConfig {
+    /// Scales every stiffness by `factor` (the time constant stays, so the
+    /// damping scales with it): a `[variation]` draw.
+    pub fn scale(&mut self, factor: f64) {
+        for k in self
+            .stiffness_n_per_m
+            .iter_mut()
+            .chain(self.stiffness_nm_per_rad.iter_mut())
+        {
+            *k *= factor;
+        }
+    }
 }
 
 impl Validate for GraspConfig {
@@ -146,6 +160,56 @@ impl ContactConfig {
             stiffness: self.tangential_stiffness_n_per_m,
             damping: self.tangential_damping_ns_per_m,
         }
+    }
+}
+
+/// Sets a static friction coefficient to `mu`, keeping the kinetic one in
+/// its ratio to the static one: a `[variation]` draw.
+pub fn set_friction(mu_static: &mut f64, mu_kinetic: &mut f64, mu: f64) {
+    let ratio = if *mu_static > 0.0 {
+        *mu_kinetic / *mu_static
+    } else {
+        1.0
+    };
+    *mu_static = mu;
+    *mu_kinetic = mu * ratio;
+}
+
+impl ContactConfig {
+    /// Sets the static friction to `mu` (kinetic kept in ratio).
+    pub fn set_friction(&mut self, mu: f64) {
+        set_friction(&mut self.friction_static, &mut self.friction_kinetic, mu);
+    }
+}
+
+/// The [`Vary`] of an insertion scene's parameters: friction from
+/// `[params.contact]`, the grasp from `[params.grasp]`, and the fit's
+/// clearance through `clearance` (its nominal value, mm, and how to set
+/// it), where the scene has a fit.
+pub fn vary_insertion(
+    contact: &mut ContactConfig,
+    grasp: &mut GraspConfig,
+    v: &Varied,
+    mut set_clearance: impl FnMut(f64),
+) {
+    if let Some(mu) = v.friction {
+        contact.set_friction(mu);
+    }
+    if let Some(s) = v.grasp_stiffness_scale {
+        grasp.scale(s);
+    }
+    if let Some(c) = v.clearance_mm {
+        set_clearance(c);
+    }
+}
+
+/// The nominal [`Varied`] of an insertion scene: its contact's static
+/// friction, grasp factor 1, and `clearance_mm` where it has a fit.
+pub fn insertion_nominal(contact: &ContactConfig, clearance_mm: Option<f64>) -> Varied {
+    Varied {
+        friction: Some(contact.friction_static),
+        clearance_mm,
+        grasp_stiffness_scale: Some(1.0),
     }
 }
 
@@ -1184,15 +1248,11 @@ pub fn build_scene<P, S>(
     make: fn(&P, &BuildContext) -> S,
 ) -> Result<Built, ConfigError>
 where
-    P: DeserializeOwned + Validate,
+    P: DeserializeOwned + Validate + Vary + Clone,
     S: Scene + 'static,
 {
-    let (file, start, ctx) = prepare::<P>(src)?;
-    Ok((
-        file.description.clone(),
-        start,
-        Box::new(make(&file.params, &ctx)),
-    ))
+    let prepared = prepare::<P>(src)?;
+    Ok(prepared.built(Box::new(make(&prepared.params, &prepared.ctx))))
 }
 
 /// Checks a sample count.

@@ -35,9 +35,10 @@ use serde::{Deserialize, Serialize};
 
 use super::insertion::{
     ContactConfig, Contacts, GraspConfig, HeldBody, Insertion, Mounting, Revolved, Shape, Side,
-    axis_angle_between, check_samples, circle, facing_port, place_fixture,
+    axis_angle_between, check_samples, circle, facing_port, insertion_nominal, place_fixture,
+    vary_insertion,
 };
-use crate::scene::{BuildContext, PortState, Scene, SceneStatus};
+use crate::scene::{BuildContext, PortState, Scene, SceneStatus, Varied, Vary};
 
 /// The scene file's `[params]`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -74,6 +75,19 @@ pub struct Params {
     pub grasp: GraspConfig,
     /// Contact law.
     pub contact: ContactConfig,
+}
+
+/// Varied: the rim-on-lip friction and the grasp. The lid in its lip is
+/// no fit (the 5 mm between them is the drop-in region), so there is no
+/// clearance to draw.
+impl Vary for Params {
+    fn nominal(&self) -> Varied {
+        insertion_nominal(&self.contact, None)
+    }
+
+    fn apply(&mut self, v: &Varied) {
+        vary_insertion(&mut self.contact, &mut self.grasp, v, |_| {});
+    }
 }
 
 impl Validate for Params {

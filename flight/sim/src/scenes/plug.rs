@@ -32,10 +32,11 @@ use serde::{Deserialize, Serialize};
 
 use super::insertion::{
     ContactConfig, Contacts, GraspConfig, HeldBody, Insertion, Mounting, Shape, Side, SlottedPlate,
-    add_point, axis_angle_between, circle, facing_port, place_fixture, segment,
+    add_point, axis_angle_between, circle, facing_port, insertion_nominal, place_fixture, segment,
+    vary_insertion,
 };
 use crate::contact::{FrictionState, StickSlip, StickSlipParams};
-use crate::scene::{BuildContext, PortState, Scene, SceneStatus};
+use crate::scene::{BuildContext, PortState, Scene, SceneStatus, Varied, Vary};
 
 /// The scene file's `[params]`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -91,6 +92,19 @@ pub struct Params {
     pub grasp: GraspConfig,
     /// Contact law (pins and plug face on the outlet).
     pub contact: ContactConfig,
+}
+
+/// Varied: the face and pin contact's friction and the grasp. The slots
+/// are a loose fit (0.8 mm over the blades) whose play the spring
+/// contacts take up, so there is no clearance to draw.
+impl Vary for Params {
+    fn nominal(&self) -> Varied {
+        insertion_nominal(&self.contact, None)
+    }
+
+    fn apply(&mut self, v: &Varied) {
+        vary_insertion(&mut self.contact, &mut self.grasp, v, |_| {});
+    }
 }
 
 impl Validate for Params {

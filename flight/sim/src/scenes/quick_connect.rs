@@ -34,9 +34,10 @@ use serde::{Deserialize, Serialize};
 
 use super::insertion::{
     ContactConfig, Contacts, GraspConfig, HeldBody, Insertion, Mounting, Revolved, Shape, Side,
-    add_point, axis_angle_between, check_samples, circle, facing_port, place_fixture,
+    add_point, axis_angle_between, check_samples, circle, facing_port, insertion_nominal,
+    place_fixture, vary_insertion,
 };
-use crate::scene::{BuildContext, PortState, Scene, SceneStatus};
+use crate::scene::{BuildContext, PortState, Scene, SceneStatus, Varied, Vary};
 
 /// The scene file's `[params]`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -88,6 +89,21 @@ pub struct Params {
     pub grasp: GraspConfig,
     /// Contact law.
     pub contact: ContactConfig,
+}
+
+/// Varied: the contact's friction, the grasp, and the fit's diametral
+/// clearance (bore minus nose, mm; the bore follows, the nose stays).
+impl Vary for Params {
+    fn nominal(&self) -> Varied {
+        let c = self.bore_diameter_mm - self.nose_diameter_mm;
+        insertion_nominal(&self.contact, Some(c))
+    }
+
+    fn apply(&mut self, v: &Varied) {
+        let nose = self.nose_diameter_mm;
+        let bore = &mut self.bore_diameter_mm;
+        vary_insertion(&mut self.contact, &mut self.grasp, v, |c| *bore = nose + c);
+    }
 }
 
 impl Validate for Params {

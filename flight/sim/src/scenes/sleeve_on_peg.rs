@@ -41,9 +41,10 @@ use serde::{Deserialize, Serialize};
 
 use super::insertion::{
     ContactConfig, Contacts, GraspConfig, HeldBody, INCH_M, Insertion, Mounting, Revolved, Shape,
-    Side, axis_angle_between, check_samples, circle, facing_port, place_fixture,
+    Side, axis_angle_between, check_samples, circle, facing_port, insertion_nominal, place_fixture,
+    vary_insertion,
 };
-use crate::scene::{BuildContext, PortState, Scene, SceneStatus};
+use crate::scene::{BuildContext, PortState, Scene, SceneStatus, Varied, Vary};
 
 /// The scene file's `[params]`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -82,6 +83,23 @@ pub struct Params {
     pub grasp: GraspConfig,
     /// Contact law.
     pub contact: ContactConfig,
+}
+
+/// Varied: the contact's friction, the grasp, and the fit's diametral
+/// clearance (bore minus peg, mm; the bore follows, the peg stays).
+impl Vary for Params {
+    fn nominal(&self) -> Varied {
+        let c = (self.bore_diameter_in - self.peg_diameter_in) * INCH_M * 1e3;
+        insertion_nominal(&self.contact, Some(c))
+    }
+
+    fn apply(&mut self, v: &Varied) {
+        let peg = self.peg_diameter_in;
+        let bore = &mut self.bore_diameter_in;
+        vary_insertion(&mut self.contact, &mut self.grasp, v, |c| {
+            *bore = peg + c * 1e-3 / INCH_M;
+        });
+    }
 }
 
 impl Validate for Params {

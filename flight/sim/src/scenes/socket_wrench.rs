@@ -47,10 +47,11 @@ use serde::{Deserialize, Serialize};
 
 use super::insertion::{
     ContactConfig, Contacts, Cuboid, GraspConfig, HeldBody, Insertion, Mounting, Prism, Shape,
-    Side, add_point, axis_angle_between, check_samples, facing_port, place_fixture, segment,
+    Side, add_point, axis_angle_between, check_samples, facing_port, insertion_nominal,
+    place_fixture, segment, vary_insertion,
 };
 use crate::contact::HuntCrossley;
-use crate::scene::{BuildContext, PortState, Scene, SceneStatus};
+use crate::scene::{BuildContext, PortState, Scene, SceneStatus, Varied, Vary};
 
 /// Wall thickness of the socket around the hole, m (only its inner faces
 /// and the rim matter).
@@ -98,6 +99,21 @@ pub struct Params {
     pub grasp: GraspConfig,
     /// Contact law (shank on socket, ball on rim without friction).
     pub contact: ContactConfig,
+}
+
+/// Varied: the contact's friction, the grasp, and the fit's clearance
+/// across flats (hole minus shank, mm; the hole follows, the shank stays).
+impl Vary for Params {
+    fn nominal(&self) -> Varied {
+        let c = self.socket_width_mm - self.shank_width_mm;
+        insertion_nominal(&self.contact, Some(c))
+    }
+
+    fn apply(&mut self, v: &Varied) {
+        let shank = self.shank_width_mm;
+        let hole = &mut self.socket_width_mm;
+        vary_insertion(&mut self.contact, &mut self.grasp, v, |c| *hole = shank + c);
+    }
 }
 
 impl Validate for Params {

@@ -79,7 +79,9 @@ use super::geometry::twist_about_z;
 use super::insertion::{ContactConfig, facing_port, nested, place_fixture};
 use super::{Built, Metrics};
 use crate::contact::{HuntCrossley, StickSlip, StickSlipParams};
-use crate::scene::{BuildContext, PortState, Scene, SceneSource, SceneStatus, prepare};
+use crate::scene::{
+    BuildContext, PortState, Scene, SceneSource, SceneStatus, Varied, Vary, prepare,
+};
 
 /// What the scene judges.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -244,6 +246,30 @@ pub struct Params {
     pub contact: ContactConfig,
 }
 
+/// Varied: the tool-on-bay friction (bore, bottom, legs; the locks' pivot
+/// friction stays) and the bore's diametral clearance over the tool body
+/// (the bore follows). The tool is held by its quick-change interface, so
+/// there is no grasp to vary here (its compliance is in
+/// `leg_stiffness_n_per_m`).
+impl Vary for Params {
+    fn nominal(&self) -> Varied {
+        Varied {
+            friction: Some(self.contact.friction_static),
+            clearance_mm: Some(2.0 * (self.bay.bore_radius_mm - self.tool.body_radius_mm)),
+            grasp_stiffness_scale: None,
+        }
+    }
+
+    fn apply(&mut self, v: &Varied) {
+        if let Some(mu) = v.friction {
+            self.contact.set_friction(mu);
+        }
+        if let Some(c) = v.clearance_mm {
+            self.bay.bore_radius_mm = self.tool.body_radius_mm + 0.5 * c;
+        }
+    }
+}
+
 impl Validate for Params {
     fn validate(&self) -> Result<(), Invalid> {
         nested("tool", &self.tool)?;
@@ -269,12 +295,17 @@ impl Validate for Params {
 
 /// Builds the scene from a `kind = "tool-stowage"` file.
 pub fn build(src: &SceneSource<'_>) -> Result<Built, ConfigError> {
-    let (file, start, ctx) = prepare::<Params>(src)?;
+    let prepared = prepare::<Params>(src)?;
+    let file = &prepared.file;
     let p = &file.params;
     let m = &file.misalignment;
     let drawn = m.position_mm[0].hypot(m.position_mm[1]);
     let deliberate = p.bay_offset_mm[0].hypot(p.bay_offset_mm[1]);
-    let clearance = p.bay.bore_radius_mm - p.tool.body_radius_mm;
+    // The radial clearance of the tightest bay any seed draws.
+    let clearance = file
+        .variation
+        .clearance_mm
+        .map_or(p.bay.bore_radius_mm - p.tool.body_radius_mm, |r| 0.5 * r[0]);
     // The seeded draw must stay within what the bay captures; a deliberate
     // offset may go beyond (a wrong approach), except for a tool that
     // starts in the bay.
@@ -298,11 +329,7 @@ pub fn build(src: &SceneSource<'_>) -> Result<Built, ConfigError> {
             ),
         ));
     }
-    Ok((
-        file.description.clone(),
-        start,
-        Box::new(ToolStowage::new(p, &ctx)),
-    ))
+    Ok(prepared.built(Box::new(ToolStowage::new(&prepared.params, &prepared.ctx))))
 }
 
 /// Legs and locks.

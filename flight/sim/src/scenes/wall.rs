@@ -25,8 +25,9 @@ use ptwl_common::spatial::{Base, Pose, Wrench};
 use serde::{Deserialize, Serialize};
 
 use super::Built;
+use super::insertion::set_friction;
 use crate::contact::{FrictionState, HuntCrossley, StickSlip, StickSlipParams};
-use crate::scene::{PortState, Scene, SceneSource, SceneStatus, prepare};
+use crate::scene::{PortState, Scene, SceneSource, SceneStatus, Varied, Vary, prepare};
 
 /// `[params]` of a `kind = "wall"` scene file.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -88,6 +89,23 @@ impl Validate for WallParams {
         check_range("success_band_n", self.success_band_n, 1e-3, 1000.0)?;
         check_range("success_hold_s", self.success_hold_s, 0.0, 600.0)?;
         Ok(())
+    }
+}
+
+/// Varied: the plate's friction (the wall has neither a fit nor a grasp
+/// of its own: its stiffness is the whole series at the port).
+impl Vary for WallParams {
+    fn nominal(&self) -> Varied {
+        Varied {
+            friction: Some(self.mu_static),
+            ..Varied::default()
+        }
+    }
+
+    fn apply(&mut self, v: &Varied) {
+        if let Some(mu) = v.friction {
+            set_friction(&mut self.mu_static, &mut self.mu_kinetic, mu);
+        }
     }
 }
 
@@ -197,8 +215,9 @@ impl Scene for Wall {
 
 /// Builds the scene from a `kind = "wall"` file.
 pub fn build(src: &SceneSource<'_>) -> Result<Built, ConfigError> {
-    let (file, start, ctx) = prepare::<WallParams>(src)?;
-    let params = file.params;
+    let prepared = prepare::<WallParams>(src)?;
+    let ctx = &prepared.ctx;
+    let params = prepared.params.clone();
     let toward = Unit::new_normalize(Vector3::from(params.direction));
     let point = ctx.start_port.position() + toward.into_inner() * params.distance_mm * 1e-3;
     let outward = -toward.into_inner();
@@ -208,11 +227,7 @@ pub fn build(src: &SceneSource<'_>) -> Result<Built, ConfigError> {
     let nominal = Pose::<Base, Base>::new(point, facing);
     let placed = ctx.misaligned(&nominal);
     let normal = Unit::new_normalize(placed.rotation() * Vector3::z());
-    Ok((
-        file.description,
-        start,
-        Box::new(Wall::new(params, placed.position(), normal)),
-    ))
+    Ok(prepared.built(Box::new(Wall::new(params, placed.position(), normal))))
 }
 
 #[cfg(test)]
@@ -311,9 +326,10 @@ success_hold_s = 0.5
             text,
             origin: Path::new("w.toml"),
             seed: 3,
+            sampling: crate::scene::Sampling::Drawn,
             port_of: &port_of,
         };
-        let (_, _, mut scene) = build(&source(text)).unwrap();
+        let mut scene = build(&source(text)).unwrap().scene;
         // 1 mm past the plane (at y = 0.11) pushes back along −y with 30 N.
         let load = scene.step(1e-3, &at(0.4, 0.3).with_y(0.111));
         assert!(

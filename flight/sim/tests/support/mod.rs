@@ -1,11 +1,12 @@
 //! Helpers shared by the scene tests: shipped scene files, edited line by
-//! line and loaded through the real `load_scene`.
+//! line and loaded through the real loader, as the nominal cell (physics
+//! checks) or as the cell a seed draws (distribution checks).
 
 use std::path::{Path, PathBuf};
 
 use ptwl_common::config::robot::RobotDescription;
 use ptwl_control::kinematics::Kinematics;
-use ptwl_sim::scene::{LoadedScene, load_scene};
+use ptwl_sim::scene::{LoadedScene, Sampling, load_scene_with};
 
 /// A path relative to the workspace root.
 pub fn repo(rel: &str) -> PathBuf {
@@ -43,9 +44,21 @@ pub fn edited(rel: &str, edits: &[(&str, &str)]) -> String {
     out
 }
 
-/// Loads (edited) scene text through `load_scene`, from a temporary file
-/// named by the text's hash so parallel tests never share one.
+/// Loads (edited) scene text as its nominal cell (no misalignment, nothing
+/// varied; `seed` seeds only the model's own randomness): what tests of a
+/// model's physics use.
 pub fn scene_from(rel: &str, edits: &[(&str, &str)], seed: u64) -> LoadedScene {
+    scene_sampled(rel, edits, seed, Sampling::Nominal)
+}
+
+/// Loads (edited) scene text through `load_scene_with`, from a temporary
+/// file named by the text's hash so parallel tests never share one.
+pub fn scene_sampled(
+    rel: &str,
+    edits: &[(&str, &str)],
+    seed: u64,
+    sampling: Sampling,
+) -> LoadedScene {
     let text = edited(rel, edits);
     let dir = std::env::temp_dir().join(format!("ptwl-scenes-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
@@ -60,7 +73,7 @@ pub fn scene_from(rel: &str, edits: &[(&str, &str)], seed: u64) -> LoadedScene {
     let path = dir.join(format!("{stem}-{seed}-{hash:x}.toml"));
     std::fs::write(&path, &text).unwrap();
     let kin = Kinematics::new(&RobotDescription::irb120()).unwrap();
-    let loaded = load_scene(&path, seed, &|q| kin.port(q)).unwrap();
+    let loaded = load_scene_with(&path, seed, sampling, &|q| kin.port(q)).unwrap();
     let _ = std::fs::remove_file(&path);
     loaded
 }
