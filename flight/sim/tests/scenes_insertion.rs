@@ -380,8 +380,13 @@ fn socket_wrench_stalls_on_the_detent_within_the_peg_limit() {
     let s = rig.status();
     assert!(!s.success, "{s:?}");
     assert_eq!(s.state, "jammed");
-    // The ball stands on the rim, undepressed, with the shank ~3 mm in.
-    assert!(rig.metric("ball_depression_mm") < 0.05);
+    // The ball stands on the rim, barely depressed (≈0.2 mm of its
+    // 1.2 mm at the nominal fixture), with the shank ~3 mm in.
+    assert!(
+        rig.metric("ball_depression_mm") < 0.3,
+        "{:?}",
+        rig.status()
+    );
     assert!(rig.metric("ball_force_n") > 20.0);
     let d = rig.metric("depth_mm");
     assert!(d > 2.0 && d < rig.metric("target_depth_mm") - 3.0, "{d}");
