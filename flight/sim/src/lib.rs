@@ -17,6 +17,8 @@
 //! - [`lockstep`]: the control core and the cell in one loop, no sockets.
 //! - [`realtime`]: the cell behind real sockets at 250 Hz, playing the
 //!   IRC5 (EGM) and the Net F/T (RDT) for a flight program.
+//! - [`trial`]: one scene, one seed, behaviours run to their exits, the
+//!   verdict; the paper's tasks with their naive single-PTWL attempts.
 //!
 //! The simulator needs only the control core's kinematics, codecs and
 //! joint-command and wrench types (`ptwl-control`); the flight program
@@ -59,3 +61,4 @@ pub mod scene;
 pub mod scenes;
 pub mod sensor;
 pub mod servo;
+pub mod trial;

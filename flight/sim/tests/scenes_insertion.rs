@@ -382,11 +382,7 @@ fn socket_wrench_stalls_on_the_detent_within_the_peg_limit() {
     assert_eq!(s.state, "jammed");
     // The ball stands on the rim, barely depressed (≈0.2 mm of its
     // 1.2 mm at the nominal fixture), with the shank ~3 mm in.
-    assert!(
-        rig.metric("ball_depression_mm") < 0.3,
-        "{:?}",
-        rig.status()
-    );
+    assert!(rig.metric("ball_depression_mm") < 0.3, "{:?}", rig.status());
     assert!(rig.metric("ball_force_n") > 20.0);
     let d = rig.metric("depth_mm");
     assert!(d > 2.0 && d < rig.metric("target_depth_mm") - 3.0, "{d}");
