@@ -102,14 +102,30 @@ pub struct Misalignment {
 pub struct Variation {
     /// Static friction coefficient of the scene's dry contact; the kinetic
     /// coefficient keeps its `[params]` ratio to the static one.
+    #[serde(deserialize_with = "low_high")]
     pub friction: Option<[f64; 2]>,
     /// Clearance of the scene's fit, mm, in the sense the model documents
     /// (diametral for round fits, across flats for square ones, total
     /// lateral for the berth).
+    #[serde(deserialize_with = "low_high")]
     pub clearance_mm: Option<[f64; 2]>,
     /// Factor on every stiffness of the grasp (the grasp's damping time
     /// constant is kept, so its damping scales too).
+    #[serde(deserialize_with = "low_high")]
     pub grasp_stiffness_scale: Option<[f64; 2]>,
+}
+
+/// Reads a `[low, high]` pair, refusing any other length (serde's own
+/// fixed-size arrays ignore extra elements).
+fn low_high<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Option<[f64; 2]>, D::Error> {
+    let v = Vec::<f64>::deserialize(d)?;
+    match v[..] {
+        [low, high] => Ok(Some([low, high])),
+        _ => Err(serde::de::Error::custom(format!(
+            "expected [low, high], got {} numbers",
+            v.len()
+        ))),
+    }
 }
 
 /// Largest friction coefficient a range may reach.
@@ -167,7 +183,7 @@ impl Variation {
             nominal.clearance_mm,
             nominal.grasp_stiffness_scale,
         ];
-        let what = ["a dry contact", "a fit", "a grasp"];
+        let what = ["dry contact", "fit", "grasp"];
         for (i, (key, range, lo, hi)) in self.ranges().into_iter().enumerate() {
             let Some([a, b]) = range else { continue };
             let Some(n) = has[i] else {
