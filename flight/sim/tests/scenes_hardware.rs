@@ -725,8 +725,9 @@ fn an_approach_outside_the_chamfer_lands_on_the_rim_and_stops_on_the_force_limit
 
 #[test]
 fn the_same_seed_gives_the_same_run_bit_for_bit() {
+    // Drawn cells: the draws, the sensor and every decision repeat.
     let run = |rel: &str, seed: u64| {
-        let mut rig = rig(rel, &[], seed);
+        let mut rig = Rig::new(scene_sampled(rel, &[], seed, Sampling::Drawn), seed);
         rig.ls.record_trace(3000);
         let b = if rel == BERTH {
             ptwl(

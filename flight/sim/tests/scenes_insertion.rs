@@ -9,7 +9,7 @@
 
 mod support;
 
-use support::{repo, scene_from};
+use support::{repo, scene_from, scene_sampled};
 
 use nalgebra::Vector3;
 use ptwl_common::command::{
@@ -23,7 +23,7 @@ use ptwl_control::config::FlightConfig;
 use ptwl_control::kinematics::Kinematics;
 use ptwl_sim::cell::{Cell, SimParams};
 use ptwl_sim::lockstep::Lockstep;
-use ptwl_sim::scene::{LoadedScene, SceneStatus, load_scene};
+use ptwl_sim::scene::{LoadedScene, Sampling, SceneStatus, load_scene};
 use ptwl_sim::scenes::KINDS;
 
 /// The real simulated cell (IRC5 servo with its delay and filter, F/T
@@ -442,7 +442,14 @@ fn socket_wrench_with_turned_flats_needs_a_twist() {
 /// Runs the tilted sleeve's first PTWL with a trace and returns it and the
 /// final status.
 fn traced_jam(seed: u64) -> (Vec<u8>, SceneStatus) {
-    let mut rig = rig(SLEEVE, &[("peg_rotation_deg", "[2.0, 0.0, 0.0]")], seed);
+    // A drawn cell: the draws repeat with the seed as well as the noise.
+    let scene = scene_sampled(
+        SLEEVE,
+        &[("peg_rotation_deg", "[2.0, 0.0, 0.0]")],
+        seed,
+        Sampling::Drawn,
+    );
+    let mut rig = Rig::new(scene, seed);
     rig.ls.record_trace(2500);
     rig.run_behaviour(sleeve_push(), 20.0);
     (rig.ls.take_trace().unwrap().to_bytes(), rig.status())
