@@ -3,7 +3,7 @@
 //! run together with a behaviour active. Target: ≥ 50× real time in a
 //! release build (the requirement is ≥ 10×).
 //!
-//! Run: `cargo bench -p ptwl-flight --bench sim_throughput [-- SCENE…]`
+//! Run: `cargo bench -p ptwl-sim --bench sim_throughput [-- SCENE…]`
 //! where SCENE names files in `config/scenes/` (default: wall, free-space,
 //! sleeve-on-peg — the costliest contact model: rim points against exact
 //! cylinders at every substep).
