@@ -20,6 +20,8 @@
 //! - [`sweep`]: a task program over many seeds, on every core.
 //! - [`realtime`]: the cell behind real sockets at 250 Hz, playing the
 //!   IRC5 (EGM) and the Net F/T (RDT) for a flight program.
+//! - [`trial`]: one scene, one seed, behaviours run to their exits, the
+//!   verdict; the paper's tasks with their naive single-PTWL attempts.
 //!
 //! The simulator needs only the control core's kinematics, codecs and
 //! joint-command and wrench types (`ptwl-control`); the flight program
@@ -64,3 +66,4 @@ pub mod scenes;
 pub mod sensor;
 pub mod servo;
 pub mod sweep;
+pub mod trial;

@@ -9,7 +9,7 @@
 
 mod support;
 
-use support::{repo, scene_from};
+use support::{repo, scene_from, scene_sampled};
 
 use nalgebra::Vector3;
 use ptwl_common::command::{
@@ -23,7 +23,7 @@ use ptwl_control::config::FlightConfig;
 use ptwl_control::kinematics::Kinematics;
 use ptwl_sim::cell::{Cell, SimParams};
 use ptwl_sim::lockstep::Lockstep;
-use ptwl_sim::scene::{LoadedScene, SceneStatus, load_scene};
+use ptwl_sim::scene::{LoadedScene, Sampling, SceneStatus, load_scene};
 use ptwl_sim::scenes::KINDS;
 
 /// The real simulated cell (IRC5 servo with its delay and filter, F/T
@@ -167,15 +167,11 @@ fn sleeve_push() -> BehaviourCommand {
 fn sleeve_aligned_ptwl_seats_with_low_force_over_seeds() {
     for seed in [1, 2, 3] {
         let mut rig = rig(SLEEVE, &[], seed);
-        // The seeded fixture error stays within the file's bounds
-        // (±0.3 mm per axis, ±0.1° per axis).
+        // The nominal fixture is aligned; the seeds differ in sensor noise.
         let lateral = rig.metric("lateral_mm");
         let tilt = rig.metric("tilt_deg");
-        assert!(
-            lateral <= 0.3 * 2f64.sqrt() + 1e-3,
-            "seed {seed}: {lateral} mm"
-        );
-        assert!(tilt <= 0.1 * 2f64.sqrt() + 1e-3, "seed {seed}: {tilt}°");
+        assert!(lateral < 1e-6, "seed {seed}: {lateral} mm");
+        assert!(tilt < 1e-6, "seed {seed}: {tilt}°");
         let (exit, measured_peak) = rig.run_behaviour(sleeve_push(), 20.0);
         assert!(!is_threshold(&exit), "seed {seed}: {}", exit.reason);
         // The attractor stays where PTWL left it, past the seat: the port
@@ -384,8 +380,9 @@ fn socket_wrench_stalls_on_the_detent_within_the_peg_limit() {
     let s = rig.status();
     assert!(!s.success, "{s:?}");
     assert_eq!(s.state, "jammed");
-    // The ball stands on the rim, undepressed, with the shank ~3 mm in.
-    assert!(rig.metric("ball_depression_mm") < 0.05);
+    // The ball stands on the rim, barely depressed (≈0.2 mm of its
+    // 1.2 mm at the nominal fixture), with the shank ~3 mm in.
+    assert!(rig.metric("ball_depression_mm") < 0.3, "{:?}", rig.status());
     assert!(rig.metric("ball_force_n") > 20.0);
     let d = rig.metric("depth_mm");
     assert!(d > 2.0 && d < rig.metric("target_depth_mm") - 3.0, "{d}");
@@ -445,7 +442,14 @@ fn socket_wrench_with_turned_flats_needs_a_twist() {
 /// Runs the tilted sleeve's first PTWL with a trace and returns it and the
 /// final status.
 fn traced_jam(seed: u64) -> (Vec<u8>, SceneStatus) {
-    let mut rig = rig(SLEEVE, &[("peg_rotation_deg", "[2.0, 0.0, 0.0]")], seed);
+    // A drawn cell: the draws repeat with the seed as well as the noise.
+    let scene = scene_sampled(
+        SLEEVE,
+        &[("peg_rotation_deg", "[2.0, 0.0, 0.0]")],
+        seed,
+        Sampling::Drawn,
+    );
+    let mut rig = Rig::new(scene, seed);
     rig.ls.record_trace(2500);
     rig.run_behaviour(sleeve_push(), 20.0);
     (rig.ls.take_trace().unwrap().to_bytes(), rig.status())
