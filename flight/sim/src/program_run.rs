@@ -74,14 +74,75 @@ impl ExecutorLink for LocalLink {
     }
 }
 
-/// The executor and its local link, as the lockstep supervisor.
+/// Flight's executor with a [`LocalLink`]: commands are handed to it as
+/// a console's would be, and it runs them on the cell of a [`Lockstep`],
+/// one [`tick`](Self::tick) at a time.
 #[derive(Debug)]
-struct Onboard {
+pub struct Onboard {
     executor: Executor,
-    link: LocalLink,
+    /// The link, with every report and event so far.
+    pub link: LocalLink,
+    next_seq: u64,
+}
+
+impl Default for Onboard {
+    fn default() -> Self {
+        Self::new()
+    }
 }
 
 impl Onboard {
+    /// An idle executor with the default settings.
+    pub fn new() -> Self {
+        Self {
+            executor: Executor::new(ExecutorConfig::default()),
+            link: LocalLink::default(),
+            next_seq: 1,
+        }
+    }
+
+    /// Hands `command` over on its lane (urgent for the stops and a
+    /// program's pause and resume); returns its identity.
+    pub fn send(&mut self, command: Command) -> CommandId {
+        let lane = if command.is_urgent() {
+            Lane::Urgent
+        } else {
+            Lane::Queued
+        };
+        let id = CommandId {
+            session: SessionId(1),
+            lane,
+            seq: self.next_seq,
+        };
+        self.next_seq += 1;
+        let d = Delivered {
+            console: ConsoleId::new("lockstep").expect("a plain name"),
+            id,
+            command,
+            expires_at: LinkTime::from_secs(f64::INFINITY),
+        };
+        match lane {
+            Lane::Urgent => self.link.urgent.push_back(d),
+            Lane::Queued => self.link.queued.push_back(d),
+        }
+        id
+    }
+
+    /// One EGM exchange of `lock` with the executor beside the core.
+    pub fn tick(&mut self, lock: &mut Lockstep) {
+        lock.tick_supervised(self);
+    }
+
+    /// The final report on `id`, once there is one.
+    pub fn final_report(&self, id: CommandId) -> Option<&ExecutorReport> {
+        self.link
+            .reports
+            .iter()
+            .rev()
+            .find(|(rid, r)| *rid == id && !matches!(r, ExecutorReport::Executing))
+            .map(|(_, r)| r)
+    }
+
     /// Lockstep has one clock: link time is flight time.
     fn clocks(now: FlightTime) -> Clocks {
         Clocks {
@@ -151,27 +212,14 @@ pub fn run_program(
     limit_s: f64,
     events: &mut Vec<(FlightTime, EventKind)>,
 ) -> Result<ProgramReport, RunError> {
-    let id = CommandId {
-        session: SessionId(1),
-        lane: Lane::Queued,
-        seq: 1,
-    };
-    let mut onboard = Onboard {
-        executor: Executor::new(ExecutorConfig::default()),
-        link: LocalLink::default(),
-    };
-    onboard.link.queued.push_back(Delivered {
-        console: ConsoleId::new("lockstep").expect("a plain name"),
-        id,
-        command: Command::RunProgram(program),
-        expires_at: LinkTime::from_secs(f64::INFINITY),
-    });
+    let mut onboard = Onboard::new();
+    let id = onboard.send(Command::RunProgram(program));
     let start = lock.now();
     let mut figures = Figures::default();
     let end = loop {
-        lock.tick_supervised(&mut onboard);
+        onboard.tick(lock);
         figures.sample(&lock.controller);
-        if let Some(end) = final_report(&onboard.link, id) {
+        if let Some(end) = onboard.final_report(id).map(program_end) {
             break end;
         }
         if lock.now().since(start) > limit_s {
@@ -213,27 +261,21 @@ pub fn run_program(
     Ok(report)
 }
 
-/// The program's end, once its command has a final report: (success,
-/// state, reason).
-fn final_report(link: &LocalLink, id: CommandId) -> Option<(bool, String, String)> {
-    link.reports.iter().rev().find_map(|(rid, r)| {
-        if *rid != id {
-            return None;
-        }
-        match r {
-            ExecutorReport::Completed(exit) => match &exit.reason {
-                ExitReason::ProgramEnded {
-                    success,
-                    state,
-                    reason,
-                } => Some((*success, state.clone(), reason.clone())),
-                other => Some((false, String::new(), other.to_string())),
-            },
-            ExecutorReport::Failed(why) => Some((false, String::new(), format!("refused: {why}"))),
-            ExecutorReport::Aborted(why) => Some((false, String::new(), format!("aborted: {why}"))),
-            ExecutorReport::Executing => None,
-        }
-    })
+/// How a program's command ended: (success, state, reason).
+pub fn program_end(report: &ExecutorReport) -> (bool, String, String) {
+    match report {
+        ExecutorReport::Completed(exit) => match &exit.reason {
+            ExitReason::ProgramEnded {
+                success,
+                state,
+                reason,
+            } => (*success, state.clone(), reason.clone()),
+            other => (false, String::new(), other.to_string()),
+        },
+        ExecutorReport::Failed(why) => (false, String::new(), format!("refused: {why}")),
+        ExecutorReport::Aborted(why) => (false, String::new(), format!("aborted: {why}")),
+        ExecutorReport::Executing => (false, String::new(), "still running".into()),
+    }
 }
 
 /// Running contact-load figures from the controller's filtered wrench.

@@ -3,6 +3,9 @@
 //! seeds of the scene's drawn cell, failing with every failed seed's
 //! verdict and path.
 
+// Each test file uses the part it needs.
+#![allow(dead_code)]
+
 use std::path::PathBuf;
 
 use ptwl_sim::sweep::{SeedOutcome, SeedResult, load_spec, sweep};
