@@ -14,7 +14,8 @@ use std::path::Path;
 use std::sync::{Arc, Mutex, MutexGuard, PoisonError};
 use std::time::{Duration, Instant};
 
-use ptwl_common::command::{BehaviourCommand, Command, RweParams};
+use ptwl_common::command::{BehaviourCommand, Command, ExitReason, RweParams};
+use ptwl_common::config::load_toml;
 use ptwl_control::executor::ExecutorConfig;
 use ptwl_link::LinkTime;
 use ptwl_link::auth::{Authenticator, LinkKey};
@@ -887,4 +888,116 @@ async fn telemetry_keeps_flowing_and_link_status_reports_the_blackout_while_it_l
     assert!(flight_sees.is_some_and(heard), "{flight_sees:?}");
     g.shutdown().await.unwrap();
     flight.stop().await;
+}
+
+/// Two sideways moves of the ideal arm, as a program run on board.
+const THERE_AND_BACK: &str = "\
+program there-and-back
+state enable
+  enable
+  on done -> out
+state out
+  ptwl x=10mm duration=2s force=40N torque=4Nm
+  on reached -> back
+  else -> failure \"out\"
+state back
+  ptwl x=-10mm duration=2s force=40N torque=4Nm
+  on reached -> success
+  else -> failure \"back\"
+";
+
+/// The program, named `name` (so two uploads are two distinct bodies).
+fn program_command(name: &str) -> Command {
+    let presets = load_toml(&workspace_root().join("config/dither.toml")).unwrap();
+    let ctx = ptwl_common::language::LanguageContext::new(presets);
+    let text = THERE_AND_BACK.replace("there-and-back", name);
+    let p = ptwl_common::program::parse_program(&text, Path::new("t.ptwl"), &ctx)
+        .unwrap_or_else(|e| panic!("{e:?}"));
+    Command::RunProgram(p)
+}
+
+fn behaviours_started(seen: &Collector) -> usize {
+    seen.seen()
+        .events
+        .iter()
+        .filter(|e| matches!(e.kind, EventKind::BehaviourStarted { .. }))
+        .count()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_program_uploaded_over_the_link_is_paused_resumed_and_aborted_by_the_console() {
+    let profile = LinkProfile::fixed_delay(0.5);
+    let net = transport("program", profile.delay_s);
+    let (fcfg, gcfg) = link_configs(&profile, Some("ops-1"), |_| {});
+    let flight = Flight::start(&net, fcfg).await;
+    let g = ground(&net, "ops-1", gcfg, &profile, 71).await;
+    let seen = Collector::spawn(&g);
+    eventually(20.0, "ground in sync", async || synced(&g).await).await;
+
+    // Pause once the first move runs: it finishes, the next one waits.
+    let run = g.enqueue(program_command("first")).await.unwrap();
+    eventually(10.0, "the first move started", async || {
+        behaviours_started(&seen) >= 1
+    })
+    .await;
+    let pause = g.enqueue(Command::PauseProgram).await.unwrap();
+    eventually(10.0, "the pause completed", async || {
+        matches!(stage(&g, pause).await, Stage::Completed(_))
+    })
+    .await;
+    tokio::time::sleep(Duration::from_secs(4)).await;
+    assert_eq!(behaviours_started(&seen), 1, "nothing issued while paused");
+    assert!(!stage(&g, run).await.is_final(), "the program still runs");
+    assert!(
+        seen.seen()
+            .events
+            .iter()
+            .any(|e| matches!(e.kind, EventKind::ProgramPaused { paused: true, .. }))
+    );
+
+    // Resume: the second move runs and the program ends in success.
+    g.enqueue(Command::ResumeProgram).await.unwrap();
+    eventually(20.0, "the program ended", async || {
+        stage(&g, run).await.is_final()
+    })
+    .await;
+    let Stage::Completed(exit) = stage(&g, run).await else {
+        panic!("{:?}", stage(&g, run).await);
+    };
+    assert!(
+        matches!(&exit.reason, ExitReason::ProgramEnded { success: true, .. }),
+        "{}",
+        exit.reason
+    );
+    assert_eq!(behaviours_started(&seen), 2);
+    let to: Vec<String> = seen
+        .seen()
+        .events
+        .iter()
+        .filter_map(|e| match &e.kind {
+            EventKind::ProgramTransition { to, .. } => Some(to.clone()),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(to, ["enable", "out", "back", "success"], "{to:?}");
+
+    // Abort a second run: its command ends aborted, the program in failure.
+    let again = g.enqueue(program_command("second")).await.unwrap();
+    eventually(10.0, "the second run's first move", async || {
+        behaviours_started(&seen) >= 3
+    })
+    .await;
+    g.enqueue(Command::Abort).await.unwrap();
+    eventually(10.0, "the second run ended", async || {
+        stage(&g, again).await.is_final()
+    })
+    .await;
+    assert!(
+        matches!(stage(&g, again).await, Stage::Aborted(_)),
+        "{:?}",
+        stage(&g, again).await
+    );
+    let log = flight.stop().await;
+    assert_no_body_twice(&log.started);
+    let _ = g.shutdown().await;
 }
