@@ -74,9 +74,10 @@ impl Outcome {
 /// Runs the script or program, printing progress to `out` and problems
 /// to `err`.
 pub fn run(args: &RunArgs, out: &mut dyn Write, err: &mut dyn Write) -> io::Result<Outcome> {
+    let start = Instant::now();
     let result = match &args.demo {
-        None => run_script(args, out, err)?,
-        Some(scene) => run_demo(args, scene, out, err)?,
+        None => run_script(args, start, out, err)?,
+        Some(scene) => run_demo(args, scene, start, out, err)?,
     };
     output::print_result(out, args.json, &result)?;
     Ok(match result.result {
@@ -89,6 +90,7 @@ pub fn run(args: &RunArgs, out: &mut dyn Write, err: &mut dyn Write) -> io::Resu
 fn run_demo(
     args: &RunArgs,
     scene: &str,
+    start: Instant,
     out: &mut dyn Write,
     err: &mut dyn Write,
 ) -> io::Result<RunResult> {
@@ -104,7 +106,7 @@ fn run_demo(
             return Ok(RunResult::invalid(&message));
         }
     };
-    let mut log = Log::new(out, args.json);
+    let mut log = Log::new(out, args.json, start);
     log.note(&format!(
         "demo: flight + simulated IRB120 ({}) on {}, link {}",
         demo.scene(),
@@ -115,14 +117,19 @@ fn run_demo(
     args.connect = demo.endpoint.clone();
     args.robot = demo.robot.clone();
     args.key = Some(demo.key.clone());
-    let mut result = run_script(&args, out, err)?;
+    let mut result = run_script(&args, start, out, err)?;
     let end = demo.stop();
-    Log::new(out, args.json).note(&end.text)?;
+    Log::new(out, args.json, start).note(&end.text)?;
     output::judge_scene(&mut result, &end);
     Ok(result)
 }
 
-fn run_script(args: &RunArgs, out: &mut dyn Write, err: &mut dyn Write) -> io::Result<RunResult> {
+fn run_script(
+    args: &RunArgs,
+    start: Instant,
+    out: &mut dyn Write,
+    err: &mut dyn Write,
+) -> io::Result<RunResult> {
     let prepared = match prepare(args) {
         Ok(p) => p,
         Err(message) => {
@@ -134,7 +141,7 @@ fn run_script(args: &RunArgs, out: &mut dyn Write, err: &mut dyn Write) -> io::R
         .worker_threads(2)
         .enable_all()
         .build()?;
-    runtime.block_on(session(args, prepared, out, err))
+    runtime.block_on(session(args, prepared, start, out, err))
 }
 
 /// Everything checked before the link is touched.
@@ -278,11 +285,12 @@ pub(crate) fn link_profile(
 async fn session(
     args: &RunArgs,
     p: Prepared,
+    start: Instant,
     out: &mut dyn Write,
     err: &mut dyn Write,
 ) -> io::Result<RunResult> {
     let deadline = Instant::now() + Duration::from_secs_f64(args.timeout);
-    let mut log = Log::new(out, args.json);
+    let mut log = Log::new(out, args.json, start);
     if !p.auth.is_authenticated() {
         writeln!(err, "ptwl-ground run: {}", DevelopmentMode::WARNING)?;
     }

@@ -184,7 +184,7 @@ fn a_task_program_runs_on_board_across_the_2s_link_and_reports_every_transition_
             "--demo",
             "sleeve-on-peg",
             "--scene-seed",
-            "1",
+            "11",
             "--link",
             "lab-2s",
             "--json",

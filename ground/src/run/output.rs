@@ -29,13 +29,9 @@ pub(crate) struct Log<'a> {
 }
 
 impl<'a> Log<'a> {
-    /// A log starting now; JSON lines when `json`.
-    pub(crate) fn new(out: &'a mut dyn Write, json: bool) -> Self {
-        Self {
-            start: Instant::now(),
-            json,
-            out,
-        }
+    /// A log whose times count from `start`; JSON lines when `json`.
+    pub(crate) fn new(out: &'a mut dyn Write, json: bool, start: Instant) -> Self {
+        Self { start, json, out }
     }
 
     fn elapsed(&self) -> f64 {
@@ -238,11 +234,14 @@ impl RunResult {
     }
 }
 
-/// Adds the demo scene's verdict: a run succeeds only when the cell agrees
-/// the task is done.
+/// Adds the demo scene's verdict. A program succeeds only when the cell
+/// agrees the task is done; a script (a list of commands, not a task)
+/// succeeds when its commands completed, whatever the scene (free space
+/// and the wall have no task to be done).
 pub(crate) fn judge_scene(result: &mut RunResult, end: &DemoEnd) {
+    let is_program = result.program.is_some();
     let Some(status) = &end.status else {
-        if result.result == "success" {
+        if is_program && result.result == "success" {
             result.result = "failure";
             result.summary = format!("{}; {}", result.summary, end.text);
         }
@@ -259,7 +258,7 @@ pub(crate) fn judge_scene(result: &mut RunResult, end: &DemoEnd) {
         }
     }
     result.scene = Some(scene);
-    if result.result == "success" && !status.success {
+    if is_program && result.result == "success" && !status.success {
         result.result = "failure";
         result.summary = format!("{}, but the scene says {}", result.summary, status.state);
     }
@@ -304,7 +303,7 @@ mod tests {
     #[test]
     fn json_lines_carry_the_time_kind_and_fields() {
         let mut buf = Vec::new();
-        let mut log = Log::new(&mut buf, true);
+        let mut log = Log::new(&mut buf, true, Instant::now());
         log.note("dialling").unwrap();
         log.sent(3, false, "ptwl z=40mm").unwrap();
         let text = String::from_utf8(buf).unwrap();
