@@ -221,6 +221,30 @@ pub fn parse_script(
     }
 }
 
+/// Parses a file of either kind: a program (it starts with `program NAME`,
+/// see [`crate::program`]) as one [`Command::RunProgram`] on the line of
+/// its `program` header, or a script's commands. Either everything, or
+/// every mistake (each naming `origin`).
+pub fn parse_file(
+    text: &str,
+    origin: &Path,
+    ctx: &LanguageContext,
+) -> Result<Vec<ScriptLine>, Vec<ParseError>> {
+    if !crate::program::is_program(text) {
+        return parse_script(text, origin, ctx);
+    }
+    let program = crate::program::parse_program(text, origin, ctx)?;
+    let line = text
+        .lines()
+        .position(|l| l.trim_start().starts_with("program"))
+        .map_or(1, |i| i + 1);
+    Ok(vec![ScriptLine {
+        line,
+        text: format!("program {}", program.name),
+        command: Command::RunProgram(program),
+    }])
+}
+
 fn parse_numbered(
     text: &str,
     line: usize,

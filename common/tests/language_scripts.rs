@@ -1,6 +1,6 @@
-//! Every script shipped in `config/scripts/` parses against the shipped
-//! dither presets and gain profiles, and the task scripts say what the
-//! paper's procedures do.
+//! Every script shipped in `config/scripts/` and every task program in
+//! `config/tasks/` parses against the shipped dither presets and gain
+//! profiles, and the task scripts say what the paper's procedures do.
 
 use std::path::{Path, PathBuf};
 
@@ -11,6 +11,7 @@ use ptwl_common::config::profiles::ProfileSet;
 use ptwl_common::language::{
     LanguageContext, ScriptLine, format_command, parse_line, parse_script,
 };
+use ptwl_common::program::{format_program, is_program, parse_program};
 use ptwl_common::spatial::{Axis6, AxisMask};
 
 fn config_dir() -> PathBuf {
@@ -142,4 +143,39 @@ fn plug_slides_until_the_side_force_then_pushes_home() {
     let home = moves[2].thresholds.unwrap().force_n.z;
     assert!(home > 30.0 && home < 60.0, "{home}");
     assert_eq!(lines.last().unwrap().command, Command::Freeze);
+}
+
+#[test]
+fn every_task_program_in_config_parses_checks_and_round_trips() {
+    let dir = config_dir().join("tasks");
+    let mut names: Vec<String> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    names.sort();
+    assert!(!names.is_empty(), "config/tasks/ holds no program");
+    let ctx = context();
+    for name in names {
+        assert!(
+            name.ends_with(".ptwl"),
+            "config/tasks/{name} is not a .ptwl program"
+        );
+        let path = dir.join(&name);
+        let text = std::fs::read_to_string(&path).unwrap();
+        assert!(
+            is_program(&text),
+            "config/tasks/{name} does not start with `program`"
+        );
+        let program = parse_program(&text, &path, &ctx).unwrap_or_else(|errors| {
+            let lines: Vec<String> = errors.iter().map(ToString::to_string).collect();
+            panic!("{}", lines.join("\n"))
+        });
+        assert_eq!(
+            format!("{}.ptwl", program.name),
+            name,
+            "a task file is named after its program"
+        );
+        let again = parse_program(&format_program(&program), &path, &ctx).unwrap();
+        assert_eq!(again, program, "config/tasks/{name} round trip");
+    }
 }

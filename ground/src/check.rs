@@ -1,5 +1,6 @@
-//! `ptwl-ground check FILE`: parse and validate a script as the runner
-//! would, send nothing, and say what it would send.
+//! `ptwl-ground check FILE`: parse and validate a script or a program as
+//! the runner would, send nothing, and say what it would send (a program:
+//! its canonical text, or with `--json` the one command that uploads it).
 //!
 //! It exists so a procedure can be checked before a session (or in CI)
 //! without a link or a robot. Output, on stdout, is one line per command:
@@ -11,9 +12,11 @@
 use std::io::{self, Write};
 use std::path::{Path, PathBuf};
 
+use ptwl_common::command::Command;
 use ptwl_common::config::profiles::ProfileSet;
 use ptwl_common::config::{DitherPresets, load_toml};
-use ptwl_common::language::{LanguageContext, ScriptLine, format_command, parse_script};
+use ptwl_common::language::{LanguageContext, ScriptLine, format_command, parse_file};
+use ptwl_common::program::format_program;
 
 use crate::cli::CheckArgs;
 
@@ -63,7 +66,7 @@ pub fn run(args: &CheckArgs, out: &mut dyn Write, err: &mut dyn Write) -> io::Re
             return Ok(Status::Invalid);
         }
     };
-    match parse_script(&text, &args.file, &ctx) {
+    match parse_file(&text, &args.file, &ctx) {
         Ok(lines) => {
             for line in &lines {
                 print_line(out, line, args.json)?;
@@ -90,6 +93,14 @@ fn print_line(out: &mut dyn Write, line: &ScriptLine, json: bool) -> io::Result<
     if json {
         let value = serde_json::json!({ "line": line.line, "command": line.command });
         writeln!(out, "{value}")
+    } else if let Command::RunProgram(p) = &line.command {
+        writeln!(
+            out,
+            "{}: program {}\n{}",
+            line.line,
+            p.name,
+            format_program(p)
+        )
     } else {
         writeln!(out, "{}: {}", line.line, format_command(&line.command))
     }

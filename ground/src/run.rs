@@ -30,8 +30,7 @@ use std::path::Path;
 use std::time::{Duration, Instant};
 
 use ptwl_common::command::Command;
-use ptwl_common::language::{ParseError, ScriptLine, format_command, parse_script};
-use ptwl_common::program::{is_program, parse_program};
+use ptwl_common::language::{ParseError, ScriptLine, format_command, parse_file};
 use ptwl_link::LinkTime;
 use ptwl_link::auth::{Authenticator, DevelopmentMode, LinkKey};
 use ptwl_link::envelope::ConsoleId;
@@ -166,19 +165,7 @@ fn prepare_script(args: &RunArgs) -> Result<Vec<ScriptLine>, String> {
             args.file.display()
         )
     };
-    if is_program(&text) {
-        let program = parse_program(&text, &args.file, &ctx).map_err(listed)?;
-        let line = text
-            .lines()
-            .position(|l| l.trim_start().starts_with("program"))
-            .map_or(1, |i| i + 1);
-        return Ok(vec![ScriptLine {
-            line,
-            text: format!("program {}", program.name),
-            command: Command::RunProgram(program),
-        }]);
-    }
-    let lines = parse_script(&text, &args.file, &ctx).map_err(listed)?;
+    let lines = parse_file(&text, &args.file, &ctx).map_err(listed)?;
     if lines.is_empty() {
         return Err(format!("{} holds no command", args.file.display()));
     }
