@@ -305,22 +305,7 @@ impl Executor {
             return self.program_exit(now, exit, ctl, link);
         }
         match self.running.take() {
-            Some(Job::Command(r)) => {
-                self.stats.completed += 1;
-                link.report(
-                    now.link,
-                    &r.console,
-                    r.id,
-                    ExecutorReport::Completed(exit.clone()),
-                );
-                link.log_event(
-                    now.link,
-                    EventKind::BehaviourExited {
-                        command: Some(r.id),
-                        exit,
-                    },
-                );
-            }
+            Some(Job::Command(r)) => self.completed(now, &r, exit, link),
             Some(Job::Relief { .. } | Job::Program(_)) | None => {
                 link.log_event(
                     now.link,
@@ -331,6 +316,22 @@ impl Executor {
                 );
             }
         }
+    }
+
+    /// Reports the operator's command `r` completed with `exit`, and logs
+    /// the exit for every console.
+    fn completed<L: ExecutorLink + ?Sized>(
+        &mut self,
+        now: Clocks,
+        r: &RunningCommand,
+        exit: ExitCondition,
+        link: &mut L,
+    ) {
+        self.stats.completed += 1;
+        let report = ExecutorReport::Completed(exit.clone());
+        link.report(now.link, &r.console, r.id, report);
+        let command = Some(r.id);
+        link.log_event(now.link, EventKind::BehaviourExited { command, exit });
     }
 
     /// Ends the running job because the executor stopped it (`why` is

@@ -325,21 +325,7 @@ impl Executor {
         };
         let mut exit = state_exit(ctl, now.flight, reason);
         exit.elapsed_s = now.flight.since(job.command.started);
-        self.stats.completed += 1;
-        let r = &job.command;
-        link.report(
-            now.link,
-            &r.console,
-            r.id,
-            ExecutorReport::Completed(exit.clone()),
-        );
-        link.log_event(
-            now.link,
-            EventKind::BehaviourExited {
-                command: Some(r.id),
-                exit,
-            },
-        );
+        self.completed(now, &job.command, exit, link);
     }
 
     /// Reports `d` failed with `why`; nothing ran.

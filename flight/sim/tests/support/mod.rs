@@ -19,29 +19,7 @@ pub fn repo(rel: &str) -> PathBuf {
 /// each key); fails if a key is not found, so an edit cannot silently miss.
 pub fn edited(rel: &str, edits: &[(&str, &str)]) -> String {
     let text = std::fs::read_to_string(repo(rel)).unwrap();
-    let mut out = String::new();
-    let mut done = vec![false; edits.len()];
-    for line in text.lines() {
-        let hit = edits
-            .iter()
-            .enumerate()
-            .find(|(i, (k, _))| !done[*i] && line.trim_start().starts_with(&format!("{k} =")));
-        match hit {
-            Some((i, (k, v))) => {
-                out.push_str(&format!("{k} = {v}\n"));
-                done[i] = true;
-            }
-            None => {
-                out.push_str(line);
-                out.push('\n');
-            }
-        }
-    }
-    assert!(
-        done.iter().all(|d| *d),
-        "not all keys found in {rel}: {edits:?}"
-    );
-    out
+    ptwl_sim::trial::edit_keys(&text, edits).unwrap_or_else(|e| panic!("{rel}: {e}"))
 }
 
 /// Loads (edited) scene text as its nominal cell (no misalignment, nothing
