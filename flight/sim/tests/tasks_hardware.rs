@@ -51,15 +51,15 @@ fn spec(task: &str, scene: &str) -> SweepSpec {
     .unwrap_or_else(|e| panic!("{task}: {e}"))
 }
 
+/// How one exchange went: the retrieval's and the stowage's reports, or
+/// why the cycle failed.
+type Exchange = Result<(ProgramReport, ProgramReport), String>;
+
 /// One exchange on a fresh cell of the retrieval scene drawn from `seed`:
 /// the retrieval program, then the stowage program on the same lockstep,
 /// starting where the retrieval left the tool. Returns both reports, or
 /// why the cycle failed.
-fn exchange(
-    retrieval: &SweepSpec,
-    stowage: &SweepSpec,
-    seed: u64,
-) -> Result<(ProgramReport, ProgramReport), String> {
+fn exchange(retrieval: &SweepSpec, stowage: &SweepSpec, seed: u64) -> Exchange {
     let cell = Cell::from_scene_file(
         &retrieval.scene_file,
         &retrieval.flight.robot,
@@ -115,26 +115,25 @@ fn one_hundred_consecutive_tool_exchanges_succeed_without_a_failure() {
     let retrieval = spec("tool-retrieval", "tool-retrieval");
     let stowage = spec("tool-stowage", "tool-retrieval");
     // Two workers, each cycle on its own cell; the results in seed order.
-    let results: Vec<(u64, Result<(ProgramReport, ProgramReport), String>)> =
-        std::thread::scope(|s| {
-            let workers: Vec<_> = (0..2u64)
-                .map(|w| {
-                    let (retrieval, stowage) = (&retrieval, &stowage);
-                    s.spawn(move || {
-                        (1..=cycles)
-                            .filter(|seed| seed % 2 == w)
-                            .map(|seed| (seed, exchange(retrieval, stowage, seed)))
-                            .collect::<Vec<_>>()
-                    })
+    let results: Vec<(u64, Exchange)> = std::thread::scope(|s| {
+        let workers: Vec<_> = (0..2u64)
+            .map(|w| {
+                let (retrieval, stowage) = (&retrieval, &stowage);
+                s.spawn(move || {
+                    (1..=cycles)
+                        .filter(|seed| seed % 2 == w)
+                        .map(|seed| (seed, exchange(retrieval, stowage, seed)))
+                        .collect::<Vec<_>>()
                 })
-                .collect();
-            let mut all: Vec<_> = workers
-                .into_iter()
-                .flat_map(|h| h.join().expect("worker"))
-                .collect();
-            all.sort_by_key(|(seed, _)| *seed);
-            all
-        });
+            })
+            .collect();
+        let mut all: Vec<_> = workers
+            .into_iter()
+            .flat_map(|h| h.join().expect("worker"))
+            .collect();
+        all.sort_by_key(|(seed, _)| *seed);
+        all
+    });
     let mut peak = (0.0f64, 0.0f64);
     let mut time_s = 0.0;
     for (seed, r) in results {
