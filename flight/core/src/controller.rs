@@ -565,7 +565,7 @@ impl Controller {
     /// (ending the behaviour); the arm stays compliant to back out.
     fn check_hard_wrench(&mut self, out: &mut StepOutput, now: FlightTime, w_port: &Wrench<Port>) {
         if !matches!(self.latched, Some(SafetyCause::HardWrenchLimit { .. }))
-            && let Some(cause) = self.safety.hard_wrench(w_port)
+            && let Some(cause) = self.safety.hard_wrench_trip(now, w_port)
         {
             out.exit = self.end_behaviour(
                 now,
@@ -607,7 +607,20 @@ impl Controller {
                     self.attractor = attractor;
                     self.progress = progress;
                 }
-                Outcome::Exit(reason) => out.exit = self.end_behaviour(now, reason),
+                Outcome::Exit(reason) => {
+                    if matches!(b, Active::Ptwl(_))
+                        && matches!(reason, ExitReason::Threshold { .. })
+                    {
+                        self.attractor = crate::behaviour::ptwl::frozen_attractor(
+                            port,
+                            &self.attractor,
+                            &self.active.gains,
+                            &self.task,
+                            w_task,
+                        );
+                    }
+                    out.exit = self.end_behaviour(now, reason);
+                }
             }
         }
     }

@@ -9,13 +9,37 @@
 //!   a joint outside its range, a controller that is not running): the joints
 //!   are commanded to stand still where they are.
 //!
+//! The hard wrench limit is judged on the *filtered* contact wrench (the
+//! wrench processor's first-order low-pass, `wrench_cutoff_hz`, 10 Hz in the
+//! lab's config), and an excursion must *persist* for
+//! [`HARD_WRENCH_PERSIST_S`] before it trips, unless it is far over the limit
+//! ([`HARD_WRENCH_INSTANT_FACTOR`] times it), which trips at once. Why: the
+//! limit protects the arm, the tool and the part from a sustained load (the
+//! IRB120's gearboxes, the sensor's calibrated range, a jammed part), and
+//! such a load lasts. A torsional dither on a stiff grasp produces impacts of
+//! a few milliseconds at each reversal of its square wave; their energy is
+//! tiny, but even after the 10 Hz filter their peak can cross the limit for a
+//! cycle or two, and tripping on them stopped dithers that were well within
+//! limits on average. A raw-sample check with a persistence count would
+//! react to the same events; filtering first and then asking for 30 ms of
+//! persistence bounds the added reaction time to 30 ms (≈8 EGM cycles, a few
+//! tenths of a millimetre at the admittance's speeds) while a real overload
+//! far over the limit (a collision) still trips on its first cycle.
+//!
 //! The workspace box is enforced as a one-sided velocity filter: motion that
 //! would carry the port further outside is removed, motion back in is kept.
 
 use nalgebra::{Vector3, Vector6};
-use ptwl_common::command::SafetyCause;
+use ptwl_common::command::{FlightTime, SafetyCause};
 use ptwl_common::config::control::ControlConfig;
 use ptwl_common::spatial::{Axis6, Base, Joints, Port, Twist, Wrench};
+
+/// How long a filtered wrench component must stay over its hard limit before
+/// it trips, seconds (see the module documentation).
+pub const HARD_WRENCH_PERSIST_S: f64 = 0.03;
+
+/// A filtered component this many times over its hard limit trips at once.
+pub const HARD_WRENCH_INSTANT_FACTOR: f64 = 1.5;
 
 /// Hard limits independent of behaviours.
 #[derive(Clone, Debug, PartialEq)]
@@ -26,6 +50,12 @@ pub struct SafetySupervisor {
     joint_upper: Vector6<f64>,
     box_min: Vector3<f64>,
     box_max: Vector3<f64>,
+    /// Since when the filtered wrench has been over a hard limit without a
+    /// break, if it is now.
+    over_since: Option<FlightTime>,
+    /// The cycle of the last check: a gap (a hold between two compliant
+    /// spells) restarts the persistence count.
+    last_check: Option<FlightTime>,
 }
 
 impl SafetySupervisor {
@@ -42,6 +72,8 @@ impl SafetySupervisor {
             joint_upper,
             box_min: Vector3::from(control.workspace_min_m),
             box_max: Vector3::from(control.workspace_max_m),
+            over_since: None,
+            last_check: None,
         }
     }
 
@@ -60,6 +92,34 @@ impl SafetySupervisor {
             };
             let value = w.component(axis);
             (value.abs() > limit).then_some(SafetyCause::HardWrenchLimit { axis, value, limit })
+        })
+    }
+
+    /// The hard wrench check of one control cycle on the filtered wrench:
+    /// the cause once a component has stayed over its limit for
+    /// [`HARD_WRENCH_PERSIST_S`], or at once when one is more than
+    /// [`HARD_WRENCH_INSTANT_FACTOR`] times over it.
+    pub fn hard_wrench_trip(&mut self, now: FlightTime, w: &Wrench<Port>) -> Option<SafetyCause> {
+        /// Longer than this between checks is not one excursion.
+        const GAP_S: f64 = 0.02;
+        if self.last_check.is_some_and(|t| now.since(t) > GAP_S) {
+            self.over_since = None;
+        }
+        self.last_check = Some(now);
+        let Some(cause) = self.hard_wrench(w) else {
+            self.over_since = None;
+            return None;
+        };
+        let since = *self.over_since.get_or_insert(now);
+        let far_over = matches!(
+            cause,
+            SafetyCause::HardWrenchLimit { value, limit, .. }
+                if value.abs() > HARD_WRENCH_INSTANT_FACTOR * limit
+        );
+        // A small tolerance so a persistence of exactly the period counts.
+        (far_over || now.since(since) >= HARD_WRENCH_PERSIST_S - 1e-9).then(|| {
+            self.over_since = None;
+            cause
         })
     }
 
@@ -123,6 +183,32 @@ mod tests {
                 limit: 8.0
             })
         );
+    }
+
+    #[test]
+    fn a_short_spike_over_the_hard_limit_does_not_trip_but_a_sustained_load_does() {
+        let mut s = supervisor();
+        let tz = |v: f64| Wrench::<Port>::new(Vector3::zeros(), Vector3::new(0.0, 0.0, v));
+        let t = |ms: f64| FlightTime::from_secs(1.0 + ms * 1e-3);
+        // A dither's impact: 9 N·m (over 8, under 1.5 × 8) for 5 cycles.
+        for i in 0..5 {
+            assert_eq!(s.hard_wrench_trip(t(4.0 * f64::from(i)), &tz(9.0)), None);
+        }
+        assert_eq!(s.hard_wrench_trip(t(20.0), &tz(3.0)), None);
+        // The count restarts after a cycle under the limit; 30 ms over trips.
+        for i in 0..8 {
+            assert_eq!(s.hard_wrench_trip(t(24.0 + 4.0 * f64::from(i)), &tz(-9.0)), None);
+        }
+        assert!(matches!(
+            s.hard_wrench_trip(t(56.0), &tz(-9.0)),
+            Some(SafetyCause::HardWrenchLimit { axis: Axis6::Tz, .. })
+        ));
+        // Far over the limit (a collision) trips on its first cycle.
+        assert!(s.hard_wrench_trip(t(100.0), &tz(0.0)).is_none());
+        assert!(matches!(
+            s.hard_wrench_trip(t(104.0), &tz(12.5)),
+            Some(SafetyCause::HardWrenchLimit { axis: Axis6::Tz, .. })
+        ));
     }
 
     #[test]

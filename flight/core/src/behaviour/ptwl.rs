@@ -7,14 +7,50 @@
 //! this order: any wrench component over its threshold → exit (flagged
 //! `at_start` on the first cycle); the port within tolerance of the target
 //! → reached; the watchdog (duration + watchdog) expired → watchdog.
-//! Otherwise the attractor advances. On exit it freezes where it stands.
+//! Otherwise the attractor advances. On exit it freezes where it stands,
+//! except for its rotation on a threshold exit ([`frozen_attractor`]).
+//!
+//! # What "freeze" means for rotation
+//! While the attractor turns at rate ω, the port trails it by ω·B/K (for the
+//! lab's rotational gains, 100–200 N·m·s/rad over 40 N·m/rad, seconds of
+//! motion: ≈20° at a modest turning rate). Freezing the attractor where it
+//! stands on a torque-threshold exit therefore leaves that lag wound into
+//! the spring, and the port keeps turning into the contact: the torque goes
+//! on rising after the PTWL has said "limit reached". On a threshold exit
+//! the rotational part of the attractor is therefore put where the spring
+//! torque balances the measured contact torque (`e_rot = −K⁻¹ w`, the rule
+//! enable uses): the port is at rest, the torque stays at the value that
+//! ended the move instead of growing, and a following RWE or PTWL starts
+//! from the wrench the program's predicates saw. The translational part is
+//! left as it stands (its lag, v·B/K at the PTWL speeds, is a fraction of a
+//! millimetre, and it is what keeps an insertion's push on).
 
 use nalgebra::UnitQuaternion;
 use ptwl_common::command::{ExitReason, FlightTime, PoseTolerance, PtwlParams, WrenchThresholds};
 use ptwl_common::spatial::{Attractor, Base, Port, Pose, rotation_angle};
 
 use super::{Outcome, Sense, threshold_exit};
-use crate::admittance::TaskFrame;
+use crate::admittance::{self, Gains, TaskFrame};
+use ptwl_common::spatial::{Task, Wrench};
+
+/// The attractor a PTWL leaves behind on a threshold exit: its translation as
+/// it stands, its rotation where the spring torque balances the measured
+/// contact torque `w` (task axes), so the port comes to rest with the torque
+/// it has (module documentation, "What freeze means for rotation").
+pub fn frozen_attractor(
+    port: &Pose<Base, Port>,
+    attractor: &Pose<Base, Attractor>,
+    gains: &Gains,
+    task: &TaskFrame,
+    w: &Wrench<Task>,
+) -> Pose<Base, Attractor> {
+    let mut e = admittance::offset(port, attractor, task);
+    let balance = -(gains.stiffness.inverse() * w.to_vector());
+    for i in 3..6 {
+        e[i] = balance[i];
+    }
+    admittance::place(port, &e, task)
+}
 
 /// A running PTWL move.
 #[derive(Clone, Debug)]
@@ -179,6 +215,31 @@ mod tests {
             gains: &g,
         };
         assert_eq!(b.step(&s), Outcome::Exit(ExitReason::Reached));
+    }
+
+    #[test]
+    fn a_threshold_freeze_balances_the_measured_torque_and_keeps_the_push() {
+        let g = gains();
+        let port = port();
+        let task = TaskFrame::at_port(&port);
+        // The attractor 20° ahead about z (the lag of a turning PTWL) and
+        // 5 mm ahead along z (the push); the contact holds 2 N·m against it.
+        let ahead = admittance::place(
+            &port,
+            &nalgebra::Vector6::new(0.0, 0.0, 0.005, 0.0, 0.0, 20f64.to_radians()),
+            &task,
+        );
+        let w = Wrench::<Task>::new(Vector3::new(0.0, 0.0, -7.5), Vector3::new(0.0, 0.0, -2.0));
+        let frozen = frozen_attractor(&port, &ahead, &g, &task, &w);
+        let e = admittance::offset(&port, &frozen, &task);
+        // The spring torque equals the contact's: 2 N·m / 40 N·m/rad.
+        assert!((e[5] - 0.05).abs() < 1e-9, "{e}");
+        assert!(e[3].abs() < 1e-12 && e[4].abs() < 1e-12);
+        // The translation is untouched.
+        assert!((e[2] - 0.005).abs() < 1e-12);
+        // The port is at rest in rotation: the admittance's twist is zero.
+        let twist = admittance::desired_twist(&g, &e, &w).to_vector();
+        assert!(twist.fixed_rows::<3>(3).norm() < 1e-12, "{twist}");
     }
 
     #[test]
