@@ -608,7 +608,11 @@ impl Controller {
                     self.progress = progress;
                 }
                 Outcome::Exit(reason) => {
-                    if matches!(b, Active::Ptwl(_))
+                    // A move that ends on a wrench threshold leaves the
+                    // rotation at torque balance, not wound up by its lag
+                    // (see `ptwl::frozen_attractor`); a torsional dither
+                    // turning at its square wave's edge winds up the same.
+                    if matches!(b, Active::Ptwl(_) | Active::Dither(_))
                         && matches!(reason, ExitReason::Threshold { .. })
                     {
                         self.attractor = crate::behaviour::ptwl::frozen_attractor(
