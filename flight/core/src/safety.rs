@@ -197,17 +197,26 @@ mod tests {
         assert_eq!(s.hard_wrench_trip(t(20.0), &tz(3.0)), None);
         // The count restarts after a cycle under the limit; 30 ms over trips.
         for i in 0..8 {
-            assert_eq!(s.hard_wrench_trip(t(24.0 + 4.0 * f64::from(i)), &tz(-9.0)), None);
+            assert_eq!(
+                s.hard_wrench_trip(t(24.0 + 4.0 * f64::from(i)), &tz(-9.0)),
+                None
+            );
         }
         assert!(matches!(
             s.hard_wrench_trip(t(56.0), &tz(-9.0)),
-            Some(SafetyCause::HardWrenchLimit { axis: Axis6::Tz, .. })
+            Some(SafetyCause::HardWrenchLimit {
+                axis: Axis6::Tz,
+                ..
+            })
         ));
         // Far over the limit (a collision) trips on its first cycle.
         assert!(s.hard_wrench_trip(t(100.0), &tz(0.0)).is_none());
         assert!(matches!(
             s.hard_wrench_trip(t(104.0), &tz(12.5)),
-            Some(SafetyCause::HardWrenchLimit { axis: Axis6::Tz, .. })
+            Some(SafetyCause::HardWrenchLimit {
+                axis: Axis6::Tz,
+                ..
+            })
         ));
     }
 
