@@ -565,7 +565,7 @@ impl Controller {
     /// (ending the behaviour); the arm stays compliant to back out.
     fn check_hard_wrench(&mut self, out: &mut StepOutput, now: FlightTime, w_port: &Wrench<Port>) {
         if !matches!(self.latched, Some(SafetyCause::HardWrenchLimit { .. }))
-            && let Some(cause) = self.safety.hard_wrench(w_port)
+            && let Some(cause) = self.safety.hard_wrench_trip(now, w_port)
         {
             out.exit = self.end_behaviour(
                 now,
@@ -607,7 +607,24 @@ impl Controller {
                     self.attractor = attractor;
                     self.progress = progress;
                 }
-                Outcome::Exit(reason) => out.exit = self.end_behaviour(now, reason),
+                Outcome::Exit(reason) => {
+                    // A move that ends on a wrench threshold leaves the
+                    // rotation at torque balance, not wound up by its lag
+                    // (see `ptwl::frozen_attractor`); a torsional dither
+                    // turning at its square wave's edge winds up the same.
+                    if matches!(b, Active::Ptwl(_) | Active::Dither(_))
+                        && matches!(reason, ExitReason::Threshold { .. })
+                    {
+                        self.attractor = crate::behaviour::ptwl::frozen_attractor(
+                            port,
+                            &self.attractor,
+                            &self.active.gains,
+                            &self.task,
+                            w_task,
+                        );
+                    }
+                    out.exit = self.end_behaviour(now, reason);
+                }
             }
         }
     }
