@@ -97,7 +97,9 @@ fn every_shipped_scene_file_loads_drawn_and_nominal() {
         .filter(|p| p.extension().is_some_and(|e| e == "toml"))
         .collect();
     files.sort();
-    assert_eq!(files.len(), 10, "{files:?}");
+    // The ten scene kinds, and door-close and tool-retrieval: the door and
+    // the tool bay set up for the other direction of their task.
+    assert_eq!(files.len(), 12, "{files:?}");
     for path in &files {
         let text = std::fs::read_to_string(path).unwrap();
         for seed in 1..=5 {
