@@ -315,6 +315,10 @@ async fn session(
     Ok(outcome)
 }
 
+/// How long a run keeps printing flight's events after the last command
+/// reached its final stage.
+const EVENT_LINGER: Duration = Duration::from_millis(1000);
+
 /// Why a run stopped early.
 #[derive(Debug, thiserror::Error)]
 enum RunError {
@@ -432,9 +436,21 @@ async fn drive(
         }
     }
     wait_all_final(g, updates, deadline, log, &tickets, &watched).await?;
-    // Drain the updates already published so the last stages are printed.
-    while let Ok(u) = updates.try_recv() {
-        report(Ok(u), log, &tickets)?;
+    // Flight's last events (a program's final transition, the exit) travel
+    // beside the final report, not in order with it: linger a moment so
+    // they are printed too.
+    let linger = tokio::time::sleep(EVENT_LINGER);
+    tokio::pin!(linger);
+    loop {
+        tokio::select! {
+            u = updates.recv() => {
+                if matches!(u, Err(RecvError::Closed)) {
+                    break;
+                }
+                report(u, log, &tickets)?;
+            }
+            () = &mut linger => break,
+        }
     }
     let mut stages = Vec::new();
     for t in &watched {

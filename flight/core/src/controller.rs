@@ -610,9 +610,11 @@ impl Controller {
                 Outcome::Exit(reason) => {
                     // A move that ends on a wrench threshold leaves the
                     // rotation at torque balance, not wound up by its lag
-                    // (see `ptwl::frozen_attractor`); a torsional dither
-                    // turning at its square wave's edge winds up the same.
-                    if matches!(b, Active::Ptwl(_) | Active::Dither(_))
+                    // (see `ptwl::frozen_attractor`). A dither's exit keeps
+                    // its attractor: the twist it leaves is what frees a
+                    // wedged sleeve (scenes_insertion's tilted-sleeve test
+                    // stops seating when it is relaxed too).
+                    if matches!(b, Active::Ptwl(_))
                         && matches!(reason, ExitReason::Threshold { .. })
                     {
                         self.attractor = crate::behaviour::ptwl::frozen_attractor(

@@ -346,7 +346,14 @@ fn ptwl_over_threshold_at_start_exits_at_once() {
         exit.reason
     );
     assert!(exit.elapsed_s < 0.0041, "{}", exit.elapsed_s);
-    assert_eq!(*rig.ctl.attractor(), attractor, "nothing moved");
+    // Nothing moved (the rotation may come back as the same rotation's
+    // other quaternion, −q, from the torque-balance freeze).
+    let now = *rig.ctl.attractor();
+    assert_eq!(now.position(), attractor.position(), "nothing moved");
+    assert!(
+        now.rotation().angle_to(&attractor.rotation()) < 1e-9,
+        "nothing turned: {now:?} vs {attractor:?}"
+    );
 }
 
 #[test]

@@ -31,16 +31,18 @@ use crate::controller::Controller;
 pub(super) struct ProgramJob {
     pub(super) command: RunningCommand,
     runner: Runner,
+    /// The last state entered, for the end's report.
+    last_state: String,
     paused_by_operator: bool,
     paused_by_policy: bool,
 }
 
 impl ProgramJob {
-    /// The state the program is in, for messages.
+    /// The state the program is in (or ended from), for messages.
     fn state(&self) -> String {
         self.runner
             .current_state()
-            .unwrap_or(&self.runner.program().initial)
+            .unwrap_or(&self.last_state)
             .to_owned()
     }
 }
@@ -78,6 +80,7 @@ impl Executor {
                 name: "program",
                 started: now.flight,
             },
+            last_state: program.initial.clone(),
             runner,
             paused_by_operator: false,
             paused_by_policy: false,
@@ -219,9 +222,12 @@ impl Executor {
     ) {
         let mut after_transition = false;
         for o in out {
-            let Some(Job::Program(job)) = &self.running else {
+            let Some(Job::Program(job)) = &mut self.running else {
                 return;
             };
+            if let RunnerOutput::Entered { state, .. } = &o {
+                job.last_state.clone_from(state);
+            }
             let command = job.command.id;
             let is_transition = matches!(o, RunnerOutput::Transition { .. });
             match o {
