@@ -17,7 +17,8 @@
 //! `docs/programs.md`): it is checked whole, uploaded as one command and
 //! run on board, and the run succeeds only when the program ends in
 //! `success` (and, in a demo, the simulated cell agrees the task is done).
-//! `--json` prints one JSON object per line instead (see [`output`]).
+//! `--json` prints one JSON object per line instead (the format is
+//! described in `run/output.rs`).
 //!
 //! Link emulation (`--link PRESET` from `config/links.toml`) runs at this
 //! console on both directions, as in the delayed-link tests.
