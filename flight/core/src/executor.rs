@@ -271,7 +271,7 @@ impl Executor {
             );
         }
         if let Some(exit) = &out.exit {
-            self.exit(now, exit.clone(), ctl, link);
+            self.on_exit(now, exit.clone(), ctl, link);
         }
         while let Some(d) = link.take_urgent(now.link) {
             self.urgent(now, d, ctl, link);
@@ -281,20 +281,11 @@ impl Executor {
         self.telemetry(now, ctl, link);
     }
 
-    /// A behaviour ended outside [`step`](Self::step) (the runtime called
-    /// [`Controller::robot_fault`] or [`Controller::reset_session`]):
-    /// reports the command that was running, or tells its program.
+    /// A behaviour ended: inside [`step`](Self::step), or outside it (the
+    /// runtime called [`Controller::robot_fault`] or
+    /// [`Controller::reset_session`]). Reports the command that was
+    /// running, or tells its program.
     pub fn on_exit<L: ExecutorLink + ?Sized>(
-        &mut self,
-        now: Clocks,
-        exit: ExitCondition,
-        ctl: &mut Controller,
-        link: &mut L,
-    ) {
-        self.exit(now, exit, ctl, link);
-    }
-
-    fn exit<L: ExecutorLink + ?Sized>(
         &mut self,
         now: Clocks,
         exit: ExitCondition,
