@@ -11,6 +11,7 @@
 //! flight's executor and control core on an ideal arm at 250 Hz, and
 //! [`zenoh_tap`] a third party that records and injects frames.
 
+pub mod bench;
 pub mod link_rig;
 pub mod zenoh_tap;
 

@@ -374,6 +374,7 @@ impl Kinematics {
 
 /// `R ← R · Rot(axis k, θ)` given `s = sin θ`, `c = cos θ`: only the two
 /// columns orthogonal to the axis change.
+#[inline]
 fn rotate_right(rot: &mut Matrix3<f64>, k: usize, s: f64, c: f64) {
     let a = (k + 1) % 3;
     let b = (k + 2) % 3;

@@ -11,7 +11,7 @@
 //! motion) until no joint exceeds its speed limit and no joint moves further
 //! toward a limit than the slowdown zone allows.
 
-use nalgebra::{Matrix6, Vector6};
+use nalgebra::{Cholesky, Matrix6, U6, Vector6};
 use ptwl_common::spatial::{Base, JointRates, Joints, Twist};
 
 /// Per-joint limits the solver respects, radians and rad/s.
@@ -26,12 +26,48 @@ pub struct JointBounds {
 }
 
 /// Damped least-squares solver with speed and joint-limit scaling.
+///
+/// It keeps the last cycle's smallest singular direction of the Jacobian
+/// to warm-start the next cycle's estimate.
 #[derive(Clone, Debug)]
 pub struct RateSolver {
     bounds: JointBounds,
     sigma_threshold: f64,
     max_damping: f64,
     slowdown_rad: f64,
+    /// Unit estimate of the left singular vector of `σ_min`.
+    direction: Vector6<f64>,
+    /// Whether `direction` came from a previous cycle.
+    warm: bool,
+}
+
+/// Inverse iterations per cycle once warm: the direction moves little
+/// between cycles, and each iteration shrinks the error by `λ_min/λ_2`.
+const WARM_ITERATIONS: usize = 1;
+/// Iterations from the fixed starting direction on the first cycle.
+const COLD_ITERATIONS: usize = 24;
+
+/// `J Jᵀ`, filling the lower triangle and mirroring it (21 of the 36 dot
+/// products a general product would take).
+fn gram(j: &Matrix6<f64>) -> Matrix6<f64> {
+    let mut g = Matrix6::zeros();
+    for r in 0..6 {
+        for c in 0..=r {
+            let mut sum = 0.0;
+            for k in 0..6 {
+                sum += j[(r, k)] * j[(c, k)];
+            }
+            g[(r, c)] = sum;
+            g[(c, r)] = sum;
+        }
+    }
+    g
+}
+
+/// A start with a component along every axis, so no singular direction is
+/// orthogonal to it.
+fn cold_direction() -> Vector6<f64> {
+    Vector6::new(1.0, 0.9, 0.8, 0.7, 0.6, 0.5).normalize()
 }
 
 /// The solver's answer with what shaped it, for telemetry and tests.
@@ -62,6 +98,8 @@ impl RateSolver {
             sigma_threshold,
             max_damping,
             slowdown_rad,
+            direction: cold_direction(),
+            warm: false,
         }
     }
 
@@ -72,31 +110,38 @@ impl RateSolver {
 
     /// Joint rates that realise `twist` (the port's twist in base axes, with
     /// `jacobian` taken at the port) as closely as the limits allow.
-    pub fn solve(&self, jacobian: &Matrix6<f64>, twist: &Twist<Base>, q: &Joints) -> RateSolution {
+    ///
+    /// `q̇ = Jᵀ (J Jᵀ + λ² I)⁻¹ t`, solved by a Cholesky factorisation of the
+    /// 6×6 `J Jᵀ`: the same answer as the SVD form of damped least squares
+    /// at a fraction of the cost, with no allocation. `σ_min` comes from
+    /// inverse iteration on the same factor, warm-started from the last
+    /// cycle's singular direction (the arm moves little in 4 ms, so one
+    /// iteration a cycle keeps it converged).
+    pub fn solve(
+        &mut self,
+        jacobian: &Matrix6<f64>,
+        twist: &Twist<Base>,
+        q: &Joints,
+    ) -> RateSolution {
         let t = twist.to_vector();
-        let svd = jacobian.svd(true, true);
-        let sigma_min = svd.singular_values.min();
+        let jjt = gram(jacobian);
+        let factor = jjt.cholesky();
+        let sigma_min = self.smallest_singular_value(&jjt, factor.as_ref());
         let damping = if sigma_min >= self.sigma_threshold {
             0.0
         } else {
             let r = sigma_min / self.sigma_threshold;
             self.max_damping * (1.0 - r * r).sqrt()
         };
-        let lambda2 = damping * damping;
-        let (u, v_t) = match (svd.u, svd.v_t) {
-            (Some(u), Some(v_t)) => (u, v_t),
-            _ => return self.stopped(sigma_min, damping),
+        let damped = if damping == 0.0 {
+            factor
+        } else {
+            (jjt + Matrix6::identity() * (damping * damping)).cholesky()
         };
-        let ut = u.transpose() * t;
-        let mut scaled = Vector6::zeros();
-        for i in 0..6 {
-            let s = svd.singular_values[i];
-            let denom = s * s + lambda2;
-            if denom > 1e-300 {
-                scaled[i] = ut[i] * s / denom;
-            }
-        }
-        let rates = v_t.transpose() * scaled;
+        let Some(damped) = damped else {
+            return self.stopped(sigma_min, damping);
+        };
+        let rates = jacobian.transpose() * damped.solve(&t);
         if !rates.iter().all(|v| v.is_finite()) {
             return self.stopped(sigma_min, damping);
         }
@@ -107,6 +152,48 @@ impl RateSolver {
             damping,
             scale,
             limiting_joint,
+        }
+    }
+
+    /// `σ_min(J) = √λ_min(J Jᵀ)` by inverse iteration on the Cholesky factor
+    /// of `J Jᵀ` (zero when `J Jᵀ` is not positive definite: `J` is
+    /// singular to working precision).
+    ///
+    /// The estimate is the Rayleigh quotient, whose error is the square of
+    /// the iterate's angle to the true direction: converged to working
+    /// precision after the cold start's iterations, and kept there by the
+    /// warm ones.
+    fn smallest_singular_value(
+        &mut self,
+        jjt: &Matrix6<f64>,
+        factor: Option<&Cholesky<f64, U6>>,
+    ) -> f64 {
+        let Some(factor) = factor else {
+            return 0.0;
+        };
+        let iterations = if self.warm {
+            WARM_ITERATIONS
+        } else {
+            COLD_ITERATIONS
+        };
+        let mut x = self.direction;
+        for _ in 0..iterations {
+            let y = factor.solve(&x);
+            let n = y.norm();
+            if !(n.is_finite() && n > 0.0) {
+                break;
+            }
+            x = y / n;
+        }
+        let lambda = x.dot(&(jjt * x));
+        if lambda.is_finite() && x.iter().all(|v| v.is_finite()) {
+            self.direction = x;
+            self.warm = true;
+            lambda.max(0.0).sqrt()
+        } else {
+            self.direction = cold_direction();
+            self.warm = false;
+            0.0
         }
     }
 
@@ -166,6 +253,109 @@ mod tests {
             0.03,
             0.1,
         )
+    }
+
+    /// The damped least-squares answer by full SVD, as the solver computed
+    /// it before the Cholesky form: the reference the fast path must match.
+    fn svd_reference(s: &RateSolver, j: &Matrix6<f64>, t: &Vector6<f64>) -> (f64, Vector6<f64>) {
+        let svd = j.svd(true, true);
+        let sigma_min = svd.singular_values.min();
+        let damping = if sigma_min >= s.sigma_threshold {
+            0.0
+        } else {
+            let r = sigma_min / s.sigma_threshold;
+            s.max_damping * (1.0 - r * r).sqrt()
+        };
+        let (u, v_t) = (svd.u.unwrap(), svd.v_t.unwrap());
+        let ut = u.transpose() * t;
+        let scaled = Vector6::from_fn(|i, _| {
+            let sv = svd.singular_values[i];
+            ut[i] * sv / (sv * sv + damping * damping)
+        });
+        (sigma_min, v_t.transpose() * scaled)
+    }
+
+    /// The IRB120's port Jacobian along a slow sweep through its workspace
+    /// and across the wrist singularity (q5 through zero), cycle by cycle
+    /// as the controller would see it.
+    fn irb120_walk() -> impl Iterator<Item = Matrix6<f64>> {
+        let kin = crate::kinematics::Kinematics::new(
+            &ptwl_common::config::robot::RobotDescription::irb120(),
+        )
+        .expect("irb120 kinematics");
+        (0..2000).map(move |k| {
+            let s = k as f64 * 0.004;
+            let q = Joints::from_degrees([
+                10.0 * s.sin(),
+                20.0 + 5.0 * s,
+                15.0 - 3.0 * s,
+                30.0 * (0.5 * s).cos(),
+                12.0 - 3.0 * s,
+                -20.0 + s,
+            ]);
+            kin.evaluate(&q).jacobian
+        })
+    }
+
+    #[test]
+    fn matches_the_svd_form_along_a_walk_through_a_singularity() {
+        let mut fast = RateSolver::new(
+            JointBounds {
+                lower: Vector6::repeat(-10.0),
+                upper: Vector6::repeat(10.0),
+                max_speed: Vector6::repeat(1e6),
+            },
+            0.04,
+            0.03,
+            0.1,
+        );
+        let t = Vector6::new(0.02, -0.01, 0.015, 0.1, -0.05, 0.2);
+        let twist = Twist::<Base>::new(
+            Vector3::new(t[0], t[1], t[2]),
+            Vector3::new(t[3], t[4], t[5]),
+        );
+        let (mut damped, mut free) = (0, 0);
+        for j in irb120_walk() {
+            let (sigma, rates) = svd_reference(&fast, &j, &t);
+            let got = fast.solve(&j, &twist, &Joints::default());
+            assert!(
+                (got.sigma_min - sigma).abs() <= 1e-12 + 1e-7 * sigma,
+                "σ_min {} against the SVD's {sigma}",
+                got.sigma_min
+            );
+            let tol = 1e-6 * rates.amax().max(1.0);
+            assert!(
+                (got.rates.0 - rates).amax() <= tol,
+                "rates {:?} against the SVD's {rates:?}",
+                got.rates.0
+            );
+            if got.damping > 0.0 {
+                damped += 1
+            } else {
+                free += 1
+            }
+        }
+        assert!(
+            damped > 50 && free > 50,
+            "the walk must cross the singularity: {damped} damped, {free} free"
+        );
+    }
+
+    #[test]
+    fn a_cold_start_on_a_fresh_pose_is_already_accurate() {
+        for j in irb120_walk().step_by(97) {
+            let (sigma, _) = svd_reference(&solver(), &j, &Vector6::zeros());
+            let got = solver().solve(
+                &j,
+                &Twist::<Base>::new(Vector3::x() * 0.01, Vector3::zeros()),
+                &Joints::default(),
+            );
+            assert!(
+                (got.sigma_min - sigma).abs() <= 1e-12 + 1e-7 * sigma,
+                "{} vs {sigma}",
+                got.sigma_min
+            );
+        }
     }
 
     #[test]

@@ -66,4 +66,5 @@ pub mod scenes;
 pub mod sensor;
 pub mod servo;
 pub mod sweep;
+pub mod throughput;
 pub mod trial;
