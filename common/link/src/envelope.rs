@@ -59,12 +59,14 @@ pub use crate::ids::{CommandId, ConsoleId, FlightEpoch, InvalidConsoleId, Lane, 
 #[doc(no_inline)]
 pub use crate::resync::{QueueEntry, ResyncRequest, ResyncResponse};
 #[doc(no_inline)]
-pub use crate::telemetry::TelemetryFrame;
+pub use crate::telemetry::{TelemetryBatch, TelemetryFrame};
 
 /// First two bytes of every frame.
 pub const MAGIC: [u8; 2] = *b"PL";
 /// The wire version this build speaks. Bump on any incompatible change.
-pub const WIRE_VERSION: u8 = 1;
+/// Version 2: telemetry travels in batches ([`TelemetryBatch`]) instead of
+/// one sample per frame.
+pub const WIRE_VERSION: u8 = 2;
 /// Largest frame accepted or produced, bytes.
 pub const MAX_FRAME_BYTES: usize = 64 * 1024;
 /// Magic plus version.
@@ -103,8 +105,8 @@ pub enum Message {
     ResyncResponse(ResyncResponse),
     /// Flight → ground.
     AuthorityReply(AuthorityReply),
-    /// Flight → ground.
-    Telemetry(TelemetryFrame),
+    /// Flight → ground: several samples (see [`crate::telemetry::batch`]).
+    Telemetry(TelemetryBatch),
     /// Flight → ground.
     Events(EventBatch),
 }
@@ -228,7 +230,10 @@ impl Message {
             }
             Message::ResyncResponse(r) => finite("resync_response.sent_at", r.sent_at),
             Message::AuthorityReply(r) => finite("authority_reply.sent_at", r.sent_at),
-            Message::Telemetry(t) => finite("telemetry.sent_at", t.sent_at),
+            Message::Telemetry(t) => {
+                finite("telemetry.sent_at", t.sent_at)?;
+                t.check().map_err(|e| WireError::Invalid(e.to_string()))
+            }
             Message::Events(b) => b.events.iter().try_for_each(|e| finite("event.at", e.at)),
         }
     }
@@ -457,7 +462,7 @@ mod tests {
         // echo None, tag None.
         let expected: Vec<u8> = [
             &b"PL"[..],
-            &[1, 2, 5],
+            &[WIRE_VERSION, 2, 5],
             b"ops-1",
             &[7, 3],
             &1.5f64.to_le_bytes(),
@@ -507,7 +512,7 @@ mod tests {
             e,
             WireError::UnknownVersion {
                 found: 9,
-                supported: 1
+                supported: WIRE_VERSION
             }
         );
         assert!(e.to_string().contains("version 9 is not supported"));
@@ -589,7 +594,7 @@ mod tests {
         #[test]
         fn random_bytes_never_panic(bytes in proptest::collection::vec(any::<u8>(), 0..300)) {
             let _ = decode(&bytes);
-            let mut framed = b"PL\x01".to_vec();
+            let mut framed = vec![b'P', b'L', WIRE_VERSION];
             framed.extend_from_slice(&bytes);
             let _ = decode(&framed);
         }

@@ -34,7 +34,7 @@ pub trait ExecutorLink {
     fn abort_queued(&mut self, now: LinkTime, reason: &str);
     /// An event for every console.
     fn log_event(&mut self, now: LinkTime, kind: EventKind);
-    /// The newest telemetry sample.
+    /// A telemetry sample, taken at the executor's telemetry rate.
     fn offer_telemetry(&mut self, now: LinkTime, sample: Telemetry);
     /// Health of the link to the console holding authority.
     fn health(&mut self, now: LinkTime) -> LinkHealth;
@@ -81,9 +81,9 @@ impl ExecutorLink for FlightLink {
         FlightLink::log_event(self, now, kind);
     }
 
-    fn offer_telemetry(&mut self, _now: LinkTime, mut sample: Telemetry) {
+    fn offer_telemetry(&mut self, now: LinkTime, mut sample: Telemetry) {
         sample.queue.queued = self.receiver().queued_len() as u32;
-        FlightLink::offer_telemetry(self, sample);
+        FlightLink::offer_telemetry(self, now, sample);
     }
 
     fn health(&mut self, now: LinkTime) -> LinkHealth {

@@ -2,7 +2,7 @@
 //!
 //! Composes authentication, the command receiver, the authority arbiter,
 //! the event log, per-console link monitors and heartbeats, and telemetry
-//! decimation, so the flight driver's whole job is: call [`FlightLink::handle`]
+//! batching, so the flight driver's whole job is: call [`FlightLink::handle`]
 //! with each received frame, publish what [`FlightLink::poll`] returns
 //! (telemetry and heartbeats best effort, the rest reliably), and sleep
 //! until [`FlightLink::next_deadline`]. The executor talks to the same
@@ -11,7 +11,7 @@
 //! misdirected, replayed) becomes an event rather than an error, since
 //! there is nobody on flight to return an error to.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, VecDeque};
 
 use serde::{Deserialize, Serialize};
 
@@ -28,7 +28,7 @@ use crate::receiver::{
 };
 use crate::resync::ResyncResponse;
 use crate::status::{LinkHealth, LinkMonitor, LinkStatus, MonitorConfig};
-use crate::telemetry::{Telemetry, TelemetryFrame};
+use crate::telemetry::{MAX_BATCH_SAMPLES, Telemetry, TelemetryBatch};
 
 /// Kept at the path they had when flight defined them; they are
 /// [`crate::envelope`]'s, shared with the ground endpoint.
@@ -45,10 +45,16 @@ pub struct FlightLinkConfig {
     pub monitor: MonitorConfig,
     /// Command authority.
     pub authority: AuthorityConfig,
-    /// Telemetry rate to ground, Hz (decimated from the control rate;
-    /// default 50 Hz): smooth plots of contact transients, about 12 kB/s;
-    /// lower it on a slow link.
+    /// Telemetry rate to ground, Hz: how often the executor takes a sample
+    /// (default 50 Hz, smooth plots of contact transients). Every sample
+    /// is sent: the link batches, it does not decimate again. About
+    /// 3 kB/s at 50 Hz; lower it on a slow link.
     pub telemetry_rate_hz: f64,
+    /// How long samples wait to share a frame, s (default 0.2 s: 10
+    /// samples a frame at 50 Hz). Longer saves the per-frame overhead
+    /// (header, tag, the batch's first absolute sample) on a slow link at
+    /// the price of that much more latency; 0 sends each sample alone.
+    pub telemetry_batch_s: f64,
     /// Events kept for consoles that missed them.
     pub event_log_capacity: usize,
 }
@@ -60,6 +66,7 @@ impl Default for FlightLinkConfig {
             monitor: MonitorConfig::default(),
             authority: AuthorityConfig::default(),
             telemetry_rate_hz: 50.0,
+            telemetry_batch_s: 0.2,
             event_log_capacity: 1024,
         }
     }
@@ -73,6 +80,7 @@ impl Validate for FlightLinkConfig {
             .validate()
             .map_err(|e| e.under("authority"))?;
         check_range("telemetry_rate_hz", self.telemetry_rate_hz, 0.01, 250.0)?;
+        check_range("telemetry_batch_s", self.telemetry_batch_s, 0.0, 10.0)?;
         let c = self.event_log_capacity;
         if !(16..=1_000_000).contains(&c) {
             return Err(Invalid::new(
@@ -103,9 +111,14 @@ pub struct FlightLink {
     events: EventLog,
     peers: BTreeMap<ConsoleId, Peer>,
     outbox: Vec<(Destination, Message)>,
-    telemetry: Option<Telemetry>,
+    /// Samples offered and not sent yet, with their offer times.
+    telemetry: VecDeque<(LinkTime, Telemetry)>,
+    /// Samples sent (the last sample number).
     telemetry_seq: u64,
-    next_telemetry_at: LinkTime,
+    /// Samples dropped because more waited than a batch period can hold.
+    telemetry_dropped: u64,
+    /// The next batch slot: `batch_origin + k · telemetry_batch_s`.
+    next_batch_at: LinkTime,
 }
 
 impl FlightLink {
@@ -132,9 +145,10 @@ impl FlightLink {
             events,
             peers: BTreeMap::new(),
             outbox: Vec::new(),
-            telemetry: None,
+            telemetry: VecDeque::new(),
             telemetry_seq: 0,
-            next_telemetry_at: now,
+            telemetry_dropped: 0,
+            next_batch_at: now,
             cfg,
         }
     }
@@ -266,7 +280,8 @@ impl FlightLink {
     }
 
     /// Everything to send now, sealed: answers to what came in, stage
-    /// reports, heartbeats, new events and telemetry at its rate. Call
+    /// reports, heartbeats, new events and, each batch period, the
+    /// telemetry samples offered since the last batch. Call
     /// after every [`handle`](Self::handle) and every executor call
     /// ([`take_next`](Self::take_next), [`report`](Self::report),
     /// [`log_event`](Self::log_event), …), and when
@@ -388,22 +403,35 @@ impl FlightLink {
             .collect()
     }
 
-    /// The newest telemetry sample, when one is offered and the rate
-    /// allows.
-    fn telemetry_due(&mut self, now: LinkTime) -> Option<(Destination, Message)> {
-        if now < self.next_telemetry_at {
-            return None;
+    /// The samples offered since the last batch, when the batch slot has
+    /// come: one frame per [`MAX_BATCH_SAMPLES`]. Slots are on a grid,
+    /// like the executor's sample slots, so a late poll does not push the
+    /// next batch back; a slot that passed with nothing to send is
+    /// skipped, and a sample offered after it goes at the next poll.
+    fn telemetry_due(&mut self, now: LinkTime) -> Vec<(Destination, Message)> {
+        if self.telemetry.is_empty() || now < self.next_batch_at {
+            return Vec::new();
         }
-        let sample = self.telemetry.take()?;
-        self.telemetry_seq += 1;
-        self.next_telemetry_at = now.plus(1.0 / self.cfg.telemetry_rate_hz);
-        let frame = TelemetryFrame {
-            flight_epoch: self.epoch,
-            seq: self.telemetry_seq,
-            sent_at: now,
-            sample,
-        };
-        Some((Destination::AllConsoles, Message::Telemetry(frame)))
+        let period = self.cfg.telemetry_batch_s;
+        if period > 0.0 {
+            let behind = (now.since(self.next_batch_at) / period).floor() + 1.0;
+            self.next_batch_at = self.next_batch_at.plus(behind * period);
+        }
+        let samples: Vec<(LinkTime, Telemetry)> = self.telemetry.drain(..).collect();
+        samples
+            .chunks(MAX_BATCH_SAMPLES)
+            .map(|chunk| {
+                let batch = TelemetryBatch::pack(self.epoch, self.telemetry_seq + 1, now, chunk);
+                self.telemetry_seq += chunk.len() as u64;
+                (Destination::AllConsoles, Message::Telemetry(batch))
+            })
+            .collect()
+    }
+
+    /// Samples dropped because more were offered within a batch period
+    /// than it can hold (see [`offer_telemetry`](Self::offer_telemetry)).
+    pub fn telemetry_dropped(&self) -> u64 {
+        self.telemetry_dropped
     }
 
     /// Seals each message; one that cannot be encoded becomes an event.
@@ -436,8 +464,8 @@ impl FlightLink {
             d = earliest(d, Some(p.next_hb_at));
             d = earliest(d, p.monitor.next_deadline());
         }
-        if self.telemetry.is_some() {
-            d = earliest(d, Some(self.next_telemetry_at));
+        if !self.telemetry.is_empty() {
+            d = earliest(d, Some(self.next_batch_at.max(now)));
         }
         d
     }
@@ -481,10 +509,18 @@ impl FlightLink {
         self.events.push(now, kind)
     }
 
-    /// Offers the newest telemetry sample; the link sends the newest one
-    /// at the configured rate and drops the rest.
-    pub fn offer_telemetry(&mut self, sample: Telemetry) {
-        self.telemetry = Some(sample);
+    /// Offers a telemetry sample taken at `now`: it goes with the next
+    /// batch. The executor offers at the telemetry rate; the link sends
+    /// every sample. Should more wait than four batch periods at that rate
+    /// (the driver was not polled), the oldest are dropped and counted.
+    pub fn offer_telemetry(&mut self, now: LinkTime, sample: Telemetry) {
+        let per_batch = self.cfg.telemetry_rate_hz * self.cfg.telemetry_batch_s;
+        let cap = ((4.0 * per_batch).ceil() as usize).max(MAX_BATCH_SAMPLES);
+        while self.telemetry.len() >= cap {
+            self.telemetry.pop_front();
+            self.telemetry_dropped += 1;
+        }
+        self.telemetry.push_back((now, sample));
     }
 
     /// Health of the link to the console holding authority (or, with no
@@ -609,38 +645,127 @@ mod tests {
         );
     }
 
-    #[test]
-    fn telemetry_is_decimated_to_the_configured_rate_newest_first() {
+    /// A 64-bit LCG in `[-1, 1)`: deterministic jitter without a crate.
+    fn jitter(state: &mut u64) -> f64 {
+        *state = state
+            .wrapping_mul(6_364_136_223_846_793_005)
+            .wrapping_add(1_442_695_040_888_963_407);
+        (*state >> 11) as f64 / (1u64 << 52) as f64 - 1.0
+    }
+
+    /// Flight offering samples on the executor's 50 Hz grid and polled at
+    /// jittered times (a driver that wakes late, or early for other
+    /// frames), for `secs`: the batches it sent, opened.
+    fn run_batches(cfg: FlightLinkConfig, secs: f64, seed: u64) -> Vec<TelemetryBatch> {
         let auth = Authenticator::keyed(LinkKey::from_bytes([3; 32]));
-        let mut f = FlightLink::new(
-            LinkTime::from_secs(0.0),
-            FlightEpoch(1),
-            auth.clone(),
-            FlightLinkConfig {
-                telemetry_rate_hz: 5.0,
-                ..FlightLinkConfig::default()
-            },
-        );
-        let mut frames = Vec::new();
-        for i in 0..=250 {
-            let now = LinkTime::from_secs(i as f64 / 250.0);
-            f.offer_telemetry(Telemetry::at_rest(
-                ptwl_common::command::FlightTime::from_secs(now.secs()),
-            ));
-            for o in f.poll(now) {
-                if let Ok(Message::Telemetry(t)) = auth.open(&o.bytes) {
+        let cfg_batch = cfg.telemetry_batch_s;
+        let mut f = FlightLink::new(LinkTime::ZERO, FlightEpoch(1), auth.clone(), cfg);
+        let mut rng = seed;
+        let mut batches = Vec::new();
+        let mut k = 0u64;
+        let mut t = 0.0;
+        while t < secs {
+            // Offer every sample due by now, then poll.
+            while (k as f64) / 50.0 <= t {
+                let taken = ptwl_common::command::FlightTime::from_secs(k as f64 / 50.0);
+                f.offer_telemetry(LinkTime::from_secs(t), Telemetry::at_rest(taken));
+                k += 1;
+            }
+            for o in f.poll(LinkTime::from_secs(t)) {
+                if let Ok(Message::Telemetry(b)) = auth.open(&o.bytes) {
                     assert_eq!(o.to, Destination::AllConsoles);
-                    frames.push(t);
+                    batches.push(b);
                 }
             }
+            t += 0.004 + 0.0035 * jitter(&mut rng);
         }
-        assert_eq!(frames.len(), 5, "5 Hz over 1 s (t = 0, 0.2, …, 0.8)");
-        // Each frame carries the sample offered last before it was sent.
-        for t in &frames {
-            assert_eq!(t.sample.flight_time.secs(), t.sent_at.secs());
+        // What waits for its batch goes at the next slot.
+        for o in f.poll(LinkTime::from_secs(t + cfg_batch)) {
+            if let Ok(Message::Telemetry(b)) = auth.open(&o.bytes) {
+                batches.push(b);
+            }
         }
-        let seqs: Vec<u64> = frames.iter().map(|t| t.seq).collect();
-        assert_eq!(seqs, vec![1, 2, 3, 4, 5]);
+        assert_eq!(
+            batches.iter().map(TelemetryBatch::len).sum::<usize>() as u64,
+            k,
+            "every sample offered was sent"
+        );
+        batches
+    }
+
+    #[test]
+    fn every_offered_sample_is_sent_once_in_order_in_batches() {
+        for seed in [1, 2, 3] {
+            let batches = run_batches(FlightLinkConfig::default(), 100.0, seed);
+            let frames: Vec<_> = batches.iter().flat_map(|b| b.unpack().unwrap()).collect();
+            // 0, 0.02, …, up to the last poll before 100 s.
+            assert!((frames.len() as i64 - 5000).abs() <= 1, "{}", frames.len());
+            for (i, fr) in frames.iter().enumerate() {
+                assert_eq!(fr.seq, i as u64 + 1, "numbered without gaps");
+                let want = i as f64 / 50.0;
+                assert!((fr.sample.flight_time.secs() - want).abs() < 1e-6);
+                // Waited at most a batch period, plus a late poll (but
+                // for the last batch, flushed at the end).
+                let age = fr.age_at_send_s;
+                let flushed = i >= frames.len() - batches.last().unwrap().len();
+                assert!(
+                    flushed || (0.0..0.2 + 0.008).contains(&age),
+                    "sample {i}: {age} s"
+                );
+            }
+            // A batch every 0.2 s on a grid: 500 in 100 s, ± the ends.
+            assert!((batches.len() as i64 - 501).abs() <= 1, "{}", batches.len());
+        }
+    }
+
+    #[test]
+    fn a_zero_batch_period_sends_each_sample_at_the_next_poll() {
+        let cfg = FlightLinkConfig {
+            telemetry_batch_s: 0.0,
+            ..FlightLinkConfig::default()
+        };
+        let batches = run_batches(cfg, 10.0, 9);
+        assert!(batches.iter().all(|b| b.len() == 1));
+        assert!((batches.len() as i64 - 500).abs() <= 1, "{}", batches.len());
+    }
+
+    #[test]
+    fn unpolled_samples_are_bounded_and_counted() {
+        let auth = Authenticator::keyed(LinkKey::from_bytes([3; 32]));
+        let mut f = FlightLink::new(
+            LinkTime::ZERO,
+            FlightEpoch(1),
+            auth.clone(),
+            FlightLinkConfig::default(),
+        );
+        for i in 0..1000 {
+            let t = i as f64 / 50.0;
+            f.offer_telemetry(
+                LinkTime::from_secs(t),
+                Telemetry::at_rest(ptwl_common::command::FlightTime::from_secs(t)),
+            );
+        }
+        assert_eq!(f.telemetry_dropped(), 1000 - MAX_BATCH_SAMPLES as u64);
+        assert_eq!(
+            f.next_deadline(LinkTime::from_secs(20.0)),
+            Some(LinkTime::from_secs(20.0))
+        );
+        let sent: Vec<TelemetryBatch> = f
+            .poll(LinkTime::from_secs(20.0))
+            .into_iter()
+            .filter_map(|o| match auth.open(&o.bytes) {
+                Ok(Message::Telemetry(b)) => Some(b),
+                _ => None,
+            })
+            .collect();
+        assert_eq!(sent.len(), 1);
+        let frames = sent[0].unpack().unwrap();
+        assert_eq!(frames.len(), MAX_BATCH_SAMPLES);
+        assert_eq!(
+            frames[0].sample.flight_time.secs(),
+            (1000 - 64) as f64 / 50.0,
+            "newest kept"
+        );
     }
 
     #[test]
@@ -654,5 +779,10 @@ mod tests {
             ..FlightLinkConfig::default()
         };
         assert_eq!(c.validate().unwrap_err().key, "telemetry_rate_hz");
+        let c = FlightLinkConfig {
+            telemetry_batch_s: -0.1,
+            ..FlightLinkConfig::default()
+        };
+        assert_eq!(c.validate().unwrap_err().key, "telemetry_batch_s");
     }
 }

@@ -1,7 +1,8 @@
 //! A ground console's link endpoint: bytes in, bytes out, time passed in.
 //!
 //! Composes authentication, the command sender, the authority client, the
-//! event inbox, the link monitor and heartbeats, and the latest telemetry,
+//! event inbox, the link monitor and heartbeats, and telemetry (every
+//! sample unpacked from its batch, and the newest),
 //! so the console's driver only moves frames and the TUI reads state from
 //! one value. Problems with incoming frames become [`GroundNotice`]s for
 //! the operator; flight's own events arrive through [`GroundLink::drain_events`].
@@ -18,7 +19,7 @@ use crate::heartbeat::{FlightHeartbeat, GroundHeartbeat, HeartbeatTimes};
 use crate::ids::{ConsoleId, FlightEpoch, SessionId};
 use crate::sender::{CommandSender, SenderInput, SenderNotice, SenderOutput, Ticket};
 use crate::status::{LinkMonitor, LinkStatus, MonitorConfig};
-use crate::telemetry::TelemetryFrame;
+use crate::telemetry::{TelemetryBatch, TelemetryFrame};
 use ptwl_common::command::{Command, CommandError};
 use ptwl_common::config::{Invalid, Validate};
 
@@ -105,10 +106,10 @@ impl std::fmt::Display for GroundNotice {
     }
 }
 
-/// The newest telemetry frame and when it arrived.
+/// One telemetry sample and when the batch carrying it arrived.
 #[derive(Clone, Debug, PartialEq)]
 pub struct ReceivedTelemetry {
-    /// The frame.
+    /// The sample, its number and send time.
     pub frame: TelemetryFrame,
     /// Arrival time (ground clock).
     pub received_at: LinkTime,
@@ -117,11 +118,11 @@ pub struct ReceivedTelemetry {
 /// How old a telemetry sample is, by the two estimates.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct TelemetryAge {
-    /// now − send time: exact with synchronised clocks, wrong by the clock
-    /// offset without.
+    /// now − send time, plus how long the sample waited for its batch:
+    /// exact with synchronised clocks, wrong by the clock offset without.
     pub synced_clocks_s: f64,
-    /// Time since arrival plus half the round trip: needs no clock sync,
-    /// assumes a symmetric path.
+    /// Time since arrival plus half the round trip, plus the wait for the
+    /// batch: needs no clock sync, assumes a symmetric path.
     pub from_round_trip_s: Option<f64>,
 }
 
@@ -141,6 +142,7 @@ pub struct GroundLink {
     flight_epoch: Option<FlightEpoch>,
     flight_authenticated: Option<bool>,
     telemetry: Option<ReceivedTelemetry>,
+    new_telemetry: std::collections::VecDeque<ReceivedTelemetry>,
     notices: Vec<GroundNotice>,
     was_lost: bool,
 }
@@ -169,6 +171,7 @@ impl GroundLink {
             flight_epoch: None,
             flight_authenticated: None,
             telemetry: None,
+            new_telemetry: std::collections::VecDeque::new(),
             notices: Vec::new(),
             was_lost: false,
         }
@@ -245,7 +248,7 @@ impl GroundLink {
                 self.saw_epoch(now, r.flight_epoch);
                 self.authority.handle(&r);
             }
-            Message::Telemetry(t) => self.on_telemetry(now, t),
+            Message::Telemetry(t) => self.on_telemetry(now, &t),
             Message::Events(b) => {
                 self.saw_epoch(now, b.flight_epoch);
                 self.inbox.on_batch(now, &b);
@@ -274,20 +277,42 @@ impl GroundLink {
         self.flight_authenticated = Some(hb.authenticated);
     }
 
-    /// A telemetry frame: kept when newer than the one held.
-    fn on_telemetry(&mut self, now: LinkTime, t: TelemetryFrame) {
-        self.saw_epoch(now, t.flight_epoch);
-        let newer = self.telemetry.as_ref().is_none_or(|old| {
-            t.flight_epoch > old.frame.flight_epoch
-                || (t.flight_epoch == old.frame.flight_epoch && t.seq > old.frame.seq)
-        });
-        if newer {
-            self.telemetry = Some(ReceivedTelemetry {
-                frame: t,
-                received_at: now,
+    /// A telemetry batch: each sample newer than the newest held is kept
+    /// for [`drain_telemetry`](Self::drain_telemetry), and the last
+    /// becomes the newest. A batch that does not unpack is refused.
+    fn on_telemetry(&mut self, now: LinkTime, batch: &TelemetryBatch) {
+        self.saw_epoch(now, batch.flight_epoch);
+        let frames = match batch.unpack() {
+            Ok(f) => f,
+            Err(e) => {
+                self.notices
+                    .push(GroundNotice::FrameRejected(e.to_string()));
+                return;
+            }
+        };
+        for frame in frames {
+            let newer = self.telemetry.as_ref().is_none_or(|old| {
+                frame.flight_epoch > old.frame.flight_epoch
+                    || (frame.flight_epoch == old.frame.flight_epoch && frame.seq > old.frame.seq)
             });
+            if !newer {
+                continue;
+            }
+            let t = ReceivedTelemetry {
+                frame,
+                received_at: now,
+            };
+            if self.new_telemetry.len() >= Self::NEW_TELEMETRY_MAX {
+                self.new_telemetry.pop_front();
+            }
+            self.new_telemetry.push_back(t.clone());
+            self.telemetry = Some(t);
         }
     }
+
+    /// Samples [`drain_telemetry`](Self::drain_telemetry) keeps for a
+    /// caller that does not drain: a minute at 50 Hz; older ones go.
+    const NEW_TELEMETRY_MAX: usize = 3000;
 
     /// Everything to send now, sealed, for flight: commands and their
     /// retransmissions, confirmations, resync, authority and event
@@ -438,20 +463,30 @@ impl GroundLink {
         self.flight_authenticated
     }
 
-    /// The newest telemetry.
+    /// The newest telemetry sample.
     pub fn latest_telemetry(&self) -> Option<&ReceivedTelemetry> {
         self.telemetry.as_ref()
+    }
+
+    /// Every telemetry sample received since the last call, oldest first,
+    /// each once (a batch brings several at a time). Call after
+    /// [`handle`](Self::handle); up to a minute's worth is kept for a
+    /// caller that only reads [`latest_telemetry`](Self::latest_telemetry).
+    #[must_use = "drained samples are gone from the link; show or record them"]
+    pub fn drain_telemetry(&mut self) -> Vec<ReceivedTelemetry> {
+        self.new_telemetry.drain(..).collect()
     }
 
     /// Age of the newest telemetry sample.
     pub fn telemetry_age(&self, now: LinkTime) -> Option<TelemetryAge> {
         let t = self.telemetry.as_ref()?;
+        let waited = t.frame.age_at_send_s;
         Some(TelemetryAge {
-            synced_clocks_s: now.since(t.frame.sent_at),
+            synced_clocks_s: now.since(t.frame.sent_at) + waited,
             from_round_trip_s: self
                 .monitor
                 .round_trip_s()
-                .map(|rtt| now.since(t.received_at) + rtt / 2.0),
+                .map(|rtt| now.since(t.received_at) + rtt / 2.0 + waited),
         })
     }
 

@@ -1,10 +1,19 @@
-//! The telemetry sample flight sends, decimated, to every console.
+//! The telemetry sample flight sends to every console, at the executor's
+//! telemetry rate, in batches.
 //!
 //! Typed rather than an opaque byte slot: the console plots and limit-checks
 //! these fields, and a typed sample is checked by the compiler on both
 //! sides (frames, units) instead of by convention. Each sample carries the
-//! flight time it was taken; the frame around it carries the link-clock send
-//! time, from which ground shows the sample's age.
+//! flight time it was taken. On the wire, samples travel several to a
+//! frame, quantised and delta-encoded ([`TelemetryBatch`], see [`batch`]
+//! for the layout and the resolutions); ground unpacks each into a
+//! [`TelemetryFrame`], which carries the batch's link-clock send time and
+//! how long before it the sample was taken, from which ground shows the
+//! sample's age.
+
+pub mod batch;
+
+pub use batch::{BatchError, MAX_BATCH_SAMPLES, TelemetryBatch, resolution};
 
 use serde::{Deserialize, Serialize};
 
@@ -89,15 +98,20 @@ impl Telemetry {
     }
 }
 
-/// Flight → all: one decimated telemetry sample.
+/// One telemetry sample as ground receives it, unpacked from its
+/// [`TelemetryBatch`].
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct TelemetryFrame {
     /// Sender's run.
     pub flight_epoch: FlightEpoch,
-    /// Per-epoch counter: gaps show telemetry loss.
+    /// Per-epoch sample number (every sample counts): gaps show loss.
     pub seq: u64,
-    /// Send time (link clock): ground shows the sample's age from it.
+    /// Send time of the batch that carried it (link clock).
     pub sent_at: LinkTime,
+    /// How long before `sent_at` the sample was taken, s (at most the
+    /// batch period, plus the driver's hand-off): its age at `now` is
+    /// `now − sent_at + age_at_send_s`.
+    pub age_at_send_s: f64,
     /// The sample.
     pub sample: Telemetry,
 }

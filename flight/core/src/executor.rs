@@ -93,8 +93,9 @@ pub use ptwl_link::executor::ExecutorLink;
 pub struct ExecutorConfig {
     /// What to do with the queue when the link is lost.
     pub link_loss: LinkLossConfig,
-    /// How often a telemetry sample is offered to the link, Hz (the link
-    /// decimates further to its own telemetry rate).
+    /// How often a telemetry sample is offered to the link, Hz: the one
+    /// telemetry rate (the link batches every sample offered, it does not
+    /// decimate again). Linked flight takes it from `[link.protocol]`.
     pub telemetry_rate_hz: f64,
 }
 
@@ -170,8 +171,37 @@ pub struct Executor {
     running: Option<Job>,
     action: LinkLossAction,
     relieved_this_outage: bool,
-    next_telemetry_at: Option<FlightTime>,
+    telemetry_schedule: TelemetrySchedule,
     stats: ExecutorStats,
+}
+
+/// The telemetry slot grid: slot `k` is at `anchor + k · period`. Counting
+/// slots rather than adding a period each time keeps float error from
+/// drifting the grid over a long run.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+struct TelemetrySchedule {
+    /// The grid's origin and the number of slots used since it; `None`
+    /// before the first sample.
+    grid: Option<(FlightTime, u64)>,
+}
+
+impl TelemetrySchedule {
+    /// The next slot; `None` before the first sample (due at once).
+    fn next(&self, period: f64) -> Option<FlightTime> {
+        self.grid.map(|(anchor, k)| anchor.plus(k as f64 * period))
+    }
+
+    /// A sample was taken at `now` (at or after [`next`](Self::next)).
+    /// Moves to the following slot; restarts the grid at `now` when that
+    /// slot has passed already (a stall), so no burst follows.
+    fn taken(&mut self, now: FlightTime, period: f64) {
+        self.grid = match self.grid {
+            Some((anchor, k)) if anchor.plus((k + 1) as f64 * period).secs() > now.secs() => {
+                Some((anchor, k + 1))
+            }
+            _ => Some((now, 1)),
+        };
+    }
 }
 
 fn is_lost(h: LinkHealth) -> bool {
@@ -201,7 +231,7 @@ impl Executor {
             action: LinkLossAction::RunQueue,
             // Nothing to relieve before an operator ever commanded.
             relieved_this_outage: true,
-            next_telemetry_at: None,
+            telemetry_schedule: TelemetrySchedule::default(),
             stats: ExecutorStats::default(),
         }
     }
@@ -572,17 +602,25 @@ impl Executor {
         }
     }
 
+    /// Offers a sample when the next slot of the telemetry schedule has
+    /// come. The slots are a fixed grid (`anchor + k / rate`), not "one
+    /// period after the last sample": a sample taken a cycle late does not
+    /// push every later slot back, so the average rate is the configured
+    /// one exactly, whatever the cycle jitter (scheduling from the sample
+    /// time lost up to a cycle per period: 44 Hz of 50 on a 4 ms loop).
+    /// After a stall of more than a period the grid restarts at the
+    /// current cycle instead of catching up with a burst of samples.
     fn telemetry<L: ExecutorLink + ?Sized>(&mut self, now: Clocks, ctl: &Controller, link: &mut L) {
-        if self
-            .next_telemetry_at
-            .is_some_and(|t| now.flight.secs() < t.secs())
+        let period = 1.0 / self.cfg.telemetry_rate_hz;
+        if let Some(slot) = self.telemetry_schedule.next(period)
+            && now.flight.secs() < slot.secs()
         {
             return;
         }
         let Some(s) = ctl.snapshot() else {
             return;
         };
-        self.next_telemetry_at = Some(now.flight.plus(1.0 / self.cfg.telemetry_rate_hz));
+        self.telemetry_schedule.taken(now.flight, period);
         let mode = match (s.mode, s.behaviour.is_some()) {
             (Mode::Hold, _) => ControlMode::Holding,
             (Mode::Compliant, true) => ControlMode::Compliant,

@@ -470,6 +470,71 @@ fn telemetry_is_offered_at_the_configured_rate_with_the_running_behaviour() {
     assert!(last.behaviour.is_none());
 }
 
+/// A cheap deterministic jitter source (64-bit LCG), so the test needs no
+/// random-number crate and fails the same way every time.
+struct Lcg(u64);
+
+impl Lcg {
+    /// Uniform in `[-1, 1)`.
+    fn next(&mut self) -> f64 {
+        self.0 = self
+            .0
+            .wrapping_mul(6_364_136_223_846_793_005)
+            .wrapping_add(1_442_695_040_888_963_407);
+        (self.0 >> 11) as f64 / (1u64 << 52) as f64 - 1.0
+    }
+}
+
+#[test]
+fn jittered_cycles_still_give_exactly_the_configured_rate_on_average() {
+    // 100 s of a 4 ms loop whose cycles each come up to ±1.9 ms off the
+    // grid: scheduling a period after each sample loses ~6 of 50 per
+    // second; slots on a grid lose none.
+    for (rate, seed) in [(50.0, 1), (50.0, 2), (30.0, 3), (7.0, 4)] {
+        let mut b = Bench::new(LinkLossPolicy::Continue);
+        b.exec.cfg.telemetry_rate_hz = rate;
+        b.link.telemetry.clear();
+        let t0 = b.arm.t;
+        let mut jitter = Lcg(seed);
+        let cycles = (100.0 / DT).round() as usize;
+        for k in 0..cycles {
+            b.arm.t = t0 + k as f64 * DT + 0.0019 * jitter.next();
+            let out = b.arm.step();
+            let now = b.now();
+            b.exec.step(now, &mut b.arm.ctl, &out, &mut b.link);
+        }
+        let n = b.link.telemetry.len() as f64;
+        assert!(
+            (n - rate * 100.0).abs() <= 1.0,
+            "{n} samples in 100 s at {rate} Hz"
+        );
+        // Never two samples in one slot, never a burst.
+        let min_gap = b
+            .link
+            .telemetry
+            .windows(2)
+            .map(|w| w[1].flight_time.since(w[0].flight_time))
+            .fold(f64::INFINITY, f64::min);
+        assert!(min_gap > 0.5 / rate, "gap {min_gap} s at {rate} Hz");
+    }
+}
+
+#[test]
+fn a_stall_restarts_the_telemetry_grid_instead_of_bursting() {
+    let mut b = Bench::new(LinkLossPolicy::Continue);
+    b.run(1.0);
+    b.arm.t += 0.5; // the loop stalls for half a second
+    b.link.telemetry.clear();
+    b.run(1.0);
+    let n = b.link.telemetry.len();
+    assert!((49..=51).contains(&n), "{n} samples in 1 s after the stall");
+    let first_gaps: Vec<f64> = b.link.telemetry[..3]
+        .windows(2)
+        .map(|w| w[1].flight_time.since(w[0].flight_time))
+        .collect();
+    assert!(first_gaps.iter().all(|g| *g > 0.015), "{first_gaps:?}");
+}
+
 /// Ground and flight link endpoints, wired directly (frames delivered the
 /// same cycle), with the executor and the controller on flight's side.
 struct Lockstep {
