@@ -5,8 +5,10 @@
 //! port, ground dials), with ground emulating a fixed one-way delay `D`
 //! (`PTWL_BENCH_DELAY_S`, default 0.5 s) and no loss. On flight's side a
 //! stand-in executor thread polls the executor port every 50 µs, completes
-//! each command at once, and offers a telemetry sample at 50 Hz; the link
-//! sends telemetry at 50 Hz too.
+//! each command at once, and offers a telemetry sample at 50 Hz on a fixed
+//! grid, as the executor does: a moving arm in contact (the port moving
+//! and turning, a noisy contact force, joints moving), so the batches'
+//! differences are as large as in use, not those of an arm at rest.
 //!
 //! Figures:
 //! - **command latency beyond the delay**: from the ground `enqueue` call
@@ -15,8 +17,11 @@
 //!   executor hand-off add to the link's own delay;
 //! - **verification round trip beyond 2·D**: from `enqueue` to ground's
 //!   subscriber seeing the command `Completed`;
-//! - **telemetry bytes per second** at 50 Hz (sealed frames as published,
-//!   without zenoh's and TCP's headers), and heartbeat bytes for scale.
+//! - **telemetry samples per second** as ground's subscriber counts them
+//!   (every sample unpacked from the batches), and the **telemetry bytes
+//!   per second** (sealed frames as published, without zenoh's and TCP's
+//!   headers), frames per second and bytes per sample; heartbeat bytes for
+//!   scale.
 //!
 //! Commands are sent one every `PTWL_BENCH_INTERVAL_MS` (default 100 ms):
 //! below the window's throughput (16 outstanding per round trip), so the
@@ -34,7 +39,8 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use ptwl_common::command::{Command, ExitCondition, ExitReason, FlightTime};
-use ptwl_common::spatial::{Pose, Wrench};
+use nalgebra::{UnitQuaternion, Vector3, Vector6};
+use ptwl_common::spatial::{Joints, Pose, Wrench};
 use ptwl_link::ConsoleId;
 use ptwl_link::auth::{Authenticator, LinkKey};
 use ptwl_link::cop::{ExecutorReport, Stage};
@@ -42,7 +48,7 @@ use ptwl_link::envelope::CommandId;
 use ptwl_link::flight::FlightLinkConfig;
 use ptwl_link::ground::GroundLinkConfig;
 use ptwl_link::profile::LinkProfile;
-use ptwl_link::telemetry::Telemetry;
+use ptwl_link::telemetry::{BehaviourProgress, ControlMode, Telemetry};
 use ptwl_link_zenoh::{
     Channel, EmulationConfig, FlightHandle, FlightSettings, GroundHandle, GroundSettings,
     GroundUpdate, TransportConfig,
@@ -83,6 +89,30 @@ fn done(at: FlightTime) -> ExitCondition {
         at,
         elapsed_s: 0.0,
     }
+}
+
+/// A sample of an arm in contact at `s` seconds: moving 20 mm/s and
+/// turning 0.1 rad/s, joints moving, a contact force with noise of a few
+/// tens of mN (`noise` in `[-0.5, 0.5)`, fresh for each call).
+fn moving_sample(s: f64, noise: &mut impl FnMut() -> f64) -> Telemetry {
+    let mut t = Telemetry::at_rest(FlightTime::from_secs(s));
+    let rot = UnitQuaternion::from_euler_angles(std::f64::consts::PI, 0.1 * s.sin(), 0.05 * s);
+    let x = Vector3::new(0.3 + 0.02 * s.sin(), -0.1, 0.4);
+    t.port_pose = Pose::new(x, rot);
+    t.attractor_pose = Pose::new(x - Vector3::new(0.0, 0.0, 0.005), rot);
+    t.wrench = Wrench::new(
+        Vector3::new(0.05 * noise(), 0.05 * noise(), -5.0 + 0.1 * noise()),
+        Vector3::new(0.002 * noise(), 0.002 * noise(), 0.001 * noise()),
+    );
+    t.joints = Joints(Vector6::from_fn(|j, _| 0.1 * j as f64 + 0.05 * s.sin()));
+    t.mode = ControlMode::Compliant;
+    t.behaviour = Some(BehaviourProgress {
+        command: None,
+        name: "ptwl".into(),
+        elapsed_s: s,
+        fraction: Some((s / 1000.0).min(1.0)),
+    });
+    t
 }
 
 fn main() {
@@ -159,6 +189,13 @@ async fn run(delay_s: f64, commands: usize, interval_ms: f64) {
         std::thread::spawn(move || {
             let t0 = Instant::now();
             let mut next_tm = t0;
+            let mut state = 0x2545_f491_4f6c_dd1du64;
+            let mut noise = move || {
+                state ^= state << 13;
+                state ^= state >> 7;
+                state ^= state << 17;
+                (state >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+            };
             while !stop.load(Ordering::Relaxed) {
                 let now = Instant::now();
                 let ft = FlightTime::from_secs(now.duration_since(t0).as_secs_f64());
@@ -171,7 +208,7 @@ async fn run(delay_s: f64, commands: usize, interval_ms: f64) {
                     port.report(&d.console, d.id, ExecutorReport::Completed(done(ft)));
                 }
                 if now >= next_tm {
-                    port.offer_telemetry(Telemetry::at_rest(ft));
+                    port.offer_telemetry(moving_sample(ft.secs(), &mut noise));
                     next_tm += Duration::from_millis(20);
                 }
                 std::thread::sleep(Duration::from_micros(50));
@@ -203,11 +240,16 @@ async fn run(delay_s: f64, commands: usize, interval_ms: f64) {
     // Completions are stamped as they arrive, by a task of their own, so
     // the time spent enqueueing never counts as round trip.
     let completed_at: Arc<Mutex<HashMap<u64, Instant>>> = Arc::default();
+    let samples_at: Arc<Mutex<Vec<Instant>>> = Arc::default();
     let collector = {
         let completed_at = completed_at.clone();
+        let samples_at = samples_at.clone();
         tokio::spawn(async move {
             loop {
                 match updates.recv().await {
+                    Ok(GroundUpdate::Telemetry(_)) => {
+                        samples_at.lock().expect("samples").push(Instant::now());
+                    }
                     Ok(GroundUpdate::Stage(s)) if matches!(s.stage, Stage::Completed(_)) => {
                         let now = Instant::now();
                         completed_at
@@ -243,6 +285,12 @@ async fn run(delay_s: f64, commands: usize, interval_ms: f64) {
     collector.abort();
     let completed_at = completed_at.lock().expect("completions").clone();
     let tm_secs = tm_from.elapsed().as_secs_f64();
+    let samples = samples_at
+        .lock()
+        .expect("samples")
+        .iter()
+        .filter(|at| **at >= tm_from)
+        .count();
     let stats_after = flight.wire_stats().await.expect("flight");
 
     let ids: Vec<Option<CommandId>> = {
@@ -287,10 +335,12 @@ async fn run(delay_s: f64, commands: usize, interval_ms: f64) {
     let hb = tm(&stats_after, Channel::FlightHeartbeat).bytes
         - tm(&stats_before, Channel::FlightHeartbeat).bytes;
     println!(
-        "telemetry at 50 Hz: {:.1} frames/s · {:.0} B/s · {:.0} B/frame (heartbeats {:.0} B/s)",
+        "telemetry at 50 Hz: {:.2} samples/s at ground's subscriber · {:.1} frames/s · {:.0} B/s · {:.0} B/frame · {:.1} B/sample (heartbeats {:.0} B/s)",
+        samples as f64 / tm_secs,
         frames as f64 / tm_secs,
         bytes as f64 / tm_secs,
         bytes as f64 / frames.max(1) as f64,
+        bytes as f64 / samples.max(1) as f64,
         hb as f64 / tm_secs,
     );
 

@@ -277,6 +277,7 @@ fn telemetry(app: &mut App, until: f64, fz_last: f64) {
             flight_epoch: FlightEpoch(1),
             seq: k as u64,
             sent_at: LinkTime::from_secs(sent),
+            age_at_send_s: 0.0,
             sample,
         };
         app.update(

@@ -821,7 +821,7 @@ async fn telemetry_keeps_flowing_and_link_status_reports_the_blackout_while_it_l
         let seqs: Vec<u64> = s.telemetry.iter().map(|t| t.frame.seq).collect();
         assert!(
             seqs.windows(2).all(|w| w[0] < w[1]),
-            "newest only, in order"
+            "each sample once, in order"
         );
         let lost = s.notices.iter().position(|n| *n == GroundNotice::LinkLost);
         let restored = s
@@ -1000,4 +1000,50 @@ async fn a_program_uploaded_over_the_link_is_paused_resumed_and_aborted_by_the_c
     let log = flight.stop().await;
     assert_no_body_twice(&log.started);
     let _ = g.shutdown().await;
+}
+
+/// A subscriber that is no console (it holds the key but runs no ground
+/// link) hears flight's telemetry frames and decodes every sample from the
+/// batches by the wire format alone.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_independent_subscriber_decodes_every_telemetry_batch() {
+    let net = transport("tm-tap", 0.0);
+    let (fcfg, _) = link_configs(&LinkProfile::ideal(), Some("ops-1"), |_| {});
+    let flight = Flight::start(&net, fcfg).await;
+    let tap_endpoint = format!("tcp/127.0.0.1:{}", free_tcp_port());
+    let down = format!("ptwl/{}/down/**", net.robot);
+    let tap = Tap::start(&tap_endpoint, &net.listen[0], &down).await;
+    let auth = auth();
+    let batches = || {
+        tap.frames()
+            .into_iter()
+            .filter_map(|(_, bytes)| match auth.open(&bytes) {
+                Ok(Message::Telemetry(b)) => Some(b),
+                _ => None,
+            })
+            .collect::<Vec<_>>()
+    };
+    eventually(60.0, "100 telemetry samples at the tap", async || {
+        batches().iter().map(|b| b.len()).sum::<usize>() >= 100
+    })
+    .await;
+    let batches = batches();
+    let samples: Vec<_> = batches
+        .iter()
+        .flat_map(|b| b.unpack().expect("a batch unpacks"))
+        .collect();
+    assert!(
+        samples.windows(2).all(|w| w[0].seq < w[1].seq
+            && w[0].sample.flight_time.secs() < w[1].sample.flight_time.secs()),
+        "samples in order"
+    );
+    assert!(
+        samples.len() >= 2 * batches.len(),
+        "{} samples in {} frames: batched",
+        samples.len(),
+        batches.len()
+    );
+    assert!(samples.iter().all(|s| s.age_at_send_s >= 0.0));
+    tap.close().await;
+    flight.stop().await;
 }

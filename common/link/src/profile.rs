@@ -13,6 +13,11 @@
 //! handovers that independent loss does not. Blackouts are scheduled
 //! windows, measured from the emulator's start, during which everything
 //! sent is lost.
+//!
+//! A preset may also say how much telemetry such a link should carry
+//! (`[NAME.telemetry]`: sample rate and batch period): flight applies it
+//! when `flight.toml` names the preset (`[link] preset = "lunar"`), so a
+//! slow deep-space link carries fewer samples in longer batches.
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -96,6 +101,23 @@ pub struct LinkProfile {
     /// Scheduled blackouts.
     #[serde(default)]
     pub blackouts: Vec<Blackout>,
+    /// The telemetry such a link should carry; `None` keeps flight's
+    /// `[link.protocol]` settings.
+    #[serde(default)]
+    pub telemetry: Option<TelemetryPlan>,
+}
+
+/// Telemetry for a link preset: how often a sample is taken and how long
+/// samples wait to share a frame (see
+/// [`FlightLinkConfig`](crate::flight::FlightLinkConfig)'s fields of the
+/// same meaning).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TelemetryPlan {
+    /// Samples per second, Hz.
+    pub rate_hz: f64,
+    /// Batch period, s.
+    pub batch_s: f64,
 }
 
 impl LinkProfile {
@@ -114,6 +136,7 @@ impl LinkProfile {
             reorder: false,
             burst: None,
             blackouts: Vec::new(),
+            telemetry: None,
         }
     }
 
@@ -174,6 +197,10 @@ impl Validate for LinkProfile {
                 ));
             }
             check_prob("burst.loss_in_burst", b.loss_in_burst)?;
+        }
+        if let Some(t) = &self.telemetry {
+            check_range("telemetry.rate_hz", t.rate_hz, 0.01, 250.0)?;
+            check_range("telemetry.batch_s", t.batch_s, 0.0, 10.0)?;
         }
         for (i, b) in self.blackouts.iter().enumerate() {
             let key = |k: &str| format!("blackouts[{i}].{k}");

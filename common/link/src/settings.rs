@@ -12,8 +12,13 @@
 //! [link.loss]                    # what flight does when the link is lost
 //! policy = "finish-current-then-hold"
 //! [link.protocol]                # COP window, timers, heartbeats, authority
-//! telemetry_rate_hz = 50.0
+//! telemetry_rate_hz = 50.0       # samples per second
+//! telemetry_batch_s = 0.2        # how long samples wait to share a frame
 //! ```
+//!
+//! `preset = "lunar"` in `[link]` takes the telemetry rate and batch period
+//! from that preset's `[lunar.telemetry]` in `links.toml` beside
+//! `flight.toml` (see [`crate::profile`]), over `[link.protocol]`'s.
 //!
 //! Authentication is not optional by accident: exactly one of `key_file`
 //! and `development_unauthenticated = true` must be given, so a file that
@@ -32,6 +37,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::flight::FlightLinkConfig;
 use crate::policy::LinkLossConfig;
+use crate::profile::LinkPresets;
 
 /// Kept at the path they had when they lived here; they are
 /// [`crate::ids`]'s, beside the console names that share their rule.
@@ -134,6 +140,9 @@ pub struct FlightLinkSection {
     pub loss: LinkLossConfig,
     /// Protocol, heartbeat, authority and telemetry settings.
     pub protocol: FlightLinkConfig,
+    /// A link preset of `links.toml` (beside `flight.toml`) whose
+    /// `telemetry` table sets the telemetry rate and batch period.
+    pub preset: Option<String>,
 }
 
 /// How the link authenticates, resolved against `flight.toml`'s directory.
@@ -146,6 +155,33 @@ pub enum LinkAuth {
 }
 
 impl FlightLinkSection {
+    /// The presets file a `preset` names a table of.
+    pub const PRESETS_FILE: &'static str = "links.toml";
+
+    /// `protocol` with the telemetry of the named preset, if any, read from
+    /// [`PRESETS_FILE`](Self::PRESETS_FILE) in `config_dir`. The error
+    /// names the file and key at fault.
+    pub fn resolved_protocol(&self, config_dir: &Path) -> Result<FlightLinkConfig, String> {
+        let mut protocol = self.protocol.clone();
+        let Some(name) = &self.preset else {
+            return Ok(protocol);
+        };
+        let path = config_dir.join(Self::PRESETS_FILE);
+        let presets = LinkPresets::load(&path).map_err(|e| format!("link.preset: {e}"))?;
+        let profile = presets.get(name).ok_or_else(|| {
+            format!(
+                "link.preset: no preset {name:?} in {} (known: {})",
+                path.display(),
+                presets.names().collect::<Vec<_>>().join(", ")
+            )
+        })?;
+        if let Some(t) = profile.telemetry {
+            protocol.telemetry_rate_hz = t.rate_hz;
+            protocol.telemetry_batch_s = t.batch_s;
+        }
+        Ok(protocol)
+    }
+
     /// The authentication choice, with the key path made relative to
     /// `config_dir` (the directory of `flight.toml`).
     pub fn auth(&self, config_dir: &Path) -> LinkAuth {
@@ -186,6 +222,17 @@ impl Validate for FlightLinkSection {
             ));
         }
         self.loss.validate().map_err(|e| e.under("loss"))?;
+        if self.preset.as_deref().is_some_and(|p| {
+            p.is_empty()
+                || !p
+                    .bytes()
+                    .all(|b| b.is_ascii_lowercase() || b.is_ascii_digit() || b == b'-')
+        }) {
+            return Err(Invalid::new(
+                "preset",
+                "must be a preset name of links.toml (lower-case kebab-case, e.g. \"lunar\")",
+            ));
+        }
         self.protocol.validate().map_err(|e| e.under("protocol"))
     }
 }
@@ -230,6 +277,37 @@ mod tests {
     fn the_development_flag_alone_runs_open() {
         let s = parse("development_unauthenticated = true\n").unwrap();
         assert_eq!(s.auth(Path::new(".")), LinkAuth::Unauthenticated);
+    }
+
+    #[test]
+    fn a_preset_sets_the_telemetry_and_a_wrong_one_is_named() {
+        let dir = std::env::temp_dir().join(format!("ptwl-preset-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::write(
+            dir.join(FlightLinkSection::PRESETS_FILE),
+            "[slow]\ndelay_s = 1.0\n[slow.telemetry]\nrate_hz = 5.0\nbatch_s = 2.0\n[fast]\ndelay_s = 0.0\n",
+        )
+        .unwrap();
+        let s = parse("key_file = \"k\"\npreset = \"slow\"\n").unwrap();
+        let p = s.resolved_protocol(&dir).unwrap();
+        assert_eq!((p.telemetry_rate_hz, p.telemetry_batch_s), (5.0, 2.0));
+        let s = parse("key_file = \"k\"\npreset = \"fast\"\n").unwrap();
+        let p = s.resolved_protocol(&dir).unwrap();
+        assert_eq!((p.telemetry_rate_hz, p.telemetry_batch_s), (50.0, 0.2), "no telemetry table");
+        let s = parse("key_file = \"k\"\npreset = \"mars\"\n").unwrap();
+        let e = s.resolved_protocol(&dir).unwrap_err();
+        assert!(e.contains("no preset \"mars\"") && e.contains("fast, slow"), "{e}");
+        let e = parse("key_file = \"k\"\npreset = \"Lunar 2\"\n").unwrap_err();
+        assert_eq!((e.key.as_deref(), e.line), (Some("preset"), Some(2)), "{e}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn the_shipped_presets_give_lunar_less_telemetry() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config");
+        let s = parse("key_file = \"k\"\npreset = \"lunar\"\n").unwrap();
+        let p = s.resolved_protocol(&dir).unwrap();
+        assert!(p.telemetry_rate_hz < 50.0 && p.telemetry_batch_s > 0.2, "{p:?}");
     }
 
     #[test]

@@ -21,9 +21,10 @@
 //!   every change ([`ExecutorPort::health`]);
 //! - **reports, events, queue aborts** go back in order; when the channel
 //!   is full they wait in the port's backlog, retried on every call;
-//! - **telemetry** goes through a tiny channel of its own, dropped when full
-//!   (the driver keeps only the newest sample anyway; the link decimates
-//!   to its telemetry rate and fills in the queue length).
+//! - **telemetry** goes through a channel of its own, dropped (and
+//!   counted) when full rather than waited for; the driver hands every
+//!   sample to the link, which fills in the queue length and batches them
+//!   (the executor already offers at the telemetry rate).
 //!
 //! The driver stamps everything the executor sends with its own link time.
 
@@ -53,8 +54,9 @@ use ptwl_link::telemetry::Telemetry;
 /// this the oldest are dropped (and counted): a driver that has not read
 /// for that long has stopped.
 const BACKLOG_MAX: usize = 4096;
-/// Telemetry samples in flight to the driver.
-const TELEMETRY_CAPACITY: usize = 4;
+/// Telemetry samples in flight to the driver: a second at 50 Hz, so a
+/// driver busy for a moment loses none.
+const TELEMETRY_CAPACITY: usize = 64;
 /// How soon to retry handing the executor what its full channel refused.
 const RETRY_S: f64 = 0.002;
 
@@ -286,7 +288,8 @@ impl ExecutorPort {
         self.push(FromExecutor::Event(kind));
     }
 
-    /// Offers the newest telemetry sample (dropped if the driver is behind).
+    /// Offers a telemetry sample (dropped and counted if the driver is a
+    /// second behind). The driver stamps it with its link time on receipt.
     pub fn offer_telemetry(&mut self, sample: Telemetry) {
         if self.telemetry.try_send(sample).is_err() {
             self.stats.telemetry_dropped += 1;
@@ -361,9 +364,9 @@ impl FlightCore {
         }
     }
 
-    fn offer(&mut self, mut sample: Telemetry) {
+    fn offer(&mut self, now: LinkTime, mut sample: Telemetry) {
         sample.queue.queued = self.link.receiver().queued_len() as u32;
-        self.link.offer_telemetry(sample);
+        self.link.offer_telemetry(now, sample);
     }
 
     fn forward_to_executor(&mut self, m: ToExecutor) {
@@ -484,11 +487,14 @@ async fn run(
                 None => from_open = false,
             },
             t = telemetry.recv(), if telemetry_open => match t {
-                Some(mut t) => {
-                    while let Ok(newer) = telemetry.try_recv() {
-                        t = newer;
+                Some(t) => {
+                    // Every sample: the link batches them, and the
+                    // executor already keeps to the telemetry rate.
+                    let now = core.clock.now();
+                    core.offer(now, t);
+                    while let Ok(t) = telemetry.try_recv() {
+                        core.offer(now, t);
                     }
-                    core.offer(t);
                 }
                 None => telemetry_open = false,
             },
@@ -736,10 +742,10 @@ mod tests {
     #[test]
     fn telemetry_is_dropped_not_queued_when_the_driver_is_behind() {
         let (mut port, to, from, mut tm) = ExecutorPort::new(4);
-        for i in 0..10 {
+        for i in 0..TELEMETRY_CAPACITY + 10 {
             port.offer_telemetry(Telemetry::at_rest(FlightTime::from_secs(i as f64)));
         }
-        assert_eq!(port.stats().telemetry_dropped, 6);
+        assert_eq!(port.stats().telemetry_dropped, 10);
         assert_eq!(
             tm.try_recv().unwrap().flight_time,
             FlightTime::from_secs(0.0)

@@ -86,7 +86,8 @@ pub struct StageUpdate {
 pub enum GroundUpdate {
     /// A command moved on.
     Stage(StageUpdate),
-    /// A telemetry frame newer than any before.
+    /// A telemetry sample newer than any before: every sample, in order
+    /// (a batch frame brings several at once).
     Telemetry(ReceivedTelemetry),
     /// One of flight's events, in order, each once.
     Event(Event),
@@ -105,7 +106,6 @@ struct GroundCore {
     wire: Wire,
     updates: broadcast::Sender<GroundUpdate>,
     stages: HashMap<Ticket, Stage>,
-    last_telemetry: Option<(FlightEpoch, u64)>,
     last_health: Option<(LinkHealth, bool)>,
     next_status_at: LinkTime,
 }
@@ -150,13 +150,8 @@ impl GroundCore {
         for e in self.link.drain_events() {
             self.publish(GroundUpdate::Event(e));
         }
-        if let Some(t) = self.link.latest_telemetry() {
-            let id = (t.frame.flight_epoch, t.frame.seq);
-            if self.last_telemetry != Some(id) {
-                self.last_telemetry = Some(id);
-                let t = t.clone();
-                self.publish(GroundUpdate::Telemetry(t));
-            }
+        for t in self.link.drain_telemetry() {
+            self.publish(GroundUpdate::Telemetry(t));
         }
         let mut changed = Vec::new();
         for e in self.link.sender().entries() {
@@ -275,7 +270,6 @@ impl GroundHandle {
             wire,
             updates: updates.clone(),
             stages: HashMap::new(),
-            last_telemetry: None,
             last_health: None,
             next_status_at: now,
         };

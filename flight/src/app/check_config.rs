@@ -17,6 +17,11 @@ pub fn check_config(file: &Path, out: &mut dyn Write) -> Result<(), AppError> {
     let loaded = FlightConfig::load(file).map_err(|e| AppError::Invalid(e.to_string()))?;
     Controller::from_config(&loaded)
         .map_err(|e| AppError::Invalid(format!("{}: {e}", file.display())))?;
+    if let Some(l) = &loaded.flight.link {
+        let dir = loaded.files.flight.parent().unwrap_or(Path::new("."));
+        l.resolved_protocol(dir)
+            .map_err(|e| AppError::Invalid(format!("{}: {e}", file.display())))?;
+    }
     write_summary(&loaded, out)?;
     Ok(())
 }
@@ -77,11 +82,21 @@ fn link_summary(l: &FlightLinkSection, dir: &Path) -> String {
         ),
         LinkAuth::Unauthenticated => "UNAUTHENTICATED (development)".to_owned(),
     };
+    let telemetry = match l.resolved_protocol(dir) {
+        Ok(p) => format!(
+            "telemetry {} Hz in {} s batches{}",
+            p.telemetry_rate_hz,
+            p.telemetry_batch_s,
+            l.preset
+                .as_ref()
+                .map_or(String::new(), |n| format!(" (preset {n})"))
+        ),
+        Err(e) => format!("telemetry: {e}"),
+    };
     format!(
-        "robot {} on {}, {auth}, link loss: {:?}, telemetry {} Hz",
+        "robot {} on {}, {auth}, link loss: {:?}, {telemetry}",
         l.transport.robot,
         l.transport.listen.join(", "),
         l.loss.policy,
-        l.protocol.telemetry_rate_hz
     )
 }

@@ -45,6 +45,9 @@ pub enum LinkStartError {
     /// Zenoh or the transport settings refused.
     #[error("link: {0}")]
     Transport(#[from] TransportError),
+    /// `[link] preset` names no preset, or the presets file is bad.
+    #[error("{0}")]
+    Preset(String),
 }
 
 /// The executor as the EGM server's [`Supervisor`].
@@ -143,13 +146,16 @@ impl LinkService {
         let mut transport = section.transport.clone();
         // Like every path in flight.toml, the zenoh file is relative to it.
         transport.zenoh_config = transport.zenoh_config.map(|p| config_dir.join(p));
+        let protocol = section
+            .resolved_protocol(config_dir)
+            .map_err(LinkStartError::Preset)?;
         let mut settings = FlightSettings::new(transport);
-        settings.link = section.protocol.clone();
+        settings.link = protocol.clone();
         let (handle, port) = runtime.block_on(FlightHandle::start(settings, auth))?;
         let executor = LinkedExecutor::new(
             ExecutorConfig {
                 link_loss: section.loss.clone(),
-                telemetry_rate_hz: section.protocol.telemetry_rate_hz,
+                telemetry_rate_hz: protocol.telemetry_rate_hz,
             },
             port,
             handle.clock(),
