@@ -38,8 +38,8 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use ptwl_common::command::{Command, ExitCondition, ExitReason, FlightTime};
 use nalgebra::{UnitQuaternion, Vector3, Vector6};
+use ptwl_common::command::{Command, ExitCondition, ExitReason, FlightTime};
 use ptwl_common::spatial::{Joints, Pose, Wrench};
 use ptwl_link::ConsoleId;
 use ptwl_link::auth::{Authenticator, LinkKey};

@@ -293,10 +293,17 @@ mod tests {
         assert_eq!((p.telemetry_rate_hz, p.telemetry_batch_s), (5.0, 2.0));
         let s = parse("key_file = \"k\"\npreset = \"fast\"\n").unwrap();
         let p = s.resolved_protocol(&dir).unwrap();
-        assert_eq!((p.telemetry_rate_hz, p.telemetry_batch_s), (50.0, 0.2), "no telemetry table");
+        assert_eq!(
+            (p.telemetry_rate_hz, p.telemetry_batch_s),
+            (50.0, 0.2),
+            "no telemetry table"
+        );
         let s = parse("key_file = \"k\"\npreset = \"mars\"\n").unwrap();
         let e = s.resolved_protocol(&dir).unwrap_err();
-        assert!(e.contains("no preset \"mars\"") && e.contains("fast, slow"), "{e}");
+        assert!(
+            e.contains("no preset \"mars\"") && e.contains("fast, slow"),
+            "{e}"
+        );
         let e = parse("key_file = \"k\"\npreset = \"Lunar 2\"\n").unwrap_err();
         assert_eq!((e.key.as_deref(), e.line), (Some("preset"), Some(2)), "{e}");
         std::fs::remove_dir_all(&dir).unwrap();
@@ -307,7 +314,10 @@ mod tests {
         let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config");
         let s = parse("key_file = \"k\"\npreset = \"lunar\"\n").unwrap();
         let p = s.resolved_protocol(&dir).unwrap();
-        assert!(p.telemetry_rate_hz < 50.0 && p.telemetry_batch_s > 0.2, "{p:?}");
+        assert!(
+            p.telemetry_rate_hz < 50.0 && p.telemetry_batch_s > 0.2,
+            "{p:?}"
+        );
     }
 
     #[test]

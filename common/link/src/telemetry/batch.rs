@@ -152,12 +152,14 @@ fn counts(t: &Telemetry) -> [i64; COUNTS] {
     c[0] = quantise(t.flight_time.secs(), resolution::TIME_S);
     pose_counts(&t.port_pose, &mut c[1..8]);
     pose_counts(&t.attractor_pose, &mut c[8..15]);
-    for i in 0..3 {
-        c[15 + i] = quantise(t.wrench.force[i], resolution::FORCE_N);
-        c[18 + i] = quantise(t.wrench.torque[i], resolution::TORQUE_NM);
+    for (o, f) in c[15..18].iter_mut().zip(t.wrench.force.iter()) {
+        *o = quantise(*f, resolution::FORCE_N);
     }
-    for i in 0..6 {
-        c[21 + i] = quantise(t.joints.0[i], resolution::JOINT_RAD);
+    for (o, m) in c[18..21].iter_mut().zip(t.wrench.torque.iter()) {
+        *o = quantise(*m, resolution::TORQUE_NM);
+    }
+    for (o, q) in c[21..27].iter_mut().zip(t.joints.0.iter()) {
+        *o = quantise(*q, resolution::JOINT_RAD);
     }
     c
 }
@@ -478,10 +480,18 @@ mod tests {
                 match (w.fraction, g.fraction) {
                     (None, None) => {}
                     (Some(a), Some(b)) => near("fraction", a, b, resolution::FRACTION)?,
-                    (a, b) => prop_assert!(false, "fraction {a:?} came back {b:?}"),
+                    (a, b) => {
+                        return Err(TestCaseError::fail(format!(
+                            "fraction {a:?} came back {b:?}"
+                        )));
+                    }
                 }
             }
-            (w, g) => prop_assert!(false, "behaviour {w:?} came back {g:?}"),
+            (w, g) => {
+                return Err(TestCaseError::fail(format!(
+                    "behaviour {w:?} came back {g:?}"
+                )));
+            }
         }
         Ok(())
     }
