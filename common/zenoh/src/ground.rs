@@ -26,7 +26,7 @@ use ptwl_link::cop::Stage;
 use ptwl_link::envelope::Outgoing;
 use ptwl_link::events::Event;
 use ptwl_link::ground::{GroundLink, GroundLinkConfig, GroundNotice, ReceivedTelemetry};
-use ptwl_link::ids::{CommandId, ConsoleId, FlightEpoch, SessionId};
+use ptwl_link::ids::{CommandId, ConsoleId, SessionId};
 use ptwl_link::profile::LinkProfile;
 use ptwl_link::sender::Ticket;
 use ptwl_link::status::{LinkHealth, LinkStatus};
