@@ -138,6 +138,29 @@ pub const KEYWORDS: &[&str] = &[
 /// First words held back for script control lines not yet in the language.
 pub const RESERVED: &[&str] = &["wait", "expect", "echo"];
 
+/// Largest script or program file the parsers read, bytes. The largest
+/// program the checker allows (`program::limits`) is far smaller; a file
+/// beyond this is a mistake (the wrong file) or an attack on the parser,
+/// refused before any line is read.
+pub const MAX_SOURCE_BYTES: usize = 256 * 1024;
+
+/// The refusal of a file larger than [`MAX_SOURCE_BYTES`].
+pub(crate) fn oversize(text: &str, origin: &Path) -> Option<Vec<ParseError>> {
+    (text.len() > MAX_SOURCE_BYTES).then(|| {
+        vec![ParseError {
+            file: Some(origin.to_path_buf()),
+            line: 1,
+            column: 1,
+            token: String::new(),
+            kind: ErrorKind::TooLarge,
+            message: format!(
+                "the file is {} bytes, more than the {MAX_SOURCE_BYTES} a script or program may have",
+                text.len()
+            ),
+        }]
+    })
+}
+
 /// Duration of an `rwe` written without `for=`, seconds: the lab GUI's
 /// default button (design/control.md, "RWE").
 pub const RWE_DEFAULT_DURATION_S: f64 = crate::command::RweParams::DEFAULT_DURATION_S;
@@ -200,6 +223,9 @@ pub fn parse_script(
     origin: &Path,
     ctx: &LanguageContext,
 ) -> Result<Vec<ScriptLine>, Vec<ParseError>> {
+    if let Some(e) = oversize(text, origin) {
+        return Err(e);
+    }
     let text = text.strip_prefix('\u{feff}').unwrap_or(text);
     let mut commands = Vec::new();
     let mut errors = Vec::new();
@@ -230,6 +256,9 @@ pub fn parse_file(
     origin: &Path,
     ctx: &LanguageContext,
 ) -> Result<Vec<ScriptLine>, Vec<ParseError>> {
+    if let Some(e) = oversize(text, origin) {
+        return Err(e);
+    }
     if !crate::program::is_program(text) {
         return parse_script(text, origin, ctx);
     }

@@ -40,7 +40,12 @@
 
 pub mod command;
 pub mod config;
+#[cfg(any(test, feature = "fuzz"))]
+pub mod fuzz;
 pub mod language;
 pub mod program;
 pub mod spatial;
 pub mod time;
+
+#[cfg(test)]
+mod bad_input;

@@ -67,6 +67,11 @@ pub const MAGIC: [u8; 2] = *b"PL";
 pub const WIRE_VERSION: u8 = 1;
 /// Largest frame accepted or produced, bytes.
 pub const MAX_FRAME_BYTES: usize = 64 * 1024;
+
+/// Largest encoded command a frame carries: the frame limit less room for
+/// the envelope around it (console name, ids, times, tag). The sender
+/// refuses a larger command when it is queued.
+pub const MAX_COMMAND_BYTES: usize = MAX_FRAME_BYTES - 512;
 /// Magic plus version.
 const HEADER_LEN: usize = 3;
 

@@ -141,6 +141,17 @@ pub enum EventKind {
         /// The text.
         text: String,
     },
+    /// Frame and replay rejections of one interval beyond the ones logged
+    /// one by one ([`crate::flood`]): a flood is reported, not replayed
+    /// into the log.
+    RejectionsSummarised {
+        /// Rejections not logged one by one.
+        count: u64,
+        /// The interval they fell in, seconds.
+        interval_s: f64,
+        /// The last one's reason.
+        last_reason: String,
+    },
 }
 
 /// One line for an operator's log.
@@ -228,6 +239,14 @@ impl fmt::Display for EventKind {
             EventKind::ConsoleLinkLost { console } => write!(f, "link to {console} lost"),
             EventKind::ConsoleLinkRestored { console } => write!(f, "link to {console} restored"),
             EventKind::Unauthenticated => f.write_str("flight link runs UNAUTHENTICATED"),
+            EventKind::RejectionsSummarised {
+                count,
+                interval_s,
+                last_reason,
+            } => write!(
+                f,
+                "{count} more frames rejected within {interval_s} s (last: {last_reason})"
+            ),
             EventKind::Note { text } => f.write_str(text),
         }
     }

@@ -26,6 +26,7 @@ use crate::ids::{CommandId, ConsoleId, FlightEpoch};
 use crate::receiver::{
     CommandReceiver, Delivered, ReceiverInput, ReceiverOutput, ReportError, ResyncAnswer,
 };
+use crate::flood::{RejectionCounts, SecurityLimit, SecurityLimiter};
 use crate::resync::ResyncResponse;
 use crate::status::{LinkHealth, LinkMonitor, LinkStatus, MonitorConfig};
 use crate::telemetry::{Telemetry, TelemetryFrame};
@@ -51,6 +52,9 @@ pub struct FlightLinkConfig {
     pub telemetry_rate_hz: f64,
     /// Events kept for consoles that missed them.
     pub event_log_capacity: usize,
+    /// How many frame and replay rejections are logged one by one per
+    /// interval; the rest go into one summary event.
+    pub security_events: SecurityLimit,
 }
 
 impl Default for FlightLinkConfig {
@@ -61,6 +65,7 @@ impl Default for FlightLinkConfig {
             authority: AuthorityConfig::default(),
             telemetry_rate_hz: 50.0,
             event_log_capacity: 1024,
+            security_events: SecurityLimit::default(),
         }
     }
 }
@@ -73,6 +78,9 @@ impl Validate for FlightLinkConfig {
             .validate()
             .map_err(|e| e.under("authority"))?;
         check_range("telemetry_rate_hz", self.telemetry_rate_hz, 0.01, 250.0)?;
+        self.security_events
+            .validate()
+            .map_err(|e| e.under("security_events"))?;
         let c = self.event_log_capacity;
         if !(16..=1_000_000).contains(&c) {
             return Err(Invalid::new(
@@ -101,6 +109,7 @@ pub struct FlightLink {
     receiver: CommandReceiver,
     authority: AuthorityArbiter,
     events: EventLog,
+    limiter: SecurityLimiter,
     peers: BTreeMap<ConsoleId, Peer>,
     outbox: Vec<(Destination, Message)>,
     telemetry: Option<Telemetry>,
@@ -130,6 +139,7 @@ impl FlightLink {
             receiver,
             authority,
             events,
+            limiter: SecurityLimiter::new(cfg.security_events.clone()),
             peers: BTreeMap::new(),
             outbox: Vec::new(),
             telemetry: None,
@@ -158,13 +168,26 @@ impl FlightLink {
         let claimed_console = decode(bytes)
             .ok()
             .and_then(|d| sender_of(&d.message).cloned());
-        self.events.push(
+        self.log_security(
             now,
             EventKind::FrameRejected {
                 claimed_console,
                 reason,
             },
         );
+    }
+
+    /// Logs a security event through the limiter.
+    fn log_security(&mut self, now: LinkTime, kind: EventKind) {
+        for kind in self.limiter.admit(now, kind) {
+            self.events.push(now, kind);
+        }
+    }
+
+    /// Frames and replays refused since start, and how many of them went
+    /// into summary events.
+    pub fn rejections(&self) -> RejectionCounts {
+        self.limiter.counts()
     }
 
     /// Takes in one received frame. Never fails: problems become events.
@@ -261,7 +284,11 @@ impl FlightLink {
 
     fn collect_receiver_events(&mut self) {
         for (at, kind) in self.receiver.drain_events() {
-            self.events.push(at, kind);
+            if SecurityLimiter::limits(&kind) {
+                self.log_security(at, kind);
+            } else {
+                self.events.push(at, kind);
+            }
         }
     }
 
@@ -277,6 +304,9 @@ impl FlightLink {
         let mut messages = std::mem::take(&mut self.outbox);
         messages.extend(self.receiver_messages(now));
         self.collect_receiver_events();
+        if let Some(summary) = self.limiter.poll(now) {
+            self.events.push(now, summary);
+        }
         let consoles: Vec<ConsoleId> = self.peers.keys().cloned().collect();
         for console in &consoles {
             // The heartbeat tells the state from before this console's
@@ -429,6 +459,7 @@ impl FlightLink {
     /// `poll`, and sleep until then or until a frame arrives.
     pub fn next_deadline(&self, now: LinkTime) -> Option<LinkTime> {
         let mut d = self.receiver.next_deadline(now);
+        d = earliest(d, self.limiter.next_deadline());
         if !self.outbox.is_empty() {
             d = Some(now);
         }
@@ -591,6 +622,65 @@ mod tests {
             f.console_status(LinkTime::from_secs(1.0), &console("ops-9"))
                 .is_none(),
             "forged frames prove nothing"
+        );
+    }
+
+    #[test]
+    fn a_flood_of_bad_frames_is_summarised_and_does_not_bury_other_events() {
+        let mut f = FlightLink::new(
+            LinkTime::from_secs(0.0),
+            FlightEpoch(1),
+            Authenticator::keyed(LinkKey::from_bytes([1; 32])),
+            FlightLinkConfig::default(),
+        );
+        let forged = Authenticator::keyed(LinkKey::from_bytes([2; 32]))
+            .seal(&Message::GroundHeartbeat(GroundHeartbeat {
+                console: console("ops-9"),
+                session: SessionId(1),
+                times: HeartbeatTimes {
+                    seq: 1,
+                    sent_at: LinkTime::from_secs(0.0),
+                    echo: None,
+                },
+            }))
+            .unwrap();
+        // 10 000 bad frames over 20 s, half garbage, half under a wrong
+        // key, and one operator event in the middle.
+        for i in 0..10_000 {
+            let now = LinkTime::from_secs(1.0 + f64::from(i) * 2e-3);
+            if i == 5_000 {
+                f.log_event(now, EventKind::SafetyCleared);
+            }
+            f.handle(now, if i % 2 == 0 { &forged } else { b"garbage" });
+            let _ = f.poll(now);
+        }
+        assert!(f.next_deadline(LinkTime::from_secs(21.0)).is_some());
+        let _ = f.poll(LinkTime::from_secs(31.0));
+        let kinds: Vec<EventKind> = f.events().iter().map(|e| e.kind.clone()).collect();
+        let rejected = kinds
+            .iter()
+            .filter(|k| matches!(k, EventKind::FrameRejected { .. }))
+            .count();
+        let summarised: u64 = kinds
+            .iter()
+            .filter_map(|k| match k {
+                EventKind::RejectionsSummarised { count, .. } => Some(*count),
+                _ => None,
+            })
+            .sum();
+        // Two intervals of 10 s: 5 logged one by one in each, the rest in
+        // one summary each, every frame accounted for.
+        assert_eq!(rejected, 10, "{kinds:#?}");
+        assert_eq!(rejected as u64 + summarised, 10_000);
+        assert!(kinds.len() <= 13, "{} events", kinds.len());
+        assert!(kinds.contains(&EventKind::SafetyCleared));
+        assert_eq!(
+            f.rejections(),
+            RejectionCounts {
+                frames: 10_000,
+                replays: 0,
+                summarised: 9_990,
+            }
         );
     }
 

@@ -108,6 +108,7 @@ pub mod envelope;
 pub mod events;
 pub mod executor;
 pub mod flight;
+pub mod flood;
 pub mod ground;
 pub mod heartbeat;
 pub mod ids;
@@ -133,3 +134,6 @@ pub use profile::{LinkPresets, LinkProfile};
 
 #[cfg(test)]
 mod test_support;
+
+#[cfg(test)]
+mod bad_input;

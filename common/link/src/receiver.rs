@@ -1002,6 +1002,78 @@ mod tests {
             ReceiverOutput::Status(s) if s.console == console("ops-2") && s.session.is_none())));
     }
 
+    /// Commands that never went through the language (a buggy or hostile
+    /// console with the key): flight's own validation refuses each with
+    /// the field and why, and nothing is delivered for execution.
+    #[test]
+    fn non_finite_absurd_and_negative_commands_that_bypassed_the_parser_are_refused() {
+        use nalgebra::Vector3;
+        use ptwl_common::command::{PtwlParams, WrenchThresholds};
+        let mut r = synced(16, 64);
+        let t = LinkTime::from_secs(1.0);
+        let ptwl = |f: &dyn Fn(&mut PtwlParams)| {
+            let mut p = PtwlParams::new(Vector3::new(0.0, 0.0, 0.01), Vector3::zeros());
+            f(&mut p);
+            Command::Behaviour(BehaviourCommand::Ptwl(p))
+        };
+        let bad: Vec<(Command, &str)> = vec![
+            (ptwl(&|p| p.translation_m.x = f64::NAN), "ptwl.translation_m"),
+            (ptwl(&|p| p.rotation_rad.z = f64::INFINITY), "ptwl.rotation_rad"),
+            (ptwl(&|p| p.translation_m.z = 1e6), "ptwl.translation_m"),
+            (ptwl(&|p| p.duration_s = Some(-1.0)), "ptwl.duration_s"),
+            (ptwl(&|p| p.duration_s = Some(1e12)), "ptwl.duration_s"),
+            (ptwl(&|p| p.watchdog_s = f64::NEG_INFINITY), "ptwl.watchdog_s"),
+            (
+                ptwl(&|p| p.thresholds = Some(WrenchThresholds::uniform(-5.0, 1.0))),
+                "ptwl.thresholds",
+            ),
+            (
+                ptwl(&|p| p.thresholds = Some(WrenchThresholds::uniform(f64::NAN, 1.0))),
+                "ptwl.thresholds",
+            ),
+            (
+                Command::Behaviour(BehaviourCommand::Rwe(RweParams::all(f64::NAN))),
+                "rwe.duration_s",
+            ),
+            (
+                Command::Behaviour(BehaviourCommand::Rwe(RweParams::all(-3.0))),
+                "rwe.duration_s",
+            ),
+            (
+                Command::Behaviour(BehaviourCommand::Rwe(RweParams::all(1e300))),
+                "rwe.duration_s",
+            ),
+            (
+                Command::SelectProfile {
+                    name: "../../etc/passwd".into(),
+                },
+                "profile",
+            ),
+            (Command::SelectProfile { name: String::new() }, "profile"),
+        ];
+        for (i, (command, field)) in bad.iter().enumerate() {
+            let seq = i as u64 + 1;
+            r.handle(
+                t,
+                ReceiverInput::Command(env("ops-1", 1, Lane::Queued, seq, 1, command.clone())),
+            );
+            let id = CommandId {
+                session: SessionId(1),
+                lane: Lane::Queued,
+                seq,
+            };
+            match r.stage(&console("ops-1"), id) {
+                Some(Stage::Rejected(RejectReason::Invalid(e))) => assert!(
+                    e.field.starts_with(field) && !e.message.is_empty(),
+                    "{command:?}: refused for {e}, expected {field}"
+                ),
+                other => panic!("{command:?}: {other:?}"),
+            }
+        }
+        assert!(r.take_next(t).is_none(), "nothing is delivered");
+        assert!(r.take_urgent(t).is_none());
+    }
+
     #[test]
     fn a_command_that_expires_in_the_queue_never_starts() {
         let mut r = synced(8, 64);

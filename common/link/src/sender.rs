@@ -17,6 +17,7 @@ use crate::cop::{
     CommandEnvelope, Confirmation, CopConfig, Stage, StageReport, StatusAck, StatusReport,
 };
 use crate::ids::{CommandId, ConsoleId, FlightEpoch, Lane, SessionId};
+use crate::envelope::MAX_COMMAND_BYTES;
 use crate::resync::{QueueEntry, ResyncRequest, ResyncResponse};
 use crate::rtt::RttEstimator;
 use ptwl_common::command::{Command, CommandError};
@@ -282,6 +283,7 @@ impl CommandSender {
         lifetime_s: f64,
     ) -> Result<Ticket, CommandError> {
         command.validate()?;
+        check_encoded_size(&command)?;
         if !lifetime_s.is_finite() || lifetime_s <= 0.0 {
             return Err(CommandError::new(
                 "expiry",
@@ -824,6 +826,24 @@ impl CommandSender {
     }
 }
 
+/// Refuses a command too large for one frame (a huge program): queued,
+/// it could never be sealed, and would hold up every command behind it.
+fn check_encoded_size(command: &Command) -> Result<(), CommandError> {
+    let n = postcard::to_stdvec(command)
+        .map_err(|e| CommandError::new("command", format!("cannot be encoded: {e}")))?
+        .len();
+    if n > MAX_COMMAND_BYTES {
+        return Err(CommandError::new(
+            "command",
+            format!(
+                "encodes to {n} bytes, more than the {MAX_COMMAND_BYTES} one frame carries \
+                 (split the program, or shorten it)"
+            ),
+        ));
+    }
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -898,6 +918,60 @@ mod tests {
             stage,
             at: LinkTime::from_secs(0.0),
         }
+    }
+
+    /// A program the checker accepts but no frame can carry: 128 states
+    /// with long failure reasons. Refused at queueing, with the sizes.
+    #[test]
+    fn a_program_too_large_for_a_frame_is_refused_before_queueing() {
+        use crate::envelope::{MAX_FRAME_BYTES, Message, encode_canonical};
+        use ptwl_common::config::DitherPresets;
+        use ptwl_common::language::{LanguageContext, parse_program};
+        let ctx = LanguageContext::new(toml::from_str::<DitherPresets>("[presets]").unwrap());
+        let program = |states: usize| {
+            let reason = "r".repeat(190);
+            let mut text = format!("program big steps={}\n", states + 1);
+            for k in 0..states {
+                let next = if k + 1 == states {
+                    "success".to_owned()
+                } else {
+                    format!("s{}", k + 1)
+                };
+                text += &format!(
+                    "state s{k}\n  ptwl z=1mm force=10N torque=1Nm duration=2s\n  \
+                     on threshold -> failure \"{reason}{k}\"\n  \
+                     on watchdog -> failure \"{reason}w{k}\"\n  else -> {next}\n"
+                );
+            }
+            let p = parse_program(&text, std::path::Path::new("big.ptwl"), &ctx)
+                .unwrap_or_else(|e| panic!("{}", e[0]));
+            Command::RunProgram(p)
+        };
+        let big = program(128);
+        let n = postcard::to_stdvec(&big).unwrap().len();
+        assert!(n > MAX_FRAME_BYTES, "the test program is only {n} bytes");
+        let mut s = sender(4);
+        let e = s.enqueue(LinkTime::from_secs(0.0), big).unwrap_err();
+        assert_eq!(e.field, "command");
+        assert!(e.message.contains(&format!("encodes to {n} bytes")), "{e}");
+        // One that fits is queued, and its envelope seals within a frame.
+        let small = program(8);
+        let t = s.enqueue(LinkTime::from_secs(0.0), small.clone()).unwrap();
+        assert_eq!(s.entry(t).map(|e| &e.stage), Some(&Stage::Queued));
+        let env = CommandEnvelope {
+            console: console(&"x".repeat(32)),
+            id: CommandId {
+                session: SessionId(u64::MAX),
+                lane: Lane::Queued,
+                seq: u64::MAX,
+            },
+            flight_epoch: FlightEpoch(u64::MAX),
+            created_at: LinkTime::from_secs(1e9),
+            expires_at: LinkTime::from_secs(2e9),
+            attempt: u32::MAX,
+            command: small,
+        };
+        assert!(encode_canonical(&Message::Command(env)).is_ok());
     }
 
     #[test]

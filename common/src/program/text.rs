@@ -39,6 +39,9 @@ pub fn parse_program(
     origin: &Path,
     ctx: &LanguageContext,
 ) -> Result<Program, Vec<ParseError>> {
+    if let Some(e) = crate::language::oversize(text, origin) {
+        return Err(e);
+    }
     parse::parse_program(text, origin, ctx)
 }
 

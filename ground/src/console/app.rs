@@ -746,6 +746,7 @@ impl App {
                     | EventKind::ReplayRejected { .. }
                     | EventKind::CommandExpired { .. }
                     | EventKind::Unauthenticated
+                    | EventKind::RejectionsSummarised { .. }
                     | EventKind::ConsoleLinkLost { .. } => Severity::Warn,
                     _ => Severity::Info,
                 };
