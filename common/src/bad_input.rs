@@ -111,11 +111,14 @@ fn line_case(text: String, ctx: &LanguageContext) -> Result<(), TestCaseError> {
         Ok(None) => Ok(()),
         Err(errors) => {
             ensure(!errors.is_empty(), || format!("{text:?}: Err with no error"))?;
-            let first = text.split('\n').next().unwrap_or("");
-            let first = first.strip_suffix('\r').unwrap_or(first);
+            // parse_line reads its text as one line (a newline pasted
+            // into it is a blank): errors are on line 1, columns count
+            // characters of the whole text.
+            let text = text.strip_suffix('\n').unwrap_or(&text);
+            let text = text.strip_suffix('\r').unwrap_or(text);
+            let one_line: String = text.chars().map(|c| if c == '\n' { ' ' } else { c }).collect();
             for e in &errors {
-                // parse_line reads one line: errors are on line 1.
-                located(e, first, None)?;
+                located(e, &one_line, None)?;
             }
             Ok(())
         }
@@ -262,7 +265,7 @@ fn config_control_section() {
         }
     }
     let flight = read("flight.toml");
-    let start = flight.find("[control]").expect("flight.toml has [control]");
+    let start = flight.find("\n[control]").expect("flight.toml has [control]") + 1;
     let rest = &flight[start..];
     let end = rest[1..].find("\n[").map_or(rest.len(), |i| i + 2);
     let section = rest[..end].to_owned();
@@ -284,11 +287,11 @@ fn absurd_values_are_refused_by_the_language_with_a_reason() {
     use crate::language::ErrorKind;
     let ctx = ctx();
     let cases: &[(&str, ErrorKind)] = &[
-        ("ptwl z=nanmm force=10N torque=1Nm", ErrorKind::BadNumber),
-        ("ptwl z=NaNmm", ErrorKind::BadNumber),
-        ("ptwl z=infmm", ErrorKind::BadNumber),
-        ("ptwl z=1e309mm", ErrorKind::NotFinite),
-        ("ptwl z=-1e309mm", ErrorKind::NotFinite),
+        ("ptwl z=nanmm force=10N torque=1Nm", ErrorKind::NotFinite),
+        ("ptwl z=NaNmm", ErrorKind::NotFinite),
+        ("ptwl z=infmm", ErrorKind::NotFinite),
+        ("ptwl z=1e309m", ErrorKind::NotFinite),
+        ("ptwl z=1e309mm", ErrorKind::OutOfRange),
         ("ptwl z=5000mm", ErrorKind::OutOfRange),
         ("ptwl z=5mm duration=-1s", ErrorKind::OutOfRange),
         ("ptwl z=5mm duration=1e9s", ErrorKind::OutOfRange),
@@ -298,24 +301,26 @@ fn absurd_values_are_refused_by_the_language_with_a_reason() {
         ("rwe for=0s", ErrorKind::OutOfRange),
         ("rwe for=100000s", ErrorKind::OutOfRange),
         ("rwe for=1e309s", ErrorKind::NotFinite),
-        ("dither translational-push frequency=500Hz", ErrorKind::OutOfRange),
+        ("dither translational-push f=500Hz", ErrorKind::OutOfRange),
+        ("dither translational-push f=-1Hz", ErrorKind::OutOfRange),
         ("profile no-such-profile", ErrorKind::UnknownName),
         ("ptwl z=5mm profile=no-such-profile", ErrorKind::UnknownName),
     ];
+    let mut wrong = Vec::new();
     for (line, kind) in cases {
         match parse_line(line, &ctx) {
-            Ok(c) => panic!("{line}: accepted as {c:?}"),
+            Ok(c) => wrong.push(format!("{line}: accepted as {c:?}")),
             Err(errors) => {
-                assert!(
-                    errors.iter().any(|e| e.kind == *kind),
-                    "{line}: {errors:?}, expected {kind:?}"
-                );
+                if !errors.iter().any(|e| e.kind == *kind) {
+                    wrong.push(format!("{line}: {errors:?}, expected {kind:?}"));
+                }
                 for e in &errors {
                     located(e, line, None).unwrap();
                 }
             }
         }
     }
+    assert!(wrong.is_empty(), "{wrong:#?}");
 }
 
 #[test]

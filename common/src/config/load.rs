@@ -231,7 +231,8 @@ impl SourceMap {
         };
         // The document root has the empty span 0..0: an error there (a
         // missing top-level key) is about the file, not about line 1.
-        let at_root = span.start == 0 && span.end == 0;
+        // A syntax error is always somewhere in the text, line 1 included.
+        let at_root = !syntax && span.start == 0 && span.end == 0;
         let node = if at_root { None } else { self.node_at(&span) };
         let parent = node.map(|n| n.path.as_str()).unwrap_or("");
         let key = match missing {

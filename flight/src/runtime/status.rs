@@ -54,6 +54,9 @@ pub struct StatusLine {
     pub netft_lost: u64,
     /// Whether the Net F/T stream is stale now.
     pub netft_stale: bool,
+    /// Datagrams the Net F/T client refused over the window: not a
+    /// record, or not from the sensor's address.
+    pub netft_refused: u64,
 }
 
 impl fmt::Display for StatusLine {
@@ -81,6 +84,9 @@ impl fmt::Display for StatusLine {
         write!(f, "; wrench {}", self.wrench_source)?;
         if let Some(hz) = self.netft_hz {
             write!(f, " {hz:.0} Hz, lost {}", self.netft_lost)?;
+            if self.netft_refused > 0 {
+                write!(f, ", refused {}", self.netft_refused)?;
+            }
             if self.netft_stale {
                 write!(f, ", STALE")?;
             }
@@ -147,6 +153,9 @@ impl StatusReporter {
             netft_hz: netft.map(|n| per_s(n.published - netft_before.published)),
             netft_lost: netft.map_or(0, |n| n.lost - netft_before.lost),
             netft_stale: netft.is_some_and(|n| n.stale),
+            netft_refused: netft.map_or(0, |n| {
+                (n.bad_records + n.foreign) - (netft_before.bad_records + netft_before.foreign)
+            }),
         }
     }
 }
@@ -302,6 +311,8 @@ mod tests {
         let n1 = NetFtCounters {
             published: 1050,
             lost: 4,
+            foreign: 7,
+            bad_records: 2,
             ..n0
         };
         let window = WindowMax {
@@ -323,6 +334,10 @@ mod tests {
             text.starts_with("egm 250.0 Hz, step 20.0/80.0 µs mean/max"),
             "{text}"
         );
-        assert!(text.contains("wrench netft 1000 Hz, lost 4"), "{text}");
+        assert_eq!(l.netft_refused, 9);
+        assert!(
+            text.contains("wrench netft 1000 Hz, lost 4, refused 9"),
+            "{text}"
+        );
     }
 }

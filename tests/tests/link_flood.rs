@@ -1,0 +1,272 @@
+//! A flood on the link's key expressions over real zenoh: a third session
+//! publishes garbage and well-formed frames sealed under a wrong key on
+//! every uplink key of the console (commands, urgent, control,
+//! heartbeats), and garbage on a console name of its own, while the
+//! console commands. Commanding and telemetry go on; flight counts every
+//! bad frame; the event stream carries a few rejections one by one per
+//! interval and a summary of the rest, so the operator's own events are
+//! not buried.
+
+use std::time::{Duration, Instant};
+
+use ptwl_common::command::{BehaviourCommand, Command, RweParams};
+use ptwl_control::executor::ExecutorConfig;
+use ptwl_link::auth::{Authenticator, LinkKey};
+use ptwl_link::clock::LinkTime;
+use ptwl_link::cop::{CommandEnvelope, Stage};
+use ptwl_link::envelope::{ConsoleId, Message};
+use ptwl_link::events::{Event, EventKind};
+use ptwl_link::flight::FlightLinkConfig;
+use ptwl_link::flood::SecurityLimit;
+use ptwl_link::ground::{GroundLinkConfig, ReceivedTelemetry};
+use ptwl_link::heartbeat::{GroundHeartbeat, HeartbeatTimes};
+use ptwl_link::ids::{CommandId, FlightEpoch, Lane, SessionId};
+use ptwl_link::profile::LinkProfile;
+use ptwl_link_zenoh::{
+    EmulationConfig, FlightHandle, FlightSettings, GroundHandle, GroundSettings, GroundUpdate,
+    TransportConfig,
+};
+use ptwl_tests::link_rig::ArmRig;
+use ptwl_tests::zenoh_tap::{Tap, free_tcp_port};
+use tokio::sync::broadcast::error::RecvError;
+
+fn auth() -> Authenticator {
+    Authenticator::keyed(LinkKey::from_bytes([0x42; 32]))
+}
+
+fn console(name: &str) -> ConsoleId {
+    ConsoleId::new(name).unwrap()
+}
+
+fn rwe(duration_s: f64) -> Command {
+    Command::Behaviour(BehaviourCommand::Rwe(RweParams::all(duration_s)))
+}
+
+/// Frames no key of ours sealed: garbage of several shapes, and a command
+/// and a heartbeat sealed under another key.
+fn bad_frames() -> Vec<Vec<u8>> {
+    let theirs = Authenticator::keyed(LinkKey::from_bytes([0x13; 32]));
+    let cmd = Message::Command(CommandEnvelope {
+        console: console("ops-1"),
+        id: CommandId {
+            session: SessionId(1),
+            lane: Lane::Queued,
+            seq: 1,
+        },
+        flight_epoch: FlightEpoch(1),
+        created_at: LinkTime::from_secs(0.0),
+        expires_at: LinkTime::from_secs(1e12),
+        attempt: 1,
+        command: rwe(9.0),
+    });
+    let hb = Message::GroundHeartbeat(GroundHeartbeat {
+        console: console("ops-1"),
+        session: SessionId(1),
+        times: HeartbeatTimes {
+            seq: 1,
+            sent_at: LinkTime::from_secs(0.0),
+            echo: None,
+        },
+    });
+    vec![
+        Vec::new(),
+        b"garbage".to_vec(),
+        b"PL\x01\xff\xff\xff\xff".to_vec(),
+        vec![0xa5; 2000],
+        theirs.seal(&cmd).unwrap(),
+        theirs.seal(&hb).unwrap(),
+    ]
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_third_session_flooding_the_links_keys_is_counted_and_summarised_while_commanding_goes_on()
+ {
+    let endpoint = format!("tcp/127.0.0.1:{}", free_tcp_port());
+    let robot = format!("flood-{}", std::process::id());
+    let net = TransportConfig {
+        robot: robot.clone(),
+        listen: vec![endpoint.clone()],
+        connect: vec![endpoint.clone()],
+        one_way_delay_s: 0.1,
+        multicast_scouting: false,
+        zenoh_config: None,
+    };
+    let limit = SecurityLimit {
+        interval_s: 2.0,
+        burst: 5,
+    };
+    let mut fcfg = FlightLinkConfig {
+        security_events: limit.clone(),
+        ..FlightLinkConfig::default()
+    };
+    fcfg.cop.initial_rtt_s = 0.2;
+    fcfg.authority.initial_holder = Some(console("ops-1"));
+    let gcfg = GroundLinkConfig {
+        cop: fcfg.cop.clone(),
+        monitor: fcfg.monitor.clone(),
+    };
+    let (flight, port) = FlightHandle::start(
+        FlightSettings {
+            link: fcfg,
+            ..FlightSettings::new(net.clone())
+        },
+        auth(),
+    )
+    .await
+    .unwrap_or_else(|e| panic!("flight: {e}"));
+    let rig = ArmRig::spawn(port, flight.clock(), ExecutorConfig::default());
+    let g = GroundHandle::start(
+        GroundSettings {
+            link: gcfg,
+            emulation: Some(EmulationConfig {
+                profile: LinkProfile::fixed_delay(0.1),
+                seed: 3,
+            }),
+            ..GroundSettings::new(net.clone(), console("ops-1"))
+        },
+        auth(),
+    )
+    .await
+    .unwrap_or_else(|e| panic!("ground: {e}"));
+
+    // Everything the console is told, with its clock.
+    let mut rx = g.subscribe();
+    let clock = g.clock();
+    let (events_tx, mut events_rx) = tokio::sync::mpsc::unbounded_channel::<Event>();
+    let (tel_tx, mut tel_rx) = tokio::sync::mpsc::unbounded_channel::<ReceivedTelemetry>();
+    tokio::spawn(async move {
+        loop {
+            match rx.recv().await {
+                Ok(GroundUpdate::Event(e)) => {
+                    let _ = events_tx.send(e);
+                }
+                Ok(GroundUpdate::Telemetry(t)) => {
+                    let _ = tel_tx.send(t);
+                }
+                Ok(_) | Err(RecvError::Lagged(_)) => {}
+                Err(RecvError::Closed) => return,
+            }
+        }
+    });
+    let end = Instant::now() + Duration::from_secs(60);
+    while !g.with(|l, _| l.sender().is_synced()).await.unwrap() {
+        assert!(Instant::now() < end, "ground never synced");
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+
+    // The attacker dials flight from a session of its own.
+    let tap = Tap::start(
+        &format!("tcp/127.0.0.1:{}", free_tcp_port()),
+        &endpoint,
+        &format!("ptwl/{robot}/nothing"),
+    )
+    .await;
+    let keys: Vec<String> = ["cmd", "urgent", "ctl", "hb"]
+        .iter()
+        .map(|c| format!("ptwl/{robot}/up/ops-1/{c}"))
+        .chain(std::iter::once(format!("ptwl/{robot}/up/mallory/cmd")))
+        .collect();
+    let frames = bad_frames();
+    let flood_start = clock.now();
+    let commands: Vec<_> = {
+        let mut t = Vec::new();
+        for _ in 0..4 {
+            t.push(g.enqueue(rwe(0.5)).await.unwrap());
+        }
+        t
+    };
+    let mut sent: u64 = 0;
+    let flood_until = Instant::now() + Duration::from_secs(5);
+    while Instant::now() < flood_until {
+        for key in &keys {
+            for f in &frames {
+                tap.put(key, f.clone()).await;
+                sent += 1;
+            }
+        }
+        tokio::time::sleep(Duration::from_millis(5)).await;
+    }
+    let flood_end = clock.now();
+
+    // Commanding went on.
+    let end = Instant::now() + Duration::from_secs(60);
+    while !g
+        .with(|l, _| l.sender().entries().all(|e| e.stage.is_final()))
+        .await
+        .unwrap()
+    {
+        assert!(Instant::now() < end, "commands never finished");
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    for t in &commands {
+        let stage = g.stage(*t).await.unwrap().unwrap();
+        assert!(matches!(stage, Stage::Completed(_)), "{stage}");
+    }
+    assert_eq!(rig.log().started.len(), commands.len(), "only ours ran");
+
+    // Every bad frame was counted (zenoh's reliable channels lose none on
+    // loopback); a flood of them became a handful of events.
+    let end = Instant::now() + Duration::from_secs(30);
+    let counts = loop {
+        let c = flight.with(|f, _| f.rejections()).await.unwrap();
+        if c.frames >= sent || Instant::now() > end {
+            break c;
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    };
+    assert_eq!(counts.frames, sent, "{counts:?}");
+    // Let the last interval end and its summary reach the console.
+    tokio::time::sleep(Duration::from_secs_f64(limit.interval_s + 1.0)).await;
+    let logged: Vec<EventKind> = flight
+        .with(|f, _| f.events().iter().map(|e| e.kind.clone()).collect())
+        .await
+        .unwrap();
+    let one_by_one = logged
+        .iter()
+        .filter(|k| matches!(k, EventKind::FrameRejected { .. }))
+        .count() as u64;
+    let summarised: u64 = logged
+        .iter()
+        .filter_map(|k| match k {
+            EventKind::RejectionsSummarised { count, .. } => Some(*count),
+            _ => None,
+        })
+        .sum();
+    assert_eq!(one_by_one + summarised, sent, "every bad frame accounted for");
+    // Five seconds of flood span at most four intervals of 2 s.
+    assert!(one_by_one <= 4 * u64::from(limit.burst), "{one_by_one} logged one by one");
+    assert!(sent > 100 * one_by_one, "sent {sent}, logged {one_by_one}");
+
+    let mut seen = Vec::new();
+    while let Ok(e) = events_rx.try_recv() {
+        seen.push(e.kind);
+    }
+    assert!(
+        seen.iter().any(|k| matches!(k, EventKind::RejectionsSummarised { .. })),
+        "the console was told of the flood"
+    );
+    let exits = seen
+        .iter()
+        .filter(|k| matches!(k, EventKind::BehaviourExited { .. }))
+        .count();
+    assert_eq!(exits, commands.len(), "the operator's events reached the console");
+
+    // Telemetry kept coming through the flood.
+    let mut during = 0;
+    while let Ok(t) = tel_rx.try_recv() {
+        if t.received_at >= flood_start && t.received_at <= flood_end {
+            during += 1;
+        }
+    }
+    assert!(during > 10, "{during} telemetry frames during the flood");
+    eprintln!(
+        "zenoh flood: {sent} bad frames, {} logged one by one, {summarised} summarised; {} commands completed, {during} telemetry frames during it",
+        one_by_one,
+        commands.len()
+    );
+
+    tap.close().await;
+    g.shutdown().await.unwrap();
+    rig.stop();
+    flight.shutdown().await.unwrap();
+}
