@@ -90,11 +90,14 @@ fn located(e: &ParseError, text: &str, file: Option<&Path>) -> Result<(), TestCa
     ensure(e.column >= 1 && e.column <= width + 1, || {
         format!("{e}: column {} outside 1..={}", e.column, width + 1)
     })?;
-    ensure(!e.message.trim().is_empty(), || format!("{e:?}: no message"))?;
+    ensure(!e.message.trim().is_empty(), || {
+        format!("{e:?}: no message")
+    })?;
     let shown = e.to_string();
-    ensure(shown.contains(&format!("{}:{}: ", e.line, e.column)), || {
-        format!("{shown}: does not show line:column")
-    })
+    ensure(
+        shown.contains(&format!("{}:{}: ", e.line, e.column)),
+        || format!("{shown}: does not show line:column"),
+    )
 }
 
 /// A command the language accepts also passes the model's own validation
@@ -110,13 +113,18 @@ fn line_case(text: String, ctx: &LanguageContext) -> Result<(), TestCaseError> {
         Ok(Some(c)) => accepted(&c),
         Ok(None) => Ok(()),
         Err(errors) => {
-            ensure(!errors.is_empty(), || format!("{text:?}: Err with no error"))?;
+            ensure(!errors.is_empty(), || {
+                format!("{text:?}: Err with no error")
+            })?;
             // parse_line reads its text as one line (a newline pasted
             // into it is a blank): errors are on line 1, columns count
             // characters of the whole text.
             let text = text.strip_suffix('\n').unwrap_or(&text);
             let text = text.strip_suffix('\r').unwrap_or(text);
-            let one_line: String = text.chars().map(|c| if c == '\n' { ' ' } else { c }).collect();
+            let one_line: String = text
+                .chars()
+                .map(|c| if c == '\n' { ' ' } else { c })
+                .collect();
             for e in &errors {
                 located(e, &one_line, None)?;
             }
@@ -216,11 +224,17 @@ fn config_error(e: &ConfigError, origin: &Path, text: &str) -> Result<(), TestCa
             format!("{shown}: line {line} outside 1..={lines}")
         })?;
     }
-    ensure(!e.message.trim().is_empty(), || format!("{shown}: no message"))
+    ensure(!e.message.trim().is_empty(), || {
+        format!("{shown}: no message")
+    })
 }
 
 /// Runs one config loader on arbitrary and mutated text.
-fn config_target<T>(target: &str, file: &str, load: impl Fn(&str, &Path) -> Result<T, ConfigError>) {
+fn config_target<T>(
+    target: &str,
+    file: &str,
+    load: impl Fn(&str, &Path) -> Result<T, ConfigError>,
+) {
     let valid = read(file);
     let origin = PathBuf::from(format!("config/{file}"));
     load(&valid, &origin).unwrap_or_else(|e| panic!("shipped {file}: {e}"));
@@ -265,19 +279,25 @@ fn config_control_section() {
         }
     }
     let flight = read("flight.toml");
-    let start = flight.find("\n[control]").expect("flight.toml has [control]") + 1;
+    let start = flight
+        .find("\n[control]")
+        .expect("flight.toml has [control]")
+        + 1;
     let rest = &flight[start..];
     let end = rest[1..].find("\n[").map_or(rest.len(), |i| i + 2);
     let section = rest[..end].to_owned();
     let origin = PathBuf::from("control.toml");
     parse_toml::<Doc>(&section, &origin).unwrap_or_else(|e| panic!("shipped [control]: {e}"));
     let strategy = prop_oneof![1 => arbitrary_text(), 6 => mutated_text(vec![section])];
-    fuzz::run("config flight.toml [control]", 256, strategy, |text| {
-        match parse_toml::<Doc>(&text, &origin) {
+    fuzz::run(
+        "config flight.toml [control]",
+        256,
+        strategy,
+        |text| match parse_toml::<Doc>(&text, &origin) {
             Ok(_) => Ok(()),
             Err(e) => config_error(&e, &origin, &text),
-        }
-    });
+        },
+    );
 }
 
 /// Values no operator means, each refused by the language with its kind
@@ -339,7 +359,11 @@ fn an_oversize_script_or_program_file_is_refused_before_it_is_read() {
         let errors = result.unwrap_err();
         assert_eq!(errors.len(), 1);
         assert_eq!(errors[0].kind, ErrorKind::TooLarge);
-        assert!(errors[0].to_string().starts_with("huge.ptwl:1:1: the file is"));
+        assert!(
+            errors[0]
+                .to_string()
+                .starts_with("huge.ptwl:1:1: the file is")
+        );
     }
     let errors = parse_program(&program, origin, &ctx).unwrap_err();
     assert_eq!(errors[0].kind, ErrorKind::TooLarge);

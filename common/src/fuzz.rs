@@ -49,7 +49,20 @@ pub fn run<S>(
     S: Strategy,
     S::Value: std::fmt::Debug,
 {
-    let n = cases(default);
+    run_n(target, cases(default), strategy, test);
+}
+
+/// [`run`] with exactly `n` cases, for a target slower than the others
+/// that runs a fraction of [`cases`].
+pub fn run_n<S>(
+    target: &str,
+    n: u32,
+    strategy: S,
+    test: impl Fn(S::Value) -> Result<(), TestCaseError>,
+) where
+    S: Strategy,
+    S::Value: std::fmt::Debug,
+{
     let mut runner = TestRunner::new(Config {
         cases: n,
         failure_persistence: None,

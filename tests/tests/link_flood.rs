@@ -232,9 +232,16 @@ async fn a_third_session_flooding_the_links_keys_is_counted_and_summarised_while
             _ => None,
         })
         .sum();
-    assert_eq!(one_by_one + summarised, sent, "every bad frame accounted for");
+    assert_eq!(
+        one_by_one + summarised,
+        sent,
+        "every bad frame accounted for"
+    );
     // Five seconds of flood span at most four intervals of 2 s.
-    assert!(one_by_one <= 4 * u64::from(limit.burst), "{one_by_one} logged one by one");
+    assert!(
+        one_by_one <= 4 * u64::from(limit.burst),
+        "{one_by_one} logged one by one"
+    );
     assert!(sent > 100 * one_by_one, "sent {sent}, logged {one_by_one}");
 
     let mut seen = Vec::new();
@@ -242,14 +249,19 @@ async fn a_third_session_flooding_the_links_keys_is_counted_and_summarised_while
         seen.push(e.kind);
     }
     assert!(
-        seen.iter().any(|k| matches!(k, EventKind::RejectionsSummarised { .. })),
+        seen.iter()
+            .any(|k| matches!(k, EventKind::RejectionsSummarised { .. })),
         "the console was told of the flood"
     );
     let exits = seen
         .iter()
         .filter(|k| matches!(k, EventKind::BehaviourExited { .. }))
         .count();
-    assert_eq!(exits, commands.len(), "the operator's events reached the console");
+    assert_eq!(
+        exits,
+        commands.len(),
+        "the operator's events reached the console"
+    );
 
     // Telemetry kept coming through the flood.
     let mut during = 0;

@@ -144,10 +144,16 @@ fn control_goes_on_through_a_flood_of_garbage_at_the_egm_and_net_ft_ports_and_it
         let command = parse_line(line, &ctx).unwrap().unwrap();
         let behaviour = matches!(command, Command::Behaviour(_));
         let id = flight.runtime.commands().send(command).unwrap();
-        match wait_for(&flight, line, |e| matches!(e, EgmEvent::CommandResult { id: i, .. } if *i == id))
-        {
+        match wait_for(
+            &flight,
+            line,
+            |e| matches!(e, EgmEvent::CommandResult { id: i, .. } if *i == id),
+        ) {
             EgmEvent::CommandResult { result, .. } => {
-                assert!(result.is_ok(), "{line}: refused during the flood: {result:?}")
+                assert!(
+                    result.is_ok(),
+                    "{line}: refused during the flood: {result:?}"
+                )
             }
             _ => unreachable!(),
         }
@@ -187,13 +193,26 @@ fn control_goes_on_through_a_flood_of_garbage_at_the_egm_and_net_ft_ports_and_it
     // counted by kind (loopback may drop some under load, never invent
     // any); only the controller's own messages were taken.
     assert!(to_egm > 1000, "the flood sent only {to_egm}");
-    assert!(egm_c.refused() > 0 && egm_c.refused() <= to_egm, "{egm_c:?}");
-    assert_eq!(egm_c.datagrams, egm_c.refused() + egm_c.robot_messages, "{egm_c:?}");
-    assert!(egm_c.oversized > 0 && egm_c.truncated > 0 && egm_c.invalid > 0, "{egm_c:?}");
+    assert!(
+        egm_c.refused() > 0 && egm_c.refused() <= to_egm,
+        "{egm_c:?}"
+    );
+    assert_eq!(
+        egm_c.datagrams,
+        egm_c.refused() + egm_c.robot_messages,
+        "{egm_c:?}"
+    );
+    assert!(
+        egm_c.oversized > 0 && egm_c.truncated > 0 && egm_c.invalid > 0,
+        "{egm_c:?}"
+    );
     assert_eq!(egm_c.sessions, 1, "{egm_c:?}");
     assert_eq!(egm_c.hold_replies, 0, "{egm_c:?}");
     // The Net F/T client took records from the sensor only.
-    assert!(netft_c.foreign > 0 && netft_c.foreign <= to_netft, "{netft_c:?}");
+    assert!(
+        netft_c.foreign > 0 && netft_c.foreign <= to_netft,
+        "{netft_c:?}"
+    );
     assert!(netft_c.published > 0, "{netft_c:?}");
     eprintln!(
         "flood: {to_egm} datagrams to EGM ({} refused: {} oversized, {} truncated, {} malformed, {} invalid), \

@@ -9,7 +9,9 @@
 use std::path::{Path, PathBuf};
 
 use proptest::prelude::*;
-use ptwl_common::fuzz::{self, arbitrary_bytes, arbitrary_text, ensure, mutated_bytes, mutated_text};
+use ptwl_common::fuzz::{
+    self, arbitrary_bytes, arbitrary_text, ensure, mutated_bytes, mutated_text,
+};
 
 use crate::auth::{Authenticator, LinkKey};
 use crate::clock::LinkTime;
@@ -34,7 +36,11 @@ fn messages() -> Vec<Message> {
                 console: console("ops-1"),
                 id: CommandId {
                     session: SessionId(7),
-                    lane: if i % 2 == 0 { Lane::Queued } else { Lane::Urgent },
+                    lane: if i % 2 == 0 {
+                        Lane::Queued
+                    } else {
+                        Lane::Urgent
+                    },
                     seq: i as u64,
                 },
                 flight_epoch: FlightEpoch(3),
@@ -89,7 +95,9 @@ fn envelope_under_a_wrong_key_never_opens() {
         mutated_bytes(messages().iter().map(|m| theirs.seal(m).unwrap()).collect()),
     ];
     fuzz::run("envelope open (wrong key)", 256, strategy, |bytes| {
-        ensure(ours.open(&bytes).is_err(), || "a forged frame opened".into())
+        ensure(ours.open(&bytes).is_err(), || {
+            "a forged frame opened".into()
+        })
     });
 }
 
@@ -109,9 +117,7 @@ fn envelope_decode_then_validate() {
                     if let Message::Command(c) = &d.message
                         && let Err(e) = c.command.validate()
                     {
-                        ensure(!e.to_string().trim().is_empty(), || {
-                            "empty refusal".into()
-                        })?;
+                        ensure(!e.to_string().trim().is_empty(), || "empty refusal".into())?;
                     }
                 }
                 Err(e) => ensure(!e.to_string().trim().is_empty(), || {
@@ -130,14 +136,18 @@ fn config_links_toml() {
     let origin = PathBuf::from("config/links.toml");
     LinkPresets::parse(&valid, &origin).unwrap();
     let strategy = prop_oneof![1 => arbitrary_text(), 6 => mutated_text(vec![valid])];
-    fuzz::run("config links.toml", 256, strategy, |text| {
-        match LinkPresets::parse(&text, &origin) {
+    fuzz::run(
+        "config links.toml",
+        256,
+        strategy,
+        |text| match LinkPresets::parse(&text, &origin) {
             Ok(_) => Ok(()),
             Err(e) => {
                 let shown = e.to_string();
-                ensure(e.file == origin && shown.starts_with("config/links.toml"), || {
-                    format!("{shown}: does not name the file")
-                })?;
+                ensure(
+                    e.file == origin && shown.starts_with("config/links.toml"),
+                    || format!("{shown}: does not name the file"),
+                )?;
                 ensure(e.line.is_some() || e.key.is_some(), || {
                     format!("{shown}: names neither line nor key")
                 })?;
@@ -148,21 +158,23 @@ fn config_links_toml() {
                 }
                 Ok(())
             }
-        }
-    });
+        },
+    );
 }
 
 #[test]
 fn key_file_hex() {
     let valid = key(0x3c).to_hex();
     let strategy = prop_oneof![arbitrary_text(), mutated_text(vec![valid.clone()])];
-    fuzz::run("key file hex", 256, strategy, |text| {
-        match LinkKey::from_hex(&text) {
-            Ok(k) => ensure(
-                k.to_hex() == text.trim().to_ascii_lowercase(),
-                || format!("{text:?} read as {}", k.to_hex()),
-            ),
+    fuzz::run(
+        "key file hex",
+        256,
+        strategy,
+        |text| match LinkKey::from_hex(&text) {
+            Ok(k) => ensure(k.to_hex() == text.trim().to_ascii_lowercase(), || {
+                format!("{text:?} read as {}", k.to_hex())
+            }),
             Err(e) => ensure(!e.trim().is_empty(), || "empty refusal".into()),
-        }
-    });
+        },
+    );
 }

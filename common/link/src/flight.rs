@@ -21,12 +21,12 @@ use crate::clock::{LinkTime, earliest};
 use crate::cop::{CopConfig, ExecutorReport};
 use crate::envelope::{Message, decode};
 use crate::events::{Event, EventBatch, EventKind, EventLog};
+use crate::flood::{RejectionCounts, SecurityLimit, SecurityLimiter};
 use crate::heartbeat::{FlightHeartbeat, HeartbeatTimes};
 use crate::ids::{CommandId, ConsoleId, FlightEpoch};
 use crate::receiver::{
     CommandReceiver, Delivered, ReceiverInput, ReceiverOutput, ReportError, ResyncAnswer,
 };
-use crate::flood::{RejectionCounts, SecurityLimit, SecurityLimiter};
 use crate::resync::ResyncResponse;
 use crate::status::{LinkHealth, LinkMonitor, LinkStatus, MonitorConfig};
 use crate::telemetry::{Telemetry, TelemetryFrame};

@@ -1017,12 +1017,21 @@ mod tests {
             Command::Behaviour(BehaviourCommand::Ptwl(p))
         };
         let bad: Vec<(Command, &str)> = vec![
-            (ptwl(&|p| p.translation_m.x = f64::NAN), "ptwl.translation_m"),
-            (ptwl(&|p| p.rotation_rad.z = f64::INFINITY), "ptwl.rotation_rad"),
+            (
+                ptwl(&|p| p.translation_m.x = f64::NAN),
+                "ptwl.translation_m",
+            ),
+            (
+                ptwl(&|p| p.rotation_rad.z = f64::INFINITY),
+                "ptwl.rotation_rad",
+            ),
             (ptwl(&|p| p.translation_m.z = 1e6), "ptwl.translation_m"),
             (ptwl(&|p| p.duration_s = Some(-1.0)), "ptwl.duration_s"),
             (ptwl(&|p| p.duration_s = Some(1e12)), "ptwl.duration_s"),
-            (ptwl(&|p| p.watchdog_s = f64::NEG_INFINITY), "ptwl.watchdog_s"),
+            (
+                ptwl(&|p| p.watchdog_s = f64::NEG_INFINITY),
+                "ptwl.watchdog_s",
+            ),
             (
                 ptwl(&|p| p.thresholds = Some(WrenchThresholds::uniform(-5.0, 1.0))),
                 "ptwl.thresholds",
@@ -1049,7 +1058,12 @@ mod tests {
                 },
                 "profile",
             ),
-            (Command::SelectProfile { name: String::new() }, "profile"),
+            (
+                Command::SelectProfile {
+                    name: String::new(),
+                },
+                "profile",
+            ),
         ];
         for (i, (command, field)) in bad.iter().enumerate() {
             let seq = i as u64 + 1;

@@ -16,8 +16,8 @@ use crate::clock::{LinkTime, earliest};
 use crate::cop::{
     CommandEnvelope, Confirmation, CopConfig, Stage, StageReport, StatusAck, StatusReport,
 };
-use crate::ids::{CommandId, ConsoleId, FlightEpoch, Lane, SessionId};
 use crate::envelope::MAX_COMMAND_BYTES;
+use crate::ids::{CommandId, ConsoleId, FlightEpoch, Lane, SessionId};
 use crate::resync::{QueueEntry, ResyncRequest, ResyncResponse};
 use crate::rtt::RttEstimator;
 use ptwl_common::command::{Command, CommandError};

@@ -9,13 +9,21 @@
 use std::path::{Path, PathBuf};
 
 use proptest::prelude::*;
-use ptwl_common::fuzz::{self, arbitrary_bytes, arbitrary_text, ensure, mutated_bytes, mutated_text};
+use ptwl_common::config::parse_toml;
+use ptwl_common::fuzz::{
+    self, arbitrary_bytes, arbitrary_text, ensure, mutated_bytes, mutated_text,
+};
 use ptwl_control::config::FlightConfig;
 use ptwl_control::egm::{self, EgmDecodeError};
 use ptwl_control::netft;
 
 fn fixture(name: &str) -> Vec<u8> {
-    std::fs::read(Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures").join(name)).unwrap()
+    std::fs::read(
+        Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("tests/fixtures")
+            .join(name),
+    )
+    .unwrap()
 }
 
 fn egm_fixtures() -> Vec<Vec<u8>> {
@@ -61,7 +69,9 @@ fn bad_input_egm_decoders() {
         match egm::decode_robot(&bytes) {
             Ok(m) => {
                 let shown = format!("{m:?}");
-                ensure(all_finite(&shown), || format!("non-finite feedback: {shown}"))?;
+                ensure(all_finite(&shown), || {
+                    format!("non-finite feedback: {shown}")
+                })?;
             }
             Err(e) => egm_refusal(&e)?,
         }
@@ -84,26 +94,67 @@ fn bad_input_netft_decoders() {
         fixture("netft/request_stop.bin"),
     ];
     let strategy = prop_oneof![1 => arbitrary_bytes(80), 4 => mutated_bytes(valid)];
-    fuzz::run("netft decode_record/decode_request", 1024, strategy, |bytes| {
-        match netft::decode_record(&bytes) {
-            Ok(_) => ensure(bytes.len() == netft::RECORD_LEN, || {
-                format!("a {}-byte record decoded", bytes.len())
-            })?,
-            Err(e) => ensure(e.to_string().contains("record"), || {
-                format!("{e}: does not say record")
-            })?,
-        }
-        match netft::decode_request(&bytes) {
-            Ok(_) => ensure(bytes.len() == netft::REQUEST_LEN, || {
-                format!("a {}-byte request decoded", bytes.len())
-            }),
-            Err(e) => ensure(!e.to_string().trim().is_empty(), || format!("{e:?}")),
-        }
-    });
+    fuzz::run(
+        "netft decode_record/decode_request",
+        1024,
+        strategy,
+        |bytes| {
+            match netft::decode_record(&bytes) {
+                Ok(_) => ensure(bytes.len() == netft::RECORD_LEN, || {
+                    format!("a {}-byte record decoded", bytes.len())
+                })?,
+                Err(e) => ensure(e.to_string().contains("record"), || {
+                    format!("{e}: does not say record")
+                })?,
+            }
+            match netft::decode_request(&bytes) {
+                Ok(_) => ensure(bytes.len() == netft::REQUEST_LEN, || {
+                    format!("a {}-byte request decoded", bytes.len())
+                }),
+                Err(e) => ensure(!e.to_string().trim().is_empty(), || format!("{e:?}")),
+            }
+        },
+    );
+}
+
+/// `flight.toml`'s own text (every section, cross-checks left to the
+/// full load below): fast enough for a million cases.
+#[test]
+fn bad_input_flight_toml_text() {
+    let config = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config");
+    let valid = std::fs::read_to_string(config.join("flight.toml")).unwrap();
+    let origin = PathBuf::from("config/flight.toml");
+    parse_toml::<FlightConfig>(&valid, &origin).unwrap();
+    let strategy = prop_oneof![1 => arbitrary_text(), 8 => mutated_text(vec![valid])];
+    fuzz::run(
+        "config flight.toml (text)",
+        256,
+        strategy,
+        |text| match parse_toml::<FlightConfig>(&text, &origin) {
+            Ok(_) => Ok(()),
+            Err(e) => {
+                let shown = e.to_string();
+                ensure(
+                    e.file == origin && shown.starts_with("config/flight.toml"),
+                    || format!("{shown}: does not name the file"),
+                )?;
+                ensure(e.line.is_some() || e.key.is_some(), || {
+                    format!("{shown}: names neither line nor key")
+                })?;
+                if let Some(line) = e.line {
+                    ensure(line <= text.split('\n').count(), || {
+                        format!("{shown}: line beyond the end")
+                    })?;
+                }
+                Ok(())
+            }
+        },
+    );
 }
 
 /// `flight.toml` broken in place, beside intact copies of the files it
-/// names, loaded the way flight loads it.
+/// names, loaded the way flight loads it (slow: four files per case, so
+/// a tenth of the cases of the other targets).
 #[test]
 fn bad_input_flight_toml() {
     let config = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config");
@@ -121,33 +172,39 @@ fn bad_input_flight_toml() {
         .map(|f| dir.join(f))
         .collect();
     let strategy = prop_oneof![1 => arbitrary_text(), 8 => mutated_text(vec![valid])];
-    fuzz::run("config flight.toml (+ the files it names)", 256, strategy, |text| {
-        std::fs::write(&path, &text).unwrap();
-        match FlightConfig::load(&path) {
-            Ok(_) => Ok(()),
-            Err(e) => {
-                let shown = e.to_string();
-                // The error is about flight.toml, or about a file it names
-                // (a renamed robot_file is reported in flight.toml).
-                ensure(e.file == path || siblings.contains(&e.file), || {
-                    format!("{shown}: names {:?}", e.file)
-                })?;
-                ensure(shown.starts_with(&e.file.display().to_string()), || {
-                    format!("{shown}: does not start with the file")
-                })?;
-                ensure(e.line.is_some() || e.key.is_some(), || {
-                    format!("{shown}: names neither line nor key")
-                })?;
-                if e.file == path
-                    && let Some(line) = e.line
-                {
-                    ensure(line <= text.split('\n').count(), || {
-                        format!("{shown}: line beyond the end")
+    let cases = (fuzz::cases(640) / 10).max(64);
+    fuzz::run_n(
+        "config flight.toml (+ the files it names)",
+        cases,
+        strategy,
+        |text| {
+            std::fs::write(&path, &text).unwrap();
+            match FlightConfig::load(&path) {
+                Ok(_) => Ok(()),
+                Err(e) => {
+                    let shown = e.to_string();
+                    // The error is about flight.toml, or about a file it names
+                    // (a renamed robot_file is reported in flight.toml).
+                    ensure(e.file == path || siblings.contains(&e.file), || {
+                        format!("{shown}: names {:?}", e.file)
                     })?;
+                    ensure(shown.starts_with(&e.file.display().to_string()), || {
+                        format!("{shown}: does not start with the file")
+                    })?;
+                    ensure(e.line.is_some() || e.key.is_some(), || {
+                        format!("{shown}: names neither line nor key")
+                    })?;
+                    if e.file == path
+                        && let Some(line) = e.line
+                    {
+                        ensure(line <= text.split('\n').count(), || {
+                            format!("{shown}: line beyond the end")
+                        })?;
+                    }
+                    Ok(())
                 }
-                Ok(())
             }
-        }
-    });
+        },
+    );
     std::fs::remove_dir_all(&dir).ok();
 }

@@ -43,7 +43,7 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 use nalgebra::{UnitQuaternion, Vector3};
-use ptwl_common::config::load::{ConfigError, parse_toml, read_config_file};
+use ptwl_common::config::load::{ConfigError, parse_toml, parse_toml_spanned, read_config_file};
 use ptwl_common::config::{Invalid, Validate, check_finite, check_range};
 use ptwl_common::spatial::{Base, Joints, Port, Pose, Twist, Wrench};
 use rand::{RngExt, SeedableRng};
@@ -512,8 +512,9 @@ impl SceneSource<'_> {
     /// Dispatches on the text's `kind`, draws what `sampling` says with
     /// `seed` and builds the model; `name` names the scene in reports.
     pub fn load(&self, name: &str) -> Result<LoadedScene, ConfigError> {
-        let kind: KindOnly = toml::from_str(self.text)
-            .map_err(|e| ConfigError::about_file(self.origin, format!("kind: {}", e.message())))?;
+        // Located like every other error of the file: a missing `kind`
+        // names the key, a syntax error its line.
+        let (kind, _) = parse_toml_spanned::<KindOnly>(self.text, self.origin)?;
         super::scenes::build(&kind.kind, self).map(|b| LoadedScene {
             name: name.to_owned(),
             description: b.description,

@@ -85,22 +85,27 @@ fn bad_input_scene_files() {
         prop_oneof![1 => arbitrary_text(), 8 => mutated_text(texts)],
         any::<u64>(),
     );
-    fuzz::run("config scenes/*.toml", 128, strategy, |(text, seed)| {
-        match load(&text, seed) {
+    fuzz::run(
+        "config scenes/*.toml",
+        128,
+        strategy,
+        |(text, seed)| match load(&text, seed) {
             Ok(_) => Ok(()),
             Err(e) => located(&e, &origin, &text),
-        }
-    });
+        },
+    );
 }
 
 #[test]
 fn bad_input_sweep_seeds() {
     let valid = vec!["1..200".to_owned(), "7".to_owned(), "0..999999".to_owned()];
     let strategy = prop_oneof![arbitrary_text(), mutated_text(valid)];
-    fuzz::run("sweep --seeds", 512, strategy, |text| match parse_seeds(&text) {
-        Ok(seeds) => ensure(!seeds.is_empty() && seeds.len() <= 1_000_000, || {
-            format!("{text:?}: {} seeds", seeds.len())
-        }),
-        Err(e) => ensure(e.contains("seeds"), || format!("{e}: does not say seeds")),
+    fuzz::run("sweep --seeds", 512, strategy, |text| {
+        match parse_seeds(&text) {
+            Ok(seeds) => ensure(!seeds.is_empty() && seeds.len() <= 1_000_000, || {
+                format!("{text:?}: {} seeds", seeds.len())
+            }),
+            Err(e) => ensure(e.contains("seeds"), || format!("{e}: does not say seeds")),
+        }
     });
 }
