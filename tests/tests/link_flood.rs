@@ -168,13 +168,10 @@ async fn a_third_session_flooding_the_links_keys_is_counted_and_summarised_while
         .collect();
     let frames = bad_frames();
     let flood_start = clock.now();
-    let commands: Vec<_> = {
-        let mut t = Vec::new();
-        for _ in 0..4 {
-            t.push(g.enqueue(rwe(0.5)).await.unwrap());
-        }
-        t
-    };
+    let mut commands = Vec::new();
+    for _ in 0..4 {
+        commands.push(g.enqueue(rwe(0.5)).await.unwrap());
+    }
     let mut sent: u64 = 0;
     let flood_until = Instant::now() + Duration::from_secs(5);
     while Instant::now() < flood_until {
@@ -204,17 +201,24 @@ async fn a_third_session_flooding_the_links_keys_is_counted_and_summarised_while
     }
     assert_eq!(rig.log().started.len(), commands.len(), "only ours ran");
 
-    // Every bad frame was counted (zenoh's reliable channels lose none on
-    // loopback); a flood of them became a handful of events.
+    // Every bad frame that reached the link was counted: all of them, but
+    // for what flight's driver dropped when its inbound queue was full
+    // (the link's own frames recover from that by retransmission). A
+    // flood of them became a handful of events.
     let end = Instant::now() + Duration::from_secs(30);
-    let counts = loop {
+    let (counts, dropped) = loop {
         let c = flight.with(|f, _| f.rejections()).await.unwrap();
-        if c.frames >= sent || Instant::now() > end {
-            break c;
+        let dropped = flight.wire_stats().await.unwrap().receive_dropped;
+        if c.frames + dropped >= sent || Instant::now() > end {
+            break (c, dropped);
         }
         tokio::time::sleep(Duration::from_millis(100)).await;
     };
-    assert_eq!(counts.frames, sent, "{counts:?}");
+    assert!(
+        counts.frames <= sent && counts.frames + dropped >= sent,
+        "{counts:?}, sent {sent}, dropped {dropped}"
+    );
+    assert!(counts.frames > sent / 2, "{counts:?}, sent {sent}");
     // Let the last interval end and its summary reach the console.
     tokio::time::sleep(Duration::from_secs_f64(limit.interval_s + 1.0)).await;
     let logged: Vec<EventKind> = flight
@@ -234,8 +238,8 @@ async fn a_third_session_flooding_the_links_keys_is_counted_and_summarised_while
         .sum();
     assert_eq!(
         one_by_one + summarised,
-        sent,
-        "every bad frame accounted for"
+        counts.frames,
+        "every counted frame accounted for in the events"
     );
     // Five seconds of flood span at most four intervals of 2 s.
     assert!(
@@ -279,6 +283,6 @@ async fn a_third_session_flooding_the_links_keys_is_counted_and_summarised_while
 
     tap.close().await;
     g.shutdown().await.unwrap();
-    rig.stop();
+    let _ = rig.stop();
     flight.shutdown().await.unwrap();
 }

@@ -91,8 +91,8 @@ fn envelope_under_a_wrong_key_never_opens() {
     let theirs = Authenticator::keyed(key(0xa5));
     let forged: Vec<Vec<u8>> = messages().iter().map(|m| theirs.seal(m).unwrap()).collect();
     let strategy = prop_oneof![
-        Just(()).prop_flat_map(move |()| proptest::sample::select(forged.clone())),
-        mutated_bytes(messages().iter().map(|m| theirs.seal(m).unwrap()).collect()),
+        proptest::sample::select(forged.clone()),
+        mutated_bytes(forged),
     ];
     fuzz::run("envelope open (wrong key)", 256, strategy, |bytes| {
         ensure(ours.open(&bytes).is_err(), || {
