@@ -107,6 +107,11 @@ pub enum Command {
     /// each verified stage; exit 0 when all completed, 1 when not, 2 when
     /// the script or the arguments are unusable (nothing sent).
     Run(Box<RunArgs>),
+    /// Command a flight for hours across a delayed link while injecting
+    /// faults (blackouts, transport cuts and stalls, console and flight
+    /// restarts, robot faults) and check every invariant throughout; exit
+    /// 0 only when every invariant held (see `ptwl_ground::soak`).
+    Soak(Box<crate::soak::SoakArgs>),
 }
 
 /// Arguments of `ptwl-ground check`.

@@ -79,6 +79,12 @@ impl Demo {
         })
     }
 
+    /// The flight side itself: its simulator's fault switches, its
+    /// link's event log (what a soak checks against the console's record).
+    pub fn flight(&self) -> &SimulatedFlight {
+        &self.flight
+    }
+
     /// The scene's name.
     pub fn scene(&self) -> &str {
         &self.flight.scene

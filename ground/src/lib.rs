@@ -16,9 +16,12 @@
 //!   link in this process, with a key generated for the run).
 //! - [`run`]: `ptwl-ground run`: run a script headless over the zenoh
 //!   link, printing every verified stage.
+//! - [`soak`]: `ptwl-ground soak`: command for hours while injecting
+//!   faults, checking every invariant of the link and the arm's safety.
 
 pub mod check;
 pub mod cli;
 pub mod console;
 pub mod demo;
 pub mod run;
+pub mod soak;

@@ -14,6 +14,7 @@ fn main() -> anyhow::Result<ExitCode> {
     let status = match &cli.command {
         Some(Command::Check(args)) => ptwl_ground::check::run(args, &mut out, &mut err)?.code(),
         Some(Command::Run(args)) => ptwl_ground::run::run(args, &mut out, &mut err)?.code(),
+        Some(Command::Soak(args)) => ptwl_ground::soak::run(args, &mut out, &mut err)?.code(),
         None => ptwl_ground::console::run(&cli.console, &mut out, &mut err)?,
     };
     out.flush()?;

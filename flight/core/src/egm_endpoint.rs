@@ -715,4 +715,11 @@ pub trait Supervisor: Send {
     /// A behaviour ended outside a step (session restart, robot fault,
     /// shutdown hold, a direct command).
     fn on_exit(&mut self, now: FlightTime, controller: &mut Controller, exit: ExitCondition);
+    /// What the session rules decided outside a step (a session started,
+    /// a robot fault, the robot resumed or is ready again), so the
+    /// operator hears of a controller that stopped and came back. Exits
+    /// come through [`Supervisor::on_exit`] instead. Default: ignored.
+    fn on_session_event(&mut self, now: FlightTime, event: &EndpointEvent) {
+        let _ = (now, event);
+    }
 }

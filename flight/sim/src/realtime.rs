@@ -48,6 +48,10 @@
 //! newest-value slot ([`SimStatus`]) every tick, the scene's judgement every
 //! 250 ticks (it allocates), and [`SimReporter`] turns both into the
 //! once-per-second status line.
+//!
+//! [`SimFaults`] switches withhold the `EgmRobot` messages (a controller
+//! stall) or the RDT records (a stopped stream) while the cell runs on, for
+//! soaks and robot-fault tests.
 
 use std::io;
 use std::net::{Ipv4Addr, Ipv6Addr, SocketAddr, UdpSocket};
@@ -66,6 +70,9 @@ use ptwl_control::controller::JointCommand;
 use ptwl_control::egm::{MciState, RobotMessage, SensorTarget, decode_sensor, encode_robot};
 use ptwl_control::latest::{self, Latest, Publisher};
 use ptwl_control::netft::{self, RdtRecord, WrenchCounts};
+
+mod faults;
+pub use faults::{SimFault, SimFaults};
 
 /// The EGM cycle the simulated controller keeps.
 pub const PERIOD: Duration = Duration::from_millis(4);
@@ -233,6 +240,7 @@ pub struct RealtimeSim {
     netft: UdpSocket,
     restart_after_timeout: bool,
     stats: Arc<SimStats>,
+    faults: Arc<SimFaults>,
     status_tx: Publisher<SimStatus>,
     status_rx: Option<Latest<SimStatus>>,
     tx: Vec<u8>,
@@ -260,6 +268,7 @@ impl RealtimeSim {
             netft,
             restart_after_timeout: true,
             stats: Arc::default(),
+            faults: Arc::default(),
             status_tx,
             status_rx: Some(status_rx),
             tx: Vec::with_capacity(512),
@@ -303,6 +312,11 @@ impl RealtimeSim {
         Arc::clone(&self.stats)
     }
 
+    /// The fault switches (see [`SimFaults`]).
+    pub fn faults(&self) -> Arc<SimFaults> {
+        Arc::clone(&self.faults)
+    }
+
     /// The status slot's reader (only once; `None` afterwards).
     pub fn take_status(&mut self) -> Option<Latest<SimStatus>> {
         self.status_rx.take()
@@ -323,6 +337,7 @@ impl RealtimeSim {
         let stop = Arc::new(AtomicBool::new(false));
         let flag = Arc::clone(&stop);
         let stats = self.stats();
+        let faults = self.faults();
         let netft = self.netft_addr()?;
         let status = self.take_status();
         let thread = thread::Builder::new().name("sim".into()).spawn(move || {
@@ -332,6 +347,7 @@ impl RealtimeSim {
         Ok(RealtimeSimHandle {
             stop,
             stats,
+            faults,
             status,
             netft,
             thread: Some(thread),
@@ -465,8 +481,11 @@ impl RealtimeSim {
     /// The Net F/T record (if a sample is fresh) and then the `EgmRobot`.
     fn send(&mut self, target: SocketAddr) {
         let out = *self.cell.output();
-        if out.fresh_sample {
+        if out.fresh_sample && self.faults.record_may_go() {
             self.send_record(&out);
+        }
+        if !self.faults.robot_may_go() {
+            return;
         }
         let now = Instant::now();
         let msg = self.robot_message(now);
@@ -620,6 +639,7 @@ fn period_times(k: u64) -> Duration {
 pub struct RealtimeSimHandle {
     stop: Arc<AtomicBool>,
     stats: Arc<SimStats>,
+    faults: Arc<SimFaults>,
     status: Option<Latest<SimStatus>>,
     netft: SocketAddr,
     thread: Option<JoinHandle<RealtimeSim>>,
@@ -629,6 +649,12 @@ impl RealtimeSimHandle {
     /// The live counters.
     pub fn stats(&self) -> Arc<SimStats> {
         Arc::clone(&self.stats)
+    }
+
+    /// The fault switches, to stall the controller or stop the sensor's
+    /// stream while the thread runs.
+    pub fn faults(&self) -> Arc<SimFaults> {
+        Arc::clone(&self.faults)
     }
 
     /// The status slot (if it was not taken before spawning).

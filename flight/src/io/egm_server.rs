@@ -711,7 +711,12 @@ impl EgmServer {
         while let Some(e) = self.endpoint.poll_event() {
             match e {
                 EndpointEvent::BehaviourExit(exit) => self.exit_outside_step(exit.at, exit),
-                session => self.event(EgmEvent::Session(session)),
+                session => {
+                    if let Some(sup) = self.links.supervisor.as_mut() {
+                        sup.on_session_event(self.clock.now(), &session);
+                    }
+                    self.event(EgmEvent::Session(session));
+                }
             }
         }
     }

@@ -22,7 +22,9 @@ use ptwl_link_zenoh::{ExecutorPort, FlightHandle, FlightSettings, TransportError
 
 use crate::io::egm_server::Supervisor;
 use ptwl_control::controller::{Controller, StepOutput};
+use ptwl_control::egm_endpoint::EndpointEvent;
 use ptwl_control::executor::{Clocks, Executor, ExecutorConfig, ExecutorStats};
+use ptwl_link::events::EventKind;
 
 /// Worker threads of the link's tokio runtime: the driver is one task
 /// plus zenoh's own; the control loop runs on its own OS thread.
@@ -96,6 +98,38 @@ impl Supervisor for LinkedExecutor {
         let clocks = self.clocks(now);
         self.executor
             .on_exit(clocks, exit, controller, &mut self.port);
+    }
+
+    fn on_session_event(&mut self, _now: FlightTime, event: &EndpointEvent) {
+        if let Some(kind) = session_event(event) {
+            self.port.log_event(kind);
+        }
+    }
+}
+
+/// The link event an EGM session event is reported to the consoles as: a
+/// robot fault is a safety stop (the core holds, latched), a new session
+/// or resumed traffic a note, so an operator across the link learns that
+/// the controller stopped talking and came back.
+fn session_event(event: &EndpointEvent) -> Option<EventKind> {
+    let note = |text: String| Some(EventKind::Note { text });
+    match event {
+        EndpointEvent::RobotFault { cause, .. } => Some(EventKind::SafetyStop {
+            cause: cause.clone(),
+        }),
+        EndpointEvent::SessionStarted {
+            session, peer, why, ..
+        } => note(format!(
+            "EGM session {session} started with {peer}: {}",
+            why.describe()
+        )),
+        EndpointEvent::RobotResumed { silent_s, .. } => note(format!(
+            "EGM messages again after {silent_s:.2} s of silence"
+        )),
+        EndpointEvent::RobotReady { .. } => {
+            note("robot controller ready again (the safety stop stays until cleared)".into())
+        }
+        EndpointEvent::BehaviourExit(_) => None,
     }
 }
 
@@ -188,5 +222,40 @@ impl LinkService {
         let r = runtime.block_on(handle.shutdown());
         runtime.shutdown_timeout(std::time::Duration::from_secs(2));
         r
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ptwl_common::command::SafetyCause;
+    use ptwl_control::egm_endpoint::SessionStart;
+
+    #[test]
+    fn a_robot_fault_reaches_the_consoles_as_a_safety_stop_and_a_new_session_as_a_note() {
+        let at = FlightTime::from_secs(1.0);
+        let fault = EndpointEvent::RobotFault {
+            at,
+            cause: SafetyCause::StaleRobot { age_s: 0.06 },
+        };
+        assert!(matches!(
+            session_event(&fault),
+            Some(EventKind::SafetyStop {
+                cause: SafetyCause::StaleRobot { .. }
+            })
+        ));
+        let started = EndpointEvent::SessionStarted {
+            at,
+            session: 2,
+            peer: "127.0.0.1:6510".parse().unwrap(),
+            why: SessionStart::SeqnoZero,
+        };
+        let Some(EventKind::Note { text }) = session_event(&started) else {
+            panic!("a new session is a note");
+        };
+        assert!(
+            text.contains("session 2") && text.contains("seqno restarted"),
+            "{text}"
+        );
     }
 }
