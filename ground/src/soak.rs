@@ -395,6 +395,7 @@ struct Soak<'a> {
     /// When a restarted flight listened again.
     flight_ready_s: Option<f64>,
     hold_next: bool,
+    last_rearm_s: f64,
     pending: VecDeque<workload::Planned>,
     last_ask_s: f64,
     event_cursor: u64,
@@ -482,6 +483,7 @@ async fn soak(
         hold_until: None,
         flight_ready_s: None,
         hold_next: false,
+        last_rearm_s: f64::NEG_INFINITY,
         pending: VecDeque::new(),
         last_ask_s: f64::NEG_INFINITY,
         event_cursor: 0,
@@ -625,6 +627,7 @@ impl Soak<'_> {
             self.queue_hold(now).await;
             self.preset_blackout_window(now);
             self.faults_step(now).await?;
+            self.rearm(now).await;
             let commanding_over = now >= self.args.duration || interrupted;
             if !commanding_over {
                 self.command(now).await;
@@ -937,6 +940,34 @@ impl Soak<'_> {
             }
             if urgent {
                 break;
+            }
+        }
+    }
+
+    /// After a robot fault latched a safety stop, clears it and turns
+    /// compliance back on, as the operator's recovery would: also while
+    /// the soak drains, so the next robot fault meets an armed arm.
+    async fn rearm(&mut self, now: f64) {
+        let latched = self.latest.as_ref().is_some_and(|t| t.safety.is_some());
+        let idle = self.pending.is_empty() && self.open_here() == 0;
+        let in_fault = self
+            .active
+            .as_ref()
+            .is_some_and(|a| matches!(a.phase, Phase::Injected(_)));
+        if !(latched && idle && !in_fault && self.view.holds && self.view.up())
+            || now - self.last_rearm_s < 4.0 * self.setup.profile.delay_s + 2.0
+        {
+            return;
+        }
+        self.last_rearm_s = now;
+        let round = self.setup.workload.rearm();
+        self.pending.extend(round);
+        if let Some(c) = &self.console {
+            while let Some(p) = self.pending.pop_front() {
+                if let Ok(t) = c.g.enqueue(p.command.clone()).await {
+                    let i = self.ledger.queued(now, p.text.clone(), p.kind);
+                    self.tickets.insert(t, i);
+                }
             }
         }
     }

@@ -76,6 +76,31 @@ impl Monitor {
         })
     }
 
+    /// How much of `[a, b]` no window covers, seconds: a gap is excused
+    /// only as far as faults explain it.
+    pub fn uncovered(&self, a: f64, b: f64) -> f64 {
+        let mut parts: Vec<(f64, f64)> = self
+            .windows
+            .iter()
+            .map(|(start, end)| {
+                let until = end.map_or(f64::INFINITY, |e| e + self.allowance_s);
+                (start.max(a), until.min(b))
+            })
+            .filter(|(x, y)| y > x)
+            .collect();
+        parts.sort_by(|p, q| p.0.total_cmp(&q.0));
+        let mut covered = 0.0;
+        let mut reach = a;
+        for (x, y) in parts {
+            let x = x.max(reach);
+            if y > x {
+                covered += y - x;
+                reach = y;
+            }
+        }
+        (b - a - covered).max(0.0)
+    }
+
     /// Telemetry stopped being expected (the console is down): the next
     /// sample starts a new count.
     pub fn forget_last(&mut self) {
@@ -89,7 +114,7 @@ impl Monitor {
         if let Some(last) = self.last_s.replace(t) {
             let gap = t - last;
             if gap > self.gap_limit_s {
-                if self.excused(last, t) {
+                if self.uncovered(last, t) <= self.gap_limit_s {
                     self.excused_gaps += 1;
                 } else {
                     out.push(Violation {
@@ -103,9 +128,7 @@ impl Monitor {
                     });
                 }
             }
-            if !self.excused(last, t) {
-                self.max_gap_s = self.max_gap_s.max(gap);
-            }
+            self.max_gap_s = self.max_gap_s.max(self.uncovered(last, t));
         }
         let f = s.wrench.force.amax();
         let m = s.wrench.torque.amax();
@@ -153,19 +176,22 @@ mod tests {
         assert_eq!(v.len(), 1);
         assert_eq!(v[0].invariant, "telemetry-gap");
         assert!(v[0].evidence.contains("2.50 s"), "{}", v[0].evidence);
+        assert_eq!(m.telemetry(9.5, &sample(0.0)).len(), 1, "before any fault");
         let w = m.open(10.0);
-        assert!(m.telemetry(9.9, &sample(0.0)).is_empty());
+        assert!(m.telemetry(10.1, &sample(0.0)).is_empty());
         m.close(w, 12.0);
         assert!(
             m.telemetry(16.5, &sample(0.0)).is_empty(),
             "within the allowance"
         );
         assert_eq!(m.excused_gaps, 1);
+        // A gap starting inside the allowance is excused only that far.
         assert_eq!(
             m.telemetry(30.0, &sample(0.0)).len(),
             1,
             "long after the fault"
         );
+        assert!((m.uncovered(16.5, 30.0) - 13.0).abs() < 1e-9);
     }
 
     #[test]

@@ -150,6 +150,11 @@ impl Workload {
         (kind, out)
     }
 
+    /// `clear-safety` and `enable`: the recovery from a latched stop.
+    pub fn rearm(&self) -> Vec<Planned> {
+        vec![self.line("clear-safety"), self.line("enable")]
+    }
+
     /// Four to seven random commands; the moves visit random points of the
     /// box, chained from where the arm is.
     fn random_batch(&mut self, latest: Option<&Telemetry>, out: &mut Vec<Planned>) {
@@ -260,6 +265,7 @@ mod tests {
     use super::*;
     use ptwl_common::config::DitherPresets;
     use ptwl_common::config::load_toml;
+    use ptwl_common::config::profiles::ProfileSet;
     use ptwl_link::telemetry::Telemetry;
 
     fn root() -> PathBuf {
@@ -269,11 +275,17 @@ mod tests {
     fn workload(seed: u64) -> Workload {
         let dither: DitherPresets = load_toml(&root().join("config/dither.toml")).unwrap();
         let dithers: Vec<String> = dither.names().map(str::to_owned).collect();
-        let ctx = LanguageContext::new(dither).with_profiles(["default", "peg"]);
+        let profiles: Vec<String> = ProfileSet::load(&root().join("config/profiles.toml"))
+            .unwrap()
+            .names()
+            .into_iter()
+            .map(str::to_owned)
+            .collect();
+        let ctx = LanguageContext::new(dither).with_profiles(profiles.clone());
         Workload::new(
             ctx,
             &[root().join("config/tasks"), root().join("config/scripts")],
-            vec!["default".into(), "peg".into()],
+            profiles,
             dithers,
             0.04,
             seed,
