@@ -361,6 +361,7 @@ struct FaultRecord {
     recovery_limit_s: f64,
     open_commands: usize,
     safety_event: Option<String>,
+    safety_event_after_s: Option<f64>,
     survived: bool,
     skipped: Option<String>,
 }
@@ -1083,6 +1084,7 @@ impl Soak<'_> {
                 recovery_limit_s: limit,
                 open_commands: 0,
                 safety_event: None,
+                safety_event_after_s: None,
                 survived: false,
                 skipped: None,
             });
@@ -1286,6 +1288,11 @@ impl Soak<'_> {
         Ok(())
     }
 
+    /// Follows a fault after it ended: the link must be up and in sync
+    /// within the limit; a robot fault must also have been answered by a
+    /// safety stop of its kind (its event may take longer to arrive than
+    /// the link takes to be up: events lost to the link are recovered by
+    /// flight's log, and the time it took is reported).
     fn recovering(&mut self, now: f64, ended: f64) {
         let Some(a) = self.active.as_ref() else {
             return;
@@ -1311,36 +1318,9 @@ impl Soak<'_> {
                 }
             }
         }
-        if kind.is_robot() {
-            // The robot fault must have been answered by a safety stop of
-            // its kind.
-            let stop = self.safety_events.iter().find(|(t, cause)| {
-                *t >= started
-                    && match kind {
-                        FaultKind::NetftStop => matches!(cause, SafetyCause::StaleWrench { .. }),
-                        _ => matches!(cause, SafetyCause::StaleRobot { .. }),
-                    }
-            });
-            match stop {
-                Some((t, cause)) => {
-                    self.faults[record].safety_event = Some(format!("{cause} at {t:.1} s"));
-                }
-                None => up = false,
-            }
-        }
         let waited = (now - ended).max(0.0);
-        if up {
-            let r = &mut self.faults[record];
-            r.recovery_s = Some(waited);
-            r.survived = waited <= limit;
-            let text = format!(
-                "fault {kind} over: link back {waited:.1} s after it (limit {limit:.1} s){}",
-                r.safety_event
-                    .as_ref()
-                    .map(|e| format!(", safety stop {e}"))
-                    .unwrap_or_default()
-            );
-            self.say(&text);
+        if up && self.faults[record].recovery_s.is_none() {
+            self.faults[record].recovery_s = Some(waited);
             if waited > limit {
                 let evidence = format!(
                     "after {kind} ({:.1} s at {started:.1} s) the link took {waited:.1} s to \
@@ -1355,21 +1335,61 @@ impl Soak<'_> {
                     evidence,
                 });
             }
+        }
+        let mut answered = true;
+        if kind.is_robot() && self.faults[record].safety_event.is_none() {
+            let stop = self.safety_events.iter().find(|(t, cause)| {
+                *t >= started
+                    && match kind {
+                        FaultKind::NetftStop => matches!(cause, SafetyCause::StaleWrench { .. }),
+                        _ => matches!(cause, SafetyCause::StaleRobot { .. }),
+                    }
+            });
+            match stop {
+                Some((t, cause)) => {
+                    self.faults[record].safety_event = Some(format!("{cause}"));
+                    self.faults[record].safety_event_after_s = Some(t - started);
+                }
+                None => answered = false,
+            }
+        }
+        let r = &self.faults[record];
+        if let (Some(rec), true) = (r.recovery_s, answered) {
+            let survived = rec <= limit;
+            let text = format!(
+                "fault {kind} over: link back {rec:.1} s after it (limit {limit:.1} s){}",
+                r.safety_event
+                    .as_ref()
+                    .map(|e| format!(
+                        ", safety stop ({e}) heard {:.1} s after the fault started",
+                        r.safety_event_after_s.unwrap_or(0.0)
+                    ))
+                    .unwrap_or_default()
+            );
+            self.faults[record].survived = survived;
+            self.say(&text);
             self.active = None;
         } else if waited > limit * GIVE_UP_FACTOR {
-            let evidence = if kind.is_robot() && self.faults[record].safety_event.is_none() {
-                format!("{kind} at {started:.1} s: flight reported no safety stop in {waited:.0} s")
-            } else {
-                format!(
-                    "after {kind} at {started:.1} s the link is not back after {waited:.0} s: \
-                     health {:?}, synced {}, authority {}, heard {:?} s ago",
-                    self.view.health, self.view.synced, self.view.holds, self.view.since_heard_s
+            let (invariant, evidence) = if r.recovery_s.is_some() {
+                (
+                    "robot-fault",
+                    format!(
+                        "{kind} at {started:.1} s: flight reported no safety stop in {:.0} s",
+                        now - started
+                    ),
                 )
-            };
-            let invariant = if kind.is_robot() {
-                "robot-fault"
             } else {
-                "recovery"
+                (
+                    "recovery",
+                    format!(
+                        "after {kind} at {started:.1} s the link is not back after {waited:.0} s: \
+                         health {:?}, synced {}, authority {}, heard {:?} s ago",
+                        self.view.health,
+                        self.view.synced,
+                        self.view.holds,
+                        self.view.since_heard_s
+                    ),
+                )
             };
             self.violation(Violation {
                 t: now,
@@ -1405,6 +1425,7 @@ impl Soak<'_> {
                     recovery_limit_s: 0.0,
                     open_commands: 0,
                     safety_event: None,
+                    safety_event_after_s: None,
                     survived: false,
                     skipped: Some("the soak ended before its turn".into()),
                 });
