@@ -335,6 +335,8 @@ struct Active {
     phase: Phase,
     window: Option<WindowId>,
     epoch_before: Option<FlightEpoch>,
+    /// Time the preset's own blackouts took during the recovery, s.
+    preset_blackout_s: f64,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -384,6 +386,8 @@ struct Soak<'a> {
     ledger: Ledger,
     monitor: Monitor,
     schedule: VecDeque<FaultInstance>,
+    /// Faults dropped by an interruption.
+    dropped: Vec<FaultInstance>,
     active: Option<Active>,
     faults: Vec<FaultRecord>,
     view: LinkView,
@@ -473,6 +477,7 @@ async fn soak(
         ledger: Ledger::new(),
         monitor,
         schedule,
+        dropped: Vec::new(),
         active: None,
         faults: Vec::new(),
         view: LinkView::default(),
@@ -604,6 +609,7 @@ impl Soak<'_> {
         let mut next_sample = 0.0;
         let mut next_poll = 0.0;
         let mut draining_since: Option<f64> = None;
+        let mut next_status = 60.0;
         let ctrl_c = tokio::signal::ctrl_c();
         tokio::pin!(ctrl_c);
         let mut interrupted = false;
@@ -612,7 +618,10 @@ impl Soak<'_> {
                 () = tokio::time::sleep(TICK) => {}
                 _ = &mut ctrl_c, if !interrupted => {
                     interrupted = true;
-                    self.say("interrupted: no more commands; waiting for the queue to end");
+                    // The faults not started yet are dropped (reported as
+                    // skipped); the queue and a running fault end first.
+                    self.dropped.extend(self.schedule.drain(..));
+                    self.say("interrupted: no more commands or faults; waiting for the queue to end");
                 }
             }
             let now = self.now();
@@ -650,6 +659,12 @@ impl Soak<'_> {
                 }
             }
             self.progress(now);
+            if self.bar.is_hidden() && now >= next_status {
+                // No terminal: a status line a minute for the log instead.
+                next_status = now + 60.0;
+                let line = self.bar.message();
+                self.say(&line);
+            }
             if let Some(since) = draining_since {
                 let settled = self.ledger.open().next().is_none()
                     && self.orphans.is_empty()
@@ -985,7 +1000,8 @@ impl Soak<'_> {
                 ..
             })
         );
-        let programs_allowed = self.args.duration - now > PROGRAM_TAIL_S;
+        // A fault waiting for a program gets one whatever the time left.
+        let programs_allowed = want_program || self.args.duration - now > PROGRAM_TAIL_S;
         let (kind, round) =
             self.setup
                 .workload
@@ -1100,6 +1116,7 @@ impl Soak<'_> {
                 phase: Phase::Waiting(now),
                 window: None,
                 epoch_before: self.view.epoch,
+                preset_blackout_s: 0.0,
             });
         }
         let Some(phase) = self.active.as_ref().map(|a| a.phase) else {
@@ -1118,7 +1135,9 @@ impl Soak<'_> {
                 let armed = !a.inst.kind.is_robot()
                     || self.latest.as_ref().is_some_and(|t| t.safety.is_none());
                 let ready = self.view.up() && self.view.holds && armed;
-                if (met && ready) || now - since > DURING_WAIT_S {
+                // Once commanding is over no queue or program will come.
+                let hopeless = a.inst.during.is_some() && now >= self.args.duration;
+                if (met && ready) || now - since > DURING_WAIT_S || (hopeless && ready) {
                     self.inject(now, met).await?;
                 }
             }
@@ -1318,7 +1337,15 @@ impl Soak<'_> {
                 }
             }
         }
-        let waited = (now - ended).max(0.0);
+        // The preset's own blackouts (their schedule restarts with each
+        // console session) are the link's, not the fault's: not counted.
+        if self.view.emulated_blackout
+            && let Some(a) = self.active.as_mut()
+        {
+            a.preset_blackout_s += TICK.as_secs_f64();
+        }
+        let paused = self.active.as_ref().map_or(0.0, |a| a.preset_blackout_s);
+        let waited = (now - ended - paused).max(0.0);
         if up && self.faults[record].recovery_s.is_none() {
             self.faults[record].recovery_s = Some(waited);
             if waited > limit {
@@ -1411,8 +1438,13 @@ impl Soak<'_> {
             });
         }
         // Anything still due was not injected.
-        while let Some(inst) = self.schedule.pop_front() {
-            if inst.at_s < self.args.duration {
+        let left: Vec<FaultInstance> = self
+            .dropped
+            .drain(..)
+            .chain(self.schedule.drain(..))
+            .collect();
+        for inst in left {
+            {
                 self.faults.push(FaultRecord {
                     kind: inst.kind.name(),
                     planned_at_s: inst.at_s,
