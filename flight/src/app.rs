@@ -112,6 +112,29 @@ fn link_section(
 
 /// A stop signal raised by ctrl-c or SIGTERM and, with `duration`, after
 /// that long (from a small timer thread).
+/// Logs what a run's recording wrote (files, messages, drops) or why it
+/// failed.
+fn log_recording(r: Option<&Result<ptwl_record::RecordReport, String>>) {
+    match r {
+        Some(Ok(r)) => {
+            let messages: u64 = r.messages.values().sum();
+            for f in &r.files {
+                tracing::info!(file = %f.display(), "recorded");
+            }
+            if r.dropped > 0 {
+                tracing::warn!(
+                    "recording: {messages} messages written, {} dropped (the writer fell behind)",
+                    r.dropped
+                );
+            } else {
+                tracing::info!("recording: {messages} messages written, none dropped");
+            }
+        }
+        Some(Err(e)) => tracing::error!("recording failed: {e}"),
+        None => {}
+    }
+}
+
 fn stop_signal(duration: Option<Duration>) -> Result<ShutdownSignal, AppError> {
     let stop = ShutdownSignal::new();
     stop.trigger_on_ctrl_c()

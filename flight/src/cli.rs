@@ -34,6 +34,9 @@
 //!   on the EGM thread); `--sim` serves it only with `--link`.
 //!   `--link-listen ENDPOINT` overrides the listen endpoint; `--no-link`
 //!   runs without it. `keygen FILE` writes a new shared key.
+//! - Recording: either run mode records the session (MCAP) as
+//!   `[recording]` says, on by default into `recordings/`; `--record DIR`
+//!   records into DIR, `--no-record` not at all.
 //! - `--duration S` (either run mode): stop after S seconds and print a
 //!   one-line summary on stdout (`summary cycles=… rate_hz=… …`), exit 0.
 
@@ -44,6 +47,7 @@ use std::time::Duration;
 
 use clap::{Args, Parser, Subcommand};
 use ptwl_flight::app::{self, AppError, IkTarget, RobotRun, SimRun};
+use ptwl_flight::recording::RecordTo;
 
 // The command line: a subcommand, or the options of a run mode. (Plain
 // comments on the clap types: a doc comment would become help text.)
@@ -101,6 +105,13 @@ struct RunArgs {
     /// Stop after this many seconds and print a summary.
     #[arg(long, value_name = "S", value_parser = positive_seconds)]
     duration: Option<f64>,
+    /// Record the session (MCAP) into this folder instead of
+    /// `[recording] dir`, even when `[recording] enabled = false`.
+    #[arg(long, value_name = "DIR")]
+    record: Option<PathBuf>,
+    /// Do not record the session.
+    #[arg(long, conflicts_with = "record")]
+    no_record: bool,
 }
 
 // The utilities beside the run modes.
@@ -235,6 +246,14 @@ fn six_degrees(s: &str) -> Result<SixDegrees, String> {
 }
 
 impl RunArgs {
+    fn record_to(&self) -> RecordTo {
+        match (&self.record, self.no_record) {
+            (_, true) => RecordTo::Off,
+            (Some(d), false) => RecordTo::Dir(d.clone()),
+            (None, false) => RecordTo::Config,
+        }
+    }
+
     /// The real-robot mode's settings (`--config` given, `--sim` not).
     fn robot(&self, config: PathBuf) -> RobotRun {
         RobotRun {
@@ -244,6 +263,7 @@ impl RunArgs {
             no_link: self.no_link,
             link_listen: self.link_listen.clone(),
             duration: self.duration.map(Duration::from_secs_f64),
+            record: self.record_to(),
         }
     }
 
@@ -259,6 +279,7 @@ impl RunArgs {
             link: self.link,
             link_listen: self.link_listen.clone(),
             duration: self.duration.map(Duration::from_secs_f64),
+            record: self.record_to(),
         }
     }
 }

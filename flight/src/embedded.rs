@@ -20,6 +20,8 @@ use ptwl_link::settings::FlightLinkSection;
 use crate::io::FlightClock;
 use crate::io::egm_server::Supervisor;
 use crate::io::linked::{LinkService, LinkStartError};
+use crate::recording::{FlightRecording, RecordTo};
+use ptwl_record::RecordReport;
 use crate::runtime::{Runtime, RuntimeSettings, ShutdownReport};
 use ptwl_control::controller::Controller;
 use ptwl_sim::cell::{Cell, SimParams};
@@ -37,6 +39,8 @@ pub struct SimFlightOptions {
     /// The command link to serve, if any (key paths relative to the
     /// configuration's directory).
     pub link: Option<FlightLinkSection>,
+    /// Where to record the session (`[recording]` by default).
+    pub record: RecordTo,
 }
 
 /// Why the simulated flight side did not start.
@@ -71,6 +75,8 @@ pub struct SimulatedFlight {
     pub config: LoadedFlightConfig,
     /// The scene's name.
     pub scene: String,
+    /// The session recording, when one runs.
+    pub recording: Option<FlightRecording>,
 }
 
 /// What is left after [`SimulatedFlight::stop`].
@@ -82,6 +88,8 @@ pub struct SimFlightReport {
     pub sim: Option<RealtimeSim>,
     /// An error closing the link, if any.
     pub link_error: Option<String>,
+    /// What the recording wrote, or why it failed; `None` when off.
+    pub recording: Option<Result<RecordReport, String>>,
 }
 
 fn loopback() -> SocketAddr {
@@ -124,17 +132,33 @@ impl SimulatedFlight {
             .with_egm_listen(loopback())
             .with_netft(netft, &loaded)
             .map_err(|e| in_file(&e))?;
+        let clock = FlightClock::start();
+        let notes = vec![
+            ("scene".to_owned(), scene.clone()),
+            ("seed".to_owned(), opts.seed.to_string()),
+        ];
+        let recording = FlightRecording::start(&loaded, &opts.record, "flight", &clock, notes)
+            .map_err(|e| SimFlightError::Invalid(format!("recording: {e}")))?;
         let (link, supervisor) = match &opts.link {
             Some(section) => {
                 let (service, executor) = LinkService::start(section, &dir)?;
+                let executor = match &recording {
+                    Some(r) => executor.with_recording(r.recorder()),
+                    None => executor,
+                };
                 let sup: Box<dyn Supervisor> = Box::new(executor);
                 (Some(service), Some(sup))
             }
             None => (None, None),
         };
-        let runtime =
-            Runtime::start_supervised(settings, controller, FlightClock::start(), supervisor)
-                .map_err(|e| SimFlightError::Invalid(e.to_string()))?;
+        let runtime = Runtime::start_recorded(
+            settings,
+            controller,
+            clock,
+            supervisor,
+            recording.as_ref().map(FlightRecording::recorder),
+        )
+        .map_err(|e| SimFlightError::Invalid(e.to_string()))?;
         let sim = sim
             .spawn(runtime.egm_addr())
             .map_err(|source| SimFlightError::Start {
@@ -147,6 +171,7 @@ impl SimulatedFlight {
             link,
             config: loaded,
             scene,
+            recording,
         })
     }
 
@@ -159,10 +184,14 @@ impl SimulatedFlight {
             .link
             .and_then(|l| l.shutdown().err())
             .map(|e| e.to_string());
+        let recording = self
+            .recording
+            .map(|r| r.finish().map_err(|e| e.to_string()));
         SimFlightReport {
             runtime,
             sim,
             link_error,
+            recording,
         }
     }
 }

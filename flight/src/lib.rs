@@ -12,6 +12,8 @@
 //!   the zenoh link served with the executor as the EGM supervisor.
 //! - [`runtime`]: the real-robot run mode: config → core + threads +
 //!   channels, the status loop, clean shutdown.
+//! - [`recording`]: `[recording]` and `--record DIR` turned into the
+//!   session recorder the EGM thread and the executor record through.
 //! - [`embedded`]: the whole flight side against the real-time simulator
 //!   (`ptwl-sim`) in one process, for `ptwl-flight --sim` and the ground
 //!   console's demo.
@@ -58,6 +60,7 @@
 //!     scene: "free-space".into(),
 //!     seed: 1,
 //!     link: None,
+//!     record: ptwl_flight::recording::RecordTo::Off,
 //! })?;
 //! let id = flight.runtime.commands().send(Command::Enable)?;
 //! println!("enable sent as command {id}");
@@ -69,4 +72,5 @@
 pub mod app;
 pub mod embedded;
 pub mod io;
+pub mod recording;
 pub mod runtime;

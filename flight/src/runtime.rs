@@ -54,6 +54,8 @@ use ptwl_control::controller::Controller;
 use ptwl_control::latest::{self, Latest};
 use ptwl_control::netft::{CountsPerUnit, NetFtError};
 
+use ptwl_record::FlightRecorder;
+
 use self::shutdown::ShutdownSignal;
 use self::status::log_event;
 
@@ -261,6 +263,19 @@ impl Runtime {
         clock: FlightClock,
         supervisor: Option<Box<dyn Supervisor>>,
     ) -> Result<Self, RuntimeError> {
+        Self::start_recorded(settings, controller, clock, supervisor, None)
+    }
+
+    /// Starts like [`Runtime::start_supervised`], recording every control
+    /// cycle, event and direct command into `recording` from the EGM
+    /// thread, after each reply has left.
+    pub fn start_recorded(
+        settings: RuntimeSettings,
+        controller: Controller,
+        clock: FlightClock,
+        supervisor: Option<Box<dyn Supervisor>>,
+        recording: Option<FlightRecorder>,
+    ) -> Result<Self, RuntimeError> {
         let (netft, wrench): (Option<NetFtClient>, Box<dyn WrenchSource>) = match settings.wrench {
             WrenchSettings::NetFt(cfg) => {
                 let addr = cfg.sensor;
@@ -281,6 +296,10 @@ impl Runtime {
                     .with_commands(command_rx)
                     .with_events(event_tx)
                     .with_telemetry(telemetry_tx);
+                let s = match recording {
+                    Some(rec) => s.with_recording(rec),
+                    None => s,
+                };
                 match supervisor {
                     Some(sup) => s.with_supervisor(sup),
                     None => s,

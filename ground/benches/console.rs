@@ -128,6 +128,8 @@ fn main() {
         confirm_move_mm: 100.0,
         confirm_rotate_deg: 30.0,
         confirm_stiffness: 1500.0,
+        record: None,
+        no_record: true,
     };
     let setup = Setup::new(&args, None).expect("setup");
     let runtime = tokio::runtime::Builder::new_multi_thread()

@@ -94,6 +94,15 @@ pub struct ConsoleArgs {
     /// Ask before selecting gains stiffer than this in translation, N/m.
     #[arg(long, value_name = "N/M", default_value_t = 1500.0)]
     pub confirm_stiffness: f64,
+    /// Record the session (MCAP: what the console saw, with receive times)
+    /// into this folder; with a demo, flight's recording goes there too
+    /// [default: the flight configuration's `[recording] dir`, when
+    /// enabled].
+    #[arg(long, value_name = "DIR")]
+    pub record: Option<PathBuf>,
+    /// Do not record the session (nor, in a demo, flight's side).
+    #[arg(long, conflicts_with = "record")]
+    pub no_record: bool,
 }
 
 /// The subcommands.
@@ -107,6 +116,66 @@ pub enum Command {
     /// each verified stage; exit 0 when all completed, 1 when not, 2 when
     /// the script or the arguments are unusable (nothing sent).
     Run(Box<RunArgs>),
+    /// Open the console on a recording (MCAP, flight's or ground's): the
+    /// same panels as live; Space pauses, ←/→ seek 5 s (Shift: 30 s),
+    /// +/- change the speed, Home restarts, q quits.
+    Replay(ReplayArgs),
+    /// Draw a recording as the paper draws its runs: forces and torques
+    /// against time with each behaviour's start, exit condition and
+    /// thresholds, and the port's and attractor's positions (PNG or SVG).
+    Plot(PlotArgs),
+    /// Write a recording as CSV, one row per sample (columns in
+    /// docs/recording.md).
+    Export(ExportArgs),
+}
+
+/// Arguments of `ptwl-ground replay`.
+#[derive(Clone, Debug, Args)]
+pub struct ReplayArgs {
+    /// The recording (`.mcap`).
+    pub file: PathBuf,
+    /// Playback speed, × real time.
+    #[arg(long, value_name = "X", default_value_t = 1.0)]
+    pub speed: f64,
+    /// The flight configuration the panels read the robot, profiles and
+    /// limits from.
+    #[arg(long, value_name = "FILE", default_value = "config/flight.toml")]
+    pub flight_config: PathBuf,
+}
+
+/// Arguments of `ptwl-ground plot`.
+#[derive(Clone, Debug, Args)]
+pub struct PlotArgs {
+    /// The recording (`.mcap`).
+    pub file: PathBuf,
+    /// The image to write: `.png` or `.svg`.
+    #[arg(short, long, value_name = "OUT")]
+    pub output: PathBuf,
+    /// First second to draw, from the first sample.
+    #[arg(long, value_name = "S")]
+    pub from: Option<f64>,
+    /// Last second to draw, from the first sample.
+    #[arg(long, value_name = "S")]
+    pub to: Option<f64>,
+    /// Image size, pixels.
+    #[arg(long, value_name = "WxH", default_value = "1600x1000")]
+    pub size: String,
+}
+
+/// Arguments of `ptwl-ground export`.
+#[derive(Clone, Debug, Args)]
+pub struct ExportArgs {
+    /// The recording (`.mcap`).
+    pub file: PathBuf,
+    /// The CSV file to write (`-` for standard output).
+    #[arg(long, value_name = "OUT")]
+    pub csv: PathBuf,
+    /// First second to write, from the first sample.
+    #[arg(long, value_name = "S")]
+    pub from: Option<f64>,
+    /// Last second to write, from the first sample.
+    #[arg(long, value_name = "S")]
+    pub to: Option<f64>,
 }
 
 /// Arguments of `ptwl-ground check`.
@@ -194,4 +263,13 @@ pub struct RunArgs {
     /// event) and a last line with the result, instead of text.
     #[arg(long)]
     pub json: bool,
+    /// Record the session (MCAP: what the console saw, with receive times)
+    /// into this folder; with a demo, flight's recording goes there too
+    /// [default: the flight configuration's `[recording] dir`, when
+    /// enabled].
+    #[arg(long, value_name = "DIR")]
+    pub record: Option<PathBuf>,
+    /// Do not record the session (nor, in a demo, flight's side).
+    #[arg(long, conflicts_with = "record")]
+    pub no_record: bool,
 }

@@ -15,6 +15,7 @@ use std::sync::atomic::{AtomicU32, Ordering};
 
 use ptwl_control::config::FlightConfig;
 use ptwl_flight::embedded::{SimFlightOptions, SimulatedFlight};
+use ptwl_flight::recording::RecordTo;
 use ptwl_link::auth::LinkKey;
 use ptwl_sim::realtime::scene_text;
 use ptwl_sim::scene::SceneStatus;
@@ -37,6 +38,18 @@ impl Demo {
     /// at `config` (its `[link]` with this run's key and a free loopback
     /// endpoint).
     pub fn start(config: &Path, scene: &str, seed: u64) -> Result<Demo, String> {
+        Self::start_recorded(config, scene, seed, RecordTo::Off)
+    }
+
+    /// [`Demo::start`], recording flight's side as `record` says (the
+    /// console and `run` pass `--record DIR` on, so flight's and ground's
+    /// files land in one folder).
+    pub fn start_recorded(
+        config: &Path,
+        scene: &str,
+        seed: u64,
+        record: RecordTo,
+    ) -> Result<Demo, String> {
         let loaded = FlightConfig::load(config).map_err(|e| e.to_string())?;
         let mut link = loaded.flight.link.clone().ok_or_else(|| {
             format!(
@@ -68,6 +81,7 @@ impl Demo {
             scene: scene.to_owned(),
             seed,
             link: Some(link),
+            record,
         })
         .map_err(|e| e.to_string())?;
         Ok(Demo {
@@ -90,6 +104,11 @@ impl Demo {
         let scene = flight.scene.clone();
         let report = flight.stop();
         let _ = std::fs::remove_dir_all(&dir);
+        let recorded = match &report.recording {
+            Some(Ok(r)) => Ok(r.files.clone()),
+            Some(Err(e)) => Err(format!("flight's recording failed: {e}")),
+            None => Ok(Vec::new()),
+        };
         let status = report.sim.map(|sim| sim.cell().scene_status());
         let text = match &status {
             Some(s) => format!("scene {scene}: {}", scene_text(s)),
@@ -99,6 +118,7 @@ impl Demo {
             scene,
             status,
             text,
+            recorded,
         }
     }
 }
@@ -108,6 +128,8 @@ impl Demo {
 pub struct DemoEnd {
     /// The scene's name.
     pub scene: String,
+    /// The files flight's recording wrote, or why it failed.
+    pub recorded: Result<Vec<PathBuf>, String>,
     /// The scene's verdict; `None` when the simulator thread failed.
     pub status: Option<SceneStatus>,
     /// One line for the operator.

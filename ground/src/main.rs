@@ -14,6 +14,9 @@ fn main() -> anyhow::Result<ExitCode> {
     let status = match &cli.command {
         Some(Command::Check(args)) => ptwl_ground::check::run(args, &mut out, &mut err)?.code(),
         Some(Command::Run(args)) => ptwl_ground::run::run(args, &mut out, &mut err)?.code(),
+        Some(Command::Replay(args)) => ptwl_ground::replay::run(args, &mut out, &mut err)?,
+        Some(Command::Plot(args)) => ptwl_ground::plot::run(args, &mut out, &mut err)?,
+        Some(Command::Export(args)) => ptwl_ground::export::run(args, &mut out, &mut err)?,
         None => ptwl_ground::console::run(&cli.console, &mut out, &mut err)?,
     };
     out.flush()?;

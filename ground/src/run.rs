@@ -47,6 +47,7 @@ use tokio::sync::broadcast::error::RecvError;
 use crate::check::language_context;
 use crate::cli::RunArgs;
 use crate::demo::Demo;
+use crate::recording::{ConsoleRecorder, GroundRecordTo, GroundRecording};
 use output::{Log, RunResult};
 
 /// How a run ended.
@@ -75,10 +76,31 @@ impl Outcome {
 /// to `err`.
 pub fn run(args: &RunArgs, out: &mut dyn Write, err: &mut dyn Write) -> io::Result<Outcome> {
     let start = Instant::now();
-    let result = match &args.demo {
-        None => run_script(args, start, out, err)?,
-        Some(scene) => run_demo(args, scene, start, out, err)?,
+    let to = GroundRecordTo::from_args(args.record.as_ref(), args.no_record);
+    let recording = match start_ground_recording(&to, &args.flight_config, "ground") {
+        Ok(r) => r,
+        Err(message) => {
+            writeln!(err, "ptwl-ground run: {message}")?;
+            let result = RunResult::invalid(&message);
+            output::print_result(out, args.json, &result)?;
+            return Ok(Outcome::Invalid);
+        }
     };
+    let recorder = recording.as_ref().map(GroundRecording::recorder);
+    let result = match &args.demo {
+        None => run_script(args, start, recorder.as_ref(), out, err)?,
+        Some(scene) => run_demo(args, scene, start, &to, recorder.as_ref(), out, err)?,
+    };
+    if let Some(r) = recording {
+        match r.finish() {
+            Ok(report) => {
+                for f in &report.files {
+                    Log::new(out, args.json, start).note(&format!("recorded {}", f.display()))?;
+                }
+            }
+            Err(e) => writeln!(err, "ptwl-ground run: recording: {e}")?,
+        }
+    }
     output::print_result(out, args.json, &result)?;
     Ok(match result.result {
         "success" => Outcome::Completed,
@@ -91,6 +113,8 @@ fn run_demo(
     args: &RunArgs,
     scene: &str,
     start: Instant,
+    to: &GroundRecordTo,
+    recorder: Option<&ConsoleRecorder>,
     out: &mut dyn Write,
     err: &mut dyn Write,
 ) -> io::Result<RunResult> {
@@ -99,7 +123,8 @@ fn run_demo(
         writeln!(err, "ptwl-ground run: {message}")?;
         return Ok(RunResult::invalid(&message));
     }
-    let demo = match Demo::start(&args.flight_config, scene, args.scene_seed) {
+    let demo = match Demo::start_recorded(&args.flight_config, scene, args.scene_seed, to.for_flight())
+    {
         Ok(d) => d,
         Err(message) => {
             writeln!(err, "ptwl-ground run --demo: {message}")?;
@@ -117,9 +142,17 @@ fn run_demo(
     args.connect = demo.endpoint.clone();
     args.robot = demo.robot.clone();
     args.key = Some(demo.key.clone());
-    let mut result = run_script(&args, start, out, err)?;
+    let mut result = run_script(&args, start, recorder, out, err)?;
     let end = demo.stop();
     Log::new(out, args.json, start).note(&end.text)?;
+    match &end.recorded {
+        Ok(files) => {
+            for f in files {
+                Log::new(out, args.json, start).note(&format!("recorded {}", f.display()))?;
+            }
+        }
+        Err(e) => writeln!(err, "ptwl-ground run: {e}")?,
+    }
     output::judge_scene(&mut result, &end);
     Ok(result)
 }
@@ -127,6 +160,7 @@ fn run_demo(
 fn run_script(
     args: &RunArgs,
     start: Instant,
+    recorder: Option<&ConsoleRecorder>,
     out: &mut dyn Write,
     err: &mut dyn Write,
 ) -> io::Result<RunResult> {
@@ -141,7 +175,31 @@ fn run_script(
         .worker_threads(2)
         .enable_all()
         .build()?;
-    runtime.block_on(session(args, prepared, start, out, err))
+    runtime.block_on(session(args, prepared, start, recorder, out, err))
+}
+
+/// Starts ground's recording as `to` says, with the `[recording]` of the
+/// flight configuration at `flight_config` as the default (none when that
+/// file cannot be read and no folder was given).
+pub(crate) fn start_ground_recording(
+    to: &GroundRecordTo,
+    flight_config: &Path,
+    prefix: &str,
+) -> Result<Option<GroundRecording>, String> {
+    let dir = match to {
+        GroundRecordTo::Off => return Ok(None),
+        GroundRecordTo::Dir(d) => d.clone(),
+        GroundRecordTo::Config => match ptwl_control::config::FlightConfig::load(flight_config) {
+            Ok(cfg) => match to.dir(&cfg) {
+                Some(d) => d,
+                None => return Ok(None),
+            },
+            Err(_) => return Ok(None),
+        },
+    };
+    GroundRecording::start(dir.clone(), prefix)
+        .map(Some)
+        .map_err(|e| format!("recording into {}: {e}", dir.display()))
 }
 
 /// Everything checked before the link is touched.
@@ -274,6 +332,7 @@ async fn session(
     args: &RunArgs,
     p: Prepared,
     start: Instant,
+    recorder: Option<&ConsoleRecorder>,
     out: &mut dyn Write,
     err: &mut dyn Write,
 ) -> io::Result<RunResult> {
@@ -290,6 +349,7 @@ async fn session(
         }
     };
     let mut updates = g.subscribe();
+    let tee = recorder.map(|r| r.spawn_tee(&g));
     log.note(&format!(
         "console {} dialling {} (robot {})",
         g.console(),
@@ -313,6 +373,13 @@ async fn session(
         tokio::time::sleep(Duration::from_millis(50)).await;
     }
     let _ = g.shutdown().await;
+    if let Some(t) = tee {
+        // The driver's channel closes as it stops; do not wait on it long.
+        let abort = t.abort_handle();
+        if tokio::time::timeout(Duration::from_secs(2), t).await.is_err() {
+            abort.abort();
+        }
+    }
     Ok(outcome)
 }
 

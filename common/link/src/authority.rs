@@ -386,7 +386,7 @@ impl AuthorityArbiter {
 }
 
 /// What the console's operator should be told.
-#[derive(Clone, Debug, PartialEq, Eq)]
+#[derive(Clone, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub enum AuthorityNotice {
     /// Flight offers authority: ask the operator, then call
     /// [`AuthorityClient::confirm`].

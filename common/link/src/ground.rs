@@ -40,7 +40,7 @@ impl Validate for GroundLinkConfig {
 }
 
 /// What the operator should be told about the link itself.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub enum GroundNotice {
     /// From the command sender (flight restart, resync, superseded).
     Sender(SenderNotice),
@@ -106,7 +106,7 @@ impl std::fmt::Display for GroundNotice {
 }
 
 /// The newest telemetry frame and when it arrived.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct ReceivedTelemetry {
     /// The frame.
     pub frame: TelemetryFrame,
@@ -115,7 +115,7 @@ pub struct ReceivedTelemetry {
 }
 
 /// How old a telemetry sample is, by the two estimates.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct TelemetryAge {
     /// now − send time: exact with synchronised clocks, wrong by the clock
     /// offset without.

@@ -23,7 +23,7 @@ use ptwl_common::command::{Command, CommandError};
 
 /// Ground's handle on a command from the moment it is queued (before it
 /// has a sequence number).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, serde::Serialize, serde::Deserialize)]
 pub struct Ticket(pub u64);
 
 impl fmt::Display for Ticket {
@@ -126,7 +126,7 @@ pub enum SenderOutput {
 }
 
 /// What the operator should be told about the protocol itself.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub enum SenderNotice {
     /// Flight restarted: commands whose outcome is unknown were failed and
     /// (by configuration) the queue is held.

@@ -88,7 +88,7 @@ pub enum LinkHealth {
 }
 
 /// A snapshot for display and policy.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct LinkStatus {
     /// Summary.
     pub health: LinkHealth,

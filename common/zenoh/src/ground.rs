@@ -66,7 +66,7 @@ impl GroundSettings {
 }
 
 /// A command's stage changed (or it was first seen).
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct StageUpdate {
     /// Ground's handle on it.
     pub ticket: Ticket,

@@ -56,6 +56,64 @@ pub struct FlightConfig {
     /// one (see [`FlightLinkSection`]).
     #[serde(default)]
     pub link: Option<FlightLinkSection>,
+    /// Session recording; a key left out takes its default from
+    /// [`RecordingConfig::default`] (on, into `recordings/`).
+    #[serde(default)]
+    pub recording: RecordingConfig,
+}
+
+/// `[recording]`: where flight records its sessions (MCAP, see
+/// `ptwl-record`) and when it starts a new file.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RecordingConfig {
+    /// Record at all. On by default: a session nobody recorded cannot be
+    /// looked at afterwards.
+    pub enabled: bool,
+    /// The folder, relative to the working directory (as a bag recorder's
+    /// output is); `ptwl-flight --record DIR` overrides it.
+    pub dir: PathBuf,
+    /// Start a new file past this size, MiB.
+    pub max_file_mb: f64,
+    /// Start a new file past this age, seconds.
+    pub max_file_s: f64,
+    /// Close and flush the current chunk this often, seconds: what a crash
+    /// or `kill -9` can lose at most.
+    pub flush_interval_s: f64,
+    /// Messages that may wait for the writer before new ones are dropped
+    /// (counted, never waited for).
+    pub queue: usize,
+}
+
+impl Default for RecordingConfig {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            dir: PathBuf::from("recordings"),
+            max_file_mb: 512.0,
+            max_file_s: 600.0,
+            flush_interval_s: 1.0,
+            queue: 8192,
+        }
+    }
+}
+
+impl Validate for RecordingConfig {
+    fn validate(&self) -> Result<(), Invalid> {
+        if self.dir.as_os_str().is_empty() {
+            return Err(Invalid::new("dir", "must name a folder"));
+        }
+        check_range("max_file_mb", self.max_file_mb, 1.0, 1.0e6)?;
+        check_range("max_file_s", self.max_file_s, 1.0, 86_400.0)?;
+        check_range("flush_interval_s", self.flush_interval_s, 0.01, 1.0)?;
+        if !(64..=1_000_000).contains(&self.queue) {
+            return Err(Invalid::new(
+                "queue",
+                format!("{} is outside [64, 1000000] messages", self.queue),
+            ));
+        }
+        Ok(())
+    }
 }
 
 /// Which F/T measurement the control loop uses.
@@ -169,6 +227,9 @@ impl Validate for FlightConfig {
         if let Some(link) = &self.link {
             link.validate().map_err(|e| e.under("link"))?;
         }
+        self.recording
+            .validate()
+            .map_err(|e| e.under("recording"))?;
         if self.netft.restart_after_s < self.control.wrench_stale_s {
             return Err(Invalid::new(
                 "netft.restart_after_s",
@@ -691,11 +752,52 @@ initial_profile = "task"
     }
 
     #[test]
+    fn recording_defaults_to_on_and_is_checked() {
+        let d = Dir::new("rec-defaults");
+        let c = d.load().unwrap();
+        assert_eq!(c.flight.recording, RecordingConfig::default());
+        assert!(c.flight.recording.enabled);
+
+        // (replace, expected key, expected line)
+        let cases = [
+            ("flush_interval_s = 5.0", "recording.flush_interval_s", 6),
+            ("queue = 3", "recording.queue", 6),
+            ("dir = \"\"", "recording.dir", 6),
+            ("max_file_mb = 0.5", "recording.max_file_mb", 6),
+            ("colour = \"red\"", "recording.colour", 6),
+        ];
+        for (i, (line_text, key, line)) in cases.into_iter().enumerate() {
+            let d = Dir::new(&format!("rec-bad-{i}"));
+            d.edit(
+                "flight.toml",
+                "[control]\n",
+                &format!("[recording]\n{line_text}\n\n[control]\n"),
+            );
+            let e = d.load().unwrap_err();
+            assert_eq!(e.file, d.path("flight.toml"), "case {i}: {e}");
+            assert_eq!((e.key.as_deref(), e.line), (Some(key), Some(line)), "case {i}: {e}");
+        }
+
+        let d = Dir::new("rec-read");
+        d.edit(
+            "flight.toml",
+            "[control]\n",
+            "[recording]\nenabled = false\ndir = \"/tmp/x\"\nmax_file_s = 60\n\n[control]\n",
+        );
+        let r = d.load().unwrap().flight.recording;
+        assert!(!r.enabled);
+        assert_eq!(r.dir, PathBuf::from("/tmp/x"));
+        assert_eq!(r.max_file_s, 60.0);
+        assert_eq!(r.queue, RecordingConfig::default().queue);
+    }
+
+    #[test]
     fn the_shipped_flight_toml_spells_out_the_io_defaults() {
         let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/flight.toml");
         let c = FlightConfig::load(&path).unwrap();
         assert_eq!(c.flight.egm, EgmConfig::default());
         assert_eq!(c.flight.netft, NetFtConfig::default());
         assert_eq!(c.flight.wrench_source, WrenchSource::NetFt);
+        assert_eq!(c.flight.recording, RecordingConfig::default());
     }
 }

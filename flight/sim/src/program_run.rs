@@ -5,6 +5,7 @@
 //! task tests and `ptwl-sim sweep` run, so a program tried over many seeds
 //! is exactly the program flight would run.
 
+use ptwl_record::{Cycle, FlightRecorder};
 use std::collections::VecDeque;
 
 use ptwl_common::command::{Command, ExitCondition, ExitReason, FlightTime};
@@ -83,6 +84,7 @@ pub struct Onboard {
     /// The link, with every report and event so far.
     pub link: LocalLink,
     next_seq: u64,
+    recording: Option<FlightRecorder>,
 }
 
 impl Default for Onboard {
@@ -98,7 +100,15 @@ impl Onboard {
             executor: Executor::new(ExecutorConfig::default()),
             link: LocalLink::default(),
             next_seq: 1,
+            recording: None,
         }
+    }
+
+    /// Records every cycle, command, stage and event into `recorder`, as
+    /// flight on the robot does (the sweep's `--record`).
+    pub fn with_recording(mut self, recorder: FlightRecorder) -> Self {
+        self.recording = Some(recorder);
+        self
     }
 
     /// Hands `command` over on its lane (urgent for the stops and a
@@ -155,13 +165,30 @@ impl Onboard {
 impl Supervisor for Onboard {
     fn after_step(&mut self, now: FlightTime, controller: &mut Controller, out: &StepOutput) {
         let clocks = Self::clocks(now);
-        self.executor.step(clocks, controller, out, &mut self.link);
+        match self.recording.as_mut() {
+            Some(rec) => {
+                if let Some(s) = controller.snapshot() {
+                    // Lockstep has one EGM session and no raw sensor reading.
+                    rec.cycle(Cycle::from_snapshot(s, 1, out.command.as_ref(), None));
+                }
+                let mut tee = rec.tee(&mut self.link, now);
+                self.executor.step(clocks, controller, out, &mut tee);
+            }
+            None => self.executor.step(clocks, controller, out, &mut self.link),
+        }
     }
 
     fn on_exit(&mut self, now: FlightTime, controller: &mut Controller, exit: ExitCondition) {
         let clocks = Self::clocks(now);
-        self.executor
-            .on_exit(clocks, exit, controller, &mut self.link);
+        match self.recording.as_mut() {
+            Some(rec) => {
+                let mut tee = rec.tee(&mut self.link, now);
+                self.executor.on_exit(clocks, exit, controller, &mut tee);
+            }
+            None => self
+                .executor
+                .on_exit(clocks, exit, controller, &mut self.link),
+        }
     }
 }
 
@@ -212,7 +239,21 @@ pub fn run_program(
     limit_s: f64,
     events: &mut Vec<(FlightTime, EventKind)>,
 ) -> Result<ProgramReport, RunError> {
-    let mut onboard = Onboard::new();
+    run_program_recorded(lock, program, limit_s, events, None)
+}
+
+/// [`run_program`], recording the run into `recording` when given.
+pub fn run_program_recorded(
+    lock: &mut Lockstep,
+    program: Program,
+    limit_s: f64,
+    events: &mut Vec<(FlightTime, EventKind)>,
+    recording: Option<FlightRecorder>,
+) -> Result<ProgramReport, RunError> {
+    let mut onboard = match recording {
+        Some(r) => Onboard::new().with_recording(r),
+        None => Onboard::new(),
+    };
     let id = onboard.send(Command::RunProgram(program));
     let start = lock.now();
     let mut figures = Figures::default();

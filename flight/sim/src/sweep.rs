@@ -19,7 +19,8 @@ use serde::Serialize;
 
 use crate::cell::{Cell, SimParams};
 use crate::lockstep::Lockstep;
-use crate::program_run::{ProgramReport, run_program};
+use crate::program_run::{ProgramReport, run_program_recorded};
+use ptwl_record::{ConfigRec, FlightRecorder, Recorder, RecorderSettings};
 
 /// What a sweep runs.
 #[derive(Clone, Debug)]
@@ -117,12 +118,56 @@ pub fn run_seed(spec: &SweepSpec, seed: u64) -> SeedResult {
 }
 
 fn one(spec: &SweepSpec, seed: u64) -> Result<ProgramReport, String> {
+    run_one(spec, seed, None)
+}
+
+fn run_one(
+    spec: &SweepSpec,
+    seed: u64,
+    recording: Option<FlightRecorder>,
+) -> Result<ProgramReport, String> {
     let cell = Cell::from_scene_file(&spec.scene_file, &spec.flight.robot, &spec.params, seed)
         .map_err(|e| e.to_string())?;
     let mut lock = Lockstep::from_config(&spec.flight, cell).map_err(|e| e.to_string())?;
     let mut events = Vec::new();
-    run_program(&mut lock, spec.program.clone(), spec.limit_s, &mut events)
-        .map_err(|e| e.to_string())
+    run_program_recorded(
+        &mut lock,
+        spec.program.clone(),
+        spec.limit_s,
+        &mut events,
+        recording,
+    )
+    .map_err(|e| e.to_string())
+}
+
+/// Runs `seed` again, recording it into `dir` as `seed-N-….mcap`: a seed
+/// is deterministic, so the recording is of the very run the sweep
+/// judged. Recording only the failed seeds this way costs nothing on the
+/// seeds that succeed. Returns the files written.
+pub fn record_seed(spec: &SweepSpec, seed: u64, dir: &Path) -> Result<Vec<PathBuf>, String> {
+    let mut settings = RecorderSettings::new(dir, format!("{}-seed-{seed}", spec.program.name));
+    // Lockstep runs far faster than real time: room for a whole run.
+    settings.capacity = 1 << 20;
+    settings.max_file_s = f64::INFINITY;
+    let mut config = ConfigRec::from_flight(&spec.flight);
+    config.notes = vec![
+        ("program".into(), spec.program_file.display().to_string()),
+        ("scene".into(), spec.scene_file.display().to_string()),
+        ("seed".into(), seed.to_string()),
+    ];
+    let recorder = Recorder::start(settings, config.header()).map_err(|e| e.to_string())?;
+    let run = run_one(spec, seed, Some(FlightRecorder::new(recorder.sink(), config)));
+    let report = recorder.finish().map_err(|e| e.to_string())?;
+    if let Err(e) = run {
+        tracing::info!("seed {seed} recorded: {e}");
+    }
+    if report.dropped > 0 {
+        return Err(format!(
+            "seed {seed}: {} messages dropped while recording",
+            report.dropped
+        ));
+    }
+    Ok(report.files)
 }
 
 /// Runs every seed on `jobs` threads; results in seed order.

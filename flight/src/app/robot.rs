@@ -16,7 +16,8 @@ use std::time::{Duration, Instant};
 use ptwl_control::config::{FlightConfig, LoadedFlightConfig};
 use ptwl_control::controller::Controller;
 
-use super::{AppError, link_section, stop_signal};
+use super::{AppError, link_section, log_recording, stop_signal};
+use crate::recording::{FlightRecording, RecordTo};
 use crate::io::FlightClock;
 use crate::io::egm_server::{EgmCounters, Supervisor};
 use crate::io::linked::LinkService;
@@ -40,6 +41,8 @@ pub struct RobotRun {
     pub link_listen: Option<String>,
     /// Stop after this long and write the [`RobotSummary`] line.
     pub duration: Option<Duration>,
+    /// Where to record the session.
+    pub record: RecordTo,
 }
 
 /// Runs the real-robot mode until ctrl-c, SIGTERM or `run.duration`, then
@@ -59,9 +62,18 @@ pub fn run_robot(run: &RobotRun, out: &mut dyn Write) -> Result<(), AppError> {
             .map_err(|e| invalid(&e))?;
     }
     let stop = stop_signal(run.duration)?;
-    let (link, supervisor) = start_link(run, &loaded, file)?;
-    let runtime = Runtime::start_supervised(settings, controller, FlightClock::start(), supervisor)
-        .map_err(|e| AppError::io("starting the control loop", e))?;
+    let clock = FlightClock::start();
+    let recording = FlightRecording::start(&loaded, &run.record, "flight", &clock, Vec::new())
+        .map_err(|e| AppError::Invalid(format!("recording: {e}")))?;
+    let (link, supervisor) = start_link(run, &loaded, file, recording.as_ref())?;
+    let runtime = Runtime::start_recorded(
+        settings,
+        controller,
+        clock,
+        supervisor,
+        recording.as_ref().map(FlightRecording::recorder),
+    )
+    .map_err(|e| AppError::io("starting the control loop", e))?;
     let started = Instant::now();
     let report = runtime.serve(&stop, Duration::from_secs(1));
     if let Some(link) = link
@@ -69,6 +81,7 @@ pub fn run_robot(run: &RobotRun, out: &mut dyn Write) -> Result<(), AppError> {
     {
         tracing::warn!("closing the link: {e}");
     }
+    log_recording(recording.map(|r| r.finish().map_err(|e| e.to_string())).as_ref());
     if report.controller.is_none() {
         return Err(AppError::Failed(
             "the EGM thread failed; the robot was not held on the way out",
@@ -91,6 +104,7 @@ fn start_link(
     run: &RobotRun,
     loaded: &LoadedFlightConfig,
     file: &Path,
+    recording: Option<&FlightRecording>,
 ) -> Result<ServedLink, AppError> {
     match (&loaded.flight.link, run.no_link) {
         (Some(_), false) => {
@@ -104,6 +118,10 @@ fn start_link(
                 authenticated = service.is_authenticated(),
                 "command link open; consoles may dial in"
             );
+            let executor = match recording {
+                Some(r) => executor.with_recording(r.recorder()),
+                None => executor,
+            };
             let supervisor: Box<dyn Supervisor> = Box::new(executor);
             Ok((Some(service), Some(supervisor)))
         }

@@ -17,6 +17,8 @@ use ptwl_control::controller::Mode;
 use ptwl_sim::realtime::{RealtimeSimHandle, SimCounters, SimStatus, scene_text};
 
 use super::{AppError, link_section, stop_signal};
+use super::log_recording;
+use crate::recording::RecordTo;
 use crate::embedded::{SimFlightError, SimFlightOptions, SimFlightReport, SimulatedFlight};
 use crate::io::egm_server::{EgmCounters, Telemetry};
 use crate::runtime::status::{StatusLine, StatusView, log_event, watch};
@@ -38,6 +40,8 @@ pub struct SimRun {
     pub link_listen: Option<String>,
     /// Stop after this long and write the [`SimSummary`] line.
     pub duration: Option<Duration>,
+    /// Where to record the session.
+    pub record: RecordTo,
 }
 
 impl SimRun {
@@ -54,6 +58,7 @@ impl SimRun {
             link: false,
             link_listen: None,
             duration: None,
+            record: RecordTo::Config,
         }
     }
 }
@@ -130,6 +135,7 @@ fn options(run: &SimRun) -> Result<SimFlightOptions, AppError> {
         scene: run.scene.clone(),
         seed: run.seed,
         link,
+        record: run.record.clone(),
     })
 }
 
@@ -152,6 +158,7 @@ fn finish(
     if let Some(e) = &report.link_error {
         tracing::warn!("closing the link: {e}");
     }
+    log_recording(report.recording.as_ref());
     let SimFlightReport {
         runtime: report,
         sim,

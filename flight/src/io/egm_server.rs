@@ -79,6 +79,8 @@ use ptwl_control::egm_endpoint::{
 use super::clock::FlightClock;
 use super::wrench_source::WrenchSource;
 use ptwl_control::latest::Publisher;
+use ptwl_control::wrench::WrenchSample;
+use ptwl_record::{Cycle, FlightRecorder};
 
 /// The refusal kinds, counted per kind in [`EgmCounters`]; defined with
 /// the session rules in the control core.
@@ -432,6 +434,7 @@ struct Links {
     telemetry: Option<Publisher<Telemetry>>,
     timing: Option<SyncSender<CycleTiming>>,
     supervisor: Option<Box<dyn Supervisor>>,
+    recording: Option<FlightRecorder>,
 }
 
 /// The EGM server: socket, core, wrench source, counters. Run it on its own
@@ -511,6 +514,14 @@ impl EgmServer {
     /// Runs `supervisor` after every control step (see [`Supervisor`]).
     pub fn with_supervisor(mut self, supervisor: Box<dyn Supervisor>) -> Self {
         self.links.supervisor = Some(supervisor);
+        self
+    }
+
+    /// Records every control cycle, event and direct command into this
+    /// recorder (`try_send` on its sink: a writer that lags drops and
+    /// counts, never delays a reply).
+    pub fn with_recording(mut self, recorder: FlightRecorder) -> Self {
+        self.links.recording = Some(recorder);
         self
     }
 
@@ -630,13 +641,16 @@ impl EgmServer {
         bump(&self.stats.datagrams);
         let now = self.clock.at(received);
         let t0 = Instant::now();
+        let mut raw: Option<WrenchSample> = None;
         let (handled, seqno) = match decode_robot(&self.rx[..n]) {
             Ok(msg) => {
                 let wrench = &mut self.wrench;
                 let handled = self
                     .endpoint
                     .handle(&mut self.controller, now, from, &msg, |m| {
-                        wrench.sample(m, now)
+                        let s = wrench.sample(m, now);
+                        raw = s;
+                        s
                     });
                 (handled, msg.seqno)
             }
@@ -671,6 +685,7 @@ impl EgmServer {
         // work (link hand-off, telemetry) never delay it.
         self.after_endpoint();
         if let Handled::Stepped(out) = handled {
+            self.record_cycle(raw.as_ref());
             if let Some(sup) = self.links.supervisor.as_mut() {
                 sup.after_step(now, &mut self.controller, &out);
             }
@@ -741,6 +756,21 @@ impl EgmServer {
         }
     }
 
+    /// Hands the cycle just stepped to the recorder (after the reply).
+    fn record_cycle(&self, raw: Option<&WrenchSample>) {
+        let (Some(rec), Some(snapshot)) = (&self.links.recording, self.controller.snapshot())
+        else {
+            return;
+        };
+        let reference = self.endpoint.reference();
+        rec.cycle(Cycle::from_snapshot(
+            snapshot,
+            self.endpoint.sessions(),
+            reference.as_ref(),
+            raw,
+        ));
+    }
+
     fn apply_commands(&mut self) {
         for _ in 0..COMMANDS_PER_CYCLE {
             let Some(rx) = &self.links.commands else {
@@ -764,6 +794,13 @@ impl EgmServer {
                     Err(refusal)
                 }
             };
+            if let Some(rec) = &self.links.recording {
+                let outcome = match &result {
+                    Ok(()) => "applied".to_owned(),
+                    Err(r) => format!("refused: {r}"),
+                };
+                rec.direct_command(now, request.id, &request.command, &outcome);
+            }
             self.event(EgmEvent::CommandResult {
                 id: request.id,
                 at: now,
@@ -801,12 +838,33 @@ impl EgmServer {
     }
 
     fn event(&self, e: EgmEvent) {
+        if let Some(rec) = &self.links.recording {
+            record_event(rec, self.clock.now(), &e);
+        }
         if let Some(tx) = &self.links.events
             && tx.try_send(e).is_err()
         {
             bump(&self.stats.events_dropped);
         }
     }
+}
+
+/// Writes one of the server's events to the recording.
+fn record_event(rec: &FlightRecorder, now: FlightTime, e: &EgmEvent) {
+    let (kind, text) = match e {
+        EgmEvent::Session(s) => ("egm-session", format!("{s:?}")),
+        EgmEvent::Tripped { cause, .. } => ("safety-stop", format!("safety stop: {cause}")),
+        EgmEvent::BehaviourExit(exit) => ("behaviour-exit", format!("behaviour exit: {}", exit.reason)),
+        // Recorded with the command itself.
+        EgmEvent::CommandResult { .. } => return,
+        EgmEvent::ShuttingDown { .. } => ("shutting-down", "shutting down: holding".to_owned()),
+    };
+    let detail = match e {
+        EgmEvent::BehaviourExit(exit) => serde_json::to_value(exit).unwrap_or_default(),
+        EgmEvent::Tripped { cause, .. } => serde_json::to_value(cause).unwrap_or_default(),
+        _ => serde_json::Value::Null,
+    };
+    rec.event(now, kind, text, detail);
 }
 
 /// A running `egm` thread. Dropping it stops the thread (with the shutdown

@@ -21,6 +21,7 @@ use ptwl_link::settings::{FlightLinkSection, LinkAuth};
 use ptwl_link_zenoh::{ExecutorPort, FlightHandle, FlightSettings, TransportError, WallClock};
 
 use crate::io::egm_server::Supervisor;
+use ptwl_record::FlightRecorder;
 use ptwl_control::controller::{Controller, StepOutput};
 use ptwl_control::executor::{Clocks, Executor, ExecutorConfig, ExecutorStats};
 
@@ -52,6 +53,7 @@ pub struct LinkedExecutor {
     executor: Executor,
     port: ExecutorPort,
     clock: WallClock,
+    recording: Option<FlightRecorder>,
 }
 
 impl std::fmt::Debug for LinkedExecutor {
@@ -70,7 +72,15 @@ impl LinkedExecutor {
             executor: Executor::new(cfg),
             port,
             clock,
+            recording: None,
         }
+    }
+
+    /// Records every command handed over, stage reported and event logged
+    /// (a tee on the port, see [`ptwl_record::flight`]).
+    pub fn with_recording(mut self, recorder: FlightRecorder) -> Self {
+        self.recording = Some(recorder);
+        self
     }
 
     /// The executor's counters.
@@ -89,13 +99,26 @@ impl LinkedExecutor {
 impl Supervisor for LinkedExecutor {
     fn after_step(&mut self, now: FlightTime, controller: &mut Controller, out: &StepOutput) {
         let clocks = self.clocks(now);
-        self.executor.step(clocks, controller, out, &mut self.port);
+        match self.recording.as_mut() {
+            Some(rec) => {
+                let mut tee = rec.tee(&mut self.port, now);
+                self.executor.step(clocks, controller, out, &mut tee);
+            }
+            None => self.executor.step(clocks, controller, out, &mut self.port),
+        }
     }
 
     fn on_exit(&mut self, now: FlightTime, controller: &mut Controller, exit: ExitCondition) {
         let clocks = self.clocks(now);
-        self.executor
-            .on_exit(clocks, exit, controller, &mut self.port);
+        match self.recording.as_mut() {
+            Some(rec) => {
+                let mut tee = rec.tee(&mut self.port, now);
+                self.executor.on_exit(clocks, exit, controller, &mut tee);
+            }
+            None => self
+                .executor
+                .on_exit(clocks, exit, controller, &mut self.port),
+        }
     }
 }
 

@@ -195,7 +195,7 @@ impl AppConfig {
 }
 
 /// The emulated link as the console runs it.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct EmulationView {
     /// The preset's name.
     pub preset: String,
@@ -206,7 +206,7 @@ pub struct EmulationView {
 }
 
 /// The link driver's state, taken every quarter second and after changes.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Snapshot {
     /// The sender's commands, oldest first.
     pub queue: Vec<QueueItem>,
@@ -231,7 +231,7 @@ pub struct Snapshot {
 }
 
 /// What the driver reports back after carrying out an effect.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub enum Done {
     /// A command was queued.
     Sent {
@@ -254,7 +254,7 @@ pub enum Done {
 }
 
 /// Everything from the link side.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub enum LinkEvent {
     /// A command changed stage.
     Stage(StageUpdate),

@@ -17,7 +17,7 @@ use ptwl_link::envelope::{CommandId, Lane};
 use ptwl_link::sender::{Entry, Origin, Ticket};
 
 /// One command, as ground tracks it.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct QueueItem {
     /// Ground's handle.
     pub ticket: Ticket,

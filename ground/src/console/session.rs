@@ -25,6 +25,7 @@ use super::app::{
 use super::queue::QueueItem;
 use crate::cli::{ConsoleArgs, DEFAULT_DEMO_LINK};
 use crate::demo::Demo;
+use crate::recording::ConsoleRecorder;
 use crate::run::{Dial, dial_settings};
 
 /// The most queue entries a snapshot carries (the newest).
@@ -153,6 +154,8 @@ impl Setup {
             confirm_move_mm: 100.0,
             confirm_rotate_deg: 30.0,
             confirm_stiffness: 1500.0,
+            record: None,
+            no_record: true,
         };
         Setup::new(&args, Some(demo))
     }
@@ -178,6 +181,8 @@ pub struct Session {
     started: LinkTime,
     /// Tickets withdrawn to be queued again in another order: not shown.
     hidden: HashSet<Ticket>,
+    /// Where every input from the link is recorded, when recording.
+    recording: Option<ConsoleRecorder>,
 }
 
 impl Session {
@@ -204,10 +209,29 @@ impl Session {
             emulation,
             started,
             hidden: HashSet::new(),
+            recording: None,
         };
         s.handle.take_authority(false).await?;
         s.snapshot().await?;
         Ok(s)
+    }
+
+    /// Records every input the console takes from the link from now on
+    /// (see [`crate::recording`]).
+    pub fn record_into(&mut self, recorder: ConsoleRecorder) {
+        self.recording = Some(recorder);
+    }
+
+    /// Records `event` when recording and it came from the link.
+    fn record(&self, now: LinkTime, event: &Event) {
+        let Some(rec) = &self.recording else {
+            return;
+        };
+        match event {
+            Event::Telemetry(t) => rec.telemetry(t),
+            Event::Link(l) => rec.link(now, l),
+            Event::Key(_) | Event::Tick => {}
+        }
     }
 
     /// The link clock now.
@@ -223,6 +247,7 @@ impl Session {
     /// Applies an event and carries out what it asks.
     pub async fn event(&mut self, event: Event) -> Result<(), TransportError> {
         let now = self.now();
+        self.record(now, &event);
         let effects = self.app.update(now, event);
         if effects.is_empty() {
             return Ok(());
@@ -296,14 +321,17 @@ impl Session {
             });
         }
         let now = self.now();
-        self.app
-            .update(now, Event::Link(LinkEvent::Snapshot(Box::new(snap))));
+        let event = Event::Link(LinkEvent::Snapshot(Box::new(snap)));
+        self.record(now, &event);
+        self.app.update(now, event);
         Ok(())
     }
 
     fn done(&mut self, d: Done) {
         let now = self.now();
-        self.app.update(now, Event::Link(LinkEvent::Done(d)));
+        let event = Event::Link(LinkEvent::Done(d));
+        self.record(now, &event);
+        self.app.update(now, event);
     }
 
     async fn perform(&mut self, effects: Vec<Effect>) -> Result<(), TransportError> {

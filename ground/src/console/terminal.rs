@@ -26,6 +26,8 @@ use super::render;
 use super::session::{Session, Setup};
 use crate::cli::{ConsoleArgs, DEFAULT_DEMO_SCENE};
 use crate::demo::Demo;
+use crate::recording::{ConsoleRecorder, GroundRecordTo, GroundRecording};
+use crate::run::start_ground_recording;
 
 /// The shortest time between two paced frames: 20 frames a second, inside
 /// the 30 the console must not exceed, and smooth for values that arrive
@@ -53,6 +55,7 @@ pub enum ConsoleError {
 /// the terminal failed, 2 when the arguments or configuration are unusable
 /// (then nothing was started).
 pub fn run(args: &ConsoleArgs, out: &mut dyn Write, err: &mut dyn Write) -> io::Result<u8> {
+    let to = GroundRecordTo::from_args(args.record.as_ref(), args.no_record);
     let demo = match &args.demo {
         Some(scene) => {
             let scene = if scene.is_empty() {
@@ -60,7 +63,8 @@ pub fn run(args: &ConsoleArgs, out: &mut dyn Write, err: &mut dyn Write) -> io::
             } else {
                 scene
             };
-            match Demo::start(&args.flight_config, scene, args.scene_seed) {
+            match Demo::start_recorded(&args.flight_config, scene, args.scene_seed, to.for_flight())
+            {
                 Ok(d) => Some(d),
                 Err(message) => {
                     writeln!(err, "ptwl-ground --demo: {message}")?;
@@ -80,12 +84,32 @@ pub fn run(args: &ConsoleArgs, out: &mut dyn Write, err: &mut dyn Write) -> io::
             return Ok(2);
         }
     };
+    let recording = match start_ground_recording(&to, &args.flight_config, &args.console) {
+        Ok(r) => r,
+        Err(message) => {
+            writeln!(err, "ptwl-ground: {message}")?;
+            if let Some(d) = demo {
+                d.stop();
+            }
+            return Ok(2);
+        }
+    };
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
         .build()?;
-    let result = runtime.block_on(console(setup));
+    let result = runtime.block_on(console(setup, recording.as_ref().map(GroundRecording::recorder)));
     drop(runtime);
+    if let Some(r) = recording {
+        match r.finish() {
+            Ok(report) => {
+                for f in &report.files {
+                    writeln!(out, "recorded {}", f.display())?;
+                }
+            }
+            Err(e) => writeln!(err, "ptwl-ground: recording: {e}")?,
+        }
+    }
     let code = match result {
         Ok(()) => 0,
         Err(e) => {
@@ -94,7 +118,16 @@ pub fn run(args: &ConsoleArgs, out: &mut dyn Write, err: &mut dyn Write) -> io::
         }
     };
     if let Some(d) = demo {
-        writeln!(out, "{}", d.stop().text)?;
+        let end = d.stop();
+        writeln!(out, "{}", end.text)?;
+        match &end.recorded {
+            Ok(files) => {
+                for f in files {
+                    writeln!(out, "recorded {}", f.display())?;
+                }
+            }
+            Err(e) => writeln!(err, "ptwl-ground: {e}")?,
+        }
     }
     Ok(code)
 }
@@ -121,7 +154,7 @@ pub enum Input {
 
 /// Reads terminal events on a thread (crossterm's read blocks) until
 /// `stop` is set.
-fn spawn_input(
+pub(crate) fn spawn_input(
     tx: mpsc::UnboundedSender<Input>,
     stop: Arc<AtomicBool>,
 ) -> std::thread::JoinHandle<()> {
@@ -149,9 +182,12 @@ fn spawn_input(
     })
 }
 
-async fn console(setup: Setup) -> Result<(), ConsoleError> {
+async fn console(setup: Setup, recorder: Option<ConsoleRecorder>) -> Result<(), ConsoleError> {
     // The link first: a failure to start prints on a normal terminal.
     let mut session = Session::start(setup).await?;
+    if let Some(r) = recorder {
+        session.record_into(r);
+    }
     // The guard first: a failure half-way through the set-up restores too.
     let restore = Restore;
     let mut terminal = ratatui::try_init()?;

@@ -96,6 +96,10 @@ struct SweepArgs {
     /// Configuration directory (flight.toml, sim.toml, scenes/, tasks/).
     #[arg(long, value_name = "DIR", default_value = "config")]
     config_dir: PathBuf,
+    /// Keep a recording (MCAP) of each failed seed in this folder, named
+    /// TASK-seed-N-….mcap; the paths go to stderr.
+    #[arg(long, value_name = "DIR")]
+    record: Option<PathBuf>,
 }
 
 fn socket_addr(s: &str) -> Result<SocketAddr, String> {

@@ -6,7 +6,8 @@ use std::path::{Path, PathBuf};
 
 use ptwl_sim::realtime::find_scene;
 use ptwl_sim::sweep::{
-    SeedOutcome, SeedResult, SweepSummary, load_spec, parse_seeds, summarise, sweep,
+    SeedOutcome, SeedResult, SweepSpec, SweepSummary, load_spec, parse_seeds, record_seed,
+    summarise, sweep,
 };
 
 use super::{Failure, SweepArgs, failure, usage};
@@ -52,6 +53,9 @@ pub(super) fn run(args: &SweepArgs) -> Result<(), Failure> {
         print_table(&mut out, &results, &summary, args.paths)
     };
     printed.map_err(|e| failure(format!("writing the results: {e}")))?;
+    if let Some(dir) = &args.record {
+        record_failures(&spec, &summary.failed, dir)?;
+    }
     if summary.failed.is_empty() {
         Ok(())
     } else {
@@ -60,6 +64,19 @@ pub(super) fn run(args: &SweepArgs) -> Result<(), Failure> {
             message: format!("{} of {} seeds failed", summary.failed.len(), summary.seeds),
         })
     }
+}
+
+/// Runs each failed seed again with the recorder on (a seed is
+/// deterministic: the same run) and says where each recording went.
+fn record_failures(spec: &SweepSpec, failed: &[u64], dir: &Path) -> Result<(), Failure> {
+    for &seed in failed {
+        let files = record_seed(spec, seed, dir)
+            .map_err(|e| failure(format!("recording seed {seed} in {}: {e}", dir.display())))?;
+        for f in files {
+            eprintln!("seed {seed} recorded: {}", f.display());
+        }
+    }
+    Ok(())
 }
 
 fn print_json(

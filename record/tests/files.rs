@@ -1,0 +1,230 @@
+//! Recording files as a reader meets them: whole, truncated anywhere, and
+//! as a `kill -9` leaves them (chunks flushed, no summary, no footer).
+//!
+//! Each test writes a small recording with the real writer thread, then
+//! reads it with this crate's reader and with the `mcap` crate's own.
+
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use ptwl_record::message::{BehaviourNow, Cycle, EventRec, PoseRec, Quat, Vec3, WrenchRec};
+use ptwl_record::{Recorder, RecorderSettings, Recording, schema};
+
+fn temp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("ptwl-record-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+fn cycle(i: usize) -> Cycle {
+    let t = i as f64 * 0.004;
+    let pose = PoseRec {
+        position: Vec3 { x: 0.4, y: 0.0, z: 0.5 - t * 1e-3 },
+        orientation: Quat { x: 0.0, y: 1.0, z: 0.0, w: 0.0 },
+    };
+    Cycle {
+        t_s: t,
+        session: 1,
+        joints_rad: [0.0, 0.1, 0.2, 0.0, 0.5, 0.0],
+        joints_cmd_rad: Some([0.0, 0.1, 0.2, 0.0, 0.5, 0.0]),
+        joint_speed_cmd_rad_s: Some([0.0; 6]),
+        port: pose,
+        attractor: pose,
+        wrench_raw: None,
+        wrench: WrenchRec {
+            force: Vec3 { x: 0.0, y: 0.0, z: -(i as f64) * 0.01 },
+            torque: Vec3::default(),
+        },
+        wrench_port: WrenchRec::default(),
+        mode: "compliant".into(),
+        behaviour: Some(BehaviourNow { name: "ptwl".into(), progress: 0.5 }),
+        profile: "default".into(),
+        safety: None,
+        wrench_fault: None,
+        sigma_min: 0.3,
+        rate_scale: 1.0,
+    }
+}
+
+fn settings(dir: &Path) -> RecorderSettings {
+    let mut s = RecorderSettings::new(dir, "test");
+    s.flush_interval = Duration::from_millis(20);
+    s
+}
+
+/// Writes `n` cycles and one event per 100 cycles; returns the file.
+fn write(dir: &Path, n: usize) -> (PathBuf, ptwl_record::RecordReport) {
+    let rec = Recorder::start(settings(dir), None).unwrap();
+    let sink = rec.sink();
+    for i in 0..n {
+        assert!(sink.cycle(cycle(i)), "cycle {i} dropped");
+        if i % 100 == 0 {
+            let e = EventRec {
+                t_s: i as f64 * 0.004,
+                kind: "test".into(),
+                text: format!("event {i}"),
+                detail: serde_json::Value::Null,
+            };
+            assert!(sink.json(schema::FLIGHT_EVENT, e.t_s, &e));
+        }
+    }
+    let file = rec.first_file().to_owned();
+    let report = rec.finish().unwrap();
+    (file, report)
+}
+
+#[test]
+fn a_closed_recording_reads_back_whole_with_its_schemas_by_both_readers() {
+    let dir = temp("whole");
+    let (file, report) = write(&dir, 1000);
+    assert_eq!(report.files, [file.clone()]);
+    assert_eq!(report.dropped, 0);
+    assert_eq!(report.messages["/flight/cycle"], 1000);
+    assert_eq!(report.messages["/flight/port_pose"], 1000);
+    assert_eq!(report.messages["/flight/event"], 10);
+
+    let rec = Recording::open(&file).unwrap();
+    assert_eq!(rec.damage, None, "{:?}", rec.damage);
+    let counts = rec.counts();
+    for (topic, n) in &report.messages {
+        assert_eq!(counts[topic.as_str()] as u64, *n, "{topic}");
+    }
+    let cycle_schema = &rec.schemas["/flight/cycle"];
+    assert_eq!(cycle_schema.encoding, "jsonschema");
+    assert_eq!(cycle_schema.message_encoding, "json");
+    assert_eq!(cycle_schema.name, "ptwl.FlightCycle");
+    assert_eq!(rec.schemas["/flight/port_pose"].name, "foxglove.PoseInFrame");
+    let cycles: Vec<(f64, Cycle)> = rec.decode(schema::FLIGHT_CYCLE).unwrap();
+    assert_eq!(cycles[417].1, cycle(417));
+    assert!((cycles[417].0 - 417.0 * 0.004).abs() < 1e-6);
+
+    // The mcap crate's own reader, with the summary the file ends with.
+    let bytes = std::fs::read(&file).unwrap();
+    let summary = mcap::Summary::read(&bytes).unwrap().expect("a summary");
+    let stats = summary.stats.expect("statistics");
+    assert_eq!(stats.message_count, report.messages.values().sum::<u64>());
+    let mut by_topic = std::collections::BTreeMap::<String, u64>::new();
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        let m = m.unwrap();
+        let s = m.channel.schema.as_ref().expect("every channel has a schema");
+        assert_eq!(s.encoding, "jsonschema");
+        serde_json::from_slice::<serde_json::Value>(&s.data).expect("the schema is JSON");
+        *by_topic.entry(m.channel.topic.clone()).or_default() += 1;
+    }
+    assert_eq!(by_topic, report.messages);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn a_truncated_recording_names_the_damage_and_yields_what_it_holds() {
+    let dir = temp("cut");
+    let (file, report) = write(&dir, 2000);
+    let bytes = std::fs::read(&file).unwrap();
+    let total: u64 = report.messages.values().sum();
+    for cut in [bytes.len() / 3, bytes.len() / 2, bytes.len() - 40] {
+        let rec = Recording::from_bytes(&file, &bytes[..cut]).unwrap();
+        let d = rec.damage.as_ref().expect("the damage is reported");
+        assert_eq!(d.file_bytes, cut as u64);
+        assert_eq!(d.messages_before, rec.messages.len());
+        let text = d.to_string();
+        assert!(
+            text.contains("truncated") || text.contains("not closed") || text.contains("damaged"),
+            "{text}"
+        );
+        assert!(text.contains("message(s) before it are readable"), "{text}");
+        // Chunks are flushed every 20 ms while 2000 cycles stream in, so a
+        // cut past the middle keeps messages, and a cut loses some.
+        if cut >= bytes.len() / 2 {
+            assert!(!rec.messages.is_empty(), "cut at {cut}: nothing kept");
+        }
+        assert!((rec.messages.len() as u64) < total || cut == bytes.len() - 40);
+        // What was kept is intact and in order.
+        let cycles: Vec<(f64, Cycle)> = rec.decode(schema::FLIGHT_CYCLE).unwrap();
+        for (k, (_, c)) in cycles.iter().enumerate() {
+            assert_eq!(*c, cycle(k));
+        }
+    }
+    // Not an MCAP file at all.
+    let e = Recording::from_bytes(&file, b"hello world, not a recording").unwrap_err();
+    assert!(e.to_string().contains("not an MCAP recording"), "{e}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn a_recording_killed_mid_run_keeps_everything_flushed_before_the_kill() {
+    let dir = temp("kill");
+    let rec = Recorder::start(settings(&dir), None).unwrap();
+    let sink = rec.sink();
+    for i in 0..500 {
+        sink.cycle(cycle(i));
+    }
+    // The writer flushes every 20 ms; wait for several flushes, then read
+    // the file as a kill -9 would leave it: no summary, no footer.
+    let file = rec.first_file().to_owned();
+    let mut seen = 0;
+    for _ in 0..200 {
+        std::thread::sleep(Duration::from_millis(20));
+        let bytes = std::fs::read(&file).unwrap();
+        let r = Recording::from_bytes(&file, &bytes).unwrap();
+        seen = r.counts().get("/flight/cycle").copied().unwrap_or(0);
+        if seen == 500 {
+            let d = r.damage.expect("an unclosed file is reported");
+            assert!(d.to_string().contains("not closed"), "{d}");
+            break;
+        }
+    }
+    assert_eq!(seen, 500, "every flushed cycle is readable before the file is closed");
+    rec.finish().unwrap();
+    let r = Recording::open(&file).unwrap();
+    assert_eq!(r.damage, None);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn files_rotate_by_size_and_each_stands_on_its_own() {
+    let dir = temp("rotate");
+    let mut s = settings(&dir);
+    s.max_file_bytes = 64 * 1024;
+    let header = Some((schema::FLIGHT_CONFIG, serde_json::json!({"hard_force_limit_n": 60.0, "hard_torque_limit_nm": 8.0, "profile_thresholds": []})));
+    let rec = Recorder::start(s, header).unwrap();
+    let sink = rec.sink();
+    for i in 0..1500 {
+        sink.cycle(cycle(i));
+        if i % 100 == 0 {
+            // Give the writer time to flush (and so to rotate).
+            std::thread::sleep(Duration::from_millis(30));
+        }
+    }
+    let report = rec.finish().unwrap();
+    assert!(report.files.len() >= 2, "{:?}", report.files);
+    let mut cycles = 0;
+    for f in &report.files {
+        let r = Recording::open(f).unwrap();
+        assert_eq!(r.damage, None, "{}", f.display());
+        assert_eq!(r.counts()["/flight/config"], 1, "{}: the header is repeated", f.display());
+        cycles += r.counts().get("/flight/cycle").copied().unwrap_or(0);
+    }
+    assert_eq!(cycles, 1500);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn a_writer_that_cannot_keep_up_drops_and_counts_instead_of_blocking() {
+    let dir = temp("drop");
+    let mut s = settings(&dir);
+    s.capacity = 8;
+    let rec = Recorder::start(s, None).unwrap();
+    let sink = rec.sink();
+    let mut kept = 0;
+    for i in 0..5000 {
+        if sink.cycle(cycle(i)) {
+            kept += 1;
+        }
+    }
+    let dropped = sink.dropped();
+    assert_eq!(kept + dropped, 5000);
+    let report = rec.finish().unwrap();
+    assert_eq!(report.dropped, dropped);
+    assert_eq!(report.messages["/flight/cycle"], kept);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
