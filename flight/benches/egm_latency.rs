@@ -10,7 +10,10 @@
 //! p99 ≤ 250 µs.
 //!
 //! Run: `cargo bench -p ptwl-flight --bench egm_latency -- --seconds 20`
-//! (`--seconds` defaults to 20). Not a criterion bench: the pacing is the
+//! (`--seconds` defaults to 20). `--record` records every cycle, event and
+//! command as flight does by default (MCAP into a temporary folder,
+//! removed afterwards) and prints what the writer wrote and dropped, so
+//! the two distributions can be compared: recording must not move them. Not a criterion bench: the pacing is the
 //! point, so it is a plain program (`harness = false`).
 
 use std::net::UdpSocket;
@@ -36,6 +39,7 @@ use ptwl_flight::io::egm_server::{
     CommandRequest, CycleTiming, EgmEvent, EgmServer, EgmServerConfig,
 };
 use ptwl_flight::io::wrench_source::WrenchSource;
+use ptwl_flight::recording::{FlightRecording, RecordTo};
 
 /// EGM cycle.
 const PERIOD: Duration = Duration::from_millis(4);
@@ -69,12 +73,15 @@ fn long_move() -> Command {
     Command::Behaviour(BehaviourCommand::Ptwl(p))
 }
 
-fn seconds_arg() -> Result<u64, String> {
+fn seconds_arg() -> Result<(u64, bool), String> {
     let mut args = std::env::args().skip(1);
     let mut seconds = 20;
+    let mut record = false;
     while let Some(a) = args.next() {
         // cargo bench passes --bench; anything else is a filter we ignore.
-        if a == "--seconds" {
+        if a == "--record" {
+            record = true;
+        } else if a == "--seconds" {
             let v = args.next().ok_or("--seconds needs a value")?;
             seconds = v
                 .parse()
@@ -84,7 +91,7 @@ fn seconds_arg() -> Result<u64, String> {
     if seconds == 0 {
         return Err("--seconds must be at least 1".into());
     }
-    Ok(seconds)
+    Ok((seconds, record))
 }
 
 fn robot(seqno: u32, joints: Joints) -> RobotMessage {
@@ -132,14 +139,14 @@ fn print_distribution(name: &str, mut d: Vec<Duration>) {
 }
 
 fn main() -> ExitCode {
-    let seconds = match seconds_arg() {
+    let (seconds, record) = match seconds_arg() {
         Ok(s) => s,
         Err(e) => {
             eprintln!("egm_latency: {e}");
             return ExitCode::from(2);
         }
     };
-    match run(seconds) {
+    match run(seconds, record) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("egm_latency: {e}");
@@ -148,7 +155,7 @@ fn main() -> ExitCode {
     }
 }
 
-fn run(seconds: u64) -> Result<(), String> {
+fn run(seconds: u64, record: bool) -> Result<(), String> {
     let cfg_path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/flight.toml");
     let cfg = FlightConfig::load(&cfg_path).map_err(|e| e.to_string())?;
     let controller = Controller::from_config(&cfg).map_err(|e| e.to_string())?;
@@ -157,6 +164,14 @@ fn run(seconds: u64) -> Result<(), String> {
     let (command_tx, command_rx) = mpsc::sync_channel::<CommandRequest>(4);
     let (event_tx, event_rx) = mpsc::sync_channel::<EgmEvent>(1024);
     let (timing_tx, timing_rx) = mpsc::sync_channel::<CycleTiming>(cycles + 1024);
+    let clock = FlightClock::start();
+    let record_dir = std::env::temp_dir().join(format!("ptwl-egm-latency-{}", std::process::id()));
+    let recording = if record {
+        let to = RecordTo::Dir(record_dir.clone());
+        FlightRecording::start(&cfg, &to, "bench", &clock, Vec::new()).map_err(|e| e.to_string())?
+    } else {
+        None
+    };
     let server = EgmServer::bind(
         EgmServerConfig {
             listen: "127.0.0.1:0".parse().map_err(|e| format!("{e}"))?,
@@ -165,12 +180,16 @@ fn run(seconds: u64) -> Result<(), String> {
         },
         controller,
         Box::new(FreshWrench),
-        FlightClock::start(),
+        clock,
     )
     .map_err(|e| e.to_string())?
     .with_commands(command_rx)
     .with_events(event_tx)
     .with_timing(timing_tx);
+    let server = match &recording {
+        Some(r) => server.with_recording(r.recorder()),
+        None => server,
+    };
     let handle = server.spawn().map_err(|e| e.to_string())?;
     let stats = handle.stats();
 
@@ -218,7 +237,8 @@ fn run(seconds: u64) -> Result<(), String> {
     let warm_up = seqno;
 
     println!(
-        "egm_latency: {seconds} s at 250 Hz over loopback ({cycles} EgmRobot messages), PTWL running"
+        "egm_latency: {seconds} s at 250 Hz over loopback ({cycles} EgmRobot messages), PTWL running, recording {}",
+        if record { "on" } else { "off" }
     );
     let start = Instant::now();
     for i in 0..cycles {
@@ -235,6 +255,24 @@ fn run(seconds: u64) -> Result<(), String> {
     }
     let elapsed = start.elapsed();
     drop(handle);
+    if let Some(r) = recording {
+        let report = r.finish().map_err(|e| e.to_string())?;
+        let bytes: u64 = report
+            .files
+            .iter()
+            .filter_map(|f| std::fs::metadata(f).ok())
+            .map(|m| m.len())
+            .sum();
+        println!(
+            "recorded {} messages ({} cycles) in {} file(s), {:.1} MB, {} dropped",
+            report.messages.values().sum::<u64>(),
+            report.messages.get("/flight/cycle").copied().unwrap_or(0),
+            report.files.len(),
+            bytes as f64 / 1e6,
+            report.dropped
+        );
+        let _ = std::fs::remove_dir_all(&record_dir);
+    }
 
     let timings: Vec<CycleTiming> = timing_rx
         .try_iter()

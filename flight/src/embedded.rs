@@ -21,9 +21,9 @@ use crate::io::FlightClock;
 use crate::io::egm_server::Supervisor;
 use crate::io::linked::{LinkService, LinkStartError};
 use crate::recording::{FlightRecording, RecordTo};
-use ptwl_record::RecordReport;
 use crate::runtime::{Runtime, RuntimeSettings, ShutdownReport};
 use ptwl_control::controller::Controller;
+use ptwl_record::RecordReport;
 use ptwl_sim::cell::{Cell, SimParams};
 use ptwl_sim::realtime::{RealtimeSim, RealtimeSimHandle, find_scene};
 

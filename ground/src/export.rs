@@ -62,7 +62,12 @@ fn text(out: &mut dyn Write, s: &str) -> io::Result<()> {
 }
 
 /// Writes `trace` as CSV to `out`; returns the rows written.
-pub fn write_csv(trace: &Trace, from_s: Option<f64>, to_s: Option<f64>, out: &mut dyn Write) -> io::Result<usize> {
+pub fn write_csv(
+    trace: &Trace,
+    from_s: Option<f64>,
+    to_s: Option<f64>,
+    out: &mut dyn Write,
+) -> io::Result<usize> {
     writeln!(out, "{}", COLUMNS.join(","))?;
     let source = match trace.source {
         crate::trace::Source::Flight => "flight",
@@ -71,7 +76,13 @@ pub fn write_csv(trace: &Trace, from_s: Option<f64>, to_s: Option<f64>, out: &mu
     let mut rows = 0;
     for s in trace.window(from_s, to_s) {
         write!(out, "{},{}", s.t_s, s.flight_time_s)?;
-        for v in s.wrench.iter().chain(&s.port_m).chain(&s.attractor_m).chain(&s.joints_rad) {
+        for v in s
+            .wrench
+            .iter()
+            .chain(&s.port_m)
+            .chain(&s.attractor_m)
+            .chain(&s.joints_rad)
+        {
             write!(out, ",{v}")?;
         }
         for opt in [s.joints_cmd_rad, s.wrench_raw] {
@@ -123,7 +134,11 @@ pub fn run(
         }
     };
     if let Some(d) = &rec.damage {
-        writeln!(err, "ptwl-ground export: {}: {d}; writing what it holds", args.file.display())?;
+        writeln!(
+            err,
+            "ptwl-ground export: {}: {d}; writing what it holds",
+            args.file.display()
+        )?;
     }
     let trace = match Trace::from_recording(&rec) {
         Ok(t) => t,

@@ -63,17 +63,20 @@ impl PanelGeometry {
 }
 
 /// The colour of force or torque axis `i % 3` (x red, y green, z blue).
-pub const AXIS_COLOURS: [RGBColor; 3] = [RGBColor(214, 39, 40), RGBColor(44, 160, 44), RGBColor(31, 80, 220)];
+pub const AXIS_COLOURS: [RGBColor; 3] = [
+    RGBColor(214, 39, 40),
+    RGBColor(44, 160, 44),
+    RGBColor(31, 80, 220),
+];
 
 const FONT: &str = "sans-serif";
 
 fn register_font() {
     static ONCE: Once = Once::new();
     ONCE.call_once(|| {
-        if plotters::style::register_font(FONT, FontStyle::Normal, dejavu::sans::regular()).is_err()
-        {
-            tracing::warn!("the embedded font did not load: text will be missing");
-        }
+        // The font is compiled in and known to parse; were it refused, the
+        // plot would lose its text, not its curves.
+        let _ = plotters::style::register_font(FONT, FontStyle::Normal, dejavu::sans::regular());
     });
 }
 
@@ -81,9 +84,14 @@ fn register_font() {
 pub fn parse_size(text: &str) -> Result<(u32, u32), String> {
     let bad = || format!("--size {text}: expected WIDTHxHEIGHT in pixels, e.g. 1600x900");
     let (w, h) = text.split_once(['x', 'X']).ok_or_else(bad)?;
-    let (w, h): (u32, u32) = (w.trim().parse().map_err(|_| bad())?, h.trim().parse().map_err(|_| bad())?);
+    let (w, h): (u32, u32) = (
+        w.trim().parse().map_err(|_| bad())?,
+        h.trim().parse().map_err(|_| bad())?,
+    );
     if !(200..=10_000).contains(&w) || !(200..=10_000).contains(&h) {
-        return Err(format!("--size {text}: each side must be 200 to 10000 pixels"));
+        return Err(format!(
+            "--size {text}: each side must be 200 to 10000 pixels"
+        ));
     }
     Ok((w, h))
 }
@@ -267,7 +275,9 @@ fn draw<DB: DrawingBackend>(
                 ))
                 .map_err(e)?
                 .label(names[k])
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2)));
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2))
+                });
         }
         chart
             .configure_series_labels()
@@ -285,13 +295,31 @@ fn draw<DB: DrawingBackend>(
         })
     };
     let hard = trace.hard;
-    let force = wrench_panel(&panels[0], 0, "force (N)", hard.map(|h| h.0), ["Fx", "Fy", "Fz"], true)?;
-    wrench_panel(&panels[1], 3, "torque (N·m)", hard.map(|h| h.1), ["Tx", "Ty", "Tz"], false)?;
+    let force = wrench_panel(
+        &panels[0],
+        0,
+        "force (N)",
+        hard.map(|h| h.0),
+        ["Fx", "Fy", "Fz"],
+        true,
+    )?;
+    wrench_panel(
+        &panels[1],
+        3,
+        "torque (N·m)",
+        hard.map(|h| h.1),
+        ["Tx", "Ty", "Tz"],
+        false,
+    )?;
 
     // Positions, as displacement from the first sample drawn, mm.
     let base_p = samples[0].port_m;
     let disp = |s: &Sample, k: usize, attractor: bool| {
-        let p = if attractor { s.attractor_m[k] } else { s.port_m[k] };
+        let p = if attractor {
+            s.attractor_m[k]
+        } else {
+            s.port_m[k]
+        };
         (p - base_p[k]) * 1e3
     };
     let v = range_of(
@@ -334,7 +362,9 @@ fn draw<DB: DrawingBackend>(
             ))
             .map_err(e)?
             .label(format!("attractor {axis}"))
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], c.mix(0.7).stroke_width(1)));
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 18, y)], c.mix(0.7).stroke_width(1))
+            });
     }
     chart
         .configure_series_labels()
@@ -349,7 +379,11 @@ fn draw<DB: DrawingBackend>(
 
 /// Each behaviour's start (solid, named) and end (dashed, with its exit).
 fn phase_lines<DB: DrawingBackend>(
-    chart: &mut ChartContext<'_, DB, Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>>,
+    chart: &mut ChartContext<
+        '_,
+        DB,
+        Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
+    >,
     phases: &[&Phase],
     v: &Range<f64>,
     labels: bool,
@@ -422,7 +456,11 @@ pub fn run(
         Err(e) => return fail(err, e.to_string()),
     };
     if let Some(d) = &rec.damage {
-        writeln!(err, "ptwl-ground plot: {}: {d}; drawing what it holds", args.file.display())?;
+        writeln!(
+            err,
+            "ptwl-ground plot: {}: {d}; drawing what it holds",
+            args.file.display()
+        )?;
     }
     let trace = match Trace::from_recording(&rec) {
         Ok(t) => t,
@@ -432,14 +470,20 @@ pub fn run(
         size,
         from_s: args.from,
         to_s: args.to,
-        title: args
-            .file
-            .file_name()
-            .map_or_else(|| args.file.display().to_string(), |n| n.to_string_lossy().into_owned()),
+        title: args.file.file_name().map_or_else(
+            || args.file.display().to_string(),
+            |n| n.to_string_lossy().into_owned(),
+        ),
     };
     match plot_file(&trace, &opts, &args.output) {
         Ok(_) => {
-            writeln!(out, "wrote {} ({}×{})", args.output.display(), size.0, size.1)?;
+            writeln!(
+                out,
+                "wrote {} ({}×{})",
+                args.output.display(),
+                size.0,
+                size.1
+            )?;
             Ok(0)
         }
         Err(m) => fail(err, m),

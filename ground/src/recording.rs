@@ -127,7 +127,11 @@ impl GroundRecording {
 /// A telemetry frame's flight time, sequence number and send time: the
 /// one place that reads inside the frame.
 fn frame_facts(t: &ReceivedTelemetry) -> (f64, u64, LinkTime) {
-    (t.frame.sample.flight_time.secs(), t.frame.seq, t.frame.sent_at)
+    (
+        t.frame.sample.flight_time.secs(),
+        t.frame.seq,
+        t.frame.sent_at,
+    )
 }
 
 impl ConsoleRecorder {

@@ -56,15 +56,18 @@ impl Inputs {
     /// The console inputs a recording holds. An error says why the file
     /// has nothing a console can show.
     pub fn from_recording(rec: &Recording) -> Result<Inputs, String> {
-        let ground: Vec<(f64, ConsoleInput)> =
-            rec.decode(schema::GROUND_CONSOLE).map_err(|e| e.to_string())?;
+        let ground: Vec<(f64, ConsoleInput)> = rec
+            .decode(schema::GROUND_CONSOLE)
+            .map_err(|e| e.to_string())?;
         if !ground.is_empty() {
             return Ok(Inputs {
                 items: sorted(ground),
                 source: "ground",
             });
         }
-        let cycles: Vec<(f64, Cycle)> = rec.decode(schema::FLIGHT_CYCLE).map_err(|e| e.to_string())?;
+        let cycles: Vec<(f64, Cycle)> = rec
+            .decode(schema::FLIGHT_CYCLE)
+            .map_err(|e| e.to_string())?;
         if cycles.is_empty() {
             return Err(format!(
                 "{}: nothing to replay: no /ground/console inputs and no /flight/cycle samples",
@@ -82,12 +85,16 @@ impl Inputs {
             seq += 1;
             items.push((*t, ConsoleInput::Telemetry(telemetry_of(*t, seq, c))));
         }
-        let events: Vec<(f64, EventRec)> = rec.decode(schema::FLIGHT_EVENT).map_err(|e| e.to_string())?;
+        let events: Vec<(f64, EventRec)> = rec
+            .decode(schema::FLIGHT_EVENT)
+            .map_err(|e| e.to_string())?;
         for (n, (t, e)) in events.into_iter().enumerate() {
             // Link events carry the event itself; the EGM thread's own
             // (sessions, faults) are shown as notes.
-            let kind = serde_json::from_value::<EventKind>(e.detail.clone())
-                .unwrap_or(EventKind::Note { text: e.text.clone() });
+            let kind =
+                serde_json::from_value::<EventKind>(e.detail.clone()).unwrap_or(EventKind::Note {
+                    text: e.text.clone(),
+                });
             items.push((
                 t,
                 ConsoleInput::Link(LinkEvent::Flight(FlightEvent {
@@ -117,7 +124,9 @@ fn sorted(mut v: Vec<(f64, ConsoleInput)>) -> Vec<(f64, ConsoleInput)> {
     v
 }
 
-fn pose<In: ptwl_common::spatial::Frame, Of: ptwl_common::spatial::Frame>(p: &PoseRec) -> Pose<In, Of> {
+fn pose<In: ptwl_common::spatial::Frame, Of: ptwl_common::spatial::Frame>(
+    p: &PoseRec,
+) -> Pose<In, Of> {
     let q = p.orientation;
     Pose::new(
         Vector3::new(p.position.x, p.position.y, p.position.z),
@@ -300,7 +309,11 @@ fn fmt_speed(s: f64) -> String {
 /// file or the configuration is unusable.
 pub fn run(args: &ReplayArgs, out: &mut dyn Write, err: &mut dyn Write) -> io::Result<u8> {
     if !(args.speed.is_finite() && args.speed > 0.0) {
-        writeln!(err, "ptwl-ground replay: --speed {}: must be a positive number", args.speed)?;
+        writeln!(
+            err,
+            "ptwl-ground replay: --speed {}: must be a positive number",
+            args.speed
+        )?;
         return Ok(2);
     }
     let rec = match Recording::open(&args.file) {
@@ -311,7 +324,11 @@ pub fn run(args: &ReplayArgs, out: &mut dyn Write, err: &mut dyn Write) -> io::R
         }
     };
     if let Some(d) = &rec.damage {
-        writeln!(err, "ptwl-ground replay: {}: {d}; replaying what it holds", args.file.display())?;
+        writeln!(
+            err,
+            "ptwl-ground replay: {}: {d}; replaying what it holds",
+            args.file.display()
+        )?;
     }
     let inputs = match Inputs::from_recording(&rec) {
         Ok(i) => i,
@@ -329,10 +346,17 @@ pub fn run(args: &ReplayArgs, out: &mut dyn Write, err: &mut dyn Write) -> io::R
         }
     };
     let mut replay = Replay::new(cfg, inputs, args.speed);
-    let runtime = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
+    let runtime = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()?;
     runtime.block_on(play(&mut replay))?;
     let (t0, _) = replay.span();
-    writeln!(out, "replayed {} to {:.1} s", args.file.display(), replay.position() - t0)?;
+    writeln!(
+        out,
+        "replayed {} to {:.1} s",
+        args.file.display(),
+        replay.position() - t0
+    )?;
     Ok(0)
 }
 
@@ -364,7 +388,8 @@ async fn play(replay: &mut Replay) -> io::Result<()> {
             if area.height > 0 {
                 let bar = Rect::new(area.x, area.y + area.height - 1, area.width, 1);
                 f.render_widget(
-                    Paragraph::new(status.as_str()).style(Style::default().fg(Color::Black).bg(Color::Yellow)),
+                    Paragraph::new(status.as_str())
+                        .style(Style::default().fg(Color::Black).bg(Color::Yellow)),
                     bar,
                 );
             }

@@ -123,14 +123,14 @@ fn run_demo(
         writeln!(err, "ptwl-ground run: {message}")?;
         return Ok(RunResult::invalid(&message));
     }
-    let demo = match Demo::start_recorded(&args.flight_config, scene, args.scene_seed, to.for_flight())
-    {
-        Ok(d) => d,
-        Err(message) => {
-            writeln!(err, "ptwl-ground run --demo: {message}")?;
-            return Ok(RunResult::invalid(&message));
-        }
-    };
+    let demo =
+        match Demo::start_recorded(&args.flight_config, scene, args.scene_seed, to.for_flight()) {
+            Ok(d) => d,
+            Err(message) => {
+                writeln!(err, "ptwl-ground run --demo: {message}")?;
+                return Ok(RunResult::invalid(&message));
+            }
+        };
     let mut log = Log::new(out, args.json, start);
     log.note(&format!(
         "demo: flight + simulated IRB120 ({}) on {}, link {}",
@@ -376,7 +376,10 @@ async fn session(
     if let Some(t) = tee {
         // The driver's channel closes as it stops; do not wait on it long.
         let abort = t.abort_handle();
-        if tokio::time::timeout(Duration::from_secs(2), t).await.is_err() {
+        if tokio::time::timeout(Duration::from_secs(2), t)
+            .await
+            .is_err()
+        {
             abort.abort();
         }
     }

@@ -96,13 +96,19 @@ impl Trace {
     /// the telemetry ground received. An error says why there is nothing
     /// to draw.
     pub fn from_recording(rec: &Recording) -> Result<Trace, String> {
-        let cycles: Vec<(f64, Cycle)> = rec.decode(schema::FLIGHT_CYCLE).map_err(|e| e.to_string())?;
+        let cycles: Vec<(f64, Cycle)> = rec
+            .decode(schema::FLIGHT_CYCLE)
+            .map_err(|e| e.to_string())?;
         if !cycles.is_empty() {
             return Self::from_flight(rec, &cycles);
         }
-        let inputs: Vec<(f64, ConsoleInput)> =
-            rec.decode(schema::GROUND_CONSOLE).map_err(|e| e.to_string())?;
-        if inputs.iter().any(|(_, i)| matches!(i, ConsoleInput::Telemetry(_))) {
+        let inputs: Vec<(f64, ConsoleInput)> = rec
+            .decode(schema::GROUND_CONSOLE)
+            .map_err(|e| e.to_string())?;
+        if inputs
+            .iter()
+            .any(|(_, i)| matches!(i, ConsoleInput::Telemetry(_)))
+        {
             return Ok(Self::from_ground(rec, &inputs));
         }
         Err(format!(
@@ -147,8 +153,9 @@ impl Trace {
                 .and_then(|s| s.profile.clone())
         };
         let mut phases: Vec<Phase> = Vec::new();
-        let records: Vec<(f64, BehaviourRec)> =
-            rec.decode(schema::FLIGHT_BEHAVIOUR).map_err(|e| e.to_string())?;
+        let records: Vec<(f64, BehaviourRec)> = rec
+            .decode(schema::FLIGHT_BEHAVIOUR)
+            .map_err(|e| e.to_string())?;
         for (t, b) in records {
             let t = t - origin_s;
             match b.phase.as_str() {

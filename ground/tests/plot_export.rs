@@ -9,7 +9,9 @@ use std::time::Duration;
 use ptwl_ground::export::{COLUMNS, write_csv};
 use ptwl_ground::plot::{AXIS_COLOURS, PlotOptions, plot_file, plot_rgb};
 use ptwl_ground::trace::Trace;
-use ptwl_record::message::{BehaviourNow, BehaviourRec, ConfigRec, Cycle, PoseRec, Quat, Vec3, WrenchRec};
+use ptwl_record::message::{
+    BehaviourNow, BehaviourRec, ConfigRec, Cycle, PoseRec, Quat, Vec3, WrenchRec,
+};
 use ptwl_record::{Recorder, RecorderSettings, Recording, schema};
 
 fn temp(name: &str) -> PathBuf {
@@ -35,8 +37,17 @@ fn recording(dir: &std::path::Path) -> PathBuf {
     for i in 0..2500 {
         let t = i as f64 * 0.004;
         let pose = PoseRec {
-            position: Vec3 { x: 0.4, y: 0.0, z: 0.5 - t * 1e-3 },
-            orientation: Quat { x: 0.0, y: 1.0, z: 0.0, w: 0.0 },
+            position: Vec3 {
+                x: 0.4,
+                y: 0.0,
+                z: 0.5 - t * 1e-3,
+            },
+            orientation: Quat {
+                x: 0.0,
+                y: 1.0,
+                z: 0.0,
+                w: 0.0,
+            },
         };
         let running = (2.0..8.0).contains(&t);
         sink.cycle(Cycle {
@@ -49,12 +60,19 @@ fn recording(dir: &std::path::Path) -> PathBuf {
             attractor: pose,
             wrench_raw: None,
             wrench: WrenchRec {
-                force: Vec3 { x: -5.0, y: 0.0, z: 10.0 },
+                force: Vec3 {
+                    x: -5.0,
+                    y: 0.0,
+                    z: 10.0,
+                },
                 torque: Vec3::default(),
             },
             wrench_port: WrenchRec::default(),
             mode: "compliant".into(),
-            behaviour: running.then(|| BehaviourNow { name: "ptwl".into(), progress: 0.5 }),
+            behaviour: running.then(|| BehaviourNow {
+                name: "ptwl".into(),
+                progress: 0.5,
+            }),
             profile: "default".into(),
             safety: None,
             wrench_fault: None,
@@ -95,9 +113,18 @@ fn the_plot_has_the_asked_size_and_its_force_curves_are_where_the_scale_says() {
     let trace = Trace::from_recording(&rec).unwrap();
     assert_eq!(trace.phases.len(), 1);
     assert_eq!(trace.phases[0].exit.as_deref(), Some("reached"));
-    assert_eq!(trace.phases[0].thresholds, Some([20.0, 20.0, 20.0, 2.0, 2.0, 2.0]), "from the profile");
+    assert_eq!(
+        trace.phases[0].thresholds,
+        Some([20.0, 20.0, 20.0, 2.0, 2.0, 2.0]),
+        "from the profile"
+    );
     let (w, h) = (900u32, 700u32);
-    let opts = PlotOptions { size: (w, h), from_s: None, to_s: None, title: "known".into() };
+    let opts = PlotOptions {
+        size: (w, h),
+        from_s: None,
+        to_s: None,
+        title: "known".into(),
+    };
     let (buf, force) = plot_rgb(&trace, &opts).unwrap();
     assert_eq!(buf.len(), (w * h * 3) as usize);
     let px = |x: i32, y: i32| -> [u8; 3] {
@@ -105,9 +132,16 @@ fn the_plot_has_the_asked_size_and_its_force_curves_are_where_the_scale_says() {
         [buf[i], buf[i + 1], buf[i + 2]]
     };
     let not_white = buf.chunks(3).filter(|p| p != &[255, 255, 255]).count();
-    assert!(not_white > (w * h / 50) as usize, "the image is nearly blank: {not_white} pixels drawn");
+    assert!(
+        not_white > (w * h / 50) as usize,
+        "the image is nearly blank: {not_white} pixels drawn"
+    );
     // The axes include ± the thresholds, so 20 N is inside.
-    assert!(force.v.start <= -20.0 && force.v.end >= 20.0, "{:?}", force.v);
+    assert!(
+        force.v.start <= -20.0 && force.v.end >= 20.0,
+        "{:?}",
+        force.v
+    );
     // Look within 2 pixels of where the data says each curve is, at
     // times clear of the behaviour's vertical lines.
     let near = |t: f64, v: f64, c| {
@@ -115,8 +149,14 @@ fn the_plot_has_the_asked_size_and_its_force_curves_are_where_the_scale_says() {
         (-2..=2).any(|dy| (-2..=2).any(|dx| close_to(px(x + dx, y + dy), c)))
     };
     for t in [1.0, 5.0, 9.5] {
-        assert!(near(t, 10.0, AXIS_COLOURS[2]), "Fz = 10 N not drawn at t = {t} s");
-        assert!(near(t, -5.0, AXIS_COLOURS[0]), "Fx = -5 N not drawn at t = {t} s");
+        assert!(
+            near(t, 10.0, AXIS_COLOURS[2]),
+            "Fz = 10 N not drawn at t = {t} s"
+        );
+        assert!(
+            near(t, -5.0, AXIS_COLOURS[0]),
+            "Fx = -5 N not drawn at t = {t} s"
+        );
         // And nothing blue where there is no data (Fz is never 0 N there
         // while Fy is: green, not blue).
         assert!(!near(t, -15.0, AXIS_COLOURS[2]), "blue at -15 N, t = {t} s");
@@ -129,7 +169,12 @@ fn png_and_svg_files_are_written_at_the_asked_size_and_a_range_is_checked() {
     let dir = temp("files");
     let rec = Recording::open(&recording(&dir)).unwrap();
     let trace = Trace::from_recording(&rec).unwrap();
-    let opts = PlotOptions { size: (640, 480), from_s: Some(1.0), to_s: Some(9.0), title: "t".into() };
+    let opts = PlotOptions {
+        size: (640, 480),
+        from_s: Some(1.0),
+        to_s: Some(9.0),
+        title: "t".into(),
+    };
     let png = dir.join("out.png");
     plot_file(&trace, &opts, &png).unwrap();
     let bytes = std::fs::read(&png).unwrap();
@@ -139,9 +184,17 @@ fn png_and_svg_files_are_written_at_the_asked_size_and_a_range_is_checked() {
     let svg = dir.join("out.svg");
     plot_file(&trace, &opts, &svg).unwrap();
     let text = std::fs::read_to_string(&svg).unwrap();
-    assert!(text.contains("width=\"640\"") && text.contains("height=\"480\""), "{}", &text[..200]);
+    assert!(
+        text.contains("width=\"640\"") && text.contains("height=\"480\""),
+        "{}",
+        &text[..200]
+    );
     assert!(text.contains("reached"), "the exit condition is annotated");
-    let empty = PlotOptions { from_s: Some(50.0), to_s: Some(60.0), ..opts.clone() };
+    let empty = PlotOptions {
+        from_s: Some(50.0),
+        to_s: Some(60.0),
+        ..opts.clone()
+    };
     let e = plot_file(&trace, &empty, &png).unwrap_err();
     assert!(e.contains("no samples between 50 and 60 s"), "{e}");
     let e = plot_file(&trace, &opts, &dir.join("out.jpg")).unwrap_err();

@@ -34,7 +34,11 @@ fn mcap_counts(file: &Path) -> BTreeMap<String, u64> {
     let mut by_topic = BTreeMap::new();
     for m in mcap::MessageStream::new(&bytes).unwrap() {
         let m = m.unwrap();
-        let s = m.channel.schema.as_ref().expect("a schema on every channel");
+        let s = m
+            .channel
+            .schema
+            .as_ref()
+            .expect("a schema on every channel");
         assert_eq!(s.encoding, "jsonschema", "{}", m.channel.topic);
         assert_eq!(m.channel.message_encoding, "json");
         *by_topic.entry(m.channel.topic.clone()).or_default() += 1;
@@ -63,7 +67,9 @@ fn a_recorded_demo_task_replays_to_the_same_console_and_reads_back_with_mcap() {
         .build()
         .unwrap();
     let live = runtime.block_on(async {
-        let mut s = Session::start(setup).await.expect("the console dials the demo");
+        let mut s = Session::start(setup)
+            .await
+            .expect("the console dials the demo");
         s.record_into(recording.recorder());
         let ready = s
             .run_until(Instant::now() + Duration::from_secs(30), |a| {
@@ -75,12 +81,17 @@ fn a_recorded_demo_task_replays_to_the_same_console_and_reads_back_with_mcap() {
             let k = KeyEvent::new(KeyCode::Char(c), KeyModifiers::NONE);
             s.event(Event::Key(k)).await.unwrap();
         }
-        s.event(Event::Key(KeyEvent::new(KeyCode::Enter, KeyModifiers::NONE)))
-            .await
-            .unwrap();
+        s.event(Event::Key(KeyEvent::new(
+            KeyCode::Enter,
+            KeyModifiers::NONE,
+        )))
+        .await
+        .unwrap();
         let done = s
             .run_until(Instant::now() + Duration::from_secs(40), |a| {
-                a.queue().iter().any(|q| matches!(q.stage, Stage::Completed(_)))
+                a.queue()
+                    .iter()
+                    .any(|q| matches!(q.stage, Stage::Completed(_)))
             })
             .await;
         assert!(done, "the PTWL completes:\n{}", to_text(&s.app, 100, 30));
@@ -102,11 +113,16 @@ fn a_recorded_demo_task_replays_to_the_same_console_and_reads_back_with_mcap() {
     assert_eq!(report.dropped, 0);
 
     // Ground's file: the mcap crate's reader agrees with what was sent.
-    assert_eq!(report.files, [ground_file.clone()]);
+    assert_eq!(report.files, std::slice::from_ref(&ground_file));
     assert_eq!(mcap_counts(&ground_file), report.messages);
     let rec = Recording::open(&ground_file).unwrap();
     assert_eq!(rec.damage, None);
-    for topic in ["/ground/console", "/ground/telemetry", "/ground/command", "/ground/link"] {
+    for topic in [
+        "/ground/console",
+        "/ground/telemetry",
+        "/ground/command",
+        "/ground/link",
+    ] {
         assert!(rec.schemas.contains_key(topic), "{topic} has a schema");
     }
     assert_eq!(
@@ -123,7 +139,9 @@ fn a_recorded_demo_task_replays_to_the_same_console_and_reads_back_with_mcap() {
     assert_eq!(replay.app.telemetry, live.1);
     assert_eq!(replay.app.history.window(1e9, usize::MAX), live.2);
     let stages = |q: &[ptwl_ground::console::queue::QueueItem]| {
-        q.iter().map(|i| (i.name.clone(), i.stage.clone())).collect::<Vec<_>>()
+        q.iter()
+            .map(|i| (i.name.clone(), i.stage.clone()))
+            .collect::<Vec<_>>()
     };
     assert_eq!(stages(replay.app.queue()), stages(&live.3));
     // Seeking back rebuilds the console as of then: fewer frames.
@@ -142,7 +160,11 @@ fn a_recorded_demo_task_replays_to_the_same_console_and_reads_back_with_mcap() {
     let b: Vec<(f64, BehaviourRec)> = frec.decode(schema::FLIGHT_BEHAVIOUR).unwrap();
     let start = b.iter().find(|(_, r)| r.phase == "start").expect("a start");
     assert_eq!(start.1.name, "ptwl");
-    assert!(start.1.params.get("target").is_some() || !start.1.params.is_null(), "{:?}", start.1.params);
+    assert!(
+        start.1.params.get("target").is_some() || !start.1.params.is_null(),
+        "{:?}",
+        start.1.params
+    );
     assert!(b.iter().any(|(_, r)| r.phase == "exit" && r.exit.is_some()));
     let commands = counts.get("/flight/command").copied().unwrap_or(0);
     assert!(commands >= 2, "delivered and its stages: {commands}");

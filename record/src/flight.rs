@@ -13,6 +13,7 @@ use std::collections::HashMap;
 
 use ptwl_common::command::{BehaviourCommand, Command, FlightTime, GainSpec};
 use ptwl_control::config::LoadedFlightConfig;
+use ptwl_link::LinkTime;
 use ptwl_link::cop::ExecutorReport;
 use ptwl_link::events::EventKind;
 use ptwl_link::executor::ExecutorLink;
@@ -20,7 +21,6 @@ use ptwl_link::ids::{CommandId, ConsoleId};
 use ptwl_link::receiver::Delivered;
 use ptwl_link::status::LinkHealth;
 use ptwl_link::telemetry::Telemetry;
-use ptwl_link::LinkTime;
 
 use crate::message::{BehaviourRec, CommandRec, ConfigRec, Cycle, EventRec, thresholds6};
 use crate::schema;
@@ -273,7 +273,13 @@ impl<L: ExecutorLink + ?Sized> ExecutorLink for Tee<'_, L> {
         self.link.take_kept(now)
     }
 
-    fn report(&mut self, now: LinkTime, console: &ConsoleId, id: CommandId, report: ExecutorReport) {
+    fn report(
+        &mut self,
+        now: LinkTime,
+        console: &ConsoleId,
+        id: CommandId,
+        report: ExecutorReport,
+    ) {
         let t_s = self.now.secs();
         let name = self
             .rec

@@ -30,6 +30,6 @@ pub mod schema;
 pub mod writer;
 
 pub use flight::FlightRecorder;
-pub use message::{Cycle, ConfigRec};
+pub use message::{ConfigRec, Cycle};
 pub use reader::{Damage, ReadError, Recording};
 pub use writer::{RecordError, RecordReport, RecordSink, Recorder, RecorderSettings};

@@ -174,7 +174,9 @@ impl Recording {
                     };
                     damage = Some(Damage {
                         messages_before: messages.len(),
-                        last_good_s: messages.last().map(|m: &Message| m.log_time_ns as f64 * 1e-9),
+                        last_good_s: messages
+                            .last()
+                            .map(|m: &Message| m.log_time_ns as f64 * 1e-9),
                         file_bytes: bytes.len() as u64,
                         what,
                     });
@@ -208,7 +210,10 @@ impl Recording {
     }
 
     /// Every message of `channel`, decoded, with its log time in seconds.
-    pub fn decode<T: DeserializeOwned>(&self, channel: Channel) -> Result<Vec<(f64, T)>, ReadError> {
+    pub fn decode<T: DeserializeOwned>(
+        &self,
+        channel: Channel,
+    ) -> Result<Vec<(f64, T)>, ReadError> {
         self.messages
             .iter()
             .filter(|m| m.topic == channel.topic)

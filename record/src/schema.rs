@@ -210,8 +210,8 @@ mod tests {
     #[test]
     fn every_schema_is_valid_json_and_names_itself() {
         for c in ALL {
-            let v: serde_json::Value = serde_json::from_str(c.schema)
-                .unwrap_or_else(|e| panic!("{}: {e}", c.topic));
+            let v: serde_json::Value =
+                serde_json::from_str(c.schema).unwrap_or_else(|e| panic!("{}: {e}", c.topic));
             assert_eq!(v["type"], "object", "{}", c.topic);
             assert_eq!(v["title"], c.schema_name, "{}", c.topic);
         }

@@ -404,7 +404,8 @@ impl WriterState {
         match e.body {
             Body::Json(c, bytes) => self.write(c, e.log_time_ns, &bytes),
             Body::Cycle(cycle) => {
-                let stamp = Stamp::from_nanos(e.log_time_ns.saturating_add(self.settings.time_origin_ns));
+                let stamp =
+                    Stamp::from_nanos(e.log_time_ns.saturating_add(self.settings.time_origin_ns));
                 let mut buf = std::mem::take(&mut self.scratch);
                 let mut r = Ok(());
                 for (c, pose) in [
@@ -435,8 +436,8 @@ impl WriterState {
         let dropped = self.dropped.load(Ordering::Relaxed);
         if dropped != self.reported_dropped {
             self.reported_dropped = dropped;
-            let body = serde_json::to_vec(&serde_json::json!({ "dropped": dropped }))
-                .unwrap_or_default();
+            let body =
+                serde_json::to_vec(&serde_json::json!({ "dropped": dropped })).unwrap_or_default();
             self.write(schema::DROPPED, 0, &body)?;
         }
         if let Some(o) = self.open.as_mut() {
@@ -455,7 +456,11 @@ impl WriterState {
         Ok(())
     }
 
-    fn run(&mut self, rx: &Receiver<Entry>, stop: &AtomicBool) -> Result<RecordReport, RecordError> {
+    fn run(
+        &mut self,
+        rx: &Receiver<Entry>,
+        stop: &AtomicBool,
+    ) -> Result<RecordReport, RecordError> {
         let r = self.serve(rx, stop);
         self.report.dropped = self.dropped.load(Ordering::Relaxed);
         match r.and_then(|()| self.close()) {

@@ -19,8 +19,17 @@ fn temp(name: &str) -> PathBuf {
 fn cycle(i: usize) -> Cycle {
     let t = i as f64 * 0.004;
     let pose = PoseRec {
-        position: Vec3 { x: 0.4, y: 0.0, z: 0.5 - t * 1e-3 },
-        orientation: Quat { x: 0.0, y: 1.0, z: 0.0, w: 0.0 },
+        position: Vec3 {
+            x: 0.4,
+            y: 0.0,
+            z: 0.5 - t * 1e-3,
+        },
+        orientation: Quat {
+            x: 0.0,
+            y: 1.0,
+            z: 0.0,
+            w: 0.0,
+        },
     };
     Cycle {
         t_s: t,
@@ -32,12 +41,19 @@ fn cycle(i: usize) -> Cycle {
         attractor: pose,
         wrench_raw: None,
         wrench: WrenchRec {
-            force: Vec3 { x: 0.0, y: 0.0, z: -(i as f64) * 0.01 },
+            force: Vec3 {
+                x: 0.0,
+                y: 0.0,
+                z: -(i as f64) * 0.01,
+            },
             torque: Vec3::default(),
         },
         wrench_port: WrenchRec::default(),
         mode: "compliant".into(),
-        behaviour: Some(BehaviourNow { name: "ptwl".into(), progress: 0.5 }),
+        behaviour: Some(BehaviourNow {
+            name: "ptwl".into(),
+            progress: 0.5,
+        }),
         profile: "default".into(),
         safety: None,
         wrench_fault: None,
@@ -77,7 +93,7 @@ fn write(dir: &Path, n: usize) -> (PathBuf, ptwl_record::RecordReport) {
 fn a_closed_recording_reads_back_whole_with_its_schemas_by_both_readers() {
     let dir = temp("whole");
     let (file, report) = write(&dir, 1000);
-    assert_eq!(report.files, [file.clone()]);
+    assert_eq!(report.files, std::slice::from_ref(&file));
     assert_eq!(report.dropped, 0);
     assert_eq!(report.messages["/flight/cycle"], 1000);
     assert_eq!(report.messages["/flight/port_pose"], 1000);
@@ -93,7 +109,10 @@ fn a_closed_recording_reads_back_whole_with_its_schemas_by_both_readers() {
     assert_eq!(cycle_schema.encoding, "jsonschema");
     assert_eq!(cycle_schema.message_encoding, "json");
     assert_eq!(cycle_schema.name, "ptwl.FlightCycle");
-    assert_eq!(rec.schemas["/flight/port_pose"].name, "foxglove.PoseInFrame");
+    assert_eq!(
+        rec.schemas["/flight/port_pose"].name,
+        "foxglove.PoseInFrame"
+    );
     let cycles: Vec<(f64, Cycle)> = rec.decode(schema::FLIGHT_CYCLE).unwrap();
     assert_eq!(cycles[417].1, cycle(417));
     assert!((cycles[417].0 - 417.0 * 0.004).abs() < 1e-6);
@@ -106,7 +125,11 @@ fn a_closed_recording_reads_back_whole_with_its_schemas_by_both_readers() {
     let mut by_topic = std::collections::BTreeMap::<String, u64>::new();
     for m in mcap::MessageStream::new(&bytes).unwrap() {
         let m = m.unwrap();
-        let s = m.channel.schema.as_ref().expect("every channel has a schema");
+        let s = m
+            .channel
+            .schema
+            .as_ref()
+            .expect("every channel has a schema");
         assert_eq!(s.encoding, "jsonschema");
         serde_json::from_slice::<serde_json::Value>(&s.data).expect("the schema is JSON");
         *by_topic.entry(m.channel.topic.clone()).or_default() += 1;
@@ -173,7 +196,10 @@ fn a_recording_killed_mid_run_keeps_everything_flushed_before_the_kill() {
             break;
         }
     }
-    assert_eq!(seen, 500, "every flushed cycle is readable before the file is closed");
+    assert_eq!(
+        seen, 500,
+        "every flushed cycle is readable before the file is closed"
+    );
     rec.finish().unwrap();
     let r = Recording::open(&file).unwrap();
     assert_eq!(r.damage, None);
@@ -185,7 +211,10 @@ fn files_rotate_by_size_and_each_stands_on_its_own() {
     let dir = temp("rotate");
     let mut s = settings(&dir);
     s.max_file_bytes = 64 * 1024;
-    let header = Some((schema::FLIGHT_CONFIG, serde_json::json!({"hard_force_limit_n": 60.0, "hard_torque_limit_nm": 8.0, "profile_thresholds": []})));
+    let header = Some((
+        schema::FLIGHT_CONFIG,
+        serde_json::json!({"hard_force_limit_n": 60.0, "hard_torque_limit_nm": 8.0, "profile_thresholds": []}),
+    ));
     let rec = Recorder::start(s, header).unwrap();
     let sink = rec.sink();
     for i in 0..1500 {
@@ -201,7 +230,12 @@ fn files_rotate_by_size_and_each_stands_on_its_own() {
     for f in &report.files {
         let r = Recording::open(f).unwrap();
         assert_eq!(r.damage, None, "{}", f.display());
-        assert_eq!(r.counts()["/flight/config"], 1, "{}: the header is repeated", f.display());
+        assert_eq!(
+            r.counts()["/flight/config"],
+            1,
+            "{}: the header is repeated",
+            f.display()
+        );
         cycles += r.counts().get("/flight/cycle").copied().unwrap_or(0);
     }
     assert_eq!(cycles, 1500);

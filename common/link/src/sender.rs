@@ -23,7 +23,9 @@ use ptwl_common::command::{Command, CommandError};
 
 /// Ground's handle on a command from the moment it is queued (before it
 /// has a sequence number).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, serde::Serialize, serde::Deserialize)]
+#[derive(
+    Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, serde::Serialize, serde::Deserialize,
+)]
 pub struct Ticket(pub u64);
 
 impl fmt::Display for Ticket {

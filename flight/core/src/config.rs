@@ -775,7 +775,11 @@ initial_profile = "task"
             );
             let e = d.load().unwrap_err();
             assert_eq!(e.file, d.path("flight.toml"), "case {i}: {e}");
-            assert_eq!((e.key.as_deref(), e.line), (Some(key), Some(line)), "case {i}: {e}");
+            assert_eq!(
+                (e.key.as_deref(), e.line),
+                (Some(key), Some(line)),
+                "case {i}: {e}"
+            );
         }
 
         let d = Dir::new("rec-read");

@@ -156,7 +156,11 @@ pub fn record_seed(spec: &SweepSpec, seed: u64, dir: &Path) -> Result<Vec<PathBu
         ("seed".into(), seed.to_string()),
     ];
     let recorder = Recorder::start(settings, config.header()).map_err(|e| e.to_string())?;
-    let run = run_one(spec, seed, Some(FlightRecorder::new(recorder.sink(), config)));
+    let run = run_one(
+        spec,
+        seed,
+        Some(FlightRecorder::new(recorder.sink(), config)),
+    );
     let report = recorder.finish().map_err(|e| e.to_string())?;
     if let Err(e) = run {
         tracing::info!("seed {seed} recorded: {e}");

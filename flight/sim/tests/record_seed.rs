@@ -47,7 +47,12 @@ fn a_recorded_seed_holds_every_cycle_of_the_run_the_sweep_judged() {
     );
     let peak = cycles
         .iter()
-        .map(|(_, c)| (c.wrench_port.force.x.powi(2) + c.wrench_port.force.y.powi(2) + c.wrench_port.force.z.powi(2)).sqrt())
+        .map(|(_, c)| {
+            (c.wrench_port.force.x.powi(2)
+                + c.wrench_port.force.y.powi(2)
+                + c.wrench_port.force.z.powi(2))
+            .sqrt()
+        })
         .fold(0.0, f64::max);
     assert!(
         (peak - report.max_force_n).abs() < 1e-6,
@@ -63,6 +68,12 @@ fn a_recorded_seed_holds_every_cycle_of_the_run_the_sweep_judged() {
     assert_eq!(starts, report.behaviours);
     let config: Vec<(f64, ConfigRec)> = rec.decode(schema::FLIGHT_CONFIG).unwrap();
     assert_eq!(config.len(), 1);
-    assert!(config[0].1.notes.iter().any(|(k, v)| k == "seed" && v == "3"));
+    assert!(
+        config[0]
+            .1
+            .notes
+            .iter()
+            .any(|(k, v)| k == "seed" && v == "3")
+    );
     std::fs::remove_dir_all(&dir).unwrap();
 }

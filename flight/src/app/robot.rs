@@ -17,10 +17,10 @@ use ptwl_control::config::{FlightConfig, LoadedFlightConfig};
 use ptwl_control::controller::Controller;
 
 use super::{AppError, link_section, log_recording, stop_signal};
-use crate::recording::{FlightRecording, RecordTo};
 use crate::io::FlightClock;
 use crate::io::egm_server::{EgmCounters, Supervisor};
 use crate::io::linked::LinkService;
+use crate::recording::{FlightRecording, RecordTo};
 use crate::runtime::{Runtime, RuntimeSettings, ShutdownReport};
 
 /// What the command line adds to `flight.toml` for the real-robot mode.
@@ -81,7 +81,11 @@ pub fn run_robot(run: &RobotRun, out: &mut dyn Write) -> Result<(), AppError> {
     {
         tracing::warn!("closing the link: {e}");
     }
-    log_recording(recording.map(|r| r.finish().map_err(|e| e.to_string())).as_ref());
+    log_recording(
+        recording
+            .map(|r| r.finish().map_err(|e| e.to_string()))
+            .as_ref(),
+    );
     if report.controller.is_none() {
         return Err(AppError::Failed(
             "the EGM thread failed; the robot was not held on the way out",

@@ -16,11 +16,11 @@ use ptwl_control::config::FlightConfig;
 use ptwl_control::controller::Mode;
 use ptwl_sim::realtime::{RealtimeSimHandle, SimCounters, SimStatus, scene_text};
 
-use super::{AppError, link_section, stop_signal};
 use super::log_recording;
-use crate::recording::RecordTo;
+use super::{AppError, link_section, stop_signal};
 use crate::embedded::{SimFlightError, SimFlightOptions, SimFlightReport, SimulatedFlight};
 use crate::io::egm_server::{EgmCounters, Telemetry};
+use crate::recording::RecordTo;
 use crate::runtime::status::{StatusLine, StatusView, log_event, watch};
 
 /// How to run against the simulator.

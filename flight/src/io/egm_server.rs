@@ -27,6 +27,9 @@
 //! 4. After the reply has left: the endpoint's counters are copied into
 //!    [`EgmStats`], its events forwarded as [`EgmEvent`]s, the
 //!    [`Supervisor`] runs, and the step's own trips and exits are reported.
+//!    With a recorder attached ([`EgmServer::with_recording`]) the cycle
+//!    (snapshot, reference sent, raw wrench) is handed to it first, with
+//!    `try_send`: a writer that lags drops and counts, never delays.
 //!
 //! # Supervisor
 //! A [`Supervisor`] attached with [`EgmServer::with_supervisor`] (on the
@@ -854,7 +857,9 @@ fn record_event(rec: &FlightRecorder, now: FlightTime, e: &EgmEvent) {
     let (kind, text) = match e {
         EgmEvent::Session(s) => ("egm-session", format!("{s:?}")),
         EgmEvent::Tripped { cause, .. } => ("safety-stop", format!("safety stop: {cause}")),
-        EgmEvent::BehaviourExit(exit) => ("behaviour-exit", format!("behaviour exit: {}", exit.reason)),
+        EgmEvent::BehaviourExit(exit) => {
+            ("behaviour-exit", format!("behaviour exit: {}", exit.reason))
+        }
         // Recorded with the command itself.
         EgmEvent::CommandResult { .. } => return,
         EgmEvent::ShuttingDown { .. } => ("shutting-down", "shutting down: holding".to_owned()),

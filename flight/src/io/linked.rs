@@ -21,9 +21,9 @@ use ptwl_link::settings::{FlightLinkSection, LinkAuth};
 use ptwl_link_zenoh::{ExecutorPort, FlightHandle, FlightSettings, TransportError, WallClock};
 
 use crate::io::egm_server::Supervisor;
-use ptwl_record::FlightRecorder;
 use ptwl_control::controller::{Controller, StepOutput};
 use ptwl_control::executor::{Clocks, Executor, ExecutorConfig, ExecutorStats};
+use ptwl_record::FlightRecorder;
 
 /// Worker threads of the link's tokio runtime: the driver is one task
 /// plus zenoh's own; the control loop runs on its own OS thread.

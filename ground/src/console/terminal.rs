@@ -98,7 +98,10 @@ pub fn run(args: &ConsoleArgs, out: &mut dyn Write, err: &mut dyn Write) -> io::
         .worker_threads(2)
         .enable_all()
         .build()?;
-    let result = runtime.block_on(console(setup, recording.as_ref().map(GroundRecording::recorder)));
+    let result = runtime.block_on(console(
+        setup,
+        recording.as_ref().map(GroundRecording::recorder),
+    ));
     drop(runtime);
     if let Some(r) = recording {
         match r.finish() {
