@@ -62,6 +62,26 @@ fn cycle(i: usize) -> Cycle {
     }
 }
 
+/// Equal up to the last bit a JSON number may lose on the way back
+/// (serde_json parses to within one ulp).
+fn same(a: &Cycle, b: &Cycle) -> bool {
+    fn eq(a: &serde_json::Value, b: &serde_json::Value) -> bool {
+        use serde_json::Value as V;
+        match (a, b) {
+            (V::Number(x), V::Number(y)) => {
+                let (x, y) = (x.as_f64().unwrap(), y.as_f64().unwrap());
+                (x - y).abs() <= 1e-12 * x.abs().max(y.abs()).max(1.0)
+            }
+            (V::Array(x), V::Array(y)) => x.len() == y.len() && x.iter().zip(y).all(|(x, y)| eq(x, y)),
+            (V::Object(x), V::Object(y)) => {
+                x.len() == y.len() && x.iter().all(|(k, v)| y.get(k).is_some_and(|w| eq(v, w)))
+            }
+            _ => a == b,
+        }
+    }
+    eq(&serde_json::to_value(a).unwrap(), &serde_json::to_value(b).unwrap())
+}
+
 fn settings(dir: &Path) -> RecorderSettings {
     let mut s = RecorderSettings::new(dir, "test");
     s.flush_interval = Duration::from_millis(20);
@@ -114,7 +134,7 @@ fn a_closed_recording_reads_back_whole_with_its_schemas_by_both_readers() {
         "foxglove.PoseInFrame"
     );
     let cycles: Vec<(f64, Cycle)> = rec.decode(schema::FLIGHT_CYCLE).unwrap();
-    assert_eq!(cycles[417].1, cycle(417));
+    assert!(same(&cycles[417].1, &cycle(417)), "{:?}", cycles[417].1);
     assert!((cycles[417].0 - 417.0 * 0.004).abs() < 1e-6);
 
     // The mcap crate's own reader, with the summary the file ends with.
@@ -164,7 +184,7 @@ fn a_truncated_recording_names_the_damage_and_yields_what_it_holds() {
         // What was kept is intact and in order.
         let cycles: Vec<(f64, Cycle)> = rec.decode(schema::FLIGHT_CYCLE).unwrap();
         for (k, (_, c)) in cycles.iter().enumerate() {
-            assert_eq!(*c, cycle(k));
+            assert!(same(c, &cycle(k)), "cycle {k}: {c:?}");
         }
     }
     // Not an MCAP file at all.
