@@ -7,20 +7,30 @@
 //! as [`PoseInFrame`] on their own channels, the layout Foxglove's 3D and
 //! plot panels understand without a plugin.
 
-use serde::{Deserialize, Serialize};
+use serde::{Deserialize, Deserializer, Serialize};
 
 use ptwl_common::spatial::{Frame, Joints, Pose, Wrench};
 use ptwl_control::controller::{JointCommand, Mode, Snapshot};
 use ptwl_control::wrench::WrenchSample;
 
+/// JSON has no NaN or infinity: serde writes a non-finite number as
+/// `null` (the smallest singular value before the first cycle, a faulty
+/// sensor's reading), and this reads a `null` back as NaN.
+fn f64_or_nan<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
+}
+
 /// A three-vector, `{x, y, z}`.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct Vec3 {
     /// x.
+    #[serde(deserialize_with = "f64_or_nan")]
     pub x: f64,
     /// y.
+    #[serde(deserialize_with = "f64_or_nan")]
     pub y: f64,
     /// z.
+    #[serde(deserialize_with = "f64_or_nan")]
     pub z: f64,
 }
 
@@ -38,12 +48,16 @@ impl From<nalgebra::Vector3<f64>> for Vec3 {
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Quat {
     /// x.
+    #[serde(deserialize_with = "f64_or_nan")]
     pub x: f64,
     /// y.
+    #[serde(deserialize_with = "f64_or_nan")]
     pub y: f64,
     /// z.
+    #[serde(deserialize_with = "f64_or_nan")]
     pub z: f64,
     /// w.
+    #[serde(deserialize_with = "f64_or_nan")]
     pub w: f64,
 }
 
@@ -109,6 +123,7 @@ pub struct BehaviourNow {
     /// `ptwl`, `rwe` or `dither`.
     pub name: String,
     /// Fraction done in `[0, 1]`, as the core reports it.
+    #[serde(deserialize_with = "f64_or_nan")]
     pub progress: f64,
 }
 
@@ -116,6 +131,7 @@ pub struct BehaviourNow {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Cycle {
     /// Flight time of the cycle, seconds.
+    #[serde(deserialize_with = "f64_or_nan")]
     pub t_s: f64,
     /// EGM sessions so far (a change is a new session).
     pub session: u64,
@@ -149,8 +165,10 @@ pub struct Cycle {
     /// Wrench fault, in words.
     pub wrench_fault: Option<String>,
     /// Smallest singular value of the Jacobian.
+    #[serde(deserialize_with = "f64_or_nan")]
     pub sigma_min: f64,
     /// Rate scale applied by speed and limit protection.
+    #[serde(deserialize_with = "f64_or_nan")]
     pub rate_scale: f64,
 }
 
@@ -329,4 +347,23 @@ pub fn thresholds6(t: &ptwl_common::command::WrenchThresholds) -> [f64; 6] {
         t.torque_nm.y,
         t.torque_nm.z,
     ]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn non_finite_numbers_written_as_null_read_back_as_nan() {
+        let v = Vec3 {
+            x: f64::NAN,
+            y: f64::INFINITY,
+            z: 1.5,
+        };
+        let text = serde_json::to_string(&v).unwrap();
+        assert_eq!(text, r#"{"x":null,"y":null,"z":1.5}"#);
+        let back: Vec3 = serde_json::from_str(&text).unwrap();
+        assert!(back.x.is_nan() && back.y.is_nan());
+        assert_eq!(back.z, 1.5);
+    }
 }

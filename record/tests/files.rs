@@ -72,14 +72,19 @@ fn same(a: &Cycle, b: &Cycle) -> bool {
                 let (x, y) = (x.as_f64().unwrap(), y.as_f64().unwrap());
                 (x - y).abs() <= 1e-12 * x.abs().max(y.abs()).max(1.0)
             }
-            (V::Array(x), V::Array(y)) => x.len() == y.len() && x.iter().zip(y).all(|(x, y)| eq(x, y)),
+            (V::Array(x), V::Array(y)) => {
+                x.len() == y.len() && x.iter().zip(y).all(|(x, y)| eq(x, y))
+            }
             (V::Object(x), V::Object(y)) => {
                 x.len() == y.len() && x.iter().all(|(k, v)| y.get(k).is_some_and(|w| eq(v, w)))
             }
             _ => a == b,
         }
     }
-    eq(&serde_json::to_value(a).unwrap(), &serde_json::to_value(b).unwrap())
+    eq(
+        &serde_json::to_value(a).unwrap(),
+        &serde_json::to_value(b).unwrap(),
+    )
 }
 
 fn settings(dir: &Path) -> RecorderSettings {
