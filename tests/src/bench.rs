@@ -9,7 +9,9 @@
 //! so a loaded machine moves both figures together instead of spoiling a
 //! comparison with a number from another day.
 
+pub mod console;
 pub mod egm_rtt;
+pub mod link;
 pub mod micro;
 pub mod sim;
 
@@ -39,17 +41,24 @@ pub struct Distribution {
 impl Distribution {
     /// The distribution of `samples` (nearest-rank percentiles), or `None`
     /// when there are none.
-    pub fn of(mut samples: Vec<Duration>) -> Option<Distribution> {
+    pub fn of(samples: Vec<Duration>) -> Option<Distribution> {
+        Distribution::of_us(samples.iter().map(|d| d.as_secs_f64() * 1e6).collect())
+    }
+
+    /// The same for samples in seconds that may be negative (a latency
+    /// beyond a nominal delay, which the clock can put slightly below it).
+    pub fn of_secs(samples: &[f64]) -> Option<Distribution> {
+        Distribution::of_us(samples.iter().map(|s| s * 1e6).collect())
+    }
+
+    fn of_us(mut samples: Vec<f64>) -> Option<Distribution> {
         if samples.is_empty() {
             return None;
         }
-        samples.sort_unstable();
+        samples.sort_unstable_by(f64::total_cmp);
         let n = samples.len();
-        let at = |p: f64| {
-            let i = ((p * n as f64).ceil() as usize).clamp(1, n) - 1;
-            samples[i].as_secs_f64() * 1e6
-        };
-        let mean_us = samples.iter().map(Duration::as_secs_f64).sum::<f64>() / n as f64 * 1e6;
+        let at = |p: f64| samples[((p * n as f64).ceil() as usize).clamp(1, n) - 1];
+        let mean_us = samples.iter().sum::<f64>() / n as f64;
         Some(Distribution {
             n,
             mean_us,
@@ -59,6 +68,19 @@ impl Distribution {
             p999_us: at(0.999),
             max_us: at(1.0),
         })
+    }
+
+    /// One line in milliseconds, for latencies of the link and console.
+    pub fn line_ms(&self) -> String {
+        format!(
+            "n={} mean {:.3} p50 {:.3} p99 {:.3} p99.9 {:.3} max {:.3} ms",
+            self.n,
+            self.mean_us / 1e3,
+            self.p50_us / 1e3,
+            self.p99_us / 1e3,
+            self.p999_us / 1e3,
+            self.max_us / 1e3
+        )
     }
 
     /// One line: `n=… p50 … p99 … p99.9 … max … µs`.

@@ -22,6 +22,7 @@ use ptwl_common::language::{LanguageContext, parse_line};
 use ptwl_control::egm_endpoint::EndpointEvent;
 use ptwl_flight::embedded::{SimFlightOptions, SimulatedFlight};
 use ptwl_flight::io::egm_server::EgmEvent;
+use ptwl_flight::recording::RecordTo;
 use ptwl_tests::workspace_root;
 
 /// What the flood sends, in turn.
@@ -111,6 +112,7 @@ fn control_goes_on_through_a_flood_of_garbage_at_the_egm_and_net_ft_ports_and_it
         scene: "free-space".into(),
         seed: 1,
         link: None,
+        record: RecordTo::Off,
     })
     .expect("start flight and the simulator");
     let egm = flight.runtime.egm_addr();

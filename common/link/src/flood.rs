@@ -137,7 +137,7 @@ impl SecurityLimiter {
             return None;
         }
         let w = self.window.take()?;
-        (w.summarised > 0).then(|| EventKind::RejectionsSummarised {
+        (w.summarised > 0).then_some(EventKind::RejectionsSummarised {
             count: w.summarised,
             interval_s: self.limit.interval_s,
             last_reason: w.last_reason,
@@ -243,7 +243,7 @@ mod tests {
         assert_eq!(l.next_deadline(), None);
         let note = EventKind::Note { text: "x".into() };
         for _ in 0..100 {
-            assert_eq!(l.admit(t(21.0), note.clone()), [note.clone()]);
+            assert_eq!(l.admit(t(21.0), note.clone()), std::slice::from_ref(&note));
         }
     }
 

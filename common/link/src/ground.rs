@@ -41,7 +41,7 @@ impl Validate for GroundLinkConfig {
 }
 
 /// What the operator should be told about the link itself.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub enum GroundNotice {
     /// From the command sender (flight restart, resync, superseded).
     Sender(SenderNotice),
@@ -107,7 +107,7 @@ impl std::fmt::Display for GroundNotice {
 }
 
 /// One telemetry sample and when the batch carrying it arrived.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct ReceivedTelemetry {
     /// The sample, its number and send time.
     pub frame: TelemetryFrame,
@@ -116,7 +116,7 @@ pub struct ReceivedTelemetry {
 }
 
 /// How old a telemetry sample is, by the two estimates.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct TelemetryAge {
     /// now − send time, plus how long the sample waited for its batch:
     /// exact with synchronised clocks, wrong by the clock offset without.

@@ -25,6 +25,7 @@ use ptwl_control::controller::{Controller, StepOutput};
 use ptwl_control::egm_endpoint::EndpointEvent;
 use ptwl_control::executor::{Clocks, Executor, ExecutorConfig, ExecutorStats};
 use ptwl_link::events::EventKind;
+use ptwl_record::FlightRecorder;
 
 /// Worker threads of the link's tokio runtime: the driver is one task
 /// plus zenoh's own; the control loop runs on its own OS thread.
@@ -57,6 +58,7 @@ pub struct LinkedExecutor {
     executor: Executor,
     port: ExecutorPort,
     clock: WallClock,
+    recording: Option<FlightRecorder>,
 }
 
 impl std::fmt::Debug for LinkedExecutor {
@@ -75,7 +77,15 @@ impl LinkedExecutor {
             executor: Executor::new(cfg),
             port,
             clock,
+            recording: None,
         }
+    }
+
+    /// Records every command handed over, stage reported and event logged
+    /// (a tee on the port, see [`ptwl_record::flight`]).
+    pub fn with_recording(mut self, recorder: FlightRecorder) -> Self {
+        self.recording = Some(recorder);
+        self
     }
 
     /// The executor's counters.
@@ -94,13 +104,26 @@ impl LinkedExecutor {
 impl Supervisor for LinkedExecutor {
     fn after_step(&mut self, now: FlightTime, controller: &mut Controller, out: &StepOutput) {
         let clocks = self.clocks(now);
-        self.executor.step(clocks, controller, out, &mut self.port);
+        match self.recording.as_mut() {
+            Some(rec) => {
+                let mut tee = rec.tee(&mut self.port, now);
+                self.executor.step(clocks, controller, out, &mut tee);
+            }
+            None => self.executor.step(clocks, controller, out, &mut self.port),
+        }
     }
 
     fn on_exit(&mut self, now: FlightTime, controller: &mut Controller, exit: ExitCondition) {
         let clocks = self.clocks(now);
-        self.executor
-            .on_exit(clocks, exit, controller, &mut self.port);
+        match self.recording.as_mut() {
+            Some(rec) => {
+                let mut tee = rec.tee(&mut self.port, now);
+                self.executor.on_exit(clocks, exit, controller, &mut tee);
+            }
+            None => self
+                .executor
+                .on_exit(clocks, exit, controller, &mut self.port),
+        }
     }
 
     fn on_session_event(&mut self, _now: FlightTime, event: &EndpointEvent) {

@@ -126,7 +126,7 @@ impl Workload {
         let programs: Vec<&PathBuf> = self.files.iter().filter(|f| is_program_file(f)).collect();
         let pick = if want_program && programs_allowed && !programs.is_empty() {
             Some(programs[self.rng.random_range(0..programs.len())].clone())
-        } else if programs_allowed && !self.files.is_empty() && self.rounds % 3 == 0 {
+        } else if programs_allowed && !self.files.is_empty() && self.rounds.is_multiple_of(3) {
             Some(self.files[self.rng.random_range(0..self.files.len())].clone())
         } else {
             None

@@ -30,6 +30,7 @@ use ptwl_control::wrench::WrenchSample;
 use ptwl_flight::io::FlightClock;
 use ptwl_flight::io::egm_server::{CommandRequest, EgmServer, EgmServerConfig};
 use ptwl_flight::io::wrench_source::WrenchSource;
+use ptwl_flight::recording::{FlightRecording, RecordTo};
 
 use super::Distribution;
 
@@ -97,6 +98,9 @@ pub struct RoundTrips {
     pub ours_missing: u64,
     /// The same for the echo.
     pub echo_missing: u64,
+    /// With recording on, the messages the recorder dropped (its queue
+    /// full); `None` with recording off.
+    pub recording_dropped: Option<u64>,
 }
 
 /// A thread answering every datagram with its own bytes until `stop`.
@@ -121,8 +125,16 @@ fn spawn_echo(stop: Arc<AtomicBool>) -> Result<(SocketAddr, thread::JoinHandle<(
 }
 
 /// Runs `seconds` at `rate_hz` against our server (configured from
-/// `flight_toml`) and the echo, interleaved.
-pub fn measure(flight_toml: &Path, rate_hz: f64, seconds: f64) -> Result<RoundTrips, String> {
+/// `flight_toml`) and the echo, interleaved; with `record`, the server
+/// records every cycle as flight does (`[recording]`, into a temporary
+/// folder removed afterwards), so the cost of recording shows beside the
+/// same floor.
+pub fn measure(
+    flight_toml: &Path,
+    rate_hz: f64,
+    seconds: f64,
+    record: bool,
+) -> Result<RoundTrips, String> {
     if !(rate_hz > 0.0 && seconds > 0.0) {
         return Err(format!(
             "rate {rate_hz} Hz for {seconds} s: both must be positive"
@@ -131,6 +143,21 @@ pub fn measure(flight_toml: &Path, rate_hz: f64, seconds: f64) -> Result<RoundTr
     let cfg = FlightConfig::load(flight_toml).map_err(|e| e.to_string())?;
     let controller = Controller::from_config(&cfg).map_err(|e| e.to_string())?;
     let (command_tx, command_rx) = mpsc::sync_channel::<CommandRequest>(4);
+    let clock = FlightClock::start();
+    let record_dir =
+        std::env::temp_dir().join(format!("ptwl-bench-egm-{}-{rate_hz}", std::process::id()));
+    let recording = if record {
+        FlightRecording::start(
+            &cfg,
+            &RecordTo::Dir(record_dir.clone()),
+            "bench",
+            &clock,
+            Vec::new(),
+        )
+        .map_err(|e| format!("recording: {e}"))?
+    } else {
+        None
+    };
     let server = EgmServer::bind(
         EgmServerConfig {
             listen: "127.0.0.1:0".parse().map_err(|e| format!("{e}"))?,
@@ -139,10 +166,14 @@ pub fn measure(flight_toml: &Path, rate_hz: f64, seconds: f64) -> Result<RoundTr
         },
         controller,
         Box::new(FreshWrench),
-        FlightClock::start(),
+        clock,
     )
     .map_err(|e| e.to_string())?
     .with_commands(command_rx);
+    let server = match &recording {
+        Some(r) => server.with_recording(r.recorder()),
+        None => server,
+    };
     let handle = server.spawn().map_err(|e| e.to_string())?;
     let ours_addr = handle.local_addr();
     let stop = Arc::new(AtomicBool::new(false));
@@ -217,7 +248,16 @@ pub fn measure(flight_toml: &Path, rate_hz: f64, seconds: f64) -> Result<RoundTr
     stop.store(true, Ordering::Relaxed);
     drop(handle);
     let _ = echo.join();
+    let recording_dropped = match recording {
+        Some(r) => {
+            let report = r.finish().map_err(|e| format!("recording: {e}"))?;
+            let _ = std::fs::remove_dir_all(&record_dir);
+            Some(report.dropped)
+        }
+        None => None,
+    };
     Ok(RoundTrips {
+        recording_dropped,
         rate_hz,
         ours: Distribution::of(ours).ok_or("no reply from our server")?,
         echo: Distribution::of(echoes).ok_or("no reply from the echo")?,

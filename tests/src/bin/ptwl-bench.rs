@@ -7,8 +7,12 @@
 //! Sections (all by default): `step` (control step p50/p99), `codecs`
 //! (EGM decode/encode, Net F/T decode), `egm` (round trip at 250 Hz and
 //! under a 1 kHz stress stream beside a bare UDP echo), `sim` (lockstep
-//! throughput of every scene). `--seconds` sets each EGM run's length
-//! (default 30). The table goes to standard output in Markdown (the form
+//! throughput of every scene), `link` (command latency beyond the
+//! configured delay, verification round trip, telemetry rate and bytes on
+//! the wire, over real zenoh), `console` (the console's CPU at 50 Hz
+//! telemetry, key → screen, frame render, against a live demo flight in a
+//! child process). `--seconds` sets each EGM run's length and each console
+//! CPU window (default 30). The table goes to standard output in Markdown (the form
 //! BENCHMARKS.md keeps); `--json` also writes every figure with its
 //! distribution. Exit status 0 when every goal was met, 1 when one was
 //! missed, 2 on a usage or setup error. Check `uptime` first: on this
@@ -17,10 +21,13 @@
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+use std::time::Duration;
 
-use ptwl_tests::bench::{Figure, Goal, Report, egm_rtt, load_average, micro, sim};
+use ptwl_tests::bench::{
+    Distribution, Figure, Goal, Report, console, egm_rtt, link, load_average, micro, sim,
+};
 
-const SECTIONS: [&str; 4] = ["step", "codecs", "egm", "sim"];
+const SECTIONS: [&str; 6] = ["step", "codecs", "egm", "sim", "link", "console"];
 
 struct Args {
     sections: Vec<String>,
@@ -105,8 +112,12 @@ fn run_section(section: &str, args: &Args, figures: &mut Vec<Figure>) -> Result<
             }
         }
         "egm" => {
-            for (rate, label) in [(250.0, "250 Hz"), (1000.0, "1 kHz stress")] {
-                let r = egm_rtt::measure(&flight_toml, rate, args.seconds)?;
+            for (rate, label, record) in [
+                (250.0, "250 Hz", false),
+                (1000.0, "1 kHz stress", false),
+                (250.0, "250 Hz recording", true),
+            ] {
+                let r = egm_rtt::measure(&flight_toml, rate, args.seconds, record)?;
                 eprintln!("EGM {label}: ours {}", r.ours.line());
                 eprintln!("EGM {label}: echo {}", r.echo.line());
                 eprintln!(
@@ -136,6 +147,12 @@ fn run_section(section: &str, args: &Args, figures: &mut Vec<Figure>) -> Result<
                     Figure::new(&g, "replies missing", r.ours_missing as f64, "")
                         .goal(Goal::AtMost(0.0)),
                 );
+                if let Some(dropped) = r.recording_dropped {
+                    figures.push(
+                        Figure::new(&g, "recorded messages dropped", dropped as f64, "")
+                            .goal(Goal::AtMost(0.0)),
+                    );
+                }
             }
         }
         "sim" => {
@@ -152,12 +169,129 @@ fn run_section(section: &str, args: &Args, figures: &mut Vec<Figure>) -> Result<
                 );
             }
         }
+        "link" => {
+            // The lab preset's delay: long enough that the emulator's
+            // timer, not loopback, carries the delay, short enough for a
+            // quick run; the figures are what the system adds beyond it.
+            let delay_s = 0.5;
+            let l = link::measure(delay_s, 300, Duration::from_millis(100))?;
+            let ms = |d: &Distribution| d.line_ms();
+            let beyond = l.beyond_delay.ok_or("no command reached the executor")?;
+            let round = l.round_trip_beyond.ok_or("no command completed")?;
+            eprintln!("link: command beyond {delay_s} s delay: {}", ms(&beyond));
+            eprintln!("link: verification beyond 2×{delay_s} s: {}", ms(&round));
+            eprintln!(
+                "link: telemetry {:.2} samples/s of {:.0} offered, {:.1} frames/s, {:.0} B/s (heartbeats {:.0} B/s)",
+                l.samples_per_s,
+                l.offered_hz,
+                l.frames_per_s,
+                l.telemetry_bytes_per_s,
+                l.heartbeat_bytes_per_s
+            );
+            let g = "link";
+            figures.push(
+                Figure::new(g, "command beyond the delay p50", beyond.p50_us / 1e3, "ms")
+                    .against("configured one-way delay", delay_s * 1e3),
+            );
+            figures.push(
+                Figure::new(g, "command beyond the delay p99", beyond.p99_us / 1e3, "ms")
+                    .against("configured one-way delay", delay_s * 1e3),
+            );
+            figures.push(
+                Figure::new(
+                    g,
+                    "verification beyond 2·delay p50",
+                    round.p50_us / 1e3,
+                    "ms",
+                )
+                .against("configured round trip", 2e3 * delay_s),
+            );
+            figures.push(
+                Figure::new(
+                    g,
+                    "verification beyond 2·delay p99",
+                    round.p99_us / 1e3,
+                    "ms",
+                )
+                .against("configured round trip", 2e3 * delay_s),
+            );
+            figures.push(
+                Figure::new(g, "commands not completed", l.incomplete as f64, "")
+                    .goal(Goal::AtMost(0.0)),
+            );
+            figures.push(
+                Figure::new(
+                    g,
+                    "telemetry at the subscriber",
+                    l.samples_per_s,
+                    "samples/s",
+                )
+                .against("offered", l.offered_hz)
+                .goal(Goal::AtLeast(0.99 * l.offered_hz)),
+            );
+            figures.push(
+                Figure::new(
+                    g,
+                    "telemetry on the wire",
+                    l.telemetry_bytes_per_s / 1e3,
+                    "kB/s",
+                )
+                .goal(Goal::AtMost(4.0)),
+            );
+        }
+        "console" => {
+            let c = console::measure(&config_dir(), args.seconds)?;
+            for cpu in &c.cpu {
+                eprintln!(
+                    "console {}×{}: {:.2} % of one core at {:.1} Hz telemetry",
+                    cpu.width, cpu.height, cpu.percent_of_core, cpu.telemetry_hz
+                );
+                figures.push(
+                    Figure::new(
+                        "console",
+                        &format!("CPU at {}×{}, nothing typed", cpu.width, cpu.height),
+                        cpu.percent_of_core,
+                        "% of a core",
+                    )
+                    .against("telemetry, Hz", cpu.telemetry_hz),
+                );
+            }
+            eprintln!("console key → screen: {}", c.key_to_screen.line_ms());
+            eprintln!("console frame at 160×48: {}", c.frame.line_ms());
+            figures.push(
+                Figure::new(
+                    "console",
+                    "key → screen p99",
+                    c.key_to_screen.p99_us / 1e3,
+                    "ms",
+                )
+                .against("one frame at 30 Hz", 1e3 / 30.0),
+            );
+            figures.push(
+                Figure::new("console", "frame 160×48 p50", c.frame.p50_us / 1e3, "ms")
+                    .against("frame interval", 50.0),
+            );
+            figures.push(
+                Figure::new("console", "frame 160×48 p99", c.frame.p99_us / 1e3, "ms")
+                    .against("frame interval", 50.0),
+            );
+        }
         other => return Err(format!("unknown section {other}")),
     }
     Ok(())
 }
 
 fn main() -> ExitCode {
+    // The console section starts this program again to serve its flight.
+    if std::env::var_os(console::FLIGHT_CHILD_ENV).is_some() {
+        return match console::serve_flight_child(&config_dir()) {
+            Ok(()) => ExitCode::SUCCESS,
+            Err(e) => {
+                eprintln!("ptwl-bench flight child: {e}");
+                ExitCode::from(2)
+            }
+        };
+    }
     let args = match parse_args() {
         Ok(a) => a,
         Err(e) => {

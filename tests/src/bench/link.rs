@@ -1,16 +1,16 @@
-//! Link latency and telemetry bandwidth over real zenoh on loopback.
+//! Link latency and telemetry over real zenoh on loopback.
 //!
-//! Not a test: it prints figures. Flight's and ground's drivers run in this
-//! process over one zenoh session each (flight listens on a free loopback
-//! port, ground dials), with ground emulating a fixed one-way delay `D`
-//! (`PTWL_BENCH_DELAY_S`, default 0.5 s) and no loss. On flight's side a
-//! stand-in executor thread polls the executor port every 50 µs, completes
-//! each command at once, and offers a telemetry sample at 50 Hz on a fixed
-//! grid, as the executor does: a moving arm in contact (the port moving
-//! and turning, a noisy contact force, joints moving), so the batches'
-//! differences are as large as in use, not those of an arm at rest.
+//! Flight's and ground's drivers run in this process over one zenoh
+//! session each (flight listens on a free loopback port, ground dials),
+//! with ground emulating a fixed one-way delay `D` and no loss. On flight's
+//! side a stand-in executor thread polls the executor port every 50 µs,
+//! completes each command at once, and offers a telemetry sample at 50 Hz
+//! on a fixed grid, as the executor does: a moving arm in contact (the port
+//! moving and turning, a noisy contact force, joints moving), so the
+//! batches' differences are as large as in use, not those of an arm at
+//! rest.
 //!
-//! Figures:
+//! Figures ([`LinkFigures`]):
 //! - **command latency beyond the delay**: from the ground `enqueue` call
 //!   to the command reaching the executor through the port, minus `D` —
 //!   what the transport, the emulator's timer, both drivers and the
@@ -20,17 +20,12 @@
 //! - **telemetry samples per second** as ground's subscriber counts them
 //!   (every sample unpacked from the batches), and the **telemetry bytes
 //!   per second** (sealed frames as published, without zenoh's and TCP's
-//!   headers), frames per second and bytes per sample; heartbeat bytes for
-//!   scale.
+//!   headers), frames per second; heartbeat bytes for scale.
 //!
-//! Commands are sent one every `PTWL_BENCH_INTERVAL_MS` (default 100 ms):
-//! below the window's throughput (16 outstanding per round trip), so the
-//! figure is the latency a command meets, not time spent waiting for
-//! window room behind a burst (a burst of more than a window is paced by
-//! the round trip by design).
-//!
-//! Run: `cargo bench -p ptwl-flight --bench link_latency`
-//! (`PTWL_BENCH_COMMANDS` sets the number of commands, default 300).
+//! Commands are sent one every `interval`: below the window's throughput
+//! (16 outstanding per round trip), so the figure is the latency a command
+//! meets, not time spent waiting for window room behind a burst (a burst
+//! of more than a window is paced by the round trip by design).
 
 use std::collections::HashMap;
 use std::net::TcpListener;
@@ -38,6 +33,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
+use super::Distribution;
 use nalgebra::{UnitQuaternion, Vector3, Vector6};
 use ptwl_common::command::{Command, ExitCondition, ExitReason, FlightTime};
 use ptwl_common::spatial::{Joints, Pose, Wrench};
@@ -53,33 +49,6 @@ use ptwl_link_zenoh::{
     Channel, EmulationConfig, FlightHandle, FlightSettings, GroundHandle, GroundSettings,
     GroundUpdate, TransportConfig,
 };
-
-fn env_f64(name: &str, default: f64) -> f64 {
-    std::env::var(name)
-        .ok()
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(default)
-}
-
-fn percentile(sorted: &[f64], p: f64) -> f64 {
-    if sorted.is_empty() {
-        return f64::NAN;
-    }
-    let i = ((sorted.len() as f64 - 1.0) * p).round() as usize;
-    sorted[i.min(sorted.len() - 1)]
-}
-
-fn print_ms(label: &str, mut v: Vec<f64>) {
-    v.sort_by(f64::total_cmp);
-    println!(
-        "{label}: n {} · p50 {:.3} ms · p99 {:.3} ms · max {:.3} ms · min {:.3} ms",
-        v.len(),
-        percentile(&v, 0.50) * 1e3,
-        percentile(&v, 0.99) * 1e3,
-        v.last().copied().unwrap_or(f64::NAN) * 1e3,
-        v.first().copied().unwrap_or(f64::NAN) * 1e3,
-    );
-}
 
 fn done(at: FlightTime) -> ExitCondition {
     ExitCondition {
@@ -115,28 +84,49 @@ fn moving_sample(s: f64, noise: &mut impl FnMut() -> f64) -> Telemetry {
     t
 }
 
-fn main() {
-    // `cargo test --benches` runs bench targets with `--bench`-less args;
-    // only measure under `cargo bench`.
-    if !std::env::args().any(|a| a == "--bench") {
-        println!("link_latency: run with `cargo bench` to measure");
-        return;
-    }
-    let delay_s = env_f64("PTWL_BENCH_DELAY_S", 0.5);
-    let commands = env_f64("PTWL_BENCH_COMMANDS", 300.0) as usize;
-    let interval_ms = env_f64("PTWL_BENCH_INTERVAL_MS", 100.0);
+/// The stand-in executor's telemetry period (50 Hz, flight's default).
+const TELEMETRY_PERIOD: Duration = Duration::from_millis(20);
+
+/// What one link run measured.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LinkFigures {
+    /// The emulated one-way delay, s.
+    pub delay_s: f64,
+    /// Commands sent.
+    pub commands: usize,
+    /// enqueue → executor, minus the delay.
+    pub beyond_delay: Option<Distribution>,
+    /// enqueue → `Completed` on ground, minus twice the delay.
+    pub round_trip_beyond: Option<Distribution>,
+    /// Commands that never completed within the run's deadline.
+    pub incomplete: usize,
+    /// The stand-in executor's telemetry rate, Hz.
+    pub offered_hz: f64,
+    /// Telemetry samples per second at ground's subscriber.
+    pub samples_per_s: f64,
+    /// Telemetry frames per second published by flight.
+    pub frames_per_s: f64,
+    /// Sealed telemetry bytes per second.
+    pub telemetry_bytes_per_s: f64,
+    /// Sealed heartbeat bytes per second, for scale.
+    pub heartbeat_bytes_per_s: f64,
+}
+
+/// Runs the link for `commands` commands, one every `interval`, across an
+/// emulated one-way delay of `delay_s`.
+pub fn measure(delay_s: f64, commands: usize, interval: Duration) -> Result<LinkFigures, String> {
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
         .build()
-        .expect("tokio runtime");
-    rt.block_on(run(delay_s, commands, interval_ms));
+        .map_err(|e| format!("tokio runtime: {e}"))?;
+    rt.block_on(run(delay_s, commands, interval))
 }
 
-async fn run(delay_s: f64, commands: usize, interval_ms: f64) {
+async fn run(delay_s: f64, commands: usize, interval: Duration) -> Result<LinkFigures, String> {
     let port = TcpListener::bind("127.0.0.1:0")
         .and_then(|l| l.local_addr())
-        .expect("a free port")
+        .map_err(|e| format!("a free port: {e}"))?
         .port();
     let endpoint = format!("tcp/127.0.0.1:{port}");
     let transport = TransportConfig {
@@ -147,7 +137,7 @@ async fn run(delay_s: f64, commands: usize, interval_ms: f64) {
         ..TransportConfig::default()
     };
     let auth = Authenticator::keyed(LinkKey::from_bytes([9; 32]));
-    let ops = ConsoleId::new("bench").expect("console id");
+    let ops = ConsoleId::new("bench").map_err(|e| e.to_string())?;
     let mut fcfg = FlightLinkConfig {
         telemetry_rate_hz: 50.0,
         ..FlightLinkConfig::default()
@@ -166,7 +156,7 @@ async fn run(delay_s: f64, commands: usize, interval_ms: f64) {
         auth.clone(),
     )
     .await
-    .expect("flight driver");
+    .map_err(|e| format!("flight driver: {e}"))?;
     let ground = GroundHandle::start(
         GroundSettings {
             link: gcfg,
@@ -179,7 +169,7 @@ async fn run(delay_s: f64, commands: usize, interval_ms: f64) {
         auth,
     )
     .await
-    .expect("ground driver");
+    .map_err(|e| format!("ground driver: {e}"))?;
 
     // The stand-in executor: completes everything at once, 50 Hz telemetry.
     let arrivals: Arc<Mutex<HashMap<CommandId, Instant>>> = Arc::default();
@@ -209,7 +199,7 @@ async fn run(delay_s: f64, commands: usize, interval_ms: f64) {
                 }
                 if now >= next_tm {
                     port.offer_telemetry(moving_sample(ft.secs(), &mut noise));
-                    next_tm += Duration::from_millis(20);
+                    next_tm += TELEMETRY_PERIOD;
                 }
                 std::thread::sleep(Duration::from_micros(50));
             }
@@ -221,17 +211,22 @@ async fn run(delay_s: f64, commands: usize, interval_ms: f64) {
     while !ground
         .with(|g, _| g.sender().is_synced())
         .await
-        .expect("ground")
+        .map_err(|e| format!("ground: {e}"))?
     {
-        assert!(started.elapsed() < Duration::from_secs(60), "never synced");
+        if started.elapsed() > Duration::from_secs(60) {
+            return Err("ground never synced with flight in 60 s".into());
+        }
         tokio::time::sleep(Duration::from_millis(20)).await;
     }
     // Warm-up: one command end to end, so publishers are declared.
-    let warm = ground.enqueue(Command::Tare).await.expect("enqueue");
+    let warm = ground
+        .enqueue(Command::Tare)
+        .await
+        .map_err(|e| format!("enqueue: {e}"))?;
     while !ground
         .stage(warm)
         .await
-        .expect("ground")
+        .map_err(|e| format!("ground: {e}"))?
         .is_some_and(|s| s.is_final())
     {
         tokio::time::sleep(Duration::from_millis(10)).await;
@@ -264,14 +259,20 @@ async fn run(delay_s: f64, commands: usize, interval_ms: f64) {
             }
         })
     };
-    let stats_before = flight.wire_stats().await.expect("flight");
+    let stats_before = flight
+        .wire_stats()
+        .await
+        .map_err(|e| format!("flight: {e}"))?;
     let tm_from = Instant::now();
     let mut sent: Vec<(ptwl_link::sender::Ticket, Instant)> = Vec::new();
     for _ in 0..commands {
         let t = Instant::now();
-        let ticket = ground.enqueue(Command::Tare).await.expect("enqueue");
+        let ticket = ground
+            .enqueue(Command::Tare)
+            .await
+            .map_err(|e| format!("enqueue: {e}"))?;
         sent.push((ticket, t));
-        tokio::time::sleep(Duration::from_secs_f64(interval_ms / 1e3)).await;
+        tokio::time::sleep(interval).await;
     }
     let deadline = Instant::now() + Duration::from_secs_f64(10.0 + 4.0 * delay_s);
     // The warm-up's completion is in the map too: wait for ours.
@@ -291,7 +292,10 @@ async fn run(delay_s: f64, commands: usize, interval_ms: f64) {
         .iter()
         .filter(|at| **at >= tm_from)
         .count();
-    let stats_after = flight.wire_stats().await.expect("flight");
+    let stats_after = flight
+        .wire_stats()
+        .await
+        .map_err(|e| format!("flight: {e}"))?;
 
     let ids: Vec<Option<CommandId>> = {
         let tickets: Vec<_> = sent.iter().map(|(t, _)| *t).collect();
@@ -303,7 +307,7 @@ async fn run(delay_s: f64, commands: usize, interval_ms: f64) {
                     .collect()
             })
             .await
-            .expect("ground")
+            .map_err(|e| format!("ground: {e}"))?
     };
     let arrivals = arrivals.lock().expect("arrivals").clone();
     let mut one_way = Vec::new();
@@ -316,17 +320,7 @@ async fn run(delay_s: f64, commands: usize, interval_ms: f64) {
             round_trip.push(at.duration_since(*t).as_secs_f64() - 2.0 * delay_s);
         }
     }
-    println!(
-        "link_latency: loopback zenoh, emulated one-way delay {delay_s} s, {commands} commands, one every {interval_ms} ms"
-    );
-    print_ms(
-        "command latency beyond the delay (enqueue → executor)",
-        one_way,
-    );
-    print_ms(
-        "verification round trip beyond 2·delay (enqueue → completed on ground)",
-        round_trip,
-    );
+    let incomplete = sent.len() - round_trip.len();
     let tm = |s: &ptwl_link_zenoh::WireStats, c: Channel| s.channel(c);
     let frames =
         tm(&stats_after, Channel::Telemetry).frames - tm(&stats_before, Channel::Telemetry).frames;
@@ -334,18 +328,21 @@ async fn run(delay_s: f64, commands: usize, interval_ms: f64) {
         tm(&stats_after, Channel::Telemetry).bytes - tm(&stats_before, Channel::Telemetry).bytes;
     let hb = tm(&stats_after, Channel::FlightHeartbeat).bytes
         - tm(&stats_before, Channel::FlightHeartbeat).bytes;
-    println!(
-        "telemetry at 50 Hz: {:.2} samples/s at ground's subscriber · {:.1} frames/s · {:.0} B/s · {:.0} B/frame · {:.1} B/sample (heartbeats {:.0} B/s)",
-        samples as f64 / tm_secs,
-        frames as f64 / tm_secs,
-        bytes as f64 / tm_secs,
-        bytes as f64 / frames.max(1) as f64,
-        bytes as f64 / samples.max(1) as f64,
-        hb as f64 / tm_secs,
-    );
-
+    let figures = LinkFigures {
+        delay_s,
+        commands,
+        beyond_delay: Distribution::of_secs(&one_way),
+        round_trip_beyond: Distribution::of_secs(&round_trip),
+        incomplete,
+        offered_hz: 1.0 / TELEMETRY_PERIOD.as_secs_f64(),
+        samples_per_s: samples as f64 / tm_secs,
+        frames_per_s: frames as f64 / tm_secs,
+        telemetry_bytes_per_s: bytes as f64 / tm_secs,
+        heartbeat_bytes_per_s: hb as f64 / tm_secs,
+    };
     stop.store(true, Ordering::Relaxed);
     let _ = exec.join();
     let _ = ground.shutdown().await;
     let _ = flight.shutdown().await;
+    Ok(figures)
 }
