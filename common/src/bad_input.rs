@@ -207,28 +207,6 @@ fn program_checker_on_decoded_commands() {
     );
 }
 
-/// A config error names the file and the line or key, and the line is
-/// inside the file.
-fn config_error(e: &ConfigError, origin: &Path, text: &str) -> Result<(), TestCaseError> {
-    ensure(e.file == origin, || format!("{e}: names {:?}", e.file))?;
-    let shown = e.to_string();
-    ensure(shown.starts_with(&format!("{}", origin.display())), || {
-        format!("{shown}: does not start with the file")
-    })?;
-    ensure(e.line.is_some() || e.key.is_some(), || {
-        format!("{shown}: names neither line nor key")
-    })?;
-    if let Some(line) = e.line {
-        let lines = text.split('\n').count();
-        ensure(line >= 1 && line <= lines, || {
-            format!("{shown}: line {line} outside 1..={lines}")
-        })?;
-    }
-    ensure(!e.message.trim().is_empty(), || {
-        format!("{shown}: no message")
-    })
-}
-
 /// Runs one config loader on arbitrary and mutated text.
 fn config_target<T>(
     target: &str,
@@ -241,7 +219,7 @@ fn config_target<T>(
     let strategy = prop_oneof![1 => arbitrary_text(), 6 => mutated_text(vec![valid])];
     fuzz::run(target, 256, strategy, |text| match load(&text, &origin) {
         Ok(_) => Ok(()),
-        Err(e) => config_error(&e, &origin, &text),
+        Err(e) => fuzz::config_error_located(&e, &origin, &text),
     });
 }
 
@@ -295,7 +273,7 @@ fn config_control_section() {
         strategy,
         |text| match parse_toml::<Doc>(&text, &origin) {
             Ok(_) => Ok(()),
-            Err(e) => config_error(&e, &origin, &text),
+            Err(e) => fuzz::config_error_located(&e, &origin, &text),
         },
     );
 }

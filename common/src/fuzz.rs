@@ -16,10 +16,13 @@
 //! Only built with the `fuzz` feature, which the crates' dev-dependencies
 //! turn on: no library links proptest.
 
+use std::path::Path;
 use std::time::Instant;
 
 use proptest::prelude::*;
 use proptest::test_runner::{Config, TestCaseError, TestError, TestRunner};
+
+use crate::config::ConfigError;
 
 /// The environment variable that sets the cases per target (fuzz mode).
 pub const CASES_ENV: &str = "PTWL_FUZZ_CASES";
@@ -94,6 +97,32 @@ pub fn ensure(cond: bool, message: impl FnOnce() -> String) -> Result<(), TestCa
     } else {
         Err(TestCaseError::fail(message()))
     }
+}
+
+/// A config error names the file and the line or key, and the line is
+/// inside the file.
+pub fn config_error_located(
+    e: &ConfigError,
+    origin: &Path,
+    text: &str,
+) -> Result<(), TestCaseError> {
+    ensure(e.file == origin, || format!("{e}: names {:?}", e.file))?;
+    let shown = e.to_string();
+    ensure(shown.starts_with(&format!("{}", origin.display())), || {
+        format!("{shown}: does not start with the file")
+    })?;
+    ensure(e.line.is_some() || e.key.is_some(), || {
+        format!("{shown}: names neither line nor key")
+    })?;
+    if let Some(line) = e.line {
+        let lines = text.split('\n').count();
+        ensure(line >= 1 && line <= lines, || {
+            format!("{shown}: line {line} outside 1..={lines}")
+        })?;
+    }
+    ensure(!e.message.trim().is_empty(), || {
+        format!("{shown}: no message")
+    })
 }
 
 /// Words that break parsers: numbers out of range or not numbers at all,

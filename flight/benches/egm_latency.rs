@@ -24,45 +24,21 @@ use std::thread;
 use std::time::{Duration, Instant};
 
 use nalgebra::Vector3;
-use ptwl_common::command::{BehaviourCommand, Command, FlightTime, PtwlParams, WrenchThresholds};
+use ptwl_common::command::{BehaviourCommand, Command, PtwlParams, WrenchThresholds};
 use ptwl_common::spatial::{Joints, Wrench};
 use ptwl_control::config::FlightConfig;
 use ptwl_control::controller::Controller;
-use ptwl_control::egm::{
-    Feedback, MciState, MessageType, MotorState, RapidState, RobotMessage, SensorTarget,
-    decode_sensor, encode_robot,
-};
+use ptwl_control::egm::{RobotMessage, SensorTarget, decode_sensor, encode_robot};
 use ptwl_control::egm_endpoint::EndpointEvent;
-use ptwl_control::wrench::WrenchSample;
 use ptwl_flight::io::FlightClock;
 use ptwl_flight::io::egm_server::{
     CommandRequest, CycleTiming, EgmEvent, EgmServer, EgmServerConfig,
 };
-use ptwl_flight::io::wrench_source::WrenchSource;
+use ptwl_flight::io::wrench_source::FixedWrench;
 use ptwl_flight::recording::{FlightRecording, RecordTo};
 
 /// EGM cycle.
 const PERIOD: Duration = Duration::from_millis(4);
-
-/// A wrench source with a fresh small contact reading every cycle, as a
-/// streaming sensor would give.
-struct FreshWrench;
-
-impl WrenchSource for FreshWrench {
-    fn sample(&mut self, _robot: &RobotMessage, now: FlightTime) -> Option<WrenchSample> {
-        Some(WrenchSample {
-            wrench: Wrench::new(
-                Vector3::new(0.3, -0.2, 1.5),
-                Vector3::new(0.01, 0.02, -0.01),
-            ),
-            received: now,
-        })
-    }
-
-    fn name(&self) -> &'static str {
-        "bench"
-    }
-}
 
 /// A PTWL long enough to stay active for the whole run.
 fn long_move() -> Command {
@@ -92,27 +68,6 @@ fn seconds_arg() -> Result<(u64, bool), String> {
         return Err("--seconds must be at least 1".into());
     }
     Ok((seconds, record))
-}
-
-fn robot(seqno: u32, joints: Joints) -> RobotMessage {
-    RobotMessage {
-        seqno,
-        tm_ms: seqno.wrapping_mul(4),
-        mtype: MessageType::Data,
-        feedback: Some(Feedback {
-            joints,
-            pose: None,
-            clock: None,
-        }),
-        planned: None,
-        motor: MotorState::On,
-        mci: MciState::Running,
-        mci_convergence_met: None,
-        rapid: RapidState::Running,
-        measured_force: None,
-        utilization_rate: None,
-        move_index: None,
-    }
 }
 
 /// p50 … max of a set of durations, in microseconds.
@@ -179,7 +134,10 @@ fn run(seconds: u64, record: bool) -> Result<(), String> {
             shutdown_hold: Duration::ZERO,
         },
         controller,
-        Box::new(FreshWrench),
+        Box::new(FixedWrench(Wrench::new(
+            Vector3::new(0.3, -0.2, 1.5),
+            Vector3::new(0.01, 0.02, -0.01),
+        ))),
         clock,
     )
     .map_err(|e| e.to_string())?
@@ -210,7 +168,7 @@ fn run(seconds: u64, record: bool) -> Result<(), String> {
                     out: &mut Vec<u8>,
                     buf: &mut [u8]|
      -> Option<(Duration, bool)> {
-        encode_robot(&robot(seqno, *joints), out).ok()?;
+        encode_robot(&RobotMessage::running(seqno, *joints), out).ok()?;
         let t0 = Instant::now();
         peer.send_to(out, handle.local_addr()).ok()?;
         let (n, _) = peer.recv_from(buf).ok()?;

@@ -11,9 +11,7 @@ use std::thread;
 use std::time::{Duration, Instant};
 
 use nalgebra::Vector3;
-use ptwl_common::command::{
-    BehaviourCommand, Command, ExitReason, FlightTime, PtwlParams, SafetyCause,
-};
+use ptwl_common::command::{BehaviourCommand, Command, ExitReason, PtwlParams, SafetyCause};
 use ptwl_common::spatial::{Joints, Wrench};
 use ptwl_control::config::FlightConfig;
 use ptwl_control::controller::{Controller, Mode};
@@ -25,12 +23,11 @@ use ptwl_control::egm::{
 use ptwl_control::egm_endpoint::{EndpointEvent, SessionStart};
 use ptwl_control::latest::{self, Latest};
 use ptwl_control::netft::{self, Command as RdtCommand, RdtRecord, WrenchCounts};
-use ptwl_control::wrench::WrenchSample;
 use ptwl_flight::io::FlightClock;
 use ptwl_flight::io::egm_server::{
     CommandRequest, EgmEvent, EgmServer, EgmServerConfig, EgmServerHandle, Telemetry,
 };
-use ptwl_flight::io::wrench_source::{EgmForceWrench, WrenchSource};
+use ptwl_flight::io::wrench_source::{EgmForceWrench, FixedWrench, WrenchSource};
 use ptwl_flight::runtime::{CommandSendError, Runtime, RuntimeSettings};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -48,23 +45,6 @@ fn config_path() -> std::path::PathBuf {
 fn controller() -> Controller {
     let cfg = FlightConfig::load(&config_path()).expect("shipped config");
     Controller::from_config(&cfg).expect("controller")
-}
-
-/// A wrench source that always has a fresh zero reading, so compliance can
-/// be enabled without an F/T sensor.
-struct FreshZero;
-
-impl WrenchSource for FreshZero {
-    fn sample(&mut self, _robot: &RobotMessage, now: FlightTime) -> Option<WrenchSample> {
-        Some(WrenchSample {
-            wrench: Wrench::zero(),
-            received: now,
-        })
-    }
-
-    fn name(&self) -> &'static str {
-        "fresh-zero"
-    }
 }
 
 /// The server, running, with every channel attached.
@@ -363,7 +343,7 @@ fn moving(rig: &mut Rig, peer: &mut Peer) -> SensorMessage {
 fn lockstep_traffic_gets_exactly_one_reply_per_message() {
     // 60 s of 250 Hz traffic, as fast as the server answers.
     const N: u32 = 15_000;
-    let rig = Rig::patient(Box::new(FreshZero));
+    let rig = Rig::patient(Box::new(FixedWrench(Wrench::zero())));
     let mut peer = Peer::new(rig.addr());
     for i in 0..N {
         peer.send();
@@ -386,7 +366,7 @@ fn lockstep_traffic_gets_exactly_one_reply_per_message() {
 #[test]
 fn paced_traffic_at_250_hz_gets_exactly_one_reply_per_message() {
     const N: u32 = 750; // 3 s
-    let rig = Rig::patient(Box::new(FreshZero));
+    let rig = Rig::patient(Box::new(FixedWrench(Wrench::zero())));
     let mut peer = Peer::new(rig.addr());
     let start = Instant::now();
     for i in 0..N {
@@ -402,7 +382,7 @@ fn paced_traffic_at_250_hz_gets_exactly_one_reply_per_message() {
 
 #[test]
 fn bad_datagrams_are_counted_by_kind_and_never_answered() {
-    let mut rig = Rig::patient(Box::new(FreshZero));
+    let mut rig = Rig::patient(Box::new(FixedWrench(Wrench::zero())));
     let mut peer = Peer::new(rig.addr());
     let mut good = Vec::new();
     encode_robot(&peer.message(), &mut good).unwrap();
@@ -521,7 +501,7 @@ fn kind_of(bytes: &[u8]) -> Kind {
 
 #[test]
 fn the_first_message_seeds_the_reference_with_the_feedback() {
-    let mut rig = Rig::patient(Box::new(FreshZero));
+    let mut rig = Rig::patient(Box::new(FixedWrench(Wrench::zero())));
     let mut peer = Peer::new(rig.addr());
     peer.joints = Joints::from_degrees([12.5, -20.0, 35.0, 40.0, -50.0, 170.0]);
     let sent = peer.joints;
@@ -553,7 +533,7 @@ fn the_first_message_seeds_the_reference_with_the_feedback() {
 
 #[test]
 fn a_session_restart_is_detected_and_holds_at_the_new_feedback() {
-    let mut rig = Rig::patient(Box::new(FreshZero));
+    let mut rig = Rig::patient(Box::new(FixedWrench(Wrench::zero())));
     let mut peer = Peer::new(rig.addr());
     let r = moving(&mut rig, &mut peer);
     assert!(r.seqno > 3);
@@ -623,7 +603,7 @@ fn a_session_restart_is_detected_and_holds_at_the_new_feedback() {
 
 #[test]
 fn a_controller_that_is_not_ready_gets_holds_and_the_fault_is_reported() {
-    let mut rig = Rig::patient(Box::new(FreshZero));
+    let mut rig = Rig::patient(Box::new(FixedWrench(Wrench::zero())));
     let mut peer = Peer::new(rig.addr());
     let before = moving(&mut rig, &mut peer);
     assert!(!is_still(&before));
@@ -704,7 +684,10 @@ fn a_controller_that_is_not_ready_gets_holds_and_the_fault_is_reported() {
 
 #[test]
 fn silence_reports_the_robot_stale_and_resuming_holds() {
-    let mut rig = Rig::start(Box::new(FreshZero), Duration::from_millis(100));
+    let mut rig = Rig::start(
+        Box::new(FixedWrench(Wrench::zero())),
+        Duration::from_millis(100),
+    );
     let mut peer = Peer::new(rig.addr());
     moving(&mut rig, &mut peer);
     let last_measured = peer.sent;
@@ -765,7 +748,7 @@ fn nan_feedback(peer: &Peer) -> Vec<u8> {
 
 #[test]
 fn non_finite_feedback_is_answered_with_a_hold_at_the_last_good_joints() {
-    let mut rig = Rig::patient(Box::new(FreshZero));
+    let mut rig = Rig::patient(Box::new(FixedWrench(Wrench::zero())));
     let mut peer = Peer::new(rig.addr());
     let moving_reply = moving(&mut rig, &mut peer);
     assert!(!is_still(&moving_reply));
@@ -814,7 +797,7 @@ fn non_finite_feedback_is_answered_with_a_hold_at_the_last_good_joints() {
 
 #[test]
 fn commands_flow_in_and_results_and_telemetry_flow_out() {
-    let mut rig = Rig::patient(Box::new(FreshZero));
+    let mut rig = Rig::patient(Box::new(FixedWrench(Wrench::zero())));
     // Before any feedback, a command is refused, not lost: the server
     // serves its command channel while the robot is silent too.
     let id = rig.send(Command::Enable);
@@ -873,7 +856,7 @@ fn the_wrench_can_come_from_egm_measured_force() {
 
 #[test]
 fn stopping_answers_with_holds_then_falls_silent() {
-    let mut rig = Rig::patient(Box::new(FreshZero));
+    let mut rig = Rig::patient(Box::new(FixedWrench(Wrench::zero())));
     let mut peer = Peer::new(rig.addr());
     moving(&mut rig, &mut peer);
     rig.handle().request_stop();

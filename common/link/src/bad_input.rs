@@ -10,7 +10,8 @@ use std::path::{Path, PathBuf};
 
 use proptest::prelude::*;
 use ptwl_common::fuzz::{
-    self, arbitrary_bytes, arbitrary_text, ensure, mutated_bytes, mutated_text,
+    self, arbitrary_bytes, arbitrary_text, config_error_located, ensure, mutated_bytes,
+    mutated_text,
 };
 
 use crate::auth::{Authenticator, LinkKey};
@@ -142,22 +143,7 @@ fn config_links_toml() {
         strategy,
         |text| match LinkPresets::parse(&text, &origin) {
             Ok(_) => Ok(()),
-            Err(e) => {
-                let shown = e.to_string();
-                ensure(
-                    e.file == origin && shown.starts_with("config/links.toml"),
-                    || format!("{shown}: does not name the file"),
-                )?;
-                ensure(e.line.is_some() || e.key.is_some(), || {
-                    format!("{shown}: names neither line nor key")
-                })?;
-                if let Some(line) = e.line {
-                    ensure(line <= text.split('\n').count(), || {
-                        format!("{shown}: line beyond the end")
-                    })?;
-                }
-                Ok(())
-            }
+            Err(e) => config_error_located(&e, &origin, &text),
         },
     );
 }

@@ -11,7 +11,8 @@ use std::path::{Path, PathBuf};
 use proptest::prelude::*;
 use ptwl_common::config::parse_toml;
 use ptwl_common::fuzz::{
-    self, arbitrary_bytes, arbitrary_text, ensure, mutated_bytes, mutated_text,
+    self, arbitrary_bytes, arbitrary_text, config_error_located, ensure, mutated_bytes,
+    mutated_text,
 };
 use ptwl_control::config::FlightConfig;
 use ptwl_control::egm::{self, EgmDecodeError};
@@ -132,22 +133,7 @@ fn bad_input_flight_toml_text() {
         strategy,
         |text| match parse_toml::<FlightConfig>(&text, &origin) {
             Ok(_) => Ok(()),
-            Err(e) => {
-                let shown = e.to_string();
-                ensure(
-                    e.file == origin && shown.starts_with("config/flight.toml"),
-                    || format!("{shown}: does not name the file"),
-                )?;
-                ensure(e.line.is_some() || e.key.is_some(), || {
-                    format!("{shown}: names neither line nor key")
-                })?;
-                if let Some(line) = e.line {
-                    ensure(line <= text.split('\n').count(), || {
-                        format!("{shown}: line beyond the end")
-                    })?;
-                }
-                Ok(())
-            }
+            Err(e) => config_error_located(&e, &origin, &text),
         },
     );
 }

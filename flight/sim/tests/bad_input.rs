@@ -8,11 +8,9 @@
 use std::path::{Path, PathBuf};
 
 use proptest::prelude::*;
-use proptest::test_runner::TestCaseError;
-use ptwl_common::config::ConfigError;
 use ptwl_common::config::parse_toml;
 use ptwl_common::config::robot::RobotDescription;
-use ptwl_common::fuzz::{self, arbitrary_text, ensure, mutated_text};
+use ptwl_common::fuzz::{self, arbitrary_text, config_error_located, ensure, mutated_text};
 use ptwl_control::kinematics::Kinematics;
 use ptwl_sim::cell::SimParams;
 use ptwl_sim::scene::{Sampling, SceneSource};
@@ -20,23 +18,6 @@ use ptwl_sim::sweep::parse_seeds;
 
 fn config() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config")
-}
-
-fn located(e: &ConfigError, origin: &Path, text: &str) -> Result<(), TestCaseError> {
-    let shown = e.to_string();
-    ensure(e.file == origin, || format!("{shown}: names {:?}", e.file))?;
-    ensure(shown.starts_with(&origin.display().to_string()), || {
-        format!("{shown}: does not start with the file")
-    })?;
-    ensure(e.line.is_some() || e.key.is_some(), || {
-        format!("{shown}: names neither line nor key")
-    })?;
-    if let Some(line) = e.line {
-        ensure(line >= 1 && line <= text.split('\n').count(), || {
-            format!("{shown}: line {line} outside the file")
-        })?;
-    }
-    Ok(())
 }
 
 #[test]
@@ -48,7 +29,7 @@ fn bad_input_sim_toml() {
     fuzz::run("config sim.toml", 256, strategy, |text| {
         match parse_toml::<SimParams>(&text, &origin) {
             Ok(_) => Ok(()),
-            Err(e) => located(&e, &origin, &text),
+            Err(e) => config_error_located(&e, &origin, &text),
         }
     });
 }
@@ -91,7 +72,7 @@ fn bad_input_scene_files() {
         strategy,
         |(text, seed)| match load(&text, seed) {
             Ok(_) => Ok(()),
-            Err(e) => located(&e, &origin, &text),
+            Err(e) => config_error_located(&e, &origin, &text),
         },
     );
 }

@@ -9,6 +9,7 @@
 //! staleness, not the driver.
 
 use ptwl_common::command::FlightTime;
+use ptwl_common::spatial::{Sensor, Wrench};
 
 use ptwl_control::egm::RobotMessage;
 use ptwl_control::wrench::WrenchSample;
@@ -25,6 +26,26 @@ pub trait WrenchSource: Send {
 
     /// Short name for logs and telemetry.
     fn name(&self) -> &'static str;
+}
+
+/// One fixed reading, fresh every cycle: a rig without a sensor, where
+/// compliance must still be enabled (benches, tests, a dry run on a bench
+/// robot), and the honest source for it, named `fixed` in telemetry so
+/// nobody takes it for a measurement.
+#[derive(Clone, Copy, Debug)]
+pub struct FixedWrench(pub Wrench<Sensor>);
+
+impl WrenchSource for FixedWrench {
+    fn sample(&mut self, _robot: &RobotMessage, now: FlightTime) -> Option<WrenchSample> {
+        Some(WrenchSample {
+            wrench: self.0,
+            received: now,
+        })
+    }
+
+    fn name(&self) -> &'static str {
+        "fixed"
+    }
 }
 
 /// The newest sample the Net F/T client thread published.

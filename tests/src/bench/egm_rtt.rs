@@ -18,40 +18,25 @@ use std::thread;
 use std::time::{Duration, Instant};
 
 use nalgebra::Vector3;
-use ptwl_common::command::{BehaviourCommand, Command, FlightTime, PtwlParams, WrenchThresholds};
-use ptwl_common::spatial::{Joints, Wrench};
+use ptwl_common::command::{BehaviourCommand, Command, PtwlParams, WrenchThresholds};
+use ptwl_common::spatial::{Joints, Sensor, Wrench};
 use ptwl_control::config::FlightConfig;
 use ptwl_control::controller::Controller;
-use ptwl_control::egm::{
-    Feedback, MciState, MessageType, MotorState, RapidState, RobotMessage, SensorTarget,
-    decode_sensor, encode_robot,
-};
-use ptwl_control::wrench::WrenchSample;
+use ptwl_control::egm::{RobotMessage, SensorTarget, decode_sensor, encode_robot};
 use ptwl_flight::io::FlightClock;
 use ptwl_flight::io::egm_server::{CommandRequest, EgmServer, EgmServerConfig};
-use ptwl_flight::io::wrench_source::WrenchSource;
+use ptwl_flight::io::wrench_source::FixedWrench;
 use ptwl_flight::recording::{FlightRecording, RecordTo};
 
 use super::Distribution;
 
-/// A wrench source with a fresh small contact reading every cycle, as a
-/// streaming sensor would give.
-struct FreshWrench;
-
-impl WrenchSource for FreshWrench {
-    fn sample(&mut self, _robot: &RobotMessage, now: FlightTime) -> Option<WrenchSample> {
-        Some(WrenchSample {
-            wrench: Wrench::new(
-                Vector3::new(0.3, -0.2, 1.5),
-                Vector3::new(0.01, 0.02, -0.01),
-            ),
-            received: now,
-        })
-    }
-
-    fn name(&self) -> &'static str {
-        "bench"
-    }
+/// A small contact reading, fresh every cycle as a streaming sensor gives
+/// it, so compliance runs and every cycle does the whole work.
+pub fn contact_reading() -> Wrench<Sensor> {
+    Wrench::new(
+        Vector3::new(0.3, -0.2, 1.5),
+        Vector3::new(0.01, 0.02, -0.01),
+    )
 }
 
 /// A PTWL long enough to stay active for any run.
@@ -61,28 +46,6 @@ pub fn long_move() -> BehaviourCommand {
     p.watchdog_s = 600.0;
     p.thresholds = Some(WrenchThresholds::uniform(50.0, 7.0));
     BehaviourCommand::Ptwl(p)
-}
-
-/// An `EgmRobot` with joint feedback, the controller running.
-pub fn robot_message(seqno: u32, joints: Joints) -> RobotMessage {
-    RobotMessage {
-        seqno,
-        tm_ms: seqno.wrapping_mul(4),
-        mtype: MessageType::Data,
-        feedback: Some(Feedback {
-            joints,
-            pose: None,
-            clock: None,
-        }),
-        planned: None,
-        motor: MotorState::On,
-        mci: MciState::Running,
-        mci_convergence_met: None,
-        rapid: RapidState::Running,
-        measured_force: None,
-        utilization_rate: None,
-        move_index: None,
-    }
 }
 
 /// Both distributions of one run.
@@ -165,7 +128,7 @@ pub fn measure(
             shutdown_hold: Duration::ZERO,
         },
         controller,
-        Box::new(FreshWrench),
+        Box::new(FixedWrench(contact_reading())),
         clock,
     )
     .map_err(|e| e.to_string())?
@@ -202,7 +165,7 @@ pub fn measure(
 
     // Start the session, then the PTWL that keeps every cycle busy.
     for _ in 0..5 {
-        encode_robot(&robot_message(seqno, joints), &mut out).map_err(|e| e.to_string())?;
+        encode_robot(&RobotMessage::running(seqno, joints), &mut out).map_err(|e| e.to_string())?;
         exchange(ours_addr, &out, &mut buf).ok_or("our EGM server did not answer")?;
         seqno += 1;
     }
@@ -221,7 +184,7 @@ pub fn measure(
     for i in 0..cycles {
         let due = start + period.mul_f64(i as f64);
         thread::sleep(due.saturating_duration_since(Instant::now()));
-        encode_robot(&robot_message(seqno, joints), &mut out).map_err(|e| e.to_string())?;
+        encode_robot(&RobotMessage::running(seqno, joints), &mut out).map_err(|e| e.to_string())?;
         seqno = seqno.wrapping_add(1);
         let mut ask_echo = |buf: &mut [u8]| match exchange(echo_addr, &out, buf) {
             Some((rtt, _)) => echoes.push(rtt),

@@ -16,12 +16,14 @@ use ptwl_common::command::FlightTime;
 use ptwl_common::spatial::{JointRates, Joints, Wrench};
 use ptwl_control::config::FlightConfig;
 use ptwl_control::controller::{Controller, StepInput};
-use ptwl_control::egm::{SensorMessage, SensorTarget, decode_robot, encode_robot, encode_sensor};
+use ptwl_control::egm::{
+    RobotMessage, SensorMessage, SensorTarget, decode_robot, encode_robot, encode_sensor,
+};
 use ptwl_control::netft::{RdtRecord, WrenchCounts, decode_record, encode_record};
 use ptwl_control::wrench::WrenchSample;
 
 use super::Distribution;
-use super::egm_rtt::{long_move, robot_message};
+use super::egm_rtt::long_move;
 
 /// Calls per timed batch for the codecs.
 pub const BATCH: u32 = 100;
@@ -96,7 +98,7 @@ pub fn codecs(batches: usize) -> Result<Codecs, String> {
     let batches = batches.max(1);
     let joints = Joints::from_degrees([5.0, 15.0, 20.0, 10.0, 55.0, -20.0]);
     let mut robot = Vec::new();
-    encode_robot(&robot_message(42, joints), &mut robot).map_err(|e| e.to_string())?;
+    encode_robot(&RobotMessage::running(42, joints), &mut robot).map_err(|e| e.to_string())?;
     let egm_decode = per_call(batches, || {
         let _ = black_box(decode_robot(black_box(&robot)));
     });

@@ -158,6 +158,33 @@ pub struct RobotMessage {
     pub move_index: Option<u32>,
 }
 
+impl RobotMessage {
+    /// A DATA message of a controller whose EGM motion is running (drives
+    /// on, RAPID running), with joint feedback only: the IRC5's message of
+    /// every cycle once a session has started, with `tm_ms` on its 4 ms
+    /// grid. For rigs, benches and tests that play the controller.
+    pub fn running(seqno: u32, joints: Joints) -> RobotMessage {
+        RobotMessage {
+            seqno,
+            tm_ms: seqno.wrapping_mul(4),
+            mtype: MessageType::Data,
+            feedback: Some(Feedback {
+                joints,
+                pose: None,
+                clock: None,
+            }),
+            planned: None,
+            motor: MotorState::On,
+            mci: MciState::Running,
+            mci_convergence_met: None,
+            rapid: RapidState::Running,
+            measured_force: None,
+            utilization_rate: None,
+            move_index: None,
+        }
+    }
+}
+
 /// What an `EgmSensor` asks the robot to do.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum SensorTarget {
