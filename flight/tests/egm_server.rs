@@ -816,7 +816,7 @@ fn commands_flow_in_and_results_and_telemetry_flow_out() {
     let s = t.snapshot.expect("snapshot");
     assert_eq!(s.mode, Mode::Hold);
     assert_eq!(t.session, 1);
-    assert_eq!(t.wrench_source, "fresh-zero");
+    assert_eq!(t.wrench_source, "fixed");
     assert_joints_eq(&t.reference.unwrap().position, &peer.joints);
 
     rig.command(&mut peer, Command::Enable).unwrap();

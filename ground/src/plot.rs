@@ -217,9 +217,10 @@ fn draw<DB: DrawingBackend>(
                 .flat_map(|s| [s.wrench[first], s.wrench[first + 1], s.wrench[first + 2]])
                 .chain(thr),
         );
-        let mut chart = ChartBuilder::on(area)
+        let (area, legend_area) = beside_legend(area, font_px);
+        let mut chart = ChartBuilder::on(&area)
             .margin(8)
-            .x_label_area_size(font_px * 2)
+            .x_label_area_size(font_px * 3)
             .y_label_area_size(font_px * 4)
             .build_cartesian_2d(t0..t1, v.clone())
             .map_err(e)?;
@@ -267,26 +268,21 @@ fn draw<DB: DrawingBackend>(
             }
         }
         for k in 0..3 {
-            let c = AXIS_COLOURS[k];
             chart
                 .draw_series(LineSeries::new(
                     samples.iter().map(|s| (s.t_s, s.wrench[first + k])),
-                    c.stroke_width(2),
+                    AXIS_COLOURS[k].stroke_width(2),
                 ))
-                .map_err(e)?
-                .label(names[k])
-                .legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2))
-                });
+                .map_err(e)?;
         }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperRight)
-            .label_font((FONT, font_px))
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK.mix(0.4))
-            .draw()
-            .map_err(e)?;
+        let entries: Vec<LegendEntry> = (0..3)
+            .map(|k| LegendEntry {
+                label: names[k].to_owned(),
+                style: AXIS_COLOURS[k].stroke_width(2),
+                dashed: false,
+            })
+            .collect();
+        draw_legend(&legend_area, &entries, font_px).map_err(e)?;
         Ok(PanelGeometry {
             low: chart.backend_coord(&(t0, v.start)),
             high: chart.backend_coord(&(t1, v.end)),
@@ -327,9 +323,10 @@ fn draw<DB: DrawingBackend>(
             .iter()
             .flat_map(|s| (0..3).flat_map(move |k| [disp(s, k, false), disp(s, k, true)])),
     );
-    let mut chart = ChartBuilder::on(&panels[2])
+    let (area, legend_area) = beside_legend(&panels[2], font_px);
+    let mut chart = ChartBuilder::on(&area)
         .margin(8)
-        .x_label_area_size(font_px * 2)
+        .x_label_area_size(font_px * 3)
         .y_label_area_size(font_px * 4)
         .build_cartesian_2d(t0..t1, v.clone())
         .map_err(e)?;
@@ -342,39 +339,93 @@ fn draw<DB: DrawingBackend>(
         .draw()
         .map_err(e)?;
     phase_lines(&mut chart, &phases, &v, false, font_px).map_err(e)?;
+    let mut entries = Vec::new();
     for k in 0..3 {
         let c = AXIS_COLOURS[k];
         let axis = ["x", "y", "z"][k];
+        let port = c.stroke_width(2);
+        let attractor = c.mix(0.7).stroke_width(1);
         chart
             .draw_series(LineSeries::new(
                 samples.iter().map(|s| (s.t_s, disp(s, k, false))),
-                c.stroke_width(2),
+                port,
             ))
-            .map_err(e)?
-            .label(format!("port {axis}"))
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2)));
+            .map_err(e)?;
         chart
             .draw_series(DashedLineSeries::new(
                 samples.iter().map(|s| (s.t_s, disp(s, k, true))),
                 5,
                 3,
-                c.mix(0.7).stroke_width(1),
+                attractor,
             ))
-            .map_err(e)?
-            .label(format!("attractor {axis}"))
-            .legend(move |(x, y)| {
-                PathElement::new(vec![(x, y), (x + 18, y)], c.mix(0.7).stroke_width(1))
-            });
+            .map_err(e)?;
+        entries.push(LegendEntry {
+            label: format!("port {axis}"),
+            style: port,
+            dashed: false,
+        });
+        entries.push(LegendEntry {
+            label: format!("attractor {axis}"),
+            style: attractor,
+            dashed: true,
+        });
     }
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::UpperRight)
-        .label_font((FONT, font_px))
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK.mix(0.4))
-        .draw()
-        .map_err(e)?;
+    draw_legend(&legend_area, &entries, font_px).map_err(e)?;
     Ok(force)
+}
+
+/// One line of a panel's legend.
+struct LegendEntry {
+    label: String,
+    style: ShapeStyle,
+    dashed: bool,
+}
+
+/// Splits a panel into the chart and a column on its right for the
+/// legend, so the legend never hides a curve (a legend inside the axes
+/// covers whatever the data does in that corner).
+fn beside_legend<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    font_px: u32,
+) -> (DrawingArea<DB, Shift>, DrawingArea<DB, Shift>) {
+    let width = area.dim_in_pixel().0;
+    // "attractor z" and a sample line, at this font size.
+    let column = (font_px * 8).min(width / 4);
+    area.split_horizontally(width - column)
+}
+
+/// The legend: a sample of each line and its label, top down.
+fn draw_legend<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    entries: &[LegendEntry],
+    font_px: u32,
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    let row = (font_px as f64 * 1.5) as i32;
+    let sample = (font_px as i32 * 3) / 2;
+    for (i, entry) in entries.iter().enumerate() {
+        let y = 8 + row / 2 + row * i as i32;
+        if entry.dashed {
+            area.draw(&PathElement::new(
+                vec![(2, y), (2 + sample / 3, y)],
+                entry.style,
+            ))?;
+            area.draw(&PathElement::new(
+                vec![(2 + 2 * sample / 3, y), (2 + sample, y)],
+                entry.style,
+            ))?;
+        } else {
+            area.draw(&PathElement::new(
+                vec![(2, y), (2 + sample, y)],
+                entry.style,
+            ))?;
+        }
+        area.draw(&Text::new(
+            entry.label.clone(),
+            (6 + sample, y - font_px as i32 / 2),
+            (FONT, font_px).into_font().color(&BLACK),
+        ))?;
+    }
+    Ok(())
 }
 
 /// Each behaviour's start (solid, named) and end (dashed, with its exit).

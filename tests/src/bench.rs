@@ -42,7 +42,9 @@ impl Distribution {
     /// The distribution of `samples` (nearest-rank percentiles), or `None`
     /// when there are none.
     pub fn of(samples: Vec<Duration>) -> Option<Distribution> {
-        Distribution::of_us(samples.iter().map(|d| d.as_secs_f64() * 1e6).collect())
+        // Nanoseconds are integers: exact in f64, so a whole number of
+        // microseconds stays whole.
+        Distribution::of_us(samples.iter().map(|d| d.as_nanos() as f64 / 1e3).collect())
     }
 
     /// The same for samples in seconds that may be negative (a latency

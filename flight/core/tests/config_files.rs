@@ -23,6 +23,9 @@ const OWNED_ELSEWHERE: &[&str] = &[
     "sim.toml",
     // Operator scripts: parsed by common/tests/language_scripts.rs.
     "scripts",
+    // Soak fault plans: loaded and validated by ground/src/soak/plan.rs's
+    // tests.
+    "faults",
     // Task programs: parsed and checked by common/tests/language_scripts.rs,
     // run against their scenes by flight/sim/tests/tasks_*.rs.
     "tasks",

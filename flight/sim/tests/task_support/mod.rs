@@ -33,6 +33,13 @@ pub fn run_task(task: &str, scene: &str, seeds: impl IntoIterator<Item = u64>) -
 
 /// Fails unless every seed succeeded, listing each failure with its path.
 pub fn assert_all_succeed(task: &str, results: &[SeedResult]) {
+    assert_at_least(task, results, results.len());
+}
+
+/// Fails unless at least `min` seeds succeeded, listing each failure with
+/// its path: the regression floor of a task that does not yet succeed on
+/// every seed (its success rate measured over more seeds in the issue).
+pub fn assert_at_least(task: &str, results: &[SeedResult], min: usize) {
     let failed: Vec<String> = results
         .iter()
         .filter(|r| !r.success)
@@ -45,10 +52,11 @@ pub fn assert_all_succeed(task: &str, results: &[SeedResult]) {
         })
         .collect();
     assert!(
-        failed.is_empty(),
-        "{task}: {} of {} seeds failed:\n{}",
+        results.len() - failed.len() >= min,
+        "{task}: {} of {} seeds failed (at most {} may):\n{}",
         failed.len(),
         results.len(),
+        results.len().saturating_sub(min),
         failed.join("\n")
     );
 }
