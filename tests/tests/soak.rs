@@ -123,7 +123,9 @@ fn one_kind(kind: &str) {
     .unwrap();
     let flight = binary("ptwl-flight");
     let link = if long() { "stress" } else { "lan" };
-    let duration = if long() { "3m" } else { "30s" };
+    // Long enough that the program round comes after the deep queue of
+    // the first fault has drained (≈ 30 s of moves on `lan`).
+    let duration = if long() { "3m" } else { "60s" };
     let mut args = vec!["--link", link, "--duration", duration, "--seed", "3"];
     if kind == "flight-kill" {
         args.extend(["--spawn-flight", "--flight-bin", flight.to_str().unwrap()]);

@@ -34,7 +34,7 @@ fn payloads() -> Vec<Vec<u8>> {
         Vec::new(),
         vec![0u8; 1],
         vec![0xff; 36],
-        vec![0x5a; 4000],
+        vec![0x5a; 5000],
         read("egm/sensor_pose.bin"),
         read("egm/sensor_joints_speed.bin"),
         read("egm/robot_v1_1_truncated.bin"),
@@ -217,13 +217,14 @@ fn control_goes_on_through_a_flood_of_garbage_at_the_egm_and_net_ft_ports_and_it
     );
     assert!(netft_c.published > 0, "{netft_c:?}");
     eprintln!(
-        "flood: {to_egm} datagrams to EGM ({} refused: {} oversized, {} truncated, {} malformed, {} invalid), \
+        "flood: {to_egm} datagrams to EGM ({} refused: {} oversized, {} truncated, {} malformed, {} invalid, {} from a foreign address), \
          {to_netft} to Net F/T ({} refused as foreign); {} commands completed",
         egm_c.refused(),
         egm_c.oversized,
         egm_c.truncated,
         egm_c.malformed,
         egm_c.invalid,
+        egm_c.foreign_peer,
         netft_c.foreign,
         lines.len()
     );

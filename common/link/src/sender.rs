@@ -689,7 +689,12 @@ impl CommandSender {
     #[must_use = "the outputs carry commands and confirmations; send them"]
     pub fn poll(&mut self, now: LinkTime) -> Vec<SenderOutput> {
         let mut out = Vec::new();
-        let max = self.rtt.max_rto();
+        // Resync requests go at a fixed interval, as COP-1's timer does,
+        // not a backed-off one: they are a few bytes, every try carries the
+        // same nonce (a late answer to an early try still syncs), and on a
+        // link that drops at random, not from congestion, doubling only
+        // stretches the time a console stays blind (6 + 12 + 24 s after
+        // three losses at a 2 s delay, where the fixed timer needs 18).
         if let Sync::Unsynced {
             next_try,
             interval_s,
@@ -698,7 +703,6 @@ impl CommandSender {
             && now >= *next_try
         {
             *next_try = now.plus(*interval_s);
-            *interval_s = (*interval_s * 2.0).min(max);
             out.push(SenderOutput::Resync(ResyncRequest {
                 console: self.console.clone(),
                 session: self.session,

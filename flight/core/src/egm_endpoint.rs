@@ -150,6 +150,12 @@ pub enum BadDatagram {
     Invalid,
     /// NaN or infinity in a field.
     NonFinite,
+    /// A robot message from another address while the session's
+    /// controller is live: a second sender (a stray tool, an attacker, a
+    /// wrong-schema datagram that happens to decode) must not take the
+    /// session over; a controller that restarts from a new port is silent
+    /// for longer than `stale_after_s` first, and is then accepted.
+    ForeignPeer,
 }
 
 impl BadDatagram {
@@ -285,6 +291,8 @@ pub struct EndpointCounters {
     pub invalid: u64,
     /// Refused: NaN or infinity.
     pub non_finite: u64,
+    /// Refused: from another address while the controller is live.
+    pub foreign_peer: u64,
     /// Dropped: same `seqno` as the previous message.
     pub duplicates: u64,
     /// Controller sequence numbers skipped (lost `EgmRobot` datagrams).
@@ -307,6 +315,7 @@ impl EndpointCounters {
             BadDatagram::Malformed => &mut self.malformed,
             BadDatagram::Invalid => &mut self.invalid,
             BadDatagram::NonFinite => &mut self.non_finite,
+            BadDatagram::ForeignPeer => &mut self.foreign_peer,
         } += 1;
     }
 }
@@ -423,6 +432,13 @@ impl EgmEndpoint {
             self.counters.refused(BadDatagram::Invalid);
             return Handled::Ignored;
         };
+        if let (Some(current), Some(last)) = (self.tracker.peer(), self.last_rx)
+            && current != peer
+            && now.since(last) <= self.config.stale_after_s
+        {
+            self.counters.refused(BadDatagram::ForeignPeer);
+            return Handled::Ignored;
+        }
         self.counters.robot_messages += 1;
         match self.tracker.observe(msg.seqno, msg.tm_ms, peer) {
             Arrival::Duplicate => {

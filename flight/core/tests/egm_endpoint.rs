@@ -265,7 +265,23 @@ fn a_duplicate_is_not_answered_and_a_restart_restarts_our_seqno() {
         ),
         "{tail:?}"
     );
-    // Another address is another controller.
+    // Another address while the controller is live: refused, counted,
+    // no session, no reply.
+    let live = rig.peer;
+    rig.peer = addr(7000);
+    let msg = rig.message();
+    let (handled, reply) = rig.exchange(&msg);
+    assert!(matches!(handled, Handled::Ignored) && reply.is_none());
+    assert_eq!(rig.endpoint.counters().foreign_peer, 1);
+    assert_eq!(rig.endpoint.counters().sessions, 2);
+    // The stray message took no place in the controller's sequence.
+    rig.seqno -= 1;
+    rig.tm_ms -= 4;
+    // The controller goes on; after it has been silent past the stale
+    // time, another address is another controller.
+    rig.peer = live;
+    rig.tick();
+    rig.t += STALE_S + 0.01;
     rig.peer = addr(7000);
     rig.tick();
     assert!(matches!(
@@ -279,6 +295,7 @@ fn a_duplicate_is_not_answered_and_a_restart_restarts_our_seqno() {
     let c = rig.endpoint.counters();
     assert_eq!((c.sessions, c.duplicates, c.lost), (3, 1, 0));
     assert_eq!(c.robot_messages, c.steps + 1);
+    assert_eq!(c.foreign_peer, 1);
 }
 
 #[test]

@@ -207,6 +207,7 @@ pub struct EgmStats {
     malformed: AtomicU64,
     invalid: AtomicU64,
     non_finite: AtomicU64,
+    foreign_peer: AtomicU64,
     duplicates: AtomicU64,
     lost: AtomicU64,
     sessions: AtomicU64,
@@ -250,6 +251,8 @@ pub struct EgmCounters {
     pub invalid: u64,
     /// Refused: NaN or infinity.
     pub non_finite: u64,
+    /// Refused: from another address while the controller is live.
+    pub foreign_peer: u64,
     /// Dropped: same `seqno` as the previous message.
     pub duplicates: u64,
     /// Controller sequence numbers skipped (lost `EgmRobot` datagrams).
@@ -289,7 +292,12 @@ pub struct EgmCounters {
 impl EgmCounters {
     /// Datagrams refused, all kinds.
     pub fn refused(&self) -> u64 {
-        self.oversized + self.truncated + self.malformed + self.invalid + self.non_finite
+        self.oversized
+            + self.truncated
+            + self.malformed
+            + self.invalid
+            + self.non_finite
+            + self.foreign_peer
     }
 
     /// The counter for one refusal kind.
@@ -300,6 +308,7 @@ impl EgmCounters {
             BadDatagram::Malformed => self.malformed,
             BadDatagram::Invalid => self.invalid,
             BadDatagram::NonFinite => self.non_finite,
+            BadDatagram::ForeignPeer => self.foreign_peer,
         }
     }
 
@@ -346,6 +355,7 @@ impl EgmStats {
             malformed: r(&self.malformed),
             invalid: r(&self.invalid),
             non_finite: r(&self.non_finite),
+            foreign_peer: r(&self.foreign_peer),
             duplicates: r(&self.duplicates),
             lost: r(&self.lost),
             sessions: r(&self.sessions),
@@ -388,6 +398,7 @@ impl EgmStats {
             malformed,
             invalid,
             non_finite,
+            foreign_peer,
             duplicates,
             lost,
             sessions,
@@ -404,6 +415,7 @@ impl EgmStats {
         w(&self.malformed, malformed);
         w(&self.invalid, invalid);
         w(&self.non_finite, non_finite);
+        w(&self.foreign_peer, foreign_peer);
         w(&self.duplicates, duplicates);
         w(&self.lost, lost);
         w(&self.sessions, sessions);
