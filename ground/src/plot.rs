@@ -267,21 +267,21 @@ fn draw<DB: DrawingBackend>(
                 }
             }
         }
-        for k in 0..3 {
+        let mut entries = Vec::with_capacity(3);
+        for (k, (colour, name)) in AXIS_COLOURS.iter().zip(names).enumerate() {
+            let style = colour.stroke_width(2);
             chart
                 .draw_series(LineSeries::new(
                     samples.iter().map(|s| (s.t_s, s.wrench[first + k])),
-                    AXIS_COLOURS[k].stroke_width(2),
+                    style,
                 ))
                 .map_err(e)?;
-        }
-        let entries: Vec<LegendEntry> = (0..3)
-            .map(|k| LegendEntry {
-                label: names[k].to_owned(),
-                style: AXIS_COLOURS[k].stroke_width(2),
+            entries.push(LegendEntry {
+                label: name.to_owned(),
+                style,
                 dashed: false,
-            })
-            .collect();
+            });
+        }
         draw_legend(&legend_area, &entries, font_px).map_err(e)?;
         Ok(PanelGeometry {
             low: chart.backend_coord(&(t0, v.start)),

@@ -188,6 +188,21 @@ pub struct CommandSender {
     notices: Vec<SenderNotice>,
 }
 
+/// The longest wait between two resync requests, seconds.
+pub const RESYNC_RETRY_MAX_S: f64 = 1.0;
+
+/// How often an unsynced sender asks again: the retransmission timeout,
+/// but at least once a second, and never backed off. A resync request is a
+/// few bytes and every try of one attempt carries the same nonce, so an
+/// answer to any try syncs and the rest are ignored: asking often costs
+/// nothing, while waiting a whole (backed-off) timeout after each loss
+/// keeps a console blind for tens of seconds on a lossy long-delay link
+/// (6 + 12 + 24 s after three losses at a 2 s delay, where one request a
+/// second needs the round trip plus three seconds).
+fn resync_interval(rto_s: f64) -> f64 {
+    rto_s.min(RESYNC_RETRY_MAX_S)
+}
+
 impl CommandSender {
     /// A sender for a console run that has just started: it resyncs before
     /// sending queued commands.
@@ -199,7 +214,7 @@ impl CommandSender {
             flight_epoch: None,
             sync: Sync::Unsynced {
                 next_try: LinkTime::from_secs(f64::NEG_INFINITY),
-                interval_s: rtt.rto(),
+                interval_s: resync_interval(rtt.rto()),
                 nonce: 1,
             },
             nonce: 1,
@@ -356,7 +371,7 @@ impl CommandSender {
         self.nonce += 1;
         self.sync = Sync::Unsynced {
             next_try: now,
-            interval_s: self.rtt.rto(),
+            interval_s: resync_interval(self.rtt.rto()),
             nonce: self.nonce,
         };
     }
@@ -378,7 +393,7 @@ impl CommandSender {
         } = &mut self.sync
         {
             *next_try = now;
-            *interval_s = rto;
+            *interval_s = resync_interval(rto);
         }
     }
 
@@ -689,12 +704,7 @@ impl CommandSender {
     #[must_use = "the outputs carry commands and confirmations; send them"]
     pub fn poll(&mut self, now: LinkTime) -> Vec<SenderOutput> {
         let mut out = Vec::new();
-        // Resync requests go at a fixed interval, as COP-1's timer does,
-        // not a backed-off one: they are a few bytes, every try carries the
-        // same nonce (a late answer to an early try still syncs), and on a
-        // link that drops at random, not from congestion, doubling only
-        // stretches the time a console stays blind (6 + 12 + 24 s after
-        // three losses at a 2 s delay, where the fixed timer needs 18).
+        // Resync requests go at a fixed interval (see [`resync_interval`]).
         if let Sync::Unsynced {
             next_try,
             interval_s,

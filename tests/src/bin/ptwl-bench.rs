@@ -246,15 +246,15 @@ fn run_section(section: &str, args: &Args, figures: &mut Vec<Figure>) -> Result<
                     "console {}×{}: {:.2} % of one core at {:.1} Hz telemetry",
                     cpu.width, cpu.height, cpu.percent_of_core, cpu.telemetry_hz
                 );
-                figures.push(
-                    Figure::new(
-                        "console",
-                        &format!("CPU at {}×{}, nothing typed", cpu.width, cpu.height),
-                        cpu.percent_of_core,
-                        "% of a core",
-                    )
-                    .against("telemetry, Hz", cpu.telemetry_hz),
-                );
+                figures.push(Figure::new(
+                    "console",
+                    &format!(
+                        "CPU at {}×{}, {:.0} Hz telemetry, nothing typed",
+                        cpu.width, cpu.height, cpu.telemetry_hz
+                    ),
+                    cpu.percent_of_core,
+                    "% of a core",
+                ));
             }
             eprintln!("console key → screen: {}", c.key_to_screen.line_ms());
             eprintln!("console frame at 160×48: {}", c.frame.line_ms());
