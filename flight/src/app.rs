@@ -107,7 +107,23 @@ fn link_section(
             ))
         })?;
     }
+    for endpoint in section
+        .transport
+        .listen
+        .iter()
+        .filter(|e| plain_wildcard(e))
+    {
+        tracing::warn!(
+            endpoint = %endpoint,
+            "the command link listens on every interface in plain TCP: anyone who reaches the port can open a session (commands still need the key); name one interface or use a router (config/zenoh/) beyond a closed lab"
+        );
+    }
     Ok(section)
+}
+
+/// A plain-TCP endpoint on every interface (`tcp/0.0.0.0:…`, `tcp/[::]:…`).
+fn plain_wildcard(endpoint: &str) -> bool {
+    endpoint.starts_with("tcp/0.0.0.0:") || endpoint.starts_with("tcp/[::]:")
 }
 
 /// A stop signal raised by ctrl-c or SIGTERM and, with `duration`, after
@@ -150,4 +166,18 @@ fn stop_signal(duration: Option<Duration>) -> Result<ShutdownSignal, AppError> {
             .map_err(|e| AppError::io("starting the duration timer", e))?;
     }
     Ok(stop)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::plain_wildcard;
+
+    #[test]
+    fn only_plain_tcp_on_every_interface_is_a_wildcard() {
+        assert!(plain_wildcard("tcp/0.0.0.0:7447"));
+        assert!(plain_wildcard("tcp/[::]:7447"));
+        assert!(!plain_wildcard("tcp/127.0.0.1:7447"));
+        assert!(!plain_wildcard("tls/0.0.0.0:7447"));
+        assert!(!plain_wildcard("tcp/10.0.0.5:7447"));
+    }
 }

@@ -132,6 +132,28 @@ pub enum Command {
     /// Write a recording as CSV, one row per sample (columns in
     /// docs/recording.md).
     Export(ExportArgs),
+    /// Run a zenoh router for routed deployments (config/zenoh/): flights
+    /// and consoles dial it, or two of them bridge a ground and a flight
+    /// segment; prints who joins and leaves until Ctrl-C.
+    Router(RouterArgs),
+}
+
+/// Arguments of `ptwl-ground router`.
+#[derive(Clone, Debug, Args)]
+pub struct RouterArgs {
+    /// A zenoh JSON5 file (config/zenoh/router.json5, …).
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// Listen here (repeatable); replaces the file's endpoints.
+    #[arg(long, value_name = "ENDPOINT")]
+    pub listen: Vec<String>,
+    /// Dial this router (repeatable): the other segment's.
+    #[arg(long, value_name = "ENDPOINT")]
+    pub connect: Vec<String>,
+    /// One-way delay of the slowest link the router is on, seconds (zenoh's
+    /// handshake and lease timeouts grow with it).
+    #[arg(long, value_name = "S", default_value_t = 0.0)]
+    pub delay: f64,
 }
 
 /// Arguments of `ptwl-ground replay`.

@@ -18,6 +18,8 @@
 //!   link, printing every verified stage.
 //! - [`soak`]: `ptwl-ground soak`: command for hours while injecting
 //!   faults, checking every invariant of the link and the arm's safety.
+//! - [`router`]: `ptwl-ground router`: a zenoh router for routed
+//!   deployments (`config/zenoh/`).
 
 pub mod check;
 pub mod cli;
@@ -27,6 +29,7 @@ pub mod export;
 pub mod plot;
 pub mod recording;
 pub mod replay;
+pub mod router;
 pub mod run;
 pub mod soak;
 pub mod trace;

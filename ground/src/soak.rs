@@ -609,6 +609,7 @@ impl Soak<'_> {
         let mut next_sample = 0.0;
         let mut next_poll = 0.0;
         let mut draining_since: Option<f64> = None;
+        let mut settled_since: Option<f64> = None;
         let mut next_status = 60.0;
         let ctrl_c = tokio::signal::ctrl_c();
         tokio::pin!(ctrl_c);
@@ -671,7 +672,17 @@ impl Soak<'_> {
                     && self.active.is_none()
                     && self.schedule.is_empty();
                 let limit = self.setup.plan.command_timeout_s.min(600.0);
-                if settled || now - since > limit {
+                if settled {
+                    // A completion can come before its start event (the
+                    // events travel on their own channel and a lost frame
+                    // waits for its resend): give the log two delays and
+                    // the slack to catch up before judging what was lost.
+                    let at = *settled_since.get_or_insert(now);
+                    let grace = 2.0 * self.setup.profile.delay_s + self.setup.plan.recovery_slack_s;
+                    if self.ledger.awaiting_start() == 0 || now - at > grace {
+                        return Ok(());
+                    }
+                } else if now - since > limit {
                     return Ok(());
                 }
             }

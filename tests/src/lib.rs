@@ -6,12 +6,15 @@
 //! the README's command), so the binaries are found next to the test
 //! executable's directory.
 //!
-//! The zenoh link tests (`tests/link_zenoh.rs`) run both ends in the test
-//! process instead, over real sessions on loopback: [`link_rig`] is
-//! flight's executor and control core on an ideal arm at 250 Hz, and
-//! [`zenoh_tap`] a third party that records and injects frames.
+//! The zenoh link tests (`tests/link_zenoh.rs`, `tests/link_routed.rs`)
+//! run both ends in the test process instead, over real sessions on
+//! loopback: [`link_rig`] is flight's executor and control core on an
+//! ideal arm at 250 Hz, [`link_harness`] the drivers and helpers every such
+//! test shares, and [`zenoh_tap`] a third party that records and injects
+//! frames.
 
 pub mod bench;
+pub mod link_harness;
 pub mod link_rig;
 pub mod zenoh_tap;
 

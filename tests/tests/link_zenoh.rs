@@ -9,62 +9,28 @@
 //! no assertion is about how fast anything arrived. `PTWL_SOAK=1` makes
 //! the first test a soak: 1000 commands and a blackout every two minutes.
 
-use std::collections::BTreeSet;
 use std::path::Path;
-use std::sync::{Arc, Mutex, MutexGuard, PoisonError};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
-use ptwl_common::command::{BehaviourCommand, Command, ExitReason, RweParams};
+use ptwl_common::command::{Command, ExitReason};
 use ptwl_common::config::load_toml;
-use ptwl_control::executor::ExecutorConfig;
-use ptwl_link::LinkTime;
 use ptwl_link::auth::{Authenticator, LinkKey};
 use ptwl_link::authority::{AuthorityNotice, AuthorityRefusal};
-use ptwl_link::cop::{CopConfig, RejectReason, Stage};
-use ptwl_link::envelope::{ConsoleId, Message};
-use ptwl_link::events::{Event, EventKind};
-use ptwl_link::flight::FlightLinkConfig;
-use ptwl_link::ground::{GroundLinkConfig, GroundNotice, ReceivedTelemetry};
+use ptwl_link::cop::{RejectReason, Stage};
+use ptwl_link::envelope::Message;
+use ptwl_link::events::EventKind;
+use ptwl_link::ground::GroundNotice;
 use ptwl_link::policy::LinkLossAction;
-use ptwl_link::profile::{Blackout, LinkPresets, LinkProfile};
+use ptwl_link::profile::{Blackout, LinkProfile};
 use ptwl_link::sender::{Origin, SenderNotice, Ticket};
-use ptwl_link::status::{LinkHealth, LinkStatus};
-use ptwl_link_zenoh::ground::StageUpdate;
-use ptwl_link_zenoh::{
-    EmulationConfig, FlightHandle, FlightSettings, GroundHandle, GroundSettings, GroundUpdate,
-    TransportConfig,
+use ptwl_link::status::LinkHealth;
+use ptwl_link_zenoh::{GroundHandle, TransportConfig};
+use ptwl_tests::link_harness::{
+    Collector, Flight, all_final, assert_no_body_twice, auth, console, eventually, ground, heard,
+    link_configs, preset, rwe, synced,
 };
-use ptwl_tests::link_rig::{ArmRig, RigLog, Started};
 use ptwl_tests::workspace_root;
 use ptwl_tests::zenoh_tap::{Tap, free_tcp_port};
-use tokio::sync::broadcast::error::RecvError;
-
-const KEY: [u8; 32] = [0x42; 32];
-
-fn auth() -> Authenticator {
-    Authenticator::keyed(LinkKey::from_bytes(KEY))
-}
-
-fn console(name: &str) -> ConsoleId {
-    ConsoleId::new(name).unwrap()
-}
-
-/// An RWE on all axes; `i` makes each body distinct, so a body run twice
-/// is noticed.
-fn rwe(duration_s: f64, i: usize) -> Command {
-    Command::Behaviour(BehaviourCommand::Rwe(RweParams::all(
-        duration_s + i as f64 * 1e-4,
-    )))
-}
-
-fn preset(name: &str) -> LinkProfile {
-    let path = workspace_root().join(Path::new(LinkPresets::DEFAULT_PATH));
-    let presets = LinkPresets::load(&path).unwrap_or_else(|e| panic!("{e}"));
-    presets
-        .get(name)
-        .unwrap_or_else(|| panic!("no preset {name}"))
-        .clone()
-}
 
 /// A fresh robot id and port per test, so tests running side by side never
 /// hear each other.
@@ -80,165 +46,8 @@ fn transport(test: &str, one_way_delay_s: f64) -> TransportConfig {
     }
 }
 
-/// Matching flight and ground protocol settings for a link with `profile`.
-fn link_configs(
-    profile: &LinkProfile,
-    holder: Option<&str>,
-    tune: impl FnOnce(&mut CopConfig),
-) -> (FlightLinkConfig, GroundLinkConfig) {
-    let mut f = FlightLinkConfig::default();
-    f.cop.initial_rtt_s = profile.nominal_rtt_s().max(0.05);
-    tune(&mut f.cop);
-    f.authority.initial_holder = holder.map(console);
-    let g = GroundLinkConfig {
-        cop: f.cop.clone(),
-        monitor: f.monitor.clone(),
-    };
-    (f, g)
-}
-
-struct Flight {
-    handle: FlightHandle,
-    rig: ArmRig,
-}
-
-impl Flight {
-    async fn start(transport: &TransportConfig, link: FlightLinkConfig) -> Flight {
-        let settings = FlightSettings {
-            link,
-            ..FlightSettings::new(transport.clone())
-        };
-        let (handle, port) = FlightHandle::start(settings, auth())
-            .await
-            .unwrap_or_else(|e| panic!("flight: {e}"));
-        let rig = ArmRig::spawn(port, handle.clock(), ExecutorConfig::default());
-        Flight { handle, rig }
-    }
-
-    async fn stop(self) -> RigLog {
-        let log = self.rig.stop();
-        self.handle.shutdown().await.unwrap();
-        log
-    }
-
-    async fn events(&self) -> Vec<EventKind> {
-        self.handle
-            .with(|f, _| f.events().iter().map(|e| e.kind.clone()).collect())
-            .await
-            .unwrap()
-    }
-}
-
-async fn ground(
-    transport: &TransportConfig,
-    name: &str,
-    link: GroundLinkConfig,
-    profile: &LinkProfile,
-    seed: u64,
-) -> GroundHandle {
-    let settings = GroundSettings {
-        link,
-        emulation: Some(EmulationConfig {
-            profile: profile.clone(),
-            seed,
-        }),
-        ..GroundSettings::new(transport.clone(), console(name))
-    };
-    GroundHandle::start(settings, auth())
-        .await
-        .unwrap_or_else(|e| panic!("ground {name}: {e}"))
-}
-
-/// Heard from recently. Right after a blackout the heartbeat loss over
-/// the monitor's window is high, so the link reads `Degraded` until the
-/// lost heartbeats leave the window; either means "back".
-fn heard(h: LinkHealth) -> bool {
-    matches!(h, LinkHealth::Up | LinkHealth::Degraded)
-}
-
-/// Polls `check` every 100 ms until it holds; fails after `limit_s`.
-async fn eventually(limit_s: f64, what: &str, mut check: impl AsyncFnMut() -> bool) {
-    let end = Instant::now() + Duration::from_secs_f64(limit_s);
-    loop {
-        if check().await {
-            return;
-        }
-        assert!(Instant::now() < end, "not within {limit_s} s: {what}");
-        tokio::time::sleep(Duration::from_millis(100)).await;
-    }
-}
-
-async fn synced(g: &GroundHandle) -> bool {
-    g.with(|l, _| l.sender().is_synced()).await.unwrap()
-}
-
-async fn all_final(g: &GroundHandle) -> bool {
-    g.with(|l, _| l.sender().entries().all(|e| e.stage.is_final()))
-        .await
-        .unwrap()
-}
-
 async fn stage(g: &GroundHandle, t: Ticket) -> Stage {
     g.stage(t).await.unwrap().expect("a known ticket")
-}
-
-/// Everything one console's subscribers were told, with ground's clock.
-#[derive(Default)]
-struct Seen {
-    notices: Vec<GroundNotice>,
-    events: Vec<Event>,
-    telemetry: Vec<ReceivedTelemetry>,
-    links: Vec<(LinkTime, LinkStatus)>,
-    stages: Vec<StageUpdate>,
-}
-
-struct Collector {
-    seen: Arc<Mutex<Seen>>,
-}
-
-impl Collector {
-    fn spawn(g: &GroundHandle) -> Collector {
-        let mut rx = g.subscribe();
-        let clock = g.clock();
-        let seen: Arc<Mutex<Seen>> = Arc::default();
-        let sink = seen.clone();
-        tokio::spawn(async move {
-            loop {
-                let u = match rx.recv().await {
-                    Ok(u) => u,
-                    Err(RecvError::Lagged(_)) => continue,
-                    Err(RecvError::Closed) => return,
-                };
-                let mut s = sink.lock().unwrap_or_else(PoisonError::into_inner);
-                match u {
-                    GroundUpdate::Notice(n) => s.notices.push(n),
-                    GroundUpdate::Event(e) => s.events.push(e),
-                    GroundUpdate::Telemetry(t) => s.telemetry.push(t),
-                    GroundUpdate::Link(l) => s.links.push((clock.now(), l)),
-                    GroundUpdate::Stage(st) => s.stages.push(st),
-                }
-            }
-        });
-        Collector { seen }
-    }
-
-    fn seen(&self) -> MutexGuard<'_, Seen> {
-        self.seen.lock().unwrap_or_else(PoisonError::into_inner)
-    }
-}
-
-fn assert_no_body_twice(started: &[Started]) {
-    let mut ids = BTreeSet::new();
-    let mut bodies: Vec<&Command> = Vec::new();
-    for s in started {
-        assert!(ids.insert((s.console.clone(), s.id)), "{} ran twice", s.id);
-        assert!(
-            !bodies.contains(&&s.command),
-            "a body ran twice: {:?}",
-            s.command
-        );
-        bodies.push(&s.command);
-    }
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

@@ -7,7 +7,7 @@
 //! key_file = "link.key"          # shared HMAC key, relative to flight.toml
 //! [link.transport]               # zenoh: robot id, endpoints, delay, …
 //! robot = "irb120"
-//! listen = ["tcp/0.0.0.0:7447"]
+//! listen = ["tcp/127.0.0.1:7447"]
 //! one_way_delay_s = 2.0
 //! [link.loss]                    # what flight does when the link is lost
 //! policy = "finish-current-then-hold"
@@ -50,7 +50,10 @@ use ptwl_common::config::{Invalid, Validate, check_range};
 pub struct TransportConfig {
     /// Robot id: every key expression starts `ptwl/<robot>/`.
     pub robot: String,
-    /// Zenoh endpoints flight listens on (`tcp/0.0.0.0:7447`).
+    /// Zenoh endpoints flight listens on. The default is the loopback
+    /// (`tcp/127.0.0.1:7447`): serving every interface in plain TCP is
+    /// something a config says explicitly (`tcp/0.0.0.0:7447`), never a
+    /// default. Empty when flight dials a router named in `zenoh_config`.
     pub listen: Vec<String>,
     /// Zenoh endpoints ground dials (flight's address).
     pub connect: Vec<String>,
@@ -69,7 +72,7 @@ impl Default for TransportConfig {
     fn default() -> Self {
         Self {
             robot: "irb120".into(),
-            listen: vec!["tcp/0.0.0.0:7447".into()],
+            listen: vec!["tcp/127.0.0.1:7447".into()],
             connect: vec!["tcp/127.0.0.1:7447".into()],
             one_way_delay_s: 2.0,
             multicast_scouting: false,
@@ -215,10 +218,10 @@ impl Validate for FlightLinkSection {
         self.transport
             .validate()
             .map_err(|e| e.under("transport"))?;
-        if self.transport.listen.is_empty() {
+        if self.transport.listen.is_empty() && self.transport.zenoh_config.is_none() {
             return Err(Invalid::new(
                 "transport.listen",
-                "flight listens for consoles: give at least one endpoint (tcp/0.0.0.0:7447)",
+                "flight listens for consoles: give at least one endpoint (tcp/127.0.0.1:7447), or a zenoh_config whose connect names the router flight dials",
             ));
         }
         self.loss.validate().map_err(|e| e.under("loss"))?;
@@ -329,5 +332,11 @@ mod tests {
         assert_eq!(e.key.as_deref(), Some("transport.listen[0]"), "{e}");
         let e = parse("key_file = \"k\"\n[transport]\nlisten = []\n").unwrap_err();
         assert_eq!(e.key.as_deref(), Some("transport.listen"), "{e}");
+        // Routed: flight dials the router its zenoh file names.
+        let s = parse(
+            "key_file = \"k\"\n[transport]\nlisten = []\nzenoh_config = \"zenoh/flight-via-router.json5\"\n",
+        )
+        .unwrap();
+        assert!(s.transport.listen.is_empty());
     }
 }

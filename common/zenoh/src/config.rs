@@ -5,10 +5,15 @@
 //! where ground dials, and the real link's one-way delay. From them
 //! [`session_config`] builds a zenoh [`Config`]:
 //!
-//! - `mode` = `peer`: no router is needed between the two programs (one
-//!   can still be added through the JSON5 file);
-//! - flight `listen`s on its endpoints and dials nobody; ground `connect`s
-//!   to flight and listens nowhere, so only one side ever dials (mutual
+//! - `mode` = `peer`: no router is needed between the two programs. A
+//!   JSON5 file may say `client` instead, for a deployment through zenoh
+//!   routers (`config/zenoh/`): a router forwards between its clients,
+//!   while the peers of one router are expected to reach each other
+//!   directly. A client listens nowhere and dials the file's `connect`
+//!   (or ours); `router` is refused;
+//! - flight `listen`s on its endpoints and dials nobody (through a router,
+//!   both dial the router); ground `connect`s to flight (or its router)
+//!   and listens nowhere, so only one side ever dials (mutual
 //!   dialling can split a session, eclipse-zenoh/zenoh#2806). Zenoh itself
 //!   re-dials a configured `connect` endpoint whenever the session drops,
 //!   which is how ground finds a restarted flight;
@@ -92,16 +97,16 @@ impl Timeouts {
     }
 }
 
-fn zerr(what: &str, e: impl std::fmt::Display) -> TransportError {
+pub(crate) fn zerr(what: &str, e: impl std::fmt::Display) -> TransportError {
     TransportError::Config(format!("{what}: {e}"))
 }
 
-fn json_list(list: &[String]) -> String {
+pub(crate) fn json_list(list: &[String]) -> String {
     let quoted: Vec<String> = list.iter().map(|e| format!("{e:?}")).collect();
     format!("[{}]", quoted.join(","))
 }
 
-fn set(config: &mut Config, key: &str, json: &str) -> Result<(), TransportError> {
+pub(crate) fn set(config: &mut Config, key: &str, json: &str) -> Result<(), TransportError> {
     config
         .insert_json5(key, json)
         .map_err(|e| zerr(&format!("setting {key} = {json}"), e))
@@ -122,7 +127,27 @@ pub fn session_config(cfg: &TransportConfig, role: Role) -> Result<Config, Trans
         None => Config::default(),
     };
     let default_listen = Config::default().get_json("listen/endpoints").ok();
-    set(&mut config, "mode", "\"peer\"")?;
+    let client = match config.get_json("mode").ok().as_deref() {
+        Some("\"client\"") => true,
+        Some("\"router\"") => {
+            return Err(TransportError::Config(
+                "mode \"router\": flight and consoles are a router's peers or clients, not routers; run the router on its own (`ptwl-ground router`)".into(),
+            ));
+        }
+        _ => false,
+    };
+    if client {
+        // A client dials its router and listens nowhere.
+        if role == Role::Flight && !cfg.listen.is_empty() {
+            return Err(TransportError::Config(format!(
+                "listen {:?}: flight is a client of its router (mode \"client\" in the zenoh file), which dials and never listens; set listen = []",
+                cfg.listen
+            )));
+        }
+        set(&mut config, "listen/endpoints", "[]")?;
+    } else {
+        set(&mut config, "mode", "\"peer\"")?;
+    }
     match role {
         Role::Flight => {
             if !cfg.listen.is_empty() {
@@ -145,11 +170,22 @@ pub fn session_config(cfg: &TransportConfig, role: Role) -> Result<Config, Trans
         "false"
     };
     set(&mut config, "scouting/multicast/enabled", multicast)?;
-    for (key, ms) in Timeouts::for_delay(cfg.one_way_delay_s).entries() {
-        let value = current_ms(&config, key).map_or(ms, |have| have.max(ms));
-        set(&mut config, key, &value.to_string())?;
-    }
+    raise_timeouts(&mut config, cfg.one_way_delay_s)?;
     Ok(config)
+}
+
+/// Sets every exchange timeout and the lease to at least what a link of
+/// `one_way_delay_s` needs ([`Timeouts::for_delay`]); a longer value
+/// already in `config` stands.
+pub(crate) fn raise_timeouts(
+    config: &mut Config,
+    one_way_delay_s: f64,
+) -> Result<(), TransportError> {
+    for (key, ms) in Timeouts::for_delay(one_way_delay_s).entries() {
+        let value = current_ms(config, key).map_or(ms, |have| have.max(ms));
+        set(config, key, &value.to_string())?;
+    }
+    Ok(())
 }
 
 #[cfg(test)]
@@ -158,6 +194,51 @@ mod tests {
 
     fn get(c: &Config, key: &str) -> String {
         c.get_json(key).unwrap()
+    }
+
+    #[test]
+    fn a_file_may_make_a_program_a_client_of_its_router_but_never_a_router() {
+        let dir = std::env::temp_dir().join(format!("ptwl-zenoh-mode-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let client = dir.join("client.json5");
+        std::fs::write(
+            &client,
+            r#"{ mode: "client", connect: { endpoints: ["tcp/127.0.0.1:17450"] } }"#,
+        )
+        .unwrap();
+        let routed = TransportConfig {
+            listen: vec![],
+            connect: vec![],
+            zenoh_config: Some(client.clone()),
+            ..TransportConfig::default()
+        };
+        for role in [Role::Flight, Role::Ground] {
+            let c = session_config(&routed, role).unwrap();
+            assert_eq!(get(&c, "mode"), "\"client\"");
+            assert_eq!(get(&c, "listen/endpoints"), "[]");
+            assert!(get(&c, "connect/endpoints").contains("17450"));
+        }
+        let listening = TransportConfig {
+            listen: vec!["tcp/127.0.0.1:17451".into()],
+            ..routed.clone()
+        };
+        let e = session_config(&listening, Role::Flight)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("listen = []"), "{e}");
+        let router = dir.join("router.json5");
+        std::fs::write(&router, r#"{ mode: "router" }"#).unwrap();
+        let e = session_config(
+            &TransportConfig {
+                zenoh_config: Some(router),
+                ..routed
+            },
+            Role::Ground,
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("ptwl-ground router"), "{e}");
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]

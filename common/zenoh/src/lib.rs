@@ -36,7 +36,9 @@
 //! multicast scouting off, handshake / interest / query timeouts of
 //! 10 s + 6 × the real one-way delay and a lease of 10 s + 2 × it, and an
 //! optional zenoh JSON5 file merged underneath (routers, TLS, access
-//! control): see [`config`].
+//! control): see [`config`]. Routed deployments (consoles and flights
+//! meeting at a zenoh router, or at two routers bridged over the long
+//! link) use the files of `config/zenoh/` and [`router::Router`].
 //!
 //! # Link emulation
 //! Each driver has one emulator per direction from a [`LinkProfile`](ptwl_link::LinkProfile)
@@ -120,6 +122,7 @@ pub mod error;
 pub mod flight;
 pub mod ground;
 pub mod keys;
+pub mod router;
 mod wire;
 
 pub use clock::WallClock;
@@ -129,4 +132,5 @@ pub use error::TransportError;
 pub use flight::{ExecutorPort, FlightHandle, FlightSettings};
 pub use ground::{GroundHandle, GroundSettings, GroundUpdate};
 pub use keys::{Channel, Keys, RobotId};
+pub use router::{Router, RouterSettings};
 pub use wire::{ChannelStats, WireStats};

@@ -29,6 +29,9 @@ const OWNED_ELSEWHERE: &[&str] = &[
     // Task programs: parsed and checked by common/tests/language_scripts.rs,
     // run against their scenes by flight/sim/tests/tasks_*.rs.
     "tasks",
+    // Zenoh session files for routed deployments: each built as its
+    // session by common/zenoh/src/router.rs's tests.
+    "zenoh",
 ];
 
 fn config_dir() -> PathBuf {

@@ -514,8 +514,8 @@ impl SceneSource<'_> {
     pub fn load(&self, name: &str) -> Result<LoadedScene, ConfigError> {
         // Located like every other error of the file: a missing `kind`
         // names the key, a syntax error its line.
-        let (kind, _) = parse_toml_spanned::<KindOnly>(self.text, self.origin)?;
-        super::scenes::build(&kind.kind, self).map(|b| LoadedScene {
+        let (kind, map) = parse_toml_spanned::<KindOnly>(self.text, self.origin)?;
+        super::scenes::build(&kind.kind, self, &map).map(|b| LoadedScene {
             name: name.to_owned(),
             description: b.description,
             start_joints: b.start_joints,

@@ -10,7 +10,7 @@
 
 use std::collections::BTreeMap;
 
-use ptwl_common::config::load::ConfigError;
+use ptwl_common::config::load::{ConfigError, SourceMap};
 use ptwl_common::spatial::Joints;
 
 use self::insertion::build_scene;
@@ -150,13 +150,14 @@ impl Metrics {
     }
 }
 
-/// Builds a scene of `kind` from the file text.
-pub fn build(kind: &str, src: &SceneSource<'_>) -> Result<Built, ConfigError> {
+/// Builds a scene of `kind` from the file text; an unknown kind is
+/// reported at the `kind` line of `map` (the file's source map).
+pub fn build(kind: &str, src: &SceneSource<'_>, map: &SourceMap) -> Result<Built, ConfigError> {
     let Some(row) = find_kind(kind) else {
-        return Err(ConfigError::about_file(
-            src.origin,
+        return Err(map.error(
+            "kind",
             format!(
-                "kind: unknown scene kind {kind:?}; known kinds: {}",
+                "unknown scene kind {kind:?}; known kinds: {}",
                 KINDS.join(", ")
             ),
         ));

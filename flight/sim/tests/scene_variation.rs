@@ -138,6 +138,23 @@ fn unknown_keys_and_wrong_types_in_variation_are_refused_with_their_line() {
     assert_eq!(e.line, Some(line_of(&text, "friction = [0.15, 0.3")), "{e}");
 }
 
+/// Found by the million-case fuzz run: an unknown `kind` named the file
+/// only.
+#[test]
+fn an_unknown_kind_is_refused_at_its_line_with_the_known_kinds() {
+    let text = std::fs::read_to_string(scene_file("tool-stowage"))
+        .unwrap()
+        .replace("kind = \"tool-stowage\"", "kind = \"tool-stowagea\"");
+    let e = build(&text, 1, Sampling::Drawn).unwrap_err();
+    assert_eq!(e.key.as_deref(), Some("kind"), "{e}");
+    assert_eq!(
+        e.line,
+        Some(line_of(&text, "kind = \"tool-stowagea\"")),
+        "{e}"
+    );
+    assert!(e.message.contains("known kinds: free-space"), "{e}");
+}
+
 #[test]
 fn ranges_are_checked_key_by_key() {
     let cases: [(&str, &str, &str, &str); 8] = [

@@ -424,6 +424,13 @@ impl Ledger {
         self.completed_unstarted(r) && !self.in_kill_shadow(r)
     }
 
+    /// Commands the link reported completed whose start flight's log has
+    /// not shown yet (and that no flight kill explains): lost, unless the
+    /// event is still on its way.
+    pub fn awaiting_start(&self) -> usize {
+        self.records.iter().filter(|r| self.is_lost(r)).count()
+    }
+
     /// Every violation found so far.
     pub fn violations(&self) -> &[Violation] {
         &self.violations
@@ -612,6 +619,16 @@ mod tests {
         l.flight_killed(4.0);
         assert!(l.audit(20.0, 600.0, true).is_empty());
         assert_eq!(l.counts().unverified, 1);
+    }
+
+    #[test]
+    fn a_start_event_arriving_after_its_completion_clears_the_wait() {
+        let mut l = two_done();
+        l.event(&started(1, 10.0, id(1)));
+        assert_eq!(l.awaiting_start(), 1, "command 2's start not heard yet");
+        l.event(&started(2, 11.0, id(2)));
+        assert_eq!(l.awaiting_start(), 0);
+        assert!(l.audit(20.0, 600.0, true).is_empty());
     }
 
     #[test]

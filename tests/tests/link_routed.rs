@@ -1,0 +1,326 @@
+//! Routed deployments end to end over real zenoh: flights and consoles that
+//! never dial each other, meeting at a router started from the zenoh crate
+//! (`ptwl_link_zenoh::Router`, what `ptwl-ground router` runs), or at two
+//! routers bridging a ground and a flight segment. Every session is built
+//! from the shipped files of `config/zenoh/`, with their example ports
+//! swapped for free ones so tests side by side never meet.
+//!
+//! Real time on real sockets: every wait is a generous limit on a
+//! condition, never an assertion about speed.
+
+use std::path::PathBuf;
+use std::time::Duration;
+
+use ptwl_link::cop::{RejectReason, Stage};
+use ptwl_link::ground::GroundNotice;
+use ptwl_link::profile::LinkProfile;
+use ptwl_link_zenoh::router::Talker;
+use ptwl_link_zenoh::{GroundHandle, Router, RouterSettings, TransportConfig};
+use ptwl_tests::link_harness::{
+    Collector, Flight, all_final, assert_no_body_twice, console, eventually, ground, link_configs,
+    rwe, synced,
+};
+use ptwl_tests::zenoh_tap::free_tcp_port;
+use ptwl_tests::{ScratchDir, workspace_root};
+
+/// The emulated one-way delay at each console: long enough that the
+/// window matters, short enough for the suite.
+const DELAY_S: f64 = 0.5;
+
+/// A shipped `config/zenoh/` file with its example endpoints replaced
+/// (`tcp/127.0.0.1:7447` → `ports[0]` …), written into `dir`.
+fn zenoh_file(dir: &ScratchDir, name: &str, ports: &[(u16, u16)]) -> PathBuf {
+    let shipped = workspace_root().join("config/zenoh").join(name);
+    let mut text =
+        std::fs::read_to_string(&shipped).unwrap_or_else(|e| panic!("{}: {e}", shipped.display()));
+    for (example, port) in ports {
+        let from = format!("tcp/127.0.0.1:{example}");
+        assert!(text.contains(&from), "{name} names {from}");
+        text = text.replace(&from, &format!("tcp/127.0.0.1:{port}"));
+    }
+    let path = dir.path().join(name);
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+/// Flight of `robot` dialling the router at `port` (listening nowhere).
+fn flight_via(dir: &ScratchDir, robot: &str, port: u16) -> TransportConfig {
+    TransportConfig {
+        robot: robot.into(),
+        listen: vec![],
+        connect: vec![],
+        one_way_delay_s: 0.0,
+        multicast_scouting: false,
+        zenoh_config: Some(zenoh_file(dir, "flight-via-router.json5", &[(7447, port)])),
+    }
+}
+
+/// A console of `robot` dialling the router at `port`.
+fn console_via(dir: &ScratchDir, robot: &str, port: u16) -> TransportConfig {
+    TransportConfig {
+        robot: robot.into(),
+        listen: vec![],
+        connect: vec![],
+        one_way_delay_s: 0.0,
+        multicast_scouting: false,
+        zenoh_config: Some(zenoh_file(dir, "console-via-router.json5", &[(7447, port)])),
+    }
+}
+
+async fn router(config: PathBuf) -> Router {
+    Router::start(&RouterSettings {
+        config_file: Some(config),
+        ..RouterSettings::default()
+    })
+    .await
+    .unwrap_or_else(|e| panic!("router: {e}"))
+}
+
+fn robot(name: &str) -> String {
+    format!("{name}-{}", std::process::id())
+}
+
+/// The router forwarded frames of `robot`'s flight and of `console`.
+fn assert_heard(r: &Router, robot: &str, console: &str) {
+    let traffic = r.traffic();
+    let flight = Talker::Flight {
+        robot: robot.into(),
+    };
+    let console = Talker::Console {
+        robot: robot.into(),
+        console: console.into(),
+    };
+    for who in [flight, console] {
+        assert!(
+            traffic.get(&who).is_some_and(|&n| n > 0),
+            "{who} through the router: {traffic:?}"
+        );
+    }
+}
+
+async fn started(f: &Flight) -> usize {
+    f.rig.log().started.len()
+}
+
+/// Every command of `g` completed and flight started exactly `n`, in
+/// order, each with its own body.
+async fn assert_exactly_once_in_order(g: &GroundHandle, f: &Flight, n: usize) {
+    let stages = g
+        .with(|l, _| {
+            l.sender()
+                .entries()
+                .map(|e| e.stage.clone())
+                .collect::<Vec<_>>()
+        })
+        .await
+        .unwrap();
+    assert_eq!(stages.len(), n);
+    for (i, s) in stages.iter().enumerate() {
+        assert!(matches!(s, Stage::Completed(_)), "command {i}: {s}");
+    }
+    let log = f.rig.log();
+    let seqs: Vec<u64> = log.started.iter().map(|s| s.id.seq).collect();
+    assert_eq!(
+        seqs,
+        (1..=n as u64).collect::<Vec<u64>>(),
+        "exactly once, in order"
+    );
+    for (i, s) in log.started.iter().enumerate() {
+        assert_eq!(s.command, rwe(0.2, i), "command {i}'s body");
+    }
+    assert_no_body_twice(&log.started);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn commands_pass_a_router_exactly_once_in_order_across_its_restart_mid_queue() {
+    let dir = ScratchDir::new("routed");
+    let port = free_tcp_port();
+    let router_file = zenoh_file(&dir, "router.json5", &[(7447, port)]);
+    let r = router(router_file.clone()).await;
+    let profile = LinkProfile::fixed_delay(DELAY_S);
+    let (fcfg, gcfg) = link_configs(&profile, Some("ops-1"), |c| {
+        c.window = 8;
+        c.max_flight_queue = 8;
+    });
+    let id = robot("routed");
+    let flight = Flight::start(&flight_via(&dir, &id, port), fcfg).await;
+    let g = ground(&console_via(&dir, &id, port), "ops-1", gcfg, &profile, 3).await;
+    let seen = Collector::spawn(&g);
+    eventually(60.0, "console and flight meet at the router", async || {
+        synced(&g).await
+    })
+    .await;
+    assert_heard(&r, &id, "ops-1");
+
+    let n = 40;
+    for i in 0..n {
+        g.enqueue_with_expiry(rwe(0.2, i), 3600.0).await.unwrap();
+    }
+    eventually(120.0, "some commands ran before the restart", async || {
+        started(&flight).await >= 10
+    })
+    .await;
+    r.close().await.unwrap();
+    // Everything went through the router: without it the console loses
+    // flight (the heartbeats stop), though neither dialled the other.
+    eventually(30.0, "the console noticed the router gone", async || {
+        seen.seen().notices.contains(&GroundNotice::LinkLost)
+    })
+    .await;
+    let during = started(&flight).await;
+    assert!(
+        during < n,
+        "the outage came mid-queue ({during} of {n} started)"
+    );
+    let r = router(router_file).await;
+    eventually(240.0, "every command reached a final stage", async || {
+        all_final(&g).await
+    })
+    .await;
+    assert!(
+        seen.seen().notices.contains(&GroundNotice::LinkRestored),
+        "the link came back through the new router"
+    );
+    assert_exactly_once_in_order(&g, &flight, n).await;
+    g.shutdown().await.unwrap();
+    flight.stop().await;
+    r.close().await.unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn two_robots_on_one_router_keep_their_commands_telemetry_and_authority_apart() {
+    let dir = ScratchDir::new("two-robots");
+    let port = free_tcp_port();
+    let r = router(zenoh_file(&dir, "router.json5", &[(7447, port)])).await;
+    let profile = LinkProfile::fixed_delay(DELAY_S);
+    let (a_id, b_id) = (robot("arm-a"), robot("arm-b"));
+    // Authority is per robot: ops-1 holds arm A, ops-2 holds arm B.
+    let (fa, ga_cfg) = link_configs(&profile, Some("ops-1"), |_| {});
+    let (fb, _) = link_configs(&profile, Some("ops-2"), |_| {});
+    let flight_a = Flight::start(&flight_via(&dir, &a_id, port), fa).await;
+    let flight_b = Flight::start(&flight_via(&dir, &b_id, port), fb).await;
+    // ops-1 commands A and, from a second session, watches B.
+    let on_a = ground(
+        &console_via(&dir, &a_id, port),
+        "ops-1",
+        ga_cfg.clone(),
+        &profile,
+        5,
+    )
+    .await;
+    let on_b = ground(
+        &console_via(&dir, &b_id, port),
+        "ops-1",
+        ga_cfg,
+        &profile,
+        6,
+    )
+    .await;
+    let seen_a = Collector::spawn(&on_a);
+    let seen_b = Collector::spawn(&on_b);
+    eventually(
+        60.0,
+        "both consoles in sync through the router",
+        async || synced(&on_a).await && synced(&on_b).await,
+    )
+    .await;
+
+    let n = 10;
+    for i in 0..n {
+        on_a.enqueue_with_expiry(rwe(0.2, i), 3600.0).await.unwrap();
+    }
+    let refused = on_b
+        .enqueue_with_expiry(rwe(0.2, 99), 3600.0)
+        .await
+        .unwrap();
+    eventually(120.0, "A's commands completed", async || {
+        all_final(&on_a).await
+    })
+    .await;
+    eventually(60.0, "the command to B was answered", async || {
+        on_b.stage(refused)
+            .await
+            .unwrap()
+            .is_some_and(|s| s.is_final())
+    })
+    .await;
+    assert_exactly_once_in_order(&on_a, &flight_a, n).await;
+    assert!(
+        flight_b.rig.log().started.is_empty(),
+        "nothing meant for A, nor the refused command, ran on B: {:?}",
+        flight_b.rig.log().started
+    );
+    assert_eq!(
+        on_b.stage(refused).await.unwrap(),
+        Some(Stage::Rejected(RejectReason::NotAuthority {
+            holder: Some(console("ops-2"))
+        })),
+        "ops-1 holds A's authority, not B's"
+    );
+    // The router saw each robot's flight and ops-1 on both, nobody else.
+    assert_heard(&r, &a_id, "ops-1");
+    assert_heard(&r, &b_id, "ops-1");
+    let talkers: Vec<Talker> = r.traffic().into_keys().collect();
+    assert_eq!(talkers.len(), 4, "{talkers:?}");
+    // Each console hears its own robot's telemetry.
+    tokio::time::sleep(Duration::from_secs(2)).await;
+    assert!(!seen_a.seen().telemetry.is_empty(), "A's telemetry");
+    assert!(!seen_b.seen().telemetry.is_empty(), "B's telemetry");
+    on_a.shutdown().await.unwrap();
+    on_b.shutdown().await.unwrap();
+    flight_a.stop().await;
+    flight_b.stop().await;
+    r.close().await.unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn two_routers_bridge_a_ground_and_a_flight_segment() {
+    let dir = ScratchDir::new("bridge");
+    let (consoles, bridge, on_board) = (free_tcp_port(), free_tcp_port(), free_tcp_port());
+    let ground_router = router(zenoh_file(
+        &dir,
+        "ground-segment-router.json5",
+        &[(7447, consoles), (7450, bridge)],
+    ))
+    .await;
+    let flight_router = router(zenoh_file(
+        &dir,
+        "flight-segment-router.json5",
+        &[(7449, on_board), (7450, bridge)],
+    ))
+    .await;
+    let profile = LinkProfile::fixed_delay(DELAY_S);
+    let (fcfg, gcfg) = link_configs(&profile, Some("ops-1"), |_| {});
+    let id = robot("bridged");
+    let flight = Flight::start(&flight_via(&dir, &id, on_board), fcfg).await;
+    let g = ground(
+        &console_via(&dir, &id, consoles),
+        "ops-1",
+        gcfg,
+        &profile,
+        7,
+    )
+    .await;
+    eventually(
+        60.0,
+        "the segments bridged and the console in sync",
+        async || synced(&g).await && ground_router.neighbours().await.routers.len() == 1,
+    )
+    .await;
+    let n = 20;
+    for i in 0..n {
+        g.enqueue_with_expiry(rwe(0.2, i), 3600.0).await.unwrap();
+    }
+    eventually(120.0, "every command reached a final stage", async || {
+        all_final(&g).await
+    })
+    .await;
+    assert_exactly_once_in_order(&g, &flight, n).await;
+    // Every frame crossed both routers.
+    assert_heard(&ground_router, &id, "ops-1");
+    assert_heard(&flight_router, &id, "ops-1");
+    g.shutdown().await.unwrap();
+    flight.stop().await;
+    flight_router.close().await.unwrap();
+    ground_router.close().await.unwrap();
+}
