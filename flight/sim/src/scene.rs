@@ -509,13 +509,24 @@ pub struct SceneSource<'a> {
 }
 
 impl SceneSource<'_> {
+    /// An error about `key` of this file at the line it is written on (or
+    /// its table's): for the checks a builder makes after parsing, on the
+    /// cell it draws.
+    pub fn error_at(&self, key: &str, message: impl Into<String>) -> ConfigError {
+        let message = message.into();
+        match parse_toml_spanned::<serde::de::IgnoredAny>(self.text, self.origin) {
+            Ok((_, map)) => map.error(key, message),
+            Err(_) => ConfigError::about_file(self.origin, format!("{key}: {message}")),
+        }
+    }
+
     /// Dispatches on the text's `kind`, draws what `sampling` says with
     /// `seed` and builds the model; `name` names the scene in reports.
     pub fn load(&self, name: &str) -> Result<LoadedScene, ConfigError> {
         // Located like every other error of the file: a missing `kind`
         // names the key, a syntax error its line.
-        let (kind, map) = parse_toml_spanned::<KindOnly>(self.text, self.origin)?;
-        super::scenes::build(&kind.kind, self, &map).map(|b| LoadedScene {
+        let (kind, _) = parse_toml_spanned::<KindOnly>(self.text, self.origin)?;
+        super::scenes::build(&kind.kind, self).map(|b| LoadedScene {
             name: name.to_owned(),
             description: b.description,
             start_joints: b.start_joints,

@@ -10,7 +10,7 @@
 
 use std::collections::BTreeMap;
 
-use ptwl_common::config::load::{ConfigError, SourceMap};
+use ptwl_common::config::load::ConfigError;
 use ptwl_common::spatial::Joints;
 
 use self::insertion::build_scene;
@@ -151,10 +151,10 @@ impl Metrics {
 }
 
 /// Builds a scene of `kind` from the file text; an unknown kind is
-/// reported at the `kind` line of `map` (the file's source map).
-pub fn build(kind: &str, src: &SceneSource<'_>, map: &SourceMap) -> Result<Built, ConfigError> {
+/// reported at the `kind` line.
+pub fn build(kind: &str, src: &SceneSource<'_>) -> Result<Built, ConfigError> {
     let Some(row) = find_kind(kind) else {
-        return Err(map.error(
+        return Err(src.error_at(
             "kind",
             format!(
                 "unknown scene kind {kind:?}; known kinds: {}",

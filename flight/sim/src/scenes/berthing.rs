@@ -266,9 +266,9 @@ pub fn build(src: &SceneSource<'_>) -> Result<Built, ConfigError> {
     let prepared = prepare::<Params>(src)?;
     let m = &prepared.file.misalignment;
     if m.position_mm[2] != 0.0 || m.rotation_deg[0] != 0.0 || m.rotation_deg[1] != 0.0 {
-        return Err(ConfigError::about_file(
-            src.origin,
-            "misalignment: berthing is planar: only position_mm[0], position_mm[1] and rotation_deg[2] may be non-zero",
+        return Err(src.error_at(
+            "misalignment",
+            "berthing is planar: only position_mm[0], position_mm[1] and rotation_deg[2] may be non-zero",
         ));
     }
     Ok(prepared.built(Box::new(Berthing::new(&prepared.params, &prepared.ctx))))

@@ -275,7 +275,7 @@ impl Validate for Params {
 pub fn build(src: &SceneSource<'_>) -> Result<Built, ConfigError> {
     let prepared = prepare::<Params>(src)?;
     let door = Door::new(&prepared.params, &prepared.ctx)
-        .map_err(|e| ConfigError::about_file(src.origin, format!("params.hinge_offset_mm: {e}")))?;
+        .map_err(|e| src.error_at("params.hinge_offset_mm", e.to_string()))?;
     Ok(prepared.built(Box::new(door)))
 }
 

@@ -322,10 +322,10 @@ pub fn build(src: &SceneSource<'_>) -> Result<Built, ConfigError> {
         ),
     };
     if lateral > limit || m.rotation_deg.iter().any(|r| r.abs() > 1.0) {
-        return Err(ConfigError::about_file(
-            src.origin,
+        return Err(src.error_at(
+            "misalignment",
             format!(
-                "misalignment: lateral offsets up to {lateral:.2} mm exceed {why}, {limit:.2} mm, or a rotation bound exceeds 1°"
+                "lateral offsets up to {lateral:.2} mm exceed {why}, {limit:.2} mm, or a rotation bound exceeds 1°"
             ),
         ));
     }
