@@ -224,6 +224,20 @@ impl Collector {
     }
 }
 
+/// Flight started queued commands 1..=`n` exactly once each, in order,
+/// the `i`-th with the body `body(i)`.
+pub fn assert_started_in_order(started: &[Started], n: usize, body: impl Fn(usize) -> Command) {
+    let seqs: Vec<u64> = started.iter().map(|s| s.id.seq).collect();
+    assert_eq!(
+        seqs,
+        (1..=n as u64).collect::<Vec<u64>>(),
+        "exactly once, in order"
+    );
+    for (i, s) in started.iter().enumerate() {
+        assert_eq!(s.command, body(i), "command {i}'s body");
+    }
+}
+
 /// No command id and no body was started twice.
 pub fn assert_no_body_twice(started: &[Started]) {
     let mut ids = BTreeSet::new();

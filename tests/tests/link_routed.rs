@@ -17,8 +17,8 @@ use ptwl_link::profile::LinkProfile;
 use ptwl_link_zenoh::router::Talker;
 use ptwl_link_zenoh::{GroundHandle, Router, RouterSettings, TransportConfig};
 use ptwl_tests::link_harness::{
-    Collector, Flight, all_final, assert_no_body_twice, console, eventually, ground, link_configs,
-    rwe, synced,
+    Collector, Flight, all_final, assert_no_body_twice, assert_started_in_order, console,
+    eventually, ground, link_configs, rwe, synced,
 };
 use ptwl_tests::zenoh_tap::free_tcp_port;
 use ptwl_tests::{ScratchDir, workspace_root};
@@ -119,15 +119,7 @@ async fn assert_exactly_once_in_order(g: &GroundHandle, f: &Flight, n: usize) {
         assert!(matches!(s, Stage::Completed(_)), "command {i}: {s}");
     }
     let log = f.rig.log();
-    let seqs: Vec<u64> = log.started.iter().map(|s| s.id.seq).collect();
-    assert_eq!(
-        seqs,
-        (1..=n as u64).collect::<Vec<u64>>(),
-        "exactly once, in order"
-    );
-    for (i, s) in log.started.iter().enumerate() {
-        assert_eq!(s.command, rwe(0.2, i), "command {i}'s body");
-    }
+    assert_started_in_order(&log.started, n, |i| rwe(0.2, i));
     assert_no_body_twice(&log.started);
 }
 

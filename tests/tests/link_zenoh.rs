@@ -26,8 +26,8 @@ use ptwl_link::sender::{Origin, SenderNotice, Ticket};
 use ptwl_link::status::LinkHealth;
 use ptwl_link_zenoh::{GroundHandle, TransportConfig};
 use ptwl_tests::link_harness::{
-    Collector, Flight, all_final, assert_no_body_twice, auth, console, eventually, ground, heard,
-    link_configs, preset, rwe, synced,
+    Collector, Flight, all_final, assert_no_body_twice, assert_started_in_order, auth, console,
+    eventually, ground, heard, link_configs, preset, rwe, synced,
 };
 use ptwl_tests::workspace_root;
 use ptwl_tests::zenoh_tap::{Tap, free_tcp_port};
@@ -81,15 +81,7 @@ async fn two_hundred_commands_exactly_once_in_order_through_2s_delay_20pc_loss_a
     .await;
 
     let log = flight.rig.log();
-    let seqs: Vec<u64> = log.started.iter().map(|s| s.id.seq).collect();
-    assert_eq!(
-        seqs,
-        (1..=n as u64).collect::<Vec<u64>>(),
-        "exactly once, in order"
-    );
-    for (i, s) in log.started.iter().enumerate() {
-        assert_eq!(s.command, rwe(0.02, i), "command {i}'s body");
-    }
+    assert_started_in_order(&log.started, n, |i| rwe(0.02, i));
     for (i, t) in tickets.iter().enumerate() {
         let (stage, history) = g
             .with({
