@@ -222,12 +222,21 @@ impl<'de, In: Frame, Of: Frame> Deserialize<'de> for Pose<In, Of> {
         if r.position_m.iter().any(|v| !v.is_finite()) {
             return Err(serde::de::Error::custom("position_m must be finite"));
         }
-        Ok(Self::new(
-            Vector3::from(r.position_m),
-            UnitQuaternion::from_quaternion(q),
-        ))
+        // A quaternion written by us is unit to within rounding; dividing it
+        // by its norm again would move its last bits, and a pose read back
+        // (from a recording, from the link) must equal the one written.
+        let rotation = if (n - 1.0).abs() <= UNIT_NORM_ULPS * f64::EPSILON {
+            UnitQuaternion::new_unchecked(q)
+        } else {
+            UnitQuaternion::from_quaternion(q)
+        };
+        Ok(Self::new(Vector3::from(r.position_m), rotation))
     }
 }
+
+/// How far (in units of `f64::EPSILON`) a deserialized quaternion's norm may
+/// be from 1 and still be taken as it is: normalising leaves it this close.
+const UNIT_NORM_ULPS: f64 = 4.0;
 
 /// A wrench (force in N, torque in N·m) expressed in frame `F`'s axes.
 ///
@@ -804,5 +813,39 @@ mod tests {
         assert!(back.distance_to(&p) < 1e-12 && back.angle_to(&p) < 1e-9);
         let bad = r#"{"position_m":[0,0,0],"quaternion_wxyz":[2,0,0,0]}"#;
         assert!(serde_json::from_str::<Pose<Base, Port>>(bad).is_err());
+    }
+
+    #[test]
+    fn a_pose_read_back_is_bit_for_bit_the_one_written() {
+        // Found by the replay test: renormalising on read moved the last
+        // bit of some quaternions, so a replayed exit pose differed from
+        // the live one. Sweep many rotations, each twice through JSON.
+        let mut mismatches = Vec::new();
+        for i in 0..20_000u32 {
+            let a = f64::from(i);
+            let p: Pose<Base, Port> = Pose::new(
+                Vector3::new(0.3 + 1e-5 * a, -0.1, 0.4),
+                UnitQuaternion::from_euler_angles(0.37 * a, -0.011 * a, 0.5 + 0.003 * a),
+            );
+            let once: Pose<Base, Port> =
+                serde_json::from_str(&serde_json::to_string(&p).unwrap()).unwrap();
+            let twice: Pose<Base, Port> =
+                serde_json::from_str(&serde_json::to_string(&once).unwrap()).unwrap();
+            if once != p || twice != once {
+                mismatches.push(i);
+            }
+        }
+        assert!(
+            mismatches.is_empty(),
+            "{} poses changed: {:?}",
+            mismatches.len(),
+            &mismatches[..mismatches.len().min(5)]
+        );
+        // A quaternion only roughly unit is still normalised.
+        let rough = r#"{"position_m":[0,0,0],"quaternion_wxyz":[1.0000002,0,0,0]}"#;
+        let q = serde_json::from_str::<Pose<Base, Port>>(rough)
+            .unwrap()
+            .rotation();
+        assert_eq!(q.w, 1.0);
     }
 }

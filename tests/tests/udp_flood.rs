@@ -19,7 +19,9 @@ use std::time::{Duration, Instant};
 
 use ptwl_common::command::{Command, ExitReason};
 use ptwl_common::language::{LanguageContext, parse_line};
+use ptwl_control::controller::Refusal;
 use ptwl_control::egm_endpoint::EndpointEvent;
+use ptwl_control::wrench::WrenchFault;
 use ptwl_flight::embedded::{SimFlightOptions, SimulatedFlight};
 use ptwl_flight::io::egm_server::EgmEvent;
 use ptwl_flight::recording::RecordTo;
@@ -105,6 +107,29 @@ fn wait_for(flight: &SimulatedFlight, what: &str, want: impl Fn(&EgmEvent) -> bo
     }
 }
 
+/// Sends `tare` until the control loop has a wrench sample to tare on.
+fn tare_once_the_wrench_is_up(flight: &SimulatedFlight, ctx: &LanguageContext) {
+    let deadline = Instant::now() + Duration::from_secs(30);
+    loop {
+        let command = parse_line("tare", ctx).unwrap().unwrap();
+        let id = flight.runtime.commands().send(command).unwrap();
+        let EgmEvent::CommandResult { result, .. } = wait_for(
+            flight,
+            "tare",
+            |e| matches!(e, EgmEvent::CommandResult { id: i, .. } if *i == id),
+        ) else {
+            unreachable!()
+        };
+        match result {
+            Ok(_) => return,
+            Err(Refusal::Wrench(WrenchFault::NoData)) if Instant::now() < deadline => {
+                thread::sleep(Duration::from_millis(20))
+            }
+            Err(e) => panic!("tare before the flood: {e:?}"),
+        }
+    }
+}
+
 #[test]
 fn control_goes_on_through_a_flood_of_garbage_at_the_egm_and_net_ft_ports_and_it_is_counted() {
     let flight = SimulatedFlight::start(&SimFlightOptions {
@@ -125,6 +150,11 @@ fn control_goes_on_through_a_flood_of_garbage_at_the_egm_and_net_ft_ports_and_it
     wait_for(&flight, "the EGM session", |e| {
         matches!(e, EgmEvent::Session(EndpointEvent::SessionStarted { .. }))
     });
+
+    // The wrench stream starts a little after the EGM session: a tare
+    // before the first sample is refused with no data. Tare once it is up,
+    // so the flood below is judged on a loop that had wrench data.
+    tare_once_the_wrench_is_up(&flight, &ctx);
 
     let stop = Arc::new(AtomicBool::new(false));
     let sent = Arc::new([AtomicU64::new(0), AtomicU64::new(0)]);
