@@ -14,7 +14,9 @@
 //! - [`kinematics`]: `fk` and `ik`, JSON out.
 //! - [`check_config()`]: `check-config FILE`, the configuration summary.
 //! - [`keygen()`]: `keygen FILE`, a new link key.
+//! - [`certgen()`]: `certgen DIR`, the certificates of a mutual-TLS link.
 
+pub mod certgen;
 pub mod check_config;
 pub mod keygen;
 pub mod kinematics;
@@ -30,6 +32,7 @@ use ptwl_link::settings::FlightLinkSection;
 
 use crate::runtime::shutdown::ShutdownSignal;
 
+pub use self::certgen::{CertPlan, certgen};
 pub use self::check_config::check_config;
 pub use self::keygen::keygen;
 pub use self::kinematics::{IkTarget, fk, ik};
@@ -115,7 +118,7 @@ fn link_section(
     {
         tracing::warn!(
             endpoint = %endpoint,
-            "the command link listens on every interface in plain TCP: anyone who reaches the port can open a session (commands still need the key); name one interface or use a router (config/zenoh/) beyond a closed lab"
+            "the command link listens on every interface in plain TCP: anyone who reaches the port can open a session (commands still need the key); name one interface, or use TLS ([link.transport.tls], `ptwl-flight certgen`) beyond a closed lab"
         );
     }
     Ok(section)

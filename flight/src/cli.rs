@@ -33,7 +33,8 @@
 //!   real-robot mode serves the zenoh link (the executor takes its commands
 //!   on the EGM thread); `--sim` serves it only with `--link`.
 //!   `--link-listen ENDPOINT` overrides the listen endpoint; `--no-link`
-//!   runs without it. `keygen FILE` writes a new shared key.
+//!   runs without it. `keygen FILE` writes a new shared key; `certgen DIR`
+//!   the authority and certificates of a mutual-TLS link.
 //! - Recording: either run mode records the session (MCAP) as
 //!   `[recording]` says, on by default into `recordings/`; `--record DIR`
 //!   records into DIR, `--no-record` not at all.
@@ -124,6 +125,10 @@ enum Command {
         /// Where to write the key.
         file: PathBuf,
     },
+    /// Write the certificates of a mutual-TLS link into a new folder DIR:
+    /// an authority (ca.pem, ca.key), flight's (flight.pem, flight.key)
+    /// and one per console (NAME.pem, NAME.key); never overwrites a file.
+    Certgen(CertgenArgs),
     /// Forward kinematics: the tool0 pose in base for six joint angles (degrees).
     #[command(allow_negative_numbers = true)]
     Fk(FkArgs),
@@ -137,6 +142,25 @@ enum Command {
         #[arg(value_name = "FILE")]
         file: PathBuf,
     },
+}
+
+// `certgen`'s folder and what to issue.
+#[derive(Debug, Args)]
+struct CertgenArgs {
+    /// The folder to write into (created if missing).
+    #[arg(value_name = "DIR")]
+    dir: PathBuf,
+    /// A name consoles dial flight by, DNS or IP (repeat for more)
+    /// [default: localhost and 127.0.0.1].
+    #[arg(long = "host", value_name = "NAME")]
+    hosts: Vec<String>,
+    /// A console to issue a certificate for, by its id (repeat for more)
+    /// [default: ops].
+    #[arg(long = "console", value_name = "NAME")]
+    consoles: Vec<String>,
+    /// How long the certificates are valid, days.
+    #[arg(long, default_value_t = 365)]
+    days: u32,
 }
 
 // `fk`'s six joint angles.
@@ -298,6 +322,23 @@ pub fn run(cli: Cli, out: &mut dyn Write) -> Result<(), AppError> {
         ),
         Some(Command::CheckConfig { file }) => app::check_config(&file, out),
         Some(Command::Keygen { file }) => app::keygen(&file, out),
+        Some(Command::Certgen(a)) => {
+            let default = app::CertPlan::default();
+            let plan = app::CertPlan {
+                flight_hosts: if a.hosts.is_empty() {
+                    default.flight_hosts
+                } else {
+                    a.hosts
+                },
+                consoles: if a.consoles.is_empty() {
+                    default.consoles
+                } else {
+                    a.consoles
+                },
+                days: a.days,
+            };
+            app::certgen(&a.dir, &plan, out)
+        }
         None => match (&cli.run.sim, &cli.run.config) {
             (Some(scene), _) => {
                 init_logging();

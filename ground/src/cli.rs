@@ -75,6 +75,11 @@ pub struct ConsoleArgs {
     /// A zenoh JSON5 configuration merged under the console's own settings.
     #[arg(long, value_name = "FILE")]
     pub zenoh_config: Option<PathBuf>,
+    /// Mutual TLS: the folder `ptwl-flight certgen` wrote, holding
+    /// `ca.pem` and this console's `NAME.pem` and `NAME.key` (NAME its
+    /// `--console`); flight's endpoint is then `tls/…`.
+    #[arg(long, value_name = "DIR")]
+    pub tls: Option<PathBuf>,
     /// The real link's one-way delay, seconds (zenoh's timeouts grow with it).
     #[arg(long, value_name = "S", default_value_t = 0.0)]
     pub delay: f64,
@@ -249,10 +254,15 @@ pub struct RunArgs {
     /// Link presets file.
     #[arg(long, value_name = "FILE", default_value = "config/links.toml")]
     pub links: PathBuf,
-    /// A zenoh JSON5 configuration (routers, TLS, access control) merged
+    /// A zenoh JSON5 configuration (routers, access control) merged
     /// under the console's own settings.
     #[arg(long, value_name = "FILE")]
     pub zenoh_config: Option<PathBuf>,
+    /// Mutual TLS: the folder `ptwl-flight certgen` wrote, holding
+    /// `ca.pem` and this console's `NAME.pem` and `NAME.key` (NAME its
+    /// `--console`); flight's endpoint is then `tls/…`.
+    #[arg(long, value_name = "DIR")]
+    pub tls: Option<PathBuf>,
     /// The real link's one-way delay, seconds (zenoh's timeouts grow with it).
     #[arg(long, value_name = "S", default_value_t = 0.0)]
     pub delay: f64,

@@ -38,6 +38,7 @@ use ptwl_link::envelope::ConsoleId;
 use ptwl_link::ground::{GroundLink, GroundLinkConfig};
 use ptwl_link::profile::{LinkPresets, LinkProfile};
 use ptwl_link::sender::Ticket;
+use ptwl_link::settings::TlsFiles;
 use ptwl_link::status::LinkHealth;
 use ptwl_link_zenoh::{
     EmulationConfig, GroundHandle, GroundSettings, GroundUpdate, TransportConfig,
@@ -243,6 +244,7 @@ fn prepare(args: &RunArgs) -> Result<Prepared, String> {
         delay: args.delay,
         seed: args.seed,
         zenoh_config: args.zenoh_config.as_deref(),
+        tls: args.tls.as_deref(),
     })?;
     Ok(Prepared {
         lines,
@@ -272,6 +274,8 @@ pub(crate) struct Dial<'a> {
     pub seed: u64,
     /// Extra zenoh configuration.
     pub zenoh_config: Option<&'a Path>,
+    /// A `certgen` folder: mutual TLS with this console's certificate.
+    pub tls: Option<&'a Path>,
 }
 
 /// The driver settings and authenticator for `dial`; the error says which
@@ -291,6 +295,7 @@ pub(crate) fn dial_settings(dial: &Dial<'_>) -> Result<(GroundSettings, Authenti
         connect: vec![dial.connect.to_owned()],
         one_way_delay_s: dial.delay,
         zenoh_config: dial.zenoh_config.map(Path::to_path_buf),
+        tls: dial.tls.map(|dir| TlsFiles::in_dir(dir, dial.console)),
         ..TransportConfig::default()
     };
     let mut link = GroundLinkConfig::default();

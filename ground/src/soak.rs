@@ -586,6 +586,7 @@ impl Soak<'_> {
             delay: 0.0,
             seed: self.args.seed.wrapping_add(u64::from(self.incarnations)),
             zenoh_config: None,
+            tls: None,
         })?;
         // A soak restarts its console within a second: the session number
         // must still grow.

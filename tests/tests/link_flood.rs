@@ -90,6 +90,7 @@ async fn a_third_session_flooding_the_links_keys_is_counted_and_summarised_while
         one_way_delay_s: 0.1,
         multicast_scouting: false,
         zenoh_config: None,
+        tls: None,
     };
     let limit = SecurityLimit {
         interval_s: 2.0,

@@ -133,14 +133,7 @@ impl LinkKey {
             path: path.to_path_buf(),
             source,
         };
-        let mut options = std::fs::OpenOptions::new();
-        options.write(true).create_new(true);
-        #[cfg(unix)]
-        {
-            use std::os::unix::fs::OpenOptionsExt;
-            options.mode(0o600);
-        }
-        let mut file = options.open(path).map_err(io)?;
+        let mut file = create_secret_file(path).map_err(io)?;
         writeln!(file, "{}", key.to_hex()).map_err(io)?;
         file.sync_all().map_err(io)?;
         Ok(key)
@@ -155,6 +148,19 @@ impl LinkKey {
         block[..Self::LEN].copy_from_slice(&self.0);
         HmacSha256::new(&block)
     }
+}
+
+/// Creates a new file for a secret (a link key, a TLS private key):
+/// never over an existing one, and readable by its owner only on Unix.
+pub fn create_secret_file(path: &Path) -> std::io::Result<std::fs::File> {
+    let mut options = std::fs::OpenOptions::new();
+    options.write(true).create_new(true);
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::OpenOptionsExt;
+        options.mode(0o600);
+    }
+    options.open(path)
 }
 
 fn hex_digit(c: u8) -> Option<u8> {

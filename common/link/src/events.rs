@@ -335,6 +335,16 @@ impl EventLog {
         self.events.front().map_or(self.next_seq, |e| e.seq)
     }
 
+    /// The events numbered above `seq` still held, oldest first, found
+    /// without walking the ones before.
+    pub fn after(&self, seq: u64) -> impl Iterator<Item = &Event> {
+        let skip = seq.saturating_add(1).saturating_sub(self.first_available());
+        let skip = usize::try_from(skip)
+            .unwrap_or(usize::MAX)
+            .min(self.events.len());
+        self.events.range(skip..)
+    }
+
     /// Up to `max` events from `from` on.
     pub fn range_from(&self, from: u64, max: usize) -> Vec<Event> {
         self.events
@@ -565,6 +575,21 @@ mod tests {
         inbox.on_batch(t, &batch(&log, log.range_from(1, 32), None));
         assert!(inbox.drain().is_empty());
         assert!(inbox.poll(t.plus(100.0)).is_none());
+    }
+
+    #[test]
+    fn after_gives_the_newer_events_still_held() {
+        let mut log = EventLog::new(3);
+        let t = LinkTime::from_secs(0.0);
+        let seqs = |log: &EventLog, after| log.after(after).map(|e| e.seq).collect::<Vec<_>>();
+        assert!(seqs(&log, 0).is_empty());
+        for i in 1..=6 {
+            log.push(t, note(i));
+        }
+        assert_eq!(seqs(&log, 0), [4, 5, 6], "evicted ones are gone");
+        assert_eq!(seqs(&log, 4), [5, 6]);
+        assert!(seqs(&log, 6).is_empty());
+        assert!(seqs(&log, u64::MAX).is_empty());
     }
 
     #[test]

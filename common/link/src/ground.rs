@@ -55,6 +55,9 @@ pub enum GroundNotice {
     LinkLost,
     /// Traffic from flight again.
     LinkRestored,
+    /// Flight has not been heard since the start, and a look at its
+    /// endpoint tells why (nothing listens; it speaks TLS).
+    Unreachable(String),
 }
 
 /// One line for an operator's log.
@@ -102,6 +105,7 @@ impl std::fmt::Display for GroundNotice {
             }
             GroundNotice::LinkLost => f.write_str("link to flight lost"),
             GroundNotice::LinkRestored => f.write_str("link to flight restored"),
+            GroundNotice::Unreachable(why) => write!(f, "flight not reached: {why}"),
         }
     }
 }

@@ -456,7 +456,11 @@ impl CommandSender {
     fn flight_restarted(&mut self, now: LinkTime, from: FlightEpoch, to: FlightEpoch) {
         let mut failed = 0;
         for e in self.entries.values_mut() {
-            let unknown = e.transmissions > 0 && (!e.stage.is_final() || e.local_final);
+            // Flight had it: this run sent it, or an earlier run did and
+            // this one learned it from flight's queue. The new flight knows
+            // neither, so no outcome will ever come for either.
+            let sent = e.transmissions > 0 || e.origin == Origin::Inherited;
+            let unknown = sent && (!e.stage.is_final() || e.local_final);
             if unknown && !e.stage.is_final() {
                 e.set(
                     now,
@@ -1156,5 +1160,64 @@ mod tests {
             SenderInput::Status(&status(3, vec![])),
         );
         assert_eq!(s.acked_next(), 0);
+    }
+
+    #[test]
+    fn a_flight_restart_fails_what_an_earlier_console_run_left_accepted() {
+        // Found by the hour-long soak: a console restarted, inherited the
+        // commands flight held, then flight was killed; the inherited
+        // commands stayed "accepted" for ever, as nothing had been sent.
+        let mut s = sender(2);
+        let t = LinkTime::from_secs(0.0);
+        let Sync::Unsynced { nonce, .. } = s.sync else {
+            panic!("a new sender is unsynced")
+        };
+        let held = |seq| CommandId {
+            session: SessionId(6),
+            lane: Lane::Queued,
+            seq,
+        };
+        let queue = [(1, Stage::Executing), (2, Stage::Accepted)]
+            .into_iter()
+            .map(|(seq, stage)| QueueEntry {
+                console: console("ops-1"),
+                id: held(seq),
+                name: "rwe".into(),
+                stage,
+            })
+            .collect();
+        s.handle(
+            t,
+            SenderInput::Resync(&ResyncResponse {
+                console: console("ops-1"),
+                session: SessionId(7),
+                nonce,
+                flight_epoch: E,
+                next_expected: 1,
+                queue,
+                discarded: Vec::new(),
+                authority: Default::default(),
+                last_event_seq: 0,
+                sent_at: t,
+            }),
+        );
+        let tickets: Vec<Ticket> = (1..=2).map(|n| s.ticket_of(held(n)).unwrap()).collect();
+        assert_eq!(s.entry(tickets[1]).unwrap().stage, Stage::Accepted);
+        s.handle(
+            LinkTime::from_secs(5.0),
+            SenderInput::Epoch(FlightEpoch(60)),
+        );
+        for t in tickets {
+            let stage = &s.entry(t).unwrap().stage;
+            assert!(
+                matches!(stage, Stage::Failed(m) if m.contains("restarted")),
+                "{stage:?}"
+            );
+        }
+        assert!(s.drain_notices().contains(&SenderNotice::FlightRestarted {
+            from: E,
+            to: FlightEpoch(60),
+            failed: 2
+        }));
     }
 }

@@ -64,8 +64,116 @@ pub struct TransportConfig {
     /// Multicast scouting; off, since both ends know their endpoints.
     pub multicast_scouting: bool,
     /// A zenoh JSON5 configuration merged under these settings (routers,
-    /// TLS, access control); in `flight.toml`, relative to that file.
+    /// access control, anything else zenoh offers); in `flight.toml`,
+    /// relative to that file.
     pub zenoh_config: Option<PathBuf>,
+    /// TLS with mutual authentication (`[link.transport.tls]`): when given,
+    /// every endpoint is `tls/…` and a peer must show a certificate signed
+    /// by `ca`. In `flight.toml`, paths are relative to that file.
+    pub tls: Option<TlsFiles>,
+}
+
+/// The three PEM files of one end of a TLS link, as `ptwl-flight certgen`
+/// writes them: the authority both ends trust, and this end's certificate
+/// and private key.
+///
+/// Both ends check the other (mutual TLS): flight refuses a console whose
+/// certificate the authority did not sign, and a console refuses a flight
+/// whose certificate does not name the host it dialled.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TlsFiles {
+    /// The certificate authority (PEM) whose signature a peer must show.
+    pub ca: PathBuf,
+    /// This end's certificate (PEM), signed by `ca`.
+    pub certificate: PathBuf,
+    /// This end's private key (PEM). Keep it readable by this program only.
+    pub private_key: PathBuf,
+}
+
+impl TlsFiles {
+    /// The authority file in a `certgen` folder.
+    pub const CA_FILE: &'static str = "ca.pem";
+
+    /// The files `certgen` wrote into `dir` for the end called `name`
+    /// (`flight`, or a console's id): `ca.pem`, `NAME.pem`, `NAME.key`.
+    pub fn in_dir(dir: &Path, name: &str) -> Self {
+        Self {
+            ca: dir.join(Self::CA_FILE),
+            certificate: dir.join(format!("{name}.pem")),
+            private_key: dir.join(format!("{name}.key")),
+        }
+    }
+
+    /// The same files with relative paths taken from `dir`.
+    pub fn relative_to(&self, dir: &Path) -> Self {
+        Self {
+            ca: dir.join(&self.ca),
+            certificate: dir.join(&self.certificate),
+            private_key: dir.join(&self.private_key),
+        }
+    }
+
+    /// Each file with the key that names it, for checks and messages.
+    pub fn named(&self) -> [(&'static str, &Path); 3] {
+        [
+            ("ca", &self.ca),
+            ("certificate", &self.certificate),
+            ("private_key", &self.private_key),
+        ]
+    }
+}
+
+impl Validate for TlsFiles {
+    fn validate(&self) -> Result<(), Invalid> {
+        for (key, path) in self.named() {
+            if path.as_os_str().is_empty() {
+                return Err(Invalid::new(key, "must name a PEM file"));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Endpoints of TLS, as zenoh names them.
+const TLS_PROTOCOL: &str = "tls";
+
+fn protocol(endpoint: &str) -> &str {
+    endpoint.split_once('/').map_or("", |(p, _)| p)
+}
+
+/// With TLS configured, each endpoint of `list` (`key` in the file) must
+/// be a TLS one (a plain listener beside it would let a peer in without a
+/// certificate; a plain dial would skip TLS); `files_only` checks only
+/// that a TLS endpoint has its files from somewhere: `tls` or the zenoh
+/// file.
+fn check_tls_endpoints(
+    cfg: &TransportConfig,
+    key: &str,
+    list: &[String],
+    files_only: bool,
+) -> Result<(), Invalid> {
+    for (i, e) in list.iter().enumerate() {
+        let tls = protocol(e) == TLS_PROTOCOL;
+        if cfg.tls.is_some() && !tls && !files_only {
+            return Err(Invalid::new(
+                format!("{key}[{i}]"),
+                format!(
+                    "{e:?}: TLS is on ([link.transport.tls], or --tls), so every endpoint is TLS: write tls/{}",
+                    e.split_once('/').map_or(e.as_str(), |(_, a)| a)
+                ),
+            ));
+        }
+        if tls && cfg.tls.is_none() && cfg.zenoh_config.is_none() {
+            return Err(Invalid::new(
+                format!("{key}[{i}]"),
+                format!(
+                    "{e:?}: a TLS endpoint needs [link.transport.tls] (ca, certificate, private_key; `ptwl-flight certgen DIR` writes them)"
+                ),
+            ));
+        }
+    }
+    Ok(())
 }
 
 impl Default for TransportConfig {
@@ -77,6 +185,7 @@ impl Default for TransportConfig {
             one_way_delay_s: 2.0,
             multicast_scouting: false,
             zenoh_config: None,
+            tls: None,
         }
     }
 }
@@ -85,6 +194,11 @@ impl TransportConfig {
     /// The robot id, checked.
     pub fn robot_id(&self) -> Result<RobotId, InvalidRobotId> {
         RobotId::new(self.robot.clone())
+    }
+
+    /// With TLS on, every endpoint a console dials is a TLS one.
+    pub fn check_dial_tls(&self) -> Result<(), Invalid> {
+        check_tls_endpoints(self, "connect", &self.connect, false)
     }
 }
 
@@ -123,6 +237,16 @@ impl Validate for TransportConfig {
         RobotId::new(self.robot.clone()).map_err(|e| Invalid::new("robot", e.to_string()))?;
         check_endpoints("listen", &self.listen)?;
         check_endpoints("connect", &self.connect)?;
+        if let Some(tls) = &self.tls {
+            tls.validate().map_err(|e| e.under("tls"))?;
+        }
+        // Flight listens, ground dials, and both read these settings: the
+        // listeners are checked here (a flight.toml is refused at its
+        // line), the dialled endpoints when a console opens its session
+        // ([`TransportConfig::check_dial_tls`]), since flight's file keeps
+        // the lab default for `connect`, which it never dials.
+        check_tls_endpoints(self, "listen", &self.listen, false)?;
+        check_tls_endpoints(self, "connect", &self.connect, true)?;
         check_range("one_way_delay_s", self.one_way_delay_s, 0.0, 3600.0)
     }
 }
@@ -338,5 +462,46 @@ mod tests {
         )
         .unwrap();
         assert!(s.transport.listen.is_empty());
+    }
+
+    #[test]
+    fn tls_files_make_every_endpoint_tls_and_are_resolved_against_the_config() {
+        let text = "key_file = \"k\"\n[transport]\nlisten = [\"tls/127.0.0.1:7447\"]\n[transport.tls]\nca = \"certs/ca.pem\"\ncertificate = \"certs/flight.pem\"\nprivate_key = \"certs/flight.key\"\n";
+        let s = parse(text).unwrap();
+        let tls = s
+            .transport
+            .tls
+            .as_ref()
+            .unwrap()
+            .relative_to(Path::new("/etc/ptwl"));
+        assert_eq!(
+            tls,
+            TlsFiles::in_dir(Path::new("/etc/ptwl/certs"), "flight")
+        );
+        // A plain endpoint beside TLS would let a peer in without a certificate.
+        let e = parse(&text.replace("tls/127", "tcp/127")).unwrap_err();
+        assert_eq!(e.key.as_deref(), Some("transport.listen[0]"), "{e}");
+        assert!(e.message.contains("write tls/127.0.0.1:7447"), "{e}");
+        // Flight never dials, so its file's lab default `connect` stands;
+        // a console dialling plain TCP with TLS on is refused at its open.
+        let mut dialler = s.transport.clone();
+        assert_eq!(dialler.connect, ["tcp/127.0.0.1:7447"]);
+        let e = dialler.check_dial_tls().unwrap_err();
+        assert_eq!(e.key, "connect[0]", "{e:?}");
+        dialler.connect = vec!["tls/flight.lab:7447".into()];
+        dialler.check_dial_tls().unwrap();
+        // A TLS endpoint with no files anywhere.
+        let e = parse("key_file = \"k\"\n[transport]\nconnect = [\"tls/flight.lab:7447\"]\n")
+            .unwrap_err();
+        assert_eq!(e.key.as_deref(), Some("transport.connect[0]"), "{e}");
+        assert!(e.message.contains("certgen"), "{e}");
+        let e = parse(&text.replace("ca = \"certs/ca.pem\"", "ca = \"\"")).unwrap_err();
+        assert_eq!(
+            (e.key.as_deref(), e.line),
+            (Some("transport.tls.ca"), Some(5)),
+            "{e}"
+        );
+        let e = parse(&text.replace("private_key", "key")).unwrap_err();
+        assert!(e.message.contains("unknown field"), "{e}");
     }
 }

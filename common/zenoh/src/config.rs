@@ -26,14 +26,18 @@
 //!
 //! The JSON5 file (`zenoh_config`) is read first and our keys are written
 //! over it, so it can add anything we do not set: routers to connect to,
-//! TLS (needs zenoh's `transport_tls` feature, not in the lean build),
 //! access control, interfaces. Where it sets a timeout *longer* than ours
 //! its value stands; a shorter one is raised to ours (a file cannot make
 //! the link fail to open). Endpoint lists given in our section replace the
 //! file's; left empty, the file's lists stand.
+//!
+//! TLS is ours to set (`tls`): always mutual, from the files `ptwl-flight
+//! certgen` writes (see [`mutual_tls`]).
+
+use std::path::Path;
 
 use ptwl_common::config::Validate;
-
+use ptwl_link::settings::TlsFiles;
 use zenoh::Config;
 
 use crate::error::TransportError;
@@ -155,6 +159,8 @@ pub fn session_config(cfg: &TransportConfig, role: Role) -> Result<Config, Trans
             }
         }
         Role::Ground => {
+            cfg.check_dial_tls()
+                .map_err(|e| TransportError::Config(e.to_string()))?;
             if !cfg.connect.is_empty() {
                 set(&mut config, "connect/endpoints", &json_list(&cfg.connect))?;
             }
@@ -170,8 +176,43 @@ pub fn session_config(cfg: &TransportConfig, role: Role) -> Result<Config, Trans
         "false"
     };
     set(&mut config, "scouting/multicast/enabled", multicast)?;
+    if let Some(tls) = &cfg.tls {
+        mutual_tls(&mut config, tls)?;
+    }
     raise_timeouts(&mut config, cfg.one_way_delay_s)?;
     Ok(config)
+}
+
+/// Mutual TLS from one end's three files: this end shows its certificate
+/// whether it listens or dials, trusts only `ca`, and a dialler checks
+/// that the listener's certificate names the host it dialled.
+///
+/// Each file is opened here, so a missing or unreadable one is reported
+/// with its key before zenoh tries (zenoh would only say that a listener
+/// or dialler could not be made).
+fn mutual_tls(config: &mut Config, tls: &TlsFiles) -> Result<(), TransportError> {
+    let path_of = |key: &str, path: &Path| -> Result<String, TransportError> {
+        std::fs::File::open(path)
+            .map_err(|e| TransportError::Config(format!("tls.{key} {}: {e}", path.display())))?;
+        path.to_str().map(|p| format!("{p:?}")).ok_or_else(|| {
+            TransportError::Config(format!("tls.{key} {}: not UTF-8", path.display()))
+        })
+    };
+    let ca = path_of("ca", &tls.ca)?;
+    let certificate = path_of("certificate", &tls.certificate)?;
+    let key = path_of("private_key", &tls.private_key)?;
+    for (name, value) in [
+        ("root_ca_certificate", ca.as_str()),
+        ("listen_certificate", certificate.as_str()),
+        ("listen_private_key", key.as_str()),
+        ("connect_certificate", certificate.as_str()),
+        ("connect_private_key", key.as_str()),
+        ("enable_mtls", "true"),
+        ("verify_name_on_connect", "true"),
+    ] {
+        set(config, &format!("transport/link/tls/{name}"), value)?;
+    }
+    Ok(())
 }
 
 /// Sets every exchange timeout and the lease to at least what a link of

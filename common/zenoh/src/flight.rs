@@ -326,6 +326,8 @@ struct FlightCore {
     exec_open: bool,
     credit: bool,
     health: Option<LinkHealth>,
+    /// The last event [`FlightCore::log_security`] looked at.
+    logged_seq: u64,
 }
 
 type Job = Box<dyn FnOnce(&mut FlightCore, LinkTime) + Send>;
@@ -336,6 +338,32 @@ enum Request {
 }
 
 impl FlightCore {
+    /// Writes the security side of flight's event log into flight's own
+    /// log (consoles get it as events; whoever runs flight gets it here):
+    /// refused frames and commands, authority changes, consoles coming,
+    /// going and resynchronising. Floods are already summarised by the
+    /// event log's limiter, so this log cannot be buried either.
+    fn log_security(&mut self) {
+        for e in self.link.events().after(self.logged_seq) {
+            match &e.kind {
+                EventKind::FrameRejected { .. }
+                | EventKind::ReplayRejected { .. }
+                | EventKind::RejectionsSummarised { .. }
+                | EventKind::CommandRejected { .. } => {
+                    tracing::warn!(target: "ptwl::security", event = e.seq, "{}", e.kind);
+                }
+                EventKind::AuthorityChanged { .. }
+                | EventKind::ConsoleResynced { .. }
+                | EventKind::ConsoleLinkLost { .. }
+                | EventKind::ConsoleLinkRestored { .. } => {
+                    tracing::info!(target: "ptwl::security", event = e.seq, "{}", e.kind);
+                }
+                _ => {}
+            }
+        }
+        self.logged_seq = self.link.events().last_seq();
+    }
+
     fn on_executor_message(&mut self, now: LinkTime, m: FromExecutor) {
         match m {
             FromExecutor::Ready => self.credit = true,
@@ -428,6 +456,7 @@ impl FlightCore {
             let ch = Channel::of_frame(o.kind, &o.bytes);
             self.wire.send(self.keys.downlink(&o.to, ch), ch, o.bytes);
         }
+        self.log_security();
         let mut wake = earliest(self.link.next_deadline(now), self.legs.next_due());
         if !self.exec_backlog.is_empty() {
             wake = earliest(wake, Some(now.plus(RETRY_S)));
@@ -549,6 +578,7 @@ impl FlightHandle {
             exec_open: true,
             credit: false,
             health: None,
+            logged_seq: 0,
         };
         let (tx, rx) = mpsc::channel(256);
         tokio::spawn(run(core, rx, inbound, from_exec, tm));

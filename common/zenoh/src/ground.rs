@@ -10,6 +10,7 @@
 //! (on every change of health or blackout, and once a second).
 
 use std::collections::HashMap;
+use std::time::Duration;
 
 use tokio::sync::{broadcast, mpsc, oneshot};
 
@@ -18,6 +19,7 @@ use crate::config::{Role, TransportConfig, session_config};
 use crate::emulation::{EmulationConfig, LegStats, Legs};
 use crate::error::TransportError;
 use crate::keys::{Channel, Keys};
+use crate::probe;
 use crate::wire::{Wire, WireStats};
 use ptwl_common::command::Command;
 use ptwl_link::auth::Authenticator;
@@ -217,6 +219,35 @@ async fn run(
     }
 }
 
+/// A console that has heard nothing from flight this long after its start
+/// looks at flight's endpoints ([`crate::probe`]), seconds; the link's
+/// delays are added.
+const PROBE_AFTER_S: f64 = 5.0;
+
+/// Once, after `wait`: if flight was never heard, says what a look at each
+/// endpoint found, as a notice and in the log. Holds the driver only
+/// weakly, so a console that quits first is not kept.
+async fn look_when_silent(tx: mpsc::WeakSender<Request>, endpoints: Vec<String>, wait: Duration) {
+    tokio::time::sleep(wait).await;
+    let Some(tx) = tx.upgrade() else { return };
+    let (reply, heard) = oneshot::channel();
+    let ask: Job = Box::new(move |core, now| {
+        let _ = reply.send(core.link.link_status(now).health != LinkHealth::NeverHeard);
+    });
+    if tx.send(Request::Job(ask)).await.is_err() || heard.await.unwrap_or(true) {
+        return;
+    }
+    for e in endpoints {
+        if let Some(why) = probe::diagnose(&e).await {
+            tracing::warn!("{why}");
+            let tell: Job = Box::new(move |core, _| {
+                core.publish(GroundUpdate::Notice(GroundNotice::Unreachable(why)));
+            });
+            let _ = tx.send(Request::Job(tell)).await;
+        }
+    }
+}
+
 /// A console's handle on its link driver. Clones share the driver; the
 /// driver stops at [`shutdown`](Self::shutdown) or when every clone is
 /// dropped.
@@ -275,6 +306,18 @@ impl GroundHandle {
         };
         let (tx, rx) = mpsc::channel(256);
         tokio::spawn(run(core, rx, inbound));
+        let wait = PROBE_AFTER_S
+            + 4.0 * settings.transport.one_way_delay_s
+            + 4.0
+                * settings
+                    .emulation
+                    .as_ref()
+                    .map_or(0.0, |e| e.profile.delay_s);
+        tokio::spawn(look_when_silent(
+            tx.downgrade(),
+            settings.transport.connect.clone(),
+            Duration::from_secs_f64(wait),
+        ));
         Ok(GroundHandle {
             tx,
             updates,

@@ -114,6 +114,7 @@
 //! - `wire` (private): the session as a non-blocking byte pipe.
 //! - [`ground`]: the console's driver and handle.
 //! - [`flight`]: flight's driver, handle and executor port.
+//! - [`probe`]: why a console hears nothing (nothing listens; TLS there).
 
 pub mod clock;
 pub mod config;
@@ -122,6 +123,7 @@ pub mod error;
 pub mod flight;
 pub mod ground;
 pub mod keys;
+pub mod probe;
 pub mod router;
 mod wire;
 

@@ -201,8 +201,10 @@ impl LinkService {
             .build()
             .map_err(LinkStartError::Runtime)?;
         let mut transport = section.transport.clone();
-        // Like every path in flight.toml, the zenoh file is relative to it.
+        // Like every path in flight.toml, the zenoh and TLS files are
+        // relative to it.
         transport.zenoh_config = transport.zenoh_config.map(|p| config_dir.join(p));
+        transport.tls = transport.tls.map(|t| t.relative_to(config_dir));
         let protocol = section
             .resolved_protocol(config_dir)
             .map_err(LinkStartError::Preset)?;

@@ -848,7 +848,8 @@ impl App {
             GroundNotice::Authority(AuthorityNotice::Revoked { .. })
             | GroundNotice::LinkLost
             | GroundNotice::FrameRejected(_)
-            | GroundNotice::FlightUnauthenticated => Severity::Warn,
+            | GroundNotice::FlightUnauthenticated
+            | GroundNotice::Unreachable(_) => Severity::Warn,
             GroundNotice::Authority(AuthorityNotice::Refused(_)) => Severity::Warn,
             _ => Severity::Info,
         };

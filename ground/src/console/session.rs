@@ -99,6 +99,7 @@ impl Setup {
             delay: args.delay,
             seed: args.seed,
             zenoh_config: args.zenoh_config.as_deref(),
+            tls: args.tls.as_deref(),
         })?;
         let mut cfg = AppConfig::load(&args.flight_config, &args.console, &robot, &connect)
             .map_err(|e| format!("flight configuration: {e}"))?;
@@ -148,6 +149,7 @@ impl Setup {
             link: Some(link.to_owned()),
             links: root.join("config/links.toml"),
             zenoh_config: None,
+            tls: None,
             delay: 0.0,
             seed: 1,
             flight_config: root.join("config/flight.toml"),

@@ -413,11 +413,19 @@ impl Ledger {
         ran && r.kind != CommandKind::Other && !self.started(r)
     }
 
+    /// A flight kill may have taken this command's start event with it:
+    /// the kill came after flight had the command and no later than
+    /// [`KILL_SHADOW_S`] after the soak saw it end. The soak may see an
+    /// ending late (a console restart's orphans are resolved only once the
+    /// next session is in sync, which a kill in between defers until the
+    /// restarted flight is up), so a kill before the ending as seen still
+    /// counts when flight already held the command.
     fn in_kill_shadow(&self, r: &Record) -> bool {
         let end = r.ended_at_s.unwrap_or(f64::NEG_INFINITY);
+        let held_from = r.received_at_s.map_or(end - 1.0, |t| t.min(end - 1.0));
         self.kills
             .iter()
-            .any(|k| *k >= end - 1.0 && *k - end < KILL_SHADOW_S)
+            .any(|k| *k >= held_from && *k - end < KILL_SHADOW_S)
     }
 
     fn is_lost(&self, r: &Record) -> bool {
@@ -619,6 +627,29 @@ mod tests {
         l.flight_killed(4.0);
         assert!(l.audit(20.0, 600.0, true).is_empty());
         assert_eq!(l.counts().unverified, 1);
+    }
+
+    #[test]
+    fn a_completion_seen_late_is_unverified_when_flight_was_killed_while_holding_it() {
+        // Found by the hour-long soak: a console restart's orphan was
+        // resolved only after a flight kill and restart, 12 s after the
+        // kill, though the old flight had completed it before dying.
+        let late = |kill: f64| {
+            let mut l = Ledger::new();
+            let i = l.queued(0.0, "ptwl z=1mm".into(), CommandKind::Behaviour);
+            l.stage(1.0, i, Some(id(1)), &Stage::Accepted);
+            l.flight_killed(kill);
+            l.stage(20.0, i, Some(id(1)), &completed());
+            l
+        };
+        let mut l = late(5.0);
+        assert!(l.audit(30.0, 600.0, true).is_empty());
+        assert_eq!((l.counts().unverified, l.counts().lost), (1, 0));
+        // A kill before flight had the command explains nothing.
+        let mut l = late(0.5);
+        let v = l.audit(30.0, 600.0, true);
+        assert_eq!(v.len(), 1, "{v:?}");
+        assert_eq!(v[0].invariant, "lost");
     }
 
     #[test]

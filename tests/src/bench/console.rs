@@ -156,6 +156,7 @@ fn console_against(
         link: Some("lab-2s".into()),
         links: config_dir.join("links.toml"),
         zenoh_config: None,
+        tls: None,
         delay: 0.0,
         seed: 1,
         flight_config: config_dir.join("flight.toml"),

@@ -1,7 +1,8 @@
 //! Link latency and telemetry over real zenoh on loopback.
 //!
 //! Flight's and ground's drivers run in this process over one zenoh
-//! session each (flight listens on a free loopback port, ground dials),
+//! session each (flight listens on a free loopback port and ground dials,
+//! in plain TCP or TLS; or both dial a zenoh router, [`Topology`]),
 //! with ground emulating a fixed one-way delay `D` and no loss. On flight's
 //! side a stand-in executor thread polls the executor port every 50 µs,
 //! completes each command at once, and offers a telemetry sample at 50 Hz
@@ -29,6 +30,7 @@
 
 use std::collections::HashMap;
 use std::net::TcpListener;
+use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
@@ -37,6 +39,8 @@ use super::Distribution;
 use nalgebra::{UnitQuaternion, Vector3, Vector6};
 use ptwl_common::command::{Command, ExitCondition, ExitReason, FlightTime};
 use ptwl_common::spatial::{Joints, Pose, Wrench};
+use ptwl_flight::app::CertPlan;
+use ptwl_flight::app::certgen::issue;
 use ptwl_link::ConsoleId;
 use ptwl_link::auth::{Authenticator, LinkKey};
 use ptwl_link::cop::{ExecutorReport, Stage};
@@ -44,11 +48,14 @@ use ptwl_link::envelope::CommandId;
 use ptwl_link::flight::FlightLinkConfig;
 use ptwl_link::ground::GroundLinkConfig;
 use ptwl_link::profile::LinkProfile;
+use ptwl_link::settings::TlsFiles;
 use ptwl_link::telemetry::{BehaviourProgress, ControlMode, Telemetry};
 use ptwl_link_zenoh::{
     Channel, EmulationConfig, FlightHandle, FlightSettings, GroundHandle, GroundSettings,
-    GroundUpdate, TransportConfig,
+    GroundUpdate, Router, RouterSettings, TransportConfig,
 };
+
+use crate::ScratchDir;
 
 fn done(at: FlightTime) -> ExitCondition {
     ExitCondition {
@@ -112,30 +119,141 @@ pub struct LinkFigures {
     pub heartbeat_bytes_per_s: f64,
 }
 
+/// How flight and the console meet, for comparing what each costs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Topology {
+    /// Console dials flight, plain TCP (the lab).
+    Direct,
+    /// Both are clients of a zenoh router between them.
+    Router,
+    /// Console dials flight over TLS with mutual authentication.
+    Tls,
+}
+
+impl Topology {
+    /// Every topology, the direct one first (the reference).
+    pub const ALL: [Topology; 3] = [Topology::Direct, Topology::Router, Topology::Tls];
+
+    /// A name for figures.
+    pub fn label(self) -> &'static str {
+        match self {
+            Topology::Direct => "direct",
+            Topology::Router => "via a router",
+            Topology::Tls => "over TLS",
+        }
+    }
+}
+
 /// Runs the link for `commands` commands, one every `interval`, across an
-/// emulated one-way delay of `delay_s`.
-pub fn measure(delay_s: f64, commands: usize, interval: Duration) -> Result<LinkFigures, String> {
+/// emulated one-way delay of `delay_s`, flight and console meeting as
+/// `topology` says.
+pub fn measure(
+    topology: Topology,
+    delay_s: f64,
+    commands: usize,
+    interval: Duration,
+) -> Result<LinkFigures, String> {
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
         .build()
         .map_err(|e| format!("tokio runtime: {e}"))?;
-    rt.block_on(run(delay_s, commands, interval))
+    rt.block_on(async {
+        let scratch = ScratchDir::new("bench-link");
+        let (flight, ground, router) = transports(topology, delay_s, scratch.path()).await?;
+        let figures = run(flight, ground, delay_s, commands, interval).await;
+        if let Some(r) = router {
+            r.close().await.map_err(|e| format!("router: {e}"))?;
+        }
+        figures
+    })
 }
 
-async fn run(delay_s: f64, commands: usize, interval: Duration) -> Result<LinkFigures, String> {
-    let port = TcpListener::bind("127.0.0.1:0")
+fn free_port() -> Result<u16, String> {
+    TcpListener::bind("127.0.0.1:0")
         .and_then(|l| l.local_addr())
-        .map_err(|e| format!("a free port: {e}"))?
-        .port();
-    let endpoint = format!("tcp/127.0.0.1:{port}");
-    let transport = TransportConfig {
+        .map(|a| a.port())
+        .map_err(|e| format!("a free port: {e}"))
+}
+
+/// Flight's and the console's transport for `topology`, and the router
+/// when there is one (files in `dir`).
+async fn transports(
+    topology: Topology,
+    delay_s: f64,
+    dir: &Path,
+) -> Result<(TransportConfig, TransportConfig, Option<Router>), String> {
+    let port = free_port()?;
+    let base = TransportConfig {
         robot: format!("bench-{}", std::process::id()),
-        listen: vec![endpoint.clone()],
-        connect: vec![endpoint],
         one_way_delay_s: delay_s,
         ..TransportConfig::default()
     };
+    let pair = |endpoint: String, flight_tls, console_tls| {
+        let flight = TransportConfig {
+            listen: vec![endpoint.clone()],
+            connect: Vec::new(),
+            tls: flight_tls,
+            ..base.clone()
+        };
+        let console = TransportConfig {
+            listen: Vec::new(),
+            connect: vec![endpoint],
+            tls: console_tls,
+            ..base.clone()
+        };
+        (flight, console)
+    };
+    match topology {
+        Topology::Direct => {
+            let (f, c) = pair(format!("tcp/127.0.0.1:{port}"), None, None);
+            Ok((f, c, None))
+        }
+        Topology::Tls => {
+            let plan = CertPlan {
+                consoles: vec!["bench".into()],
+                ..CertPlan::default()
+            };
+            issue(dir, &plan).map_err(|e| format!("certgen: {e}"))?;
+            let (f, c) = pair(
+                format!("tls/127.0.0.1:{port}"),
+                Some(TlsFiles::in_dir(dir, "flight")),
+                Some(TlsFiles::in_dir(dir, "bench")),
+            );
+            Ok((f, c, None))
+        }
+        Topology::Router => {
+            let endpoint = format!("tcp/127.0.0.1:{port}");
+            let router = Router::start(&RouterSettings {
+                listen: vec![endpoint.clone()],
+                ..RouterSettings::default()
+            })
+            .await
+            .map_err(|e| format!("router: {e}"))?;
+            let client = dir.join("client.json5");
+            std::fs::write(
+                &client,
+                format!("{{ mode: \"client\", connect: {{ endpoints: [\"{endpoint}\"] }} }}"),
+            )
+            .map_err(|e| format!("{}: {e}", client.display()))?;
+            let via = TransportConfig {
+                listen: Vec::new(),
+                connect: Vec::new(),
+                zenoh_config: Some(client),
+                ..base.clone()
+            };
+            Ok((via.clone(), via, Some(router)))
+        }
+    }
+}
+
+async fn run(
+    transport: TransportConfig,
+    console_transport: TransportConfig,
+    delay_s: f64,
+    commands: usize,
+    interval: Duration,
+) -> Result<LinkFigures, String> {
     let auth = Authenticator::keyed(LinkKey::from_bytes([9; 32]));
     let ops = ConsoleId::new("bench").map_err(|e| e.to_string())?;
     let mut fcfg = FlightLinkConfig {
@@ -164,7 +282,7 @@ async fn run(delay_s: f64, commands: usize, interval: Duration) -> Result<LinkFi
                 profile: LinkProfile::fixed_delay(delay_s),
                 seed: 1,
             }),
-            ..GroundSettings::new(transport, ops)
+            ..GroundSettings::new(console_transport, ops)
         },
         auth,
     )

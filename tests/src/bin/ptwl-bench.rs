@@ -173,71 +173,93 @@ fn run_section(section: &str, args: &Args, figures: &mut Vec<Figure>) -> Result<
             // The lab preset's delay: long enough that the emulator's
             // timer, not loopback, carries the delay, short enough for a
             // quick run; the figures are what the system adds beyond it.
+            // The same run measures the direct link (the reference), a
+            // zenoh router between the ends, and TLS.
             let delay_s = 0.5;
-            let l = link::measure(delay_s, 300, Duration::from_millis(100))?;
-            let ms = |d: &Distribution| d.line_ms();
-            let beyond = l.beyond_delay.ok_or("no command reached the executor")?;
-            let round = l.round_trip_beyond.ok_or("no command completed")?;
-            eprintln!("link: command beyond {delay_s} s delay: {}", ms(&beyond));
-            eprintln!("link: verification beyond 2×{delay_s} s: {}", ms(&round));
-            eprintln!(
-                "link: telemetry {:.2} samples/s of {:.0} offered, {:.1} frames/s, {:.0} B/s (heartbeats {:.0} B/s)",
-                l.samples_per_s,
-                l.offered_hz,
-                l.frames_per_s,
-                l.telemetry_bytes_per_s,
-                l.heartbeat_bytes_per_s
-            );
-            let g = "link";
-            figures.push(
-                Figure::new(g, "command beyond the delay p50", beyond.p50_us / 1e3, "ms")
-                    .against("configured one-way delay", delay_s * 1e3),
-            );
-            figures.push(
-                Figure::new(g, "command beyond the delay p99", beyond.p99_us / 1e3, "ms")
-                    .against("configured one-way delay", delay_s * 1e3),
-            );
-            figures.push(
-                Figure::new(
-                    g,
-                    "verification beyond 2·delay p50",
-                    round.p50_us / 1e3,
-                    "ms",
-                )
-                .against("configured round trip", 2e3 * delay_s),
-            );
-            figures.push(
-                Figure::new(
-                    g,
-                    "verification beyond 2·delay p99",
-                    round.p99_us / 1e3,
-                    "ms",
-                )
-                .against("configured round trip", 2e3 * delay_s),
-            );
-            figures.push(
-                Figure::new(g, "commands not completed", l.incomplete as f64, "")
-                    .goal(Goal::AtMost(0.0)),
-            );
-            figures.push(
-                Figure::new(
-                    g,
-                    "telemetry at the subscriber",
+            let mut direct_p50 = None;
+            for topology in link::Topology::ALL {
+                let l = link::measure(topology, delay_s, 300, Duration::from_millis(100))?;
+                let name = topology.label();
+                let ms = |d: &Distribution| d.line_ms();
+                let beyond = l.beyond_delay.ok_or("no command reached the executor")?;
+                let round = l.round_trip_beyond.ok_or("no command completed")?;
+                eprintln!(
+                    "link {name}: command beyond {delay_s} s delay: {}",
+                    ms(&beyond)
+                );
+                eprintln!(
+                    "link {name}: verification beyond 2×{delay_s} s: {}",
+                    ms(&round)
+                );
+                eprintln!(
+                    "link {name}: telemetry {:.2} samples/s of {:.0} offered, {:.1} frames/s, {:.0} B/s (heartbeats {:.0} B/s)",
                     l.samples_per_s,
-                    "samples/s",
-                )
-                .against("offered", l.offered_hz)
-                .goal(Goal::AtLeast(0.99 * l.offered_hz)),
-            );
-            figures.push(
-                Figure::new(
-                    g,
-                    "telemetry on the wire",
-                    l.telemetry_bytes_per_s / 1e3,
-                    "kB/s",
-                )
-                .goal(Goal::AtMost(4.0)),
-            );
+                    l.offered_hz,
+                    l.frames_per_s,
+                    l.telemetry_bytes_per_s,
+                    l.heartbeat_bytes_per_s
+                );
+                let group = match topology {
+                    link::Topology::Direct => "link".to_string(),
+                    other => format!("link {}", other.label()),
+                };
+                let g = group.as_str();
+                let mut p50 =
+                    Figure::new(g, "command beyond the delay p50", beyond.p50_us / 1e3, "ms");
+                p50 = match direct_p50 {
+                    Some(direct) => p50.against("direct link", direct),
+                    None => p50.against("configured one-way delay", delay_s * 1e3),
+                };
+                if topology == link::Topology::Direct {
+                    direct_p50 = Some(beyond.p50_us / 1e3);
+                }
+                figures.push(p50);
+                figures.push(
+                    Figure::new(g, "command beyond the delay p99", beyond.p99_us / 1e3, "ms")
+                        .against("configured one-way delay", delay_s * 1e3),
+                );
+                figures.push(
+                    Figure::new(
+                        g,
+                        "verification beyond 2·delay p50",
+                        round.p50_us / 1e3,
+                        "ms",
+                    )
+                    .against("configured round trip", 2e3 * delay_s),
+                );
+                figures.push(
+                    Figure::new(
+                        g,
+                        "verification beyond 2·delay p99",
+                        round.p99_us / 1e3,
+                        "ms",
+                    )
+                    .against("configured round trip", 2e3 * delay_s),
+                );
+                figures.push(
+                    Figure::new(g, "commands not completed", l.incomplete as f64, "")
+                        .goal(Goal::AtMost(0.0)),
+                );
+                figures.push(
+                    Figure::new(
+                        g,
+                        "telemetry at the subscriber",
+                        l.samples_per_s,
+                        "samples/s",
+                    )
+                    .against("offered", l.offered_hz)
+                    .goal(Goal::AtLeast(0.99 * l.offered_hz)),
+                );
+                figures.push(
+                    Figure::new(
+                        g,
+                        "telemetry on the wire",
+                        l.telemetry_bytes_per_s / 1e3,
+                        "kB/s",
+                    )
+                    .goal(Goal::AtMost(4.0)),
+                );
+            }
         }
         "console" => {
             let c = console::measure(&config_dir(), args.seconds)?;
