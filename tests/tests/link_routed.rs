@@ -3,14 +3,17 @@
 //! (`ptwl_link_zenoh::Router`, what `ptwl-ground router` runs), or at two
 //! routers bridging a ground and a flight segment. Every session is built
 //! from the shipped files of `config/zenoh/`, with their example ports
-//! swapped for free ones so tests side by side never meet.
+//! swapped for free ones so tests side by side never meet. One console
+//! session switches between two robots of one router (`robot NAME`).
 //!
 //! Real time on real sockets: every wait is a generous limit on a
 //! condition, never an assertion about speed.
 
 use std::path::PathBuf;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
+use ptwl_ground::cli::ConsoleArgs;
+use ptwl_ground::console::{App, Event, Session, Setup};
 use ptwl_link::cop::{RejectReason, Stage};
 use ptwl_link::ground::GroundNotice;
 use ptwl_link::profile::LinkProfile;
@@ -18,10 +21,11 @@ use ptwl_link_zenoh::router::Talker;
 use ptwl_link_zenoh::{GroundHandle, Router, RouterSettings, TransportConfig};
 use ptwl_tests::link_harness::{
     Collector, Flight, all_final, assert_no_body_twice, assert_started_in_order, console,
-    eventually, ground, link_configs, rwe, synced,
+    eventually, ground, link_configs, preset, rwe, synced,
 };
 use ptwl_tests::zenoh_tap::free_tcp_port;
 use ptwl_tests::{ScratchDir, workspace_root};
+use ratatui::crossterm::event::{KeyCode, KeyEvent, KeyModifiers};
 
 /// The emulated one-way delay at each console: long enough that the
 /// window matters, short enough for the suite.
@@ -317,4 +321,93 @@ async fn two_routers_bridge_a_ground_and_a_flight_segment() {
     flight.stop().await;
     flight_router.close().await.unwrap();
     ground_router.close().await.unwrap();
+}
+
+/// Types `line` on the console's command line and sends it.
+async fn command_line(s: &mut Session, line: &str) {
+    let key = |code| Event::Key(KeyEvent::new(code, KeyModifiers::NONE));
+    s.event(key(KeyCode::Char(':'))).await.unwrap();
+    for c in line.chars() {
+        s.event(key(KeyCode::Char(c))).await.unwrap();
+    }
+    s.event(key(KeyCode::Enter)).await.unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn one_console_switches_between_two_robots_without_restarting() {
+    let dir = ScratchDir::new("switch");
+    let port = free_tcp_port();
+    let r = router(zenoh_file(&dir, "router.json5", &[(7447, port)])).await;
+    let lan = preset("lan");
+    let (a_id, b_id) = (robot("switch-a"), robot("switch-b"));
+    let (fa, _) = link_configs(&lan, Some("ops-1"), |_| {});
+    let (fb, _) = link_configs(&lan, Some("ops-1"), |_| {});
+    let flight_a = Flight::start(&flight_via(&dir, &a_id, port), fa).await;
+    let flight_b = Flight::start(&flight_via(&dir, &b_id, port), fb).await;
+    let key = dir.path().join("link.key");
+    std::fs::write(&key, format!("{}\n", "42".repeat(32))).unwrap();
+    let root = workspace_root();
+    let args = ConsoleArgs {
+        demo: None,
+        scene_seed: 1,
+        connect: Some(format!("tcp/127.0.0.1:{port}")),
+        key: Some(key),
+        insecure_dev: false,
+        robot: a_id.clone(),
+        console: "ops-1".into(),
+        link: Some("lan".into()),
+        links: root.join("config/links.toml"),
+        zenoh_config: Some(zenoh_file(
+            &dir,
+            "console-via-router.json5",
+            &[(7447, port)],
+        )),
+        tls: None,
+        delay: 0.0,
+        seed: 1,
+        flight_config: root.join("config/flight.toml"),
+        confirm_move_mm: 100.0,
+        confirm_rotate_deg: 30.0,
+        confirm_stiffness: 1500.0,
+        record: None,
+        no_record: true,
+    };
+    let setup = Setup::new(&args, None).expect("a console setup");
+    let mut s = Session::start(setup)
+        .await
+        .expect("the console dials the router");
+    let soon = || Instant::now() + Duration::from_secs(60);
+    assert!(
+        s.run_until(soon(), |a| a.holds_authority()).await,
+        "authority on A"
+    );
+    command_line(&mut s, "rwe for=0.3s").await;
+    let done = |a: &App| a.queue().first().is_some_and(|q| q.stage.is_final());
+    assert!(s.run_until(soon(), done).await, "A's command ended");
+
+    // The same console, now on B: a fresh view, authority there, A left alone.
+    command_line(&mut s, &format!("robot {b_id}")).await;
+    let on_b = |a: &App| a.cfg.robot == b_id && a.holds_authority();
+    let reached = s.run_until(soon(), on_b).await;
+    let log: Vec<&str> = s.app.log.iter().map(|l| l.text.as_str()).collect();
+    assert!(reached, "authority on B: robot {}, log {log:#?}", s.app.cfg.robot);
+    assert!(s.app.queue().is_empty(), "B's view starts empty");
+    command_line(&mut s, "rwe for=0.4s").await;
+    assert!(s.run_until(soon(), done).await, "B's command ended");
+    assert!(matches!(s.app.queue()[0].stage, Stage::Completed(_)));
+    let ran = |f: &Flight| f.rig.log().started.len();
+    assert_eq!((ran(&flight_a), ran(&flight_b)), (1, 1), "one command each");
+    assert!(
+        s.app.log.iter().any(|l| l
+            .text
+            .contains(&format!("switched from robot {a_id} to {b_id}"))),
+        "the switch is in the log"
+    );
+    // A name that is no robot id is refused on the console, nothing sent.
+    command_line(&mut s, "robot Not/A/Robot").await;
+    assert_eq!(s.app.cfg.robot, b_id);
+    s.shutdown().await.unwrap();
+    flight_a.stop().await;
+    flight_b.stop().await;
+    r.close().await.unwrap();
 }

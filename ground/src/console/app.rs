@@ -28,6 +28,7 @@ use ptwl_link::envelope::ConsoleId;
 use ptwl_link::events::{Event as FlightEvent, EventKind};
 use ptwl_link::ground::{GroundNotice, ReceivedTelemetry, TelemetryAge};
 use ptwl_link::sender::Ticket;
+use ptwl_link::settings::RobotId;
 use ptwl_link::status::{LinkHealth, LinkStatus};
 use ptwl_link_zenoh::ground::StageUpdate;
 use ratatui::crossterm::event::{KeyCode, KeyEvent, KeyEventKind};
@@ -41,6 +42,9 @@ use super::wrench::{AXES, Alarm, History, Level, Limits, WINDOWS_S};
 
 /// The most log lines kept.
 const LOG_LEN: usize = 2000;
+
+/// The command-line word that switches robots (`robot NAME`).
+pub const ROBOT_WORD: &str = "robot";
 
 /// The tabs, in number-key order.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -318,6 +322,9 @@ pub enum Effect {
     SetLinkPreset(String),
     /// Start (`true`) or end an emulated blackout.
     SetBlackout(bool),
+    /// Leave this robot's link for the named robot's (same endpoint, key
+    /// and console name): `robot NAME` on the command line.
+    SwitchRobot(String),
     /// Leave.
     Quit,
 }
@@ -1168,6 +1175,12 @@ impl App {
                     self.mode = Mode::Browse;
                     return Vec::new();
                 }
+                if let Some(effects) = self.robot_line(&text) {
+                    self.cmdline.remember(&text);
+                    self.mode = Mode::Browse;
+                    self.completions.clear();
+                    return effects;
+                }
                 match parse_line(&text, &self.cfg.language) {
                     Ok(None) => {
                         self.mode = Mode::Browse;
@@ -1388,8 +1401,12 @@ impl App {
 
     // ----- sending --------------------------------------------------------------
 
-    /// Parses `text` as a command line and submits it.
+    /// Parses `text` as a command line and submits it. `robot NAME` is
+    /// the console's own: it switches robots rather than commanding one.
     fn submit_text(&mut self, text: &str) -> Vec<Effect> {
+        if let Some(effects) = self.robot_line(text) {
+            return effects;
+        }
         match parse_line(text, &self.cfg.language) {
             Ok(Some(c)) => self.submit(c, text.to_owned()),
             Ok(None) => Vec::new(),
@@ -1399,6 +1416,68 @@ impl App {
                 Vec::new()
             }
         }
+    }
+
+    /// `Some` when `text` is the console's own `robot NAME` line (not the
+    /// command language's), with what it does.
+    fn robot_line(&mut self, text: &str) -> Option<Vec<Effect>> {
+        let mut words = text.split_whitespace();
+        (words.next() == Some(ROBOT_WORD))
+            .then(|| self.switch_robot(words.next(), words.next().is_some()))
+    }
+
+    /// `robot NAME`: checked here, carried out by the session.
+    fn switch_robot(&mut self, name: Option<&str>, extra: bool) -> Vec<Effect> {
+        let name = match (name, extra) {
+            (Some(n), false) => n,
+            _ => {
+                self.say(
+                    format!("usage: {ROBOT_WORD} NAME (now on {})", self.cfg.robot),
+                    Severity::Error,
+                );
+                return Vec::new();
+            }
+        };
+        if let Err(e) = RobotId::new(name.to_owned()) {
+            self.say(format!("{ROBOT_WORD} {name}: {e}"), Severity::Error);
+            return Vec::new();
+        }
+        if self.cfg.demo.is_some() {
+            self.say("the demo runs one robot", Severity::Error);
+            return Vec::new();
+        }
+        if name == self.cfg.robot {
+            self.say(format!("already on robot {name}"), Severity::Info);
+            return Vec::new();
+        }
+        let open = self.queue().iter().filter(|q| !q.stage.is_final()).count();
+        if open > 0 {
+            self.log_line(
+                "console",
+                format!(
+                    "leaving robot {} with {open} command(s) open: flight runs them on, and they show again on coming back",
+                    self.cfg.robot
+                ),
+                Severity::Warn,
+            );
+        }
+        vec![Effect::SwitchRobot(name.to_owned())]
+    }
+
+    /// The console as it starts on another robot: this one's settings with
+    /// `robot`, an empty view, and the log carried over with a line saying
+    /// so.
+    pub fn on_robot(&self, robot: &str, now: LinkTime) -> App {
+        let mut cfg = self.cfg.clone();
+        cfg.robot = robot.to_owned();
+        let mut app = App::new(cfg, now);
+        app.log = self.log.clone();
+        app.log_line(
+            "console",
+            format!("switched from robot {} to {robot}", self.cfg.robot),
+            Severity::Info,
+        );
+        app
     }
 
     /// Why this console may not command now, if it may not.

@@ -185,6 +185,9 @@ pub struct Session {
     hidden: HashSet<Ticket>,
     /// Where every input from the link is recorded, when recording.
     recording: Option<ConsoleRecorder>,
+    /// What the link was started with, for starting it on another robot.
+    settings: GroundSettings,
+    auth: Authenticator,
 }
 
 impl Session {
@@ -192,7 +195,7 @@ impl Session {
     /// uncontested, as `run` does) and takes the first snapshot.
     pub async fn start(setup: Setup) -> Result<Session, TransportError> {
         let base = setup.settings.emulation.as_ref().map(|e| e.profile.clone());
-        let handle = GroundHandle::start(setup.settings, setup.auth).await?;
+        let handle = GroundHandle::start(setup.settings.clone(), setup.auth.clone()).await?;
         let started = handle.clock().now();
         let updates = handle.subscribe();
         let emulation = match (setup.emulated, base) {
@@ -212,6 +215,8 @@ impl Session {
             started,
             hidden: HashSet::new(),
             recording: None,
+            settings: setup.settings,
+            auth: setup.auth,
         };
         s.handle.take_authority(false).await?;
         s.snapshot().await?;
@@ -429,10 +434,46 @@ impl Session {
                         self.done(Done::Blackout(on));
                     }
                 }
+                Effect::SwitchRobot(robot) => self.switch_robot(&robot).await?,
                 Effect::Quit => {}
             }
         }
         Ok(())
+    }
+
+    /// Opens the link to `robot` (same endpoint, key and console), then
+    /// closes this one: the view starts afresh, the log goes on, authority
+    /// is asked for as at the start, and the emulated link stays as it is.
+    /// Commands left open on the old robot run on there; coming back
+    /// resynchronises and shows them again.
+    async fn switch_robot(&mut self, robot: &str) -> Result<(), TransportError> {
+        let mut settings = self.settings.clone();
+        settings.transport.robot = robot.to_owned();
+        settings.session = None;
+        let handle = match GroundHandle::start(settings.clone(), self.auth.clone()).await {
+            Ok(h) => h,
+            Err(e) => {
+                self.done(Done::Failed {
+                    what: format!("switching to robot {robot}"),
+                    error: e.to_string(),
+                });
+                return Ok(());
+            }
+        };
+        let old = std::mem::replace(&mut self.handle, handle);
+        self.updates = self.handle.subscribe();
+        let closed = old.shutdown().await;
+        let left = std::mem::replace(&mut self.settings, settings);
+        self.hidden.clear();
+        self.app = self.app.on_robot(robot, self.now());
+        if let Err(e) = closed {
+            self.done(Done::Failed {
+                what: format!("closing the link to robot {}", left.transport.robot),
+                error: e.to_string(),
+            });
+        }
+        self.apply_emulation().await?;
+        self.handle.take_authority(false).await
     }
 
     async fn apply_emulation(&mut self) -> Result<(), TransportError> {
