@@ -5,7 +5,7 @@
 //! ([`ConsoleArgs`]): `--demo [SCENE]` on the embedded flight + simulator,
 //! or `--connect ENDPOINT --key FILE` on a real flight.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use clap::{Args, Parser, Subcommand};
 
@@ -108,6 +108,43 @@ pub struct ConsoleArgs {
     /// Do not record the session (nor, in a demo, flight's side).
     #[arg(long, conflicts_with = "record")]
     pub no_record: bool,
+}
+
+impl ConsoleArgs {
+    /// A console `console` dialling `connect` with the key file `key`,
+    /// emulating the preset `link`, reading the flight configuration and
+    /// presets from `config_dir`, recording nothing, and otherwise as the
+    /// command line defaults it: for tests and tools that open a console
+    /// without a command line.
+    pub fn dialling(
+        config_dir: &Path,
+        connect: &str,
+        key: &Path,
+        console: &str,
+        link: &str,
+    ) -> Self {
+        Self {
+            demo: None,
+            scene_seed: 1,
+            connect: Some(connect.to_owned()),
+            key: Some(key.to_path_buf()),
+            insecure_dev: false,
+            robot: "irb120".into(),
+            console: console.to_owned(),
+            link: Some(link.to_owned()),
+            links: config_dir.join("links.toml"),
+            zenoh_config: None,
+            tls: None,
+            delay: 0.0,
+            seed: 1,
+            flight_config: config_dir.join("flight.toml"),
+            confirm_move_mm: 100.0,
+            confirm_rotate_deg: 30.0,
+            confirm_stiffness: 1500.0,
+            record: None,
+            no_record: true,
+        }
+    }
 }
 
 /// The subcommands.

@@ -346,31 +346,16 @@ async fn one_console_switches_between_two_robots_without_restarting() {
     let flight_b = Flight::start(&flight_via(&dir, &b_id, port), fb).await;
     let key = dir.path().join("link.key");
     std::fs::write(&key, format!("{}\n", "42".repeat(32))).unwrap();
-    let root = workspace_root();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let config = workspace_root().join("config");
     let args = ConsoleArgs {
-        demo: None,
-        scene_seed: 1,
-        connect: Some(format!("tcp/127.0.0.1:{port}")),
-        key: Some(key),
-        insecure_dev: false,
         robot: a_id.clone(),
-        console: "ops-1".into(),
-        link: Some("lan".into()),
-        links: root.join("config/links.toml"),
         zenoh_config: Some(zenoh_file(
             &dir,
             "console-via-router.json5",
             &[(7447, port)],
         )),
-        tls: None,
-        delay: 0.0,
-        seed: 1,
-        flight_config: root.join("config/flight.toml"),
-        confirm_move_mm: 100.0,
-        confirm_rotate_deg: 30.0,
-        confirm_stiffness: 1500.0,
-        record: None,
-        no_record: true,
+        ..ConsoleArgs::dialling(&config, &endpoint, &key, "ops-1", "lan")
     };
     let setup = Setup::new(&args, None).expect("a console setup");
     let mut s = Session::start(setup)
@@ -390,7 +375,11 @@ async fn one_console_switches_between_two_robots_without_restarting() {
     let on_b = |a: &App| a.cfg.robot == b_id && a.holds_authority();
     let reached = s.run_until(soon(), on_b).await;
     let log: Vec<&str> = s.app.log.iter().map(|l| l.text.as_str()).collect();
-    assert!(reached, "authority on B: robot {}, log {log:#?}", s.app.cfg.robot);
+    assert!(
+        reached,
+        "authority on B: robot {}, log {log:#?}",
+        s.app.cfg.robot
+    );
     assert!(s.app.queue().is_empty(), "B's view starts empty");
     command_line(&mut s, "rwe for=0.4s").await;
     assert!(s.run_until(soon(), done).await, "B's command ended");

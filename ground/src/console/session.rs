@@ -140,24 +140,10 @@ impl Setup {
     pub fn for_demo(root: &Path, demo: &Demo, console: &str, link: &str) -> Result<Setup, String> {
         let args = ConsoleArgs {
             demo: Some(demo.scene().to_owned()),
-            scene_seed: 1,
             connect: None,
             key: None,
-            insecure_dev: false,
             robot: demo.robot.clone(),
-            console: console.to_owned(),
-            link: Some(link.to_owned()),
-            links: root.join("config/links.toml"),
-            zenoh_config: None,
-            tls: None,
-            delay: 0.0,
-            seed: 1,
-            flight_config: root.join("config/flight.toml"),
-            confirm_move_mm: 100.0,
-            confirm_rotate_deg: 30.0,
-            confirm_stiffness: 1500.0,
-            record: None,
-            no_record: true,
+            ..ConsoleArgs::dialling(&root.join("config"), "", Path::new(""), console, link)
         };
         Setup::new(&args, Some(demo))
     }

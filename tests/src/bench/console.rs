@@ -15,7 +15,7 @@
 //!    telemetry, a queue).
 
 use std::io::{BufRead, BufReader, Write};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
@@ -146,25 +146,8 @@ fn console_against(
     };
     let (endpoint, robot, key) = (field("ENDPOINT")?, field("ROBOT")?, field("KEY")?);
     let args = ConsoleArgs {
-        demo: None,
-        scene_seed: 1,
-        connect: Some(endpoint),
-        key: Some(PathBuf::from(key)),
-        insecure_dev: false,
         robot,
-        console: "ops".into(),
-        link: Some("lab-2s".into()),
-        links: config_dir.join("links.toml"),
-        zenoh_config: None,
-        tls: None,
-        delay: 0.0,
-        seed: 1,
-        flight_config: config_dir.join("flight.toml"),
-        confirm_move_mm: 100.0,
-        confirm_rotate_deg: 30.0,
-        confirm_stiffness: 1500.0,
-        record: None,
-        no_record: true,
+        ..ConsoleArgs::dialling(config_dir, &endpoint, Path::new(&key), "ops", "lab-2s")
     };
     let setup = Setup::new(&args, None)?;
     let runtime = tokio::runtime::Builder::new_multi_thread()
