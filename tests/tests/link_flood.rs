@@ -287,3 +287,84 @@ async fn a_third_session_flooding_the_links_keys_is_counted_and_summarised_while
     let _ = rig.stop();
     flight.shutdown().await.unwrap();
 }
+
+/// Every console holds the shared key, so a frame sealed by console ops-2
+/// passes the seal wherever it is published; on ops-1's keys flight refuses
+/// it, says so in its event log (which reaches every console), and runs
+/// nothing of it.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_console_publishing_on_another_consoles_keys_is_refused_and_reported() {
+    use ptwl_tests::link_harness::{Collector, Flight, eventually, ground, link_configs, synced};
+
+    let endpoint = format!("tcp/127.0.0.1:{}", free_tcp_port());
+    let robot = format!("keys-{}", std::process::id());
+    let net = TransportConfig {
+        robot: robot.clone(),
+        listen: vec![endpoint.clone()],
+        connect: vec![endpoint.clone()],
+        one_way_delay_s: 0.0,
+        ..TransportConfig::default()
+    };
+    let profile = LinkProfile::fixed_delay(0.1);
+    let (fcfg, gcfg) = link_configs(&profile, Some("ops-1"), |_| {});
+    let flight = Flight::start(&net, fcfg).await;
+    let g = ground(&net, "ops-1", gcfg, &profile, 1).await;
+    let seen = Collector::spawn(&g);
+    eventually(60.0, "ops-1 in sync", async || synced(&g).await).await;
+
+    // ops-2's frames, sealed with the right key, on ops-1's keys.
+    let mallory = Tap::start(
+        &format!("tcp/127.0.0.1:{}", free_tcp_port()),
+        &endpoint,
+        &format!("ptwl/{robot}/nothing"),
+    )
+    .await;
+    let as_ops2 = Message::Command(CommandEnvelope {
+        console: console("ops-2"),
+        id: CommandId {
+            session: SessionId(1),
+            lane: Lane::Queued,
+            seq: 1,
+        },
+        flight_epoch: FlightEpoch(1),
+        created_at: LinkTime::from_secs(0.0),
+        expires_at: LinkTime::from_secs(1e12),
+        attempt: 1,
+        command: rwe(7.0),
+    });
+    let sealed = auth().seal(&as_ops2).unwrap();
+    let on_ops1 = format!("ptwl/{robot}/up/ops-1/cmd");
+    let refused = |kinds: &[EventKind]| {
+        kinds.iter().any(|k| {
+            matches!(k, EventKind::FrameRejected { claimed_console: Some(c), reason }
+                if *c == console("ops-2") && reason.contains("key expression of console ops-1"))
+        })
+    };
+    eventually(
+        30.0,
+        "flight refused ops-2's frame on ops-1's keys",
+        async || {
+            mallory.put(&on_ops1, sealed.clone()).await;
+            refused(&flight.events().await)
+        },
+    )
+    .await;
+    // The console was told, as a flight event.
+    eventually(30.0, "ops-1 was told", async || {
+        let told: Vec<EventKind> = seen.seen().events.iter().map(|e| e.kind.clone()).collect();
+        refused(&told)
+    })
+    .await;
+    assert!(
+        flight
+            .rig
+            .log()
+            .started
+            .iter()
+            .all(|s| s.command != rwe(7.0)),
+        "nothing of it ran"
+    );
+    mallory.close().await;
+    g.shutdown().await.unwrap();
+    flight.stop().await;
+}

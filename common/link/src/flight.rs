@@ -208,6 +208,21 @@ impl FlightLink {
     /// Call [`poll`](Self::poll) after it: the frame may have produced
     /// answers.
     pub fn handle(&mut self, now: LinkTime, bytes: &[u8]) {
+        self.take(now, bytes, None);
+    }
+
+    /// A frame that arrived on the uplink key expression of console `on`
+    /// (`ptwl/<robot>/up/<on>/…`): as [`handle`](Self::handle), and a frame
+    /// sealed by one console but published on another's keys is refused
+    /// and reported. Every console holds the shared key, so the seal alone
+    /// cannot stop one console speaking on another's keys; this does (a
+    /// console that also lies about its name in the sealed body is stopped
+    /// only by per-console identities, such as TLS certificates).
+    pub fn handle_on(&mut self, now: LinkTime, bytes: &[u8], on: &str) {
+        self.take(now, bytes, Some(on));
+    }
+
+    fn take(&mut self, now: LinkTime, bytes: &[u8], on: Option<&str>) {
         let message = match self.auth.open(bytes) {
             Ok(m) => m,
             Err(e) => return self.reject_frame(now, bytes, e.to_string()),
@@ -216,6 +231,14 @@ impl FlightLink {
             let reason = format!("{:?} frames go from flight to ground", message.kind());
             return self.reject_frame(now, bytes, reason);
         };
+        if let Some(on) = on
+            && on != console.as_str()
+        {
+            let reason = format!(
+                "sealed by console {console} but published on the key expression of console {on}"
+            );
+            return self.reject_frame(now, bytes, reason);
+        }
         self.peer(now, &console).monitor.on_frame(now);
         match message {
             Message::GroundHeartbeat(hb) => self.on_heartbeat(now, &console, &hb.times),
@@ -659,6 +682,46 @@ mod tests {
                 .is_none(),
             "forged frames prove nothing"
         );
+    }
+
+    #[test]
+    fn a_frame_on_another_consoles_keys_is_refused_and_reported() {
+        let key = LinkKey::from_bytes([1; 32]);
+        let mut f = FlightLink::new(
+            LinkTime::from_secs(0.0),
+            FlightEpoch(1),
+            Authenticator::keyed(key.clone()),
+            FlightLinkConfig::default(),
+        );
+        let hb = |seq| {
+            Authenticator::keyed(key.clone())
+                .seal(&Message::GroundHeartbeat(GroundHeartbeat {
+                    console: console("ops-2"),
+                    session: SessionId(1),
+                    times: HeartbeatTimes {
+                        seq,
+                        sent_at: LinkTime::from_secs(0.0),
+                        echo: None,
+                    },
+                }))
+                .unwrap()
+        };
+        let t = LinkTime::from_secs(1.0);
+        f.handle_on(t, &hb(1), "ops-1");
+        assert!(
+            matches!(&f.events().iter().last().unwrap().kind,
+                EventKind::FrameRejected { claimed_console: Some(c), reason }
+                if *c == console("ops-2") && reason.contains("key expression of console ops-1")),
+            "{:?}",
+            f.events().iter().last()
+        );
+        assert!(
+            f.console_status(t, &console("ops-2")).is_none(),
+            "refused frames prove nothing"
+        );
+        // On its own keys the same console is heard.
+        f.handle_on(t, &hb(2), "ops-2");
+        assert!(f.console_status(t, &console("ops-2")).is_some());
     }
 
     #[test]

@@ -37,7 +37,7 @@ use crate::config::{Role, TransportConfig, session_config};
 use crate::emulation::{EmulationConfig, LegStats, Legs};
 use crate::error::TransportError;
 use crate::keys::{Channel, Keys};
-use crate::wire::{Wire, WireStats};
+use crate::wire::{Received, Wire, WireStats};
 use ptwl_link::auth::Authenticator;
 use ptwl_link::clock::{LinkTime, earliest};
 use ptwl_link::cop::ExecutorReport;
@@ -318,7 +318,7 @@ impl ExecutorPort {
 struct FlightCore {
     clock: WallClock,
     link: FlightLink,
-    legs: Legs<Outgoing, Vec<u8>>,
+    legs: Legs<Outgoing, Received>,
     keys: Keys,
     wire: Wire,
     to_exec: mpsc::Sender<ToExecutor>,
@@ -424,8 +424,12 @@ impl FlightCore {
 
     fn turn(&mut self) -> LinkTime {
         let now = self.clock.now();
-        for b in self.legs.inbound.due(now) {
-            self.link.handle(now, &b);
+        for r in self.legs.inbound.due(now) {
+            // Flight subscribes to uplink keys only, so each names a console.
+            match self.keys.uplink_console(&r.key) {
+                Some(on) => self.link.handle_on(now, &r.bytes, on),
+                None => self.link.handle(now, &r.bytes),
+            }
         }
         self.flush_executor();
         if self.exec_open {
@@ -471,7 +475,7 @@ impl FlightCore {
 async fn run(
     mut core: FlightCore,
     mut requests: mpsc::Receiver<Request>,
-    mut inbound: mpsc::Receiver<Vec<u8>>,
+    mut inbound: mpsc::Receiver<Received>,
     mut from_exec: mpsc::Receiver<FromExecutor>,
     mut telemetry: mpsc::Receiver<Telemetry>,
 ) {

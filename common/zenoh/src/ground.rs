@@ -20,7 +20,7 @@ use crate::emulation::{EmulationConfig, LegStats, Legs};
 use crate::error::TransportError;
 use crate::keys::{Channel, Keys};
 use crate::probe;
-use crate::wire::{Wire, WireStats};
+use crate::wire::{Received, Wire, WireStats};
 use ptwl_common::command::Command;
 use ptwl_link::auth::Authenticator;
 use ptwl_link::clock::{LinkTime, earliest};
@@ -184,7 +184,7 @@ impl GroundCore {
 async fn run(
     mut core: GroundCore,
     mut requests: mpsc::Receiver<Request>,
-    mut inbound: mpsc::Receiver<Vec<u8>>,
+    mut inbound: mpsc::Receiver<Received>,
 ) {
     loop {
         let wake = core.turn();
@@ -208,9 +208,9 @@ async fn run(
             b = inbound.recv() => {
                 if let Some(b) = b {
                     let now = core.clock.now();
-                    core.legs.inbound.send(now, b);
+                    core.legs.inbound.send(now, b.bytes);
                     while let Ok(b) = inbound.try_recv() {
-                        core.legs.inbound.send(now, b);
+                        core.legs.inbound.send(now, b.bytes);
                     }
                 }
             }

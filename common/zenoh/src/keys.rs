@@ -174,6 +174,15 @@ impl Keys {
         format!("{}/up/*/*", self.prefix)
     }
 
+    /// The console whose uplink `key` is (`ptwl/<robot>/up/<console>/…`),
+    /// if it is one of this robot's uplink keys.
+    pub fn uplink_console<'k>(&self, key: &'k str) -> Option<&'k str> {
+        let rest = key
+            .strip_prefix(self.prefix.as_str())?
+            .strip_prefix("/up/")?;
+        rest.split('/').next().filter(|c| !c.is_empty())
+    }
+
     /// Where flight publishes a downlink frame of `channel` for `to`.
     /// `Destination::Flight` never occurs on the downlink; it maps to the
     /// broadcast key so nothing is lost if it did.
@@ -214,6 +223,21 @@ mod tests {
         }
         for bad in ["", "a/b", "a*", "$x", "**", "a b", &"r".repeat(65)] {
             assert!(RobotId::new(bad).is_err(), "{bad:?}");
+        }
+    }
+
+    #[test]
+    fn an_uplink_key_names_its_console_and_nothing_else_does() {
+        let keys = Keys::new(&RobotId::new("irb120").unwrap());
+        let up = keys.uplink(&console("ops-1"), Channel::Command);
+        assert_eq!(keys.uplink_console(&up), Some("ops-1"));
+        for not_up in [
+            keys.downlink(&Destination::Console(console("ops-1")), Channel::Command),
+            "ptwl/irb120b/up/ops-1/cmd".to_string(),
+            "ptwl/other/up/ops-1/cmd".to_string(),
+            "ptwl/irb120/up//cmd".to_string(),
+        ] {
+            assert_eq!(keys.uplink_console(&not_up), None, "{not_up}");
         }
     }
 

@@ -115,6 +115,14 @@ struct Frame {
     bytes: Vec<u8>,
 }
 
+/// A sample as it arrived: the key expression it was published on, and
+/// its bytes.
+#[derive(Clone, Debug)]
+pub(crate) struct Received {
+    pub(crate) key: String,
+    pub(crate) bytes: Vec<u8>,
+}
+
 /// An open session with its subscriptions and publisher task.
 pub(crate) struct Wire {
     session: Session,
@@ -130,7 +138,7 @@ impl Wire {
     pub(crate) async fn open(
         config: zenoh::Config,
         subscriptions: &[String],
-    ) -> Result<(Wire, mpsc::Receiver<Vec<u8>>), TransportError> {
+    ) -> Result<(Wire, mpsc::Receiver<Received>), TransportError> {
         let session = zenoh::open(config)
             .await
             .map_err(|e| TransportError::Zenoh(format!("opening the session: {e}")))?;
@@ -144,8 +152,11 @@ impl Wire {
                 .declare_subscriber(key.clone())
                 .callback(move |sample| {
                     c.received.fetch_add(1, Ordering::Relaxed);
-                    let bytes = sample.payload().to_bytes().into_owned();
-                    if tx.try_send(bytes).is_err() {
+                    let received = Received {
+                        key: sample.key_expr().as_str().to_owned(),
+                        bytes: sample.payload().to_bytes().into_owned(),
+                    };
+                    if tx.try_send(received).is_err() {
                         c.receive_dropped.fetch_add(1, Ordering::Relaxed);
                     }
                 })
