@@ -42,12 +42,10 @@ fn rwe(duration_s: f64) -> Command {
     Command::Behaviour(BehaviourCommand::Rwe(RweParams::all(duration_s)))
 }
 
-/// Frames no key of ours sealed: garbage of several shapes, and a command
-/// and a heartbeat sealed under another key.
-fn bad_frames() -> Vec<Vec<u8>> {
-    let theirs = Authenticator::keyed(LinkKey::from_bytes([0x13; 32]));
-    let cmd = Message::Command(CommandEnvelope {
-        console: console("ops-1"),
+/// The first queued command of session 1 of console `name`.
+fn first_command_of(name: &str, command: Command) -> Message {
+    Message::Command(CommandEnvelope {
+        console: console(name),
         id: CommandId {
             session: SessionId(1),
             lane: Lane::Queued,
@@ -57,8 +55,15 @@ fn bad_frames() -> Vec<Vec<u8>> {
         created_at: LinkTime::from_secs(0.0),
         expires_at: LinkTime::from_secs(1e12),
         attempt: 1,
-        command: rwe(9.0),
-    });
+        command,
+    })
+}
+
+/// Frames no key of ours sealed: garbage of several shapes, and a command
+/// and a heartbeat sealed under another key.
+fn bad_frames() -> Vec<Vec<u8>> {
+    let theirs = Authenticator::keyed(LinkKey::from_bytes([0x13; 32]));
+    let cmd = first_command_of("ops-1", rwe(9.0));
     let hb = Message::GroundHeartbeat(GroundHeartbeat {
         console: console("ops-1"),
         session: SessionId(1),
@@ -319,19 +324,7 @@ async fn a_console_publishing_on_another_consoles_keys_is_refused_and_reported()
         &format!("ptwl/{robot}/nothing"),
     )
     .await;
-    let as_ops2 = Message::Command(CommandEnvelope {
-        console: console("ops-2"),
-        id: CommandId {
-            session: SessionId(1),
-            lane: Lane::Queued,
-            seq: 1,
-        },
-        flight_epoch: FlightEpoch(1),
-        created_at: LinkTime::from_secs(0.0),
-        expires_at: LinkTime::from_secs(1e12),
-        attempt: 1,
-        command: rwe(7.0),
-    });
+    let as_ops2 = first_command_of("ops-2", rwe(7.0));
     let sealed = auth().seal(&as_ops2).unwrap();
     let on_ops1 = format!("ptwl/{robot}/up/ops-1/cmd");
     let refused = |kinds: &[EventKind]| {
