@@ -13,7 +13,8 @@
 //! - [`sim`]: `--sim SCENE`, the same run mode against the simulated cell.
 //! - [`kinematics`]: `fk` and `ik`, JSON out.
 //! - [`check_config()`]: `check-config FILE`, the configuration summary.
-//! - [`keygen()`]: `keygen FILE`, a new link key.
+//! - [`keygen()`]: `keygen FILE`, a new mission key; [`console_keygen()`] one
+//!   console's key file derived from it.
 //! - [`certgen()`]: `certgen DIR`, the certificates of a mutual-TLS link.
 
 pub mod certgen;
@@ -34,7 +35,7 @@ use crate::runtime::shutdown::ShutdownSignal;
 
 pub use self::certgen::{CertPlan, certgen};
 pub use self::check_config::check_config;
-pub use self::keygen::keygen;
+pub use self::keygen::{console_keygen, keygen};
 pub use self::kinematics::{IkTarget, fk, ik};
 pub use self::robot::{RobotRun, run_robot};
 pub use self::sim::{SimRun, run_sim};

@@ -33,7 +33,8 @@
 //!   real-robot mode serves the zenoh link (the executor takes its commands
 //!   on the EGM thread); `--sim` serves it only with `--link`.
 //!   `--link-listen ENDPOINT` overrides the listen endpoint; `--no-link`
-//!   runs without it. `keygen FILE` writes a new shared key; `certgen DIR`
+//!   runs without it. `keygen FILE` writes a new mission key
+//!   (`--console NAME --mission KEY`: one console's own key file); `certgen DIR`
 //!   the authority and certificates of a mutual-TLS link.
 //! - Recording: either run mode records the session (MCAP) as
 //!   `[recording]` says, on by default into `recordings/`; `--record DIR`
@@ -118,12 +119,21 @@ struct RunArgs {
 // The utilities beside the run modes.
 #[derive(Debug, Subcommand)]
 enum Command {
-    /// Write a new random link key (64 hex characters) to FILE, readable by
-    /// the owner only; never overwrites a file. Give the same file to
-    /// flight (`[link] key_file`) and to every console (`--key`).
+    /// Write a new random mission key (64 hex characters) to FILE, readable
+    /// by the owner only; never overwrites a file. Flight reads it (`[link]
+    /// key_file`). With `--console NAME --mission KEY` write instead that
+    /// console's own key file, derived from the mission key: a console
+    /// holding it can speak only as NAME (a lab may give every console the
+    /// mission file instead).
     Keygen {
         /// Where to write the key.
         file: PathBuf,
+        /// Write the key file of this console.
+        #[arg(long, value_name = "NAME", requires = "mission")]
+        console: Option<String>,
+        /// The mission key file the console's keys derive from.
+        #[arg(long, value_name = "KEY", requires = "console")]
+        mission: Option<PathBuf>,
     },
     /// Write the certificates of a mutual-TLS link into a new folder DIR:
     /// an authority (ca.pem, ca.key), flight's (flight.pem, flight.key)
@@ -321,7 +331,14 @@ pub fn run(cli: Cli, out: &mut dyn Write) -> Result<(), AppError> {
             out,
         ),
         Some(Command::CheckConfig { file }) => app::check_config(&file, out),
-        Some(Command::Keygen { file }) => app::keygen(&file, out),
+        Some(Command::Keygen {
+            file,
+            console,
+            mission,
+        }) => match (console, mission) {
+            (Some(console), Some(mission)) => app::console_keygen(&file, &console, &mission, out),
+            _ => app::keygen(&file, out),
+        },
         Some(Command::Certgen(a)) => {
             let default = app::CertPlan::default();
             let plan = app::CertPlan {

@@ -53,7 +53,8 @@ pub struct ConsoleArgs {
     /// Flight's zenoh endpoint.
     #[arg(long, value_name = "ENDPOINT")]
     pub connect: Option<String>,
-    /// The link's shared key file (64 hex characters).
+    /// This console's key file (`ptwl-flight keygen --console NAME`), or the
+    /// mission key file (64 hex characters) from which it derives its keys.
     #[arg(long, value_name = "FILE", conflicts_with = "insecure_dev")]
     pub key: Option<PathBuf>,
     /// Run the link unauthenticated (development only; flight must agree).
@@ -279,7 +280,8 @@ pub struct RunArgs {
     /// This console's name (letters, digits, `-`, `_`).
     #[arg(long, default_value = "ops")]
     pub console: String,
-    /// The link's shared key file (64 hex characters).
+    /// This console's key file (`ptwl-flight keygen --console NAME`), or the
+    /// mission key file (64 hex characters) from which it derives its keys.
     #[arg(long, value_name = "FILE", conflicts_with = "insecure_dev")]
     pub key: Option<PathBuf>,
     /// Run the link unauthenticated (development only; flight must agree).

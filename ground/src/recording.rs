@@ -37,6 +37,8 @@ pub enum ConsoleInput {
     Telemetry(ReceivedTelemetry),
     /// Anything else from the link driver.
     Link(LinkEvent),
+    /// The console switched to this robot: what follows is that robot's.
+    Robot(String),
 }
 
 /// Where ground records.
@@ -233,6 +235,23 @@ impl ConsoleRecorder {
                 text,
                 detail: serde_json::to_value(detail).unwrap_or_default(),
             },
+        );
+    }
+
+    /// Records the console's switch to robot `robot` at `now`, so a replay
+    /// starts that robot's view afresh where the live console did.
+    pub fn robot(&self, now: LinkTime, robot: &str) {
+        let t_s = now.secs();
+        self.event(
+            t_s,
+            "console",
+            format!("switched to robot {robot}"),
+            &serde_json::json!({ "robot": robot }),
+        );
+        self.sink.json(
+            schema::GROUND_CONSOLE,
+            t_s,
+            &ConsoleInput::Robot(robot.to_owned()),
         );
     }
 

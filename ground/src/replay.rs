@@ -234,6 +234,12 @@ impl Replay {
             let event = match input.clone() {
                 ConsoleInput::Telemetry(r) => Event::Telemetry(Box::new(r)),
                 ConsoleInput::Link(l) => Event::Link(l),
+                ConsoleInput::Robot(robot) => {
+                    // As the live console did: that robot's view, afresh.
+                    self.app = self.app.on_robot(&robot, now);
+                    self.next += 1;
+                    continue;
+                }
             };
             // Effects are dropped: a replay sends nothing.
             let _ = self.app.update(now, event);
@@ -417,4 +423,58 @@ async fn play(replay: &mut Replay) -> io::Result<()> {
     drop(restore);
     let _ = input.join();
     result
+}
+
+#[cfg(test)]
+mod tests {
+    use std::path::Path;
+
+    use super::*;
+
+    fn frame(t: f64, seq: u64) -> ConsoleInput {
+        ConsoleInput::Telemetry(ReceivedTelemetry {
+            frame: TelemetryFrame {
+                flight_epoch: FlightEpoch(1),
+                seq,
+                sent_at: LinkTime::from_secs(t),
+                age_at_send_s: 0.0,
+                sample: Telemetry::at_rest(FlightTime::from_secs(t)),
+            },
+            received_at: LinkTime::from_secs(t),
+        })
+    }
+
+    #[test]
+    fn a_robot_switch_in_a_recording_starts_that_robots_view_afresh() {
+        let flight_toml = concat!(env!("CARGO_MANIFEST_DIR"), "/../config/flight.toml");
+        let cfg = AppConfig::load(Path::new(flight_toml), "ops-1", "arm-a", "tcp/x:1").unwrap();
+        let inputs = Inputs {
+            items: vec![
+                (1.0, frame(1.0, 1)),
+                (1.5, frame(1.5, 2)),
+                (2.0, ConsoleInput::Robot("arm-b".into())),
+                (3.0, frame(3.0, 1)),
+            ],
+            source: "ground",
+        };
+        let mut replay = Replay::new(cfg, inputs, 1.0);
+        replay.advance_to(1.8);
+        assert_eq!(
+            (replay.app.cfg.robot.as_str(), replay.app.telemetry_frames),
+            ("arm-a", 2)
+        );
+        replay.advance_to(2.5);
+        assert_eq!(
+            (replay.app.cfg.robot.as_str(), replay.app.telemetry_frames),
+            ("arm-b", 0)
+        );
+        replay.advance_to(3.0);
+        assert_eq!(replay.app.telemetry_frames, 1);
+        // Seeking back replays from the start: on the first robot again.
+        replay.advance_to(1.2);
+        assert_eq!(
+            (replay.app.cfg.robot.as_str(), replay.app.telemetry_frames),
+            ("arm-a", 1)
+        );
+    }
 }

@@ -33,7 +33,7 @@ use std::time::{Duration, Instant};
 use ptwl_common::command::Command;
 use ptwl_common::language::{ParseError, ScriptLine, format_command, parse_file};
 use ptwl_link::LinkTime;
-use ptwl_link::auth::{Authenticator, DevelopmentMode, LinkKey};
+use ptwl_link::auth::{Authenticator, ConsoleKey, DevelopmentMode};
 use ptwl_link::envelope::ConsoleId;
 use ptwl_link::ground::{GroundLink, GroundLinkConfig};
 use ptwl_link::profile::{LinkPresets, LinkProfile};
@@ -262,7 +262,7 @@ pub(crate) struct Dial<'a> {
     pub robot: &'a str,
     /// This console's name.
     pub console: &'a str,
-    /// The shared key file.
+    /// The console's key file, or the mission key file.
     pub key: Option<&'a Path>,
     /// Unauthenticated development link.
     pub insecure_dev: bool,
@@ -281,14 +281,21 @@ pub(crate) struct Dial<'a> {
 /// The driver settings and authenticator for `dial`; the error says which
 /// argument is wrong.
 pub(crate) fn dial_settings(dial: &Dial<'_>) -> Result<(GroundSettings, Authenticator), String> {
-    let auth = match (dial.key, dial.insecure_dev) {
-        (Some(path), false) => {
-            Authenticator::keyed(LinkKey::load(path).map_err(|e| e.to_string())?)
-        }
-        (None, true) => Authenticator::development(DevelopmentMode::accept_unauthenticated_link()),
-        _ => return Err("give --key FILE (the link's shared key) or --insecure-dev".into()),
-    };
     let console = ConsoleId::new(dial.console.to_owned()).map_err(|e| format!("--console: {e}"))?;
+    // A console speaks with its own keys only, even when given the mission
+    // file: derived here, so it could not tag a frame as another console.
+    let auth = match (dial.key, dial.insecure_dev) {
+        (Some(path), false) => Authenticator::console(
+            ConsoleKey::load_for(path, &console).map_err(|e| format!("--key: {e}"))?,
+        ),
+        (None, true) => Authenticator::development(DevelopmentMode::accept_unauthenticated_link()),
+        _ => {
+            return Err(
+                "give --key FILE (this console's key file, or the mission key) or --insecure-dev"
+                    .into(),
+            );
+        }
+    };
     let transport = TransportConfig {
         robot: dial.robot.to_owned(),
         listen: Vec::new(),

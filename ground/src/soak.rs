@@ -103,7 +103,7 @@ pub struct SoakArgs {
     /// A real flight's zenoh endpoint (then give --key).
     #[arg(long, value_name = "ENDPOINT", requires = "key")]
     pub connect: Option<String>,
-    /// The link's shared key file, with --connect.
+    /// The console's key file (or the mission key), with --connect.
     #[arg(long, value_name = "FILE")]
     pub key: Option<PathBuf>,
     /// Robot id, with --connect.

@@ -239,6 +239,22 @@ impl Trace {
                     }
                     _ => {}
                 },
+                ConsoleInput::Robot(robot) => {
+                    // Marked like a phase of no length, so a plot or an
+                    // export shows where the samples change robots.
+                    let at = t - origin_s;
+                    for p in phases.iter_mut().filter(|p| p.end_s.is_none()) {
+                        p.end_s = Some(at);
+                        p.exit = Some(format!("console switched to robot {robot}"));
+                    }
+                    phases.push(Phase {
+                        start_s: at,
+                        end_s: Some(at),
+                        name: format!("robot {robot}"),
+                        exit: Some("console switched robots".into()),
+                        thresholds: None,
+                    });
+                }
                 ConsoleInput::Link(_) => {}
             }
         }

@@ -348,13 +348,35 @@ async fn a_console_publishing_on_another_consoles_keys_is_refused_and_reported()
         refused(&told)
     })
     .await;
+    // ops-2 holding only its own key file and lying about its name: the tag
+    // does not check under ops-1's key, so flight refuses it as forged.
+    let ops2_only =
+        Authenticator::console(LinkKey::from_bytes([0x42; 32]).console_key(&console("ops-2")));
+    let lie = ops2_only
+        .seal(&first_command_of("ops-1", rwe(8.0)))
+        .unwrap();
+    let forged = |kinds: &[EventKind]| {
+        kinds.iter().any(|k| {
+            matches!(k, EventKind::FrameRejected { claimed_console: Some(c), reason }
+                if *c == console("ops-1") && reason.contains("authentication tag"))
+        })
+    };
+    eventually(
+        30.0,
+        "flight refused ops-2's frame in ops-1's name",
+        async || {
+            mallory.put(&on_ops1, lie.clone()).await;
+            forged(&flight.events().await)
+        },
+    )
+    .await;
     assert!(
         flight
             .rig
             .log()
             .started
             .iter()
-            .all(|s| s.command != rwe(7.0)),
+            .all(|s| s.command != rwe(7.0) && s.command != rwe(8.0)),
         "nothing of it ran"
     );
     mallory.close().await;

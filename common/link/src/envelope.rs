@@ -190,6 +190,26 @@ impl Message {
         }
     }
 
+    /// The console that sent a ground-to-flight message; `None` for the
+    /// kinds flight sends. It picks the key a frame is tagged with (see
+    /// [`crate::auth`]) and whom flight attributes it to.
+    pub fn sender(&self) -> Option<&ConsoleId> {
+        match self {
+            Message::Command(c) => Some(&c.console),
+            Message::StatusAck(a) => Some(&a.console),
+            Message::GroundHeartbeat(h) => Some(&h.console),
+            Message::ResyncRequest(r) => Some(&r.console),
+            Message::Authority(a) => Some(&a.console),
+            Message::EventRequest(r) => Some(&r.console),
+            Message::Status(_)
+            | Message::FlightHeartbeat(_)
+            | Message::ResyncResponse(_)
+            | Message::AuthorityReply(_)
+            | Message::Telemetry(_)
+            | Message::Events(_) => None,
+        }
+    }
+
     /// Checks what the type system cannot: every time is finite (a NaN
     /// expiry would compare as "never expires").
     fn check_times(&self) -> Result<(), WireError> {

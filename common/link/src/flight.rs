@@ -179,9 +179,7 @@ impl FlightLink {
     }
 
     fn reject_frame(&mut self, now: LinkTime, bytes: &[u8], reason: String) {
-        let claimed_console = decode(bytes)
-            .ok()
-            .and_then(|d| sender_of(&d.message).cloned());
+        let claimed_console = decode(bytes).ok().and_then(|d| d.message.sender().cloned());
         self.log_security(
             now,
             EventKind::FrameRejected {
@@ -214,10 +212,10 @@ impl FlightLink {
     /// A frame that arrived on the uplink key expression of console `on`
     /// (`ptwl/<robot>/up/<on>/…`): as [`handle`](Self::handle), and a frame
     /// sealed by one console but published on another's keys is refused
-    /// and reported. Every console holds the shared key, so the seal alone
-    /// cannot stop one console speaking on another's keys; this does (a
-    /// console that also lies about its name in the sealed body is stopped
-    /// only by per-console identities, such as TLS certificates).
+    /// and reported. The seal proves which console's key tagged the frame
+    /// (see [`crate::auth`]): a console lying about its name in the body
+    /// fails there; this check also stops a console (or a mission-key
+    /// holder) speaking its own frames on another console's keys.
     pub fn handle_on(&mut self, now: LinkTime, bytes: &[u8], on: &str) {
         self.take(now, bytes, Some(on));
     }
@@ -227,7 +225,7 @@ impl FlightLink {
             Ok(m) => m,
             Err(e) => return self.reject_frame(now, bytes, e.to_string()),
         };
-        let Some(console) = sender_of(&message).cloned() else {
+        let Some(console) = message.sender().cloned() else {
             let reason = format!("{:?} frames go from flight to ground", message.kind());
             return self.reject_frame(now, bytes, reason);
         };
@@ -622,18 +620,6 @@ impl FlightLink {
 
 /// The console a ground → flight message claims to come from; `None` for
 /// flight → ground kinds.
-fn sender_of(m: &Message) -> Option<&ConsoleId> {
-    match m {
-        Message::Command(c) => Some(&c.console),
-        Message::StatusAck(a) => Some(&a.console),
-        Message::GroundHeartbeat(h) => Some(&h.console),
-        Message::ResyncRequest(r) => Some(&r.console),
-        Message::Authority(a) => Some(&a.console),
-        Message::EventRequest(r) => Some(&r.console),
-        _ => None,
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -105,9 +105,15 @@ impl WrenchProcessor {
     /// pose taken out), keeping the payload model, so afterwards the
     /// contact wrench reads zero here and stays zero as the wrist turns in
     /// free space. Tare with the arm still and out of contact.
+    ///
+    /// The filter restarts at zero, which is what the contact reads by the
+    /// definition of a tare, rather than empty: emptied, the cycles between
+    /// the tare and the next sample (a Net F/T datagram lost or late) would
+    /// have no wrench, and an `enable` in them would trip the arm on
+    /// "no wrench data" although the last sample is fresh.
     pub fn tare(&mut self) -> Result<(), WrenchFault> {
         self.bias = self.tare_mean.ok_or(WrenchFault::NoData)?;
-        self.filtered = None;
+        self.filtered = Some(Wrench::zero());
         Ok(())
     }
 
@@ -234,6 +240,25 @@ mod tests {
                 .unwrap();
         }
         assert!(w.force.norm() < 1e-9 && w.torque.norm() < 1e-9, "{w:?}");
+    }
+
+    #[test]
+    fn the_wrench_stays_usable_between_a_tare_and_the_next_sample() {
+        let mut p = processor(0.0);
+        let pose = Pose::<Base, Sensor>::identity();
+        let w = Wrench::<Sensor>::new(Vector3::new(3.0, 0.0, -1.0), Vector3::zeros());
+        p.update(Some(&sample(w, 0.0)), &pose, FlightTime::from_secs(0.0))
+            .unwrap();
+        p.tare().unwrap();
+        // A cycle later, no new sample yet: zero, not "no data".
+        let now = FlightTime::from_secs(0.004);
+        let after = p.update(Some(&sample(w, 0.0)), &pose, now).unwrap();
+        assert!(after.force.norm() < 1e-12, "{after:?}");
+        // Staleness still counts from the last sample.
+        assert!(matches!(
+            p.update(None, &pose, FlightTime::from_secs(0.06)),
+            Err(WrenchFault::Stale { .. })
+        ));
     }
 
     #[test]

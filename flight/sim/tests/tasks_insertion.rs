@@ -25,7 +25,6 @@ fn quick_connect_latches_on_every_seed() {
 }
 
 #[test]
-#[ignore = "issue 10: plug.ptwl does not find the holes on most seeds yet"]
 fn plug_goes_home_on_every_seed() {
     task_succeeds("plug", "plug", 1..=20);
 }

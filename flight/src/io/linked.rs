@@ -3,7 +3,7 @@
 //! through the driver's non-blocking [`ExecutorPort`].
 //!
 //! [`LinkService::start`] opens flight's zenoh session (flight listens;
-//! consoles dial), loads the shared key, and returns the service (which
+//! consoles dial), loads the mission key, and returns the service (which
 //! keeps the driver running) and a [`LinkedExecutor`], the
 //! [`Supervisor`] to hand to the EGM server. The executor then takes its
 //! commands, reports every stage, logs events and offers telemetry, all
@@ -36,7 +36,7 @@ const LINK_WORKERS: usize = 2;
 pub enum LinkStartError {
     /// The key file does not exist.
     #[error(
-        "link key file {0} not found: write one with `ptwl-flight keygen {0}` and give every console the same file"
+        "link key file {0} not found: write one with `ptwl-flight keygen {0}` (consoles get it, or their own files from `ptwl-flight keygen --console NAME --mission {0}`)"
     )]
     MissingKey(std::path::PathBuf),
     /// The key file is unreadable or malformed.

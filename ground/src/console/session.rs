@@ -452,6 +452,9 @@ impl Session {
         let left = std::mem::replace(&mut self.settings, settings);
         self.hidden.clear();
         self.app = self.app.on_robot(robot, self.now());
+        if let Some(rec) = &self.recording {
+            rec.robot(self.now(), robot);
+        }
         if let Err(e) = closed {
             self.done(Done::Failed {
                 what: format!("closing the link to robot {}", left.transport.robot),
