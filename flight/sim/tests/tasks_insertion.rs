@@ -40,7 +40,7 @@ fn socket_wrench_seats_on_every_seed() {
     task_succeeds("socket-wrench", "socket-wrench", 1..=20);
 }
 
-/// The floor while the program does not seat every seed (182 of seeds
+/// The floor while the program does not seat every seed (183 of seeds
 /// 1..200 measured, 19 of 1..20): a change that loses more is a regression.
 #[test]
 fn socket_wrench_seats_at_least_eighteen_of_twenty() {
