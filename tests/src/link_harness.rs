@@ -110,6 +110,12 @@ impl Flight {
         log
     }
 
+    /// Whether the rig has started `command` (a forged or refused frame's
+    /// command must never appear here).
+    pub fn started(&self, command: &Command) -> bool {
+        self.rig.log().started.iter().any(|s| s.command == *command)
+    }
+
     /// Every event flight raised so far.
     pub async fn events(&self) -> Vec<EventKind> {
         self.handle

@@ -371,12 +371,7 @@ async fn a_console_publishing_on_another_consoles_keys_is_refused_and_reported()
     )
     .await;
     assert!(
-        flight
-            .rig
-            .log()
-            .started
-            .iter()
-            .all(|s| s.command != rwe(7.0) && s.command != rwe(8.0)),
+        !flight.started(&rwe(7.0)) && !flight.started(&rwe(8.0)),
         "nothing of it ran"
     );
     mallory.close().await;

@@ -78,12 +78,7 @@ async fn assert_locked_out(g: &GroundHandle, flight: &Flight, what: &str) {
         "{what}: flight had the command: {s:?}"
     );
     assert!(
-        flight
-            .rig
-            .log()
-            .started
-            .iter()
-            .all(|c| c.command != rwe(0.2, 99)),
+        !flight.started(&rwe(0.2, 99)),
         "{what}: flight ran the command"
     );
 }
