@@ -23,7 +23,7 @@ use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::sync::mpsc::{Receiver, RecvTimeoutError, SyncSender, TrySendError, sync_channel};
+use std::sync::mpsc::{Receiver, SyncSender, TryRecvError, TrySendError, sync_channel};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant, SystemTime};
 
@@ -31,6 +31,15 @@ use serde::Serialize;
 
 use crate::message::{Cycle, PoseInFrame, Stamp};
 use crate::schema::{self, Channel};
+
+/// How often the writer collects what was handed over. It sleeps between
+/// collections instead of waiting on the channel, so a hand-off never
+/// wakes it: woken by every control cycle, on a machine of two cores it
+/// took a core from the thread the cycle's reply had just woken (the EGM
+/// round trip's median rose 8 µs with recording on, BENCHMARKS.md). Ten
+/// milliseconds are three cycles at 250 Hz, far inside the smallest queue
+/// a configuration allows (64 messages).
+const COLLECT_EVERY: Duration = Duration::from_millis(10);
 
 /// Where and how to record.
 #[derive(Clone, Debug, PartialEq)]
@@ -476,24 +485,30 @@ impl WriterState {
         let interval = self.settings.flush_interval.max(Duration::from_millis(1));
         let mut next_flush = Instant::now() + interval;
         loop {
-            let wait = next_flush.saturating_duration_since(Instant::now());
-            match rx.recv_timeout(wait.min(Duration::from_millis(50))) {
-                Ok(e) => self.write_entry(e)?,
-                Err(RecvTimeoutError::Timeout) => {}
-                Err(RecvTimeoutError::Disconnected) => break,
-            }
+            std::thread::sleep(COLLECT_EVERY);
+            let open = self.collect(rx)?;
             if Instant::now() >= next_flush {
                 self.flush()?;
                 next_flush = Instant::now() + interval;
             }
-            if stop.load(Ordering::Relaxed) {
-                while let Ok(e) = rx.try_recv() {
-                    self.write_entry(e)?;
-                }
+            if !open || stop.load(Ordering::Relaxed) {
+                self.collect(rx)?;
                 break;
             }
         }
         self.flush()
+    }
+
+    /// Writes everything handed over so far; false once every sender is
+    /// gone.
+    fn collect(&mut self, rx: &Receiver<Entry>) -> Result<bool, RecordError> {
+        loop {
+            match rx.try_recv() {
+                Ok(e) => self.write_entry(e)?,
+                Err(TryRecvError::Empty) => return Ok(true),
+                Err(TryRecvError::Disconnected) => return Ok(false),
+            }
+        }
     }
 }
 

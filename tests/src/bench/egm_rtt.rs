@@ -57,6 +57,15 @@ pub struct RoundTrips {
     pub ours: Distribution,
     /// The bare echo.
     pub echo: Distribution,
+    /// Our server's own receive → send time (its clock, from `recv_from`
+    /// returning to `send_to` returning): what of the round trip is our
+    /// code, the rest being the kernel and the thread's wake-up that the
+    /// echo pays too.
+    pub server: Distribution,
+    /// The control step inside those, as the server times it: on the
+    /// caches a 4 ms sleep leaves, unlike the step section's hot loop.
+    pub step: Distribution,
+
     /// Replies from ours that did not come within the timeout.
     pub ours_missing: u64,
     /// The same for the echo.
@@ -133,6 +142,10 @@ pub fn measure(
     )
     .map_err(|e| e.to_string())?
     .with_commands(command_rx);
+    let cycles = (seconds * rate_hz).round() as u64;
+    // Room for every cycle's timing, so none is dropped before it is read.
+    let (timing_tx, timing_rx) = mpsc::sync_channel(cycles as usize + 64);
+    let server = server.with_timing(timing_tx);
     let server = match &recording {
         Some(r) => server.with_recording(r.recorder()),
         None => server,
@@ -177,7 +190,6 @@ pub fn measure(
         .map_err(|e| e.to_string())?;
 
     let period = Duration::from_secs_f64(1.0 / rate_hz);
-    let cycles = (seconds * rate_hz).round() as u64;
     let (mut ours, mut echoes) = (Vec::new(), Vec::new());
     let (mut ours_missing, mut echo_missing) = (0, 0);
     let start = Instant::now();
@@ -219,7 +231,14 @@ pub fn measure(
         }
         None => None,
     };
+    let (turnarounds, steps): (Vec<Duration>, Vec<Duration>) = timing_rx
+        .try_iter()
+        .map(|t| (t.sent.saturating_duration_since(t.received), t.step))
+        .unzip();
     Ok(RoundTrips {
+        step: Distribution::of(steps).ok_or("our server timed no step")?,
+
+        server: Distribution::of(turnarounds).ok_or("our server timed no cycle")?,
         recording_dropped,
         rate_hz,
         ours: Distribution::of(ours).ok_or("no reply from our server")?,

@@ -120,6 +120,8 @@ fn run_section(section: &str, args: &Args, figures: &mut Vec<Figure>) -> Result<
                 let r = egm_rtt::measure(&flight_toml, rate, args.seconds, record)?;
                 eprintln!("EGM {label}: ours {}", r.ours.line());
                 eprintln!("EGM {label}: echo {}", r.echo.line());
+                eprintln!("EGM {label}: server receive → send {}", r.server.line());
+                eprintln!("EGM {label}: step in the server {}", r.step.line());
                 eprintln!(
                     "EGM {label}: missing replies: ours {}, echo {}",
                     r.ours_missing, r.echo_missing
@@ -143,6 +145,24 @@ fn run_section(section: &str, args: &Args, figures: &mut Vec<Figure>) -> Result<
                     Figure::new(&g, "round trip max", r.ours.max_us, "µs")
                         .against("bare UDP echo max", r.echo.max_us),
                 );
+                figures.push(
+                    Figure::new(&g, "server receive → send p50", r.server.p50_us, "µs").against(
+                        "round trip p50 above the echo's",
+                        r.ours.p50_us - r.echo.p50_us,
+                    ),
+                );
+                figures.push(Figure::new(
+                    &g,
+                    "server receive → send p99",
+                    r.server.p99_us,
+                    "µs",
+                ));
+                figures.push(Figure::new(
+                    &g,
+                    "control step in the server p50",
+                    r.step.p50_us,
+                    "µs",
+                ));
                 figures.push(
                     Figure::new(&g, "replies missing", r.ours_missing as f64, "")
                         .goal(Goal::AtMost(0.0)),

@@ -456,6 +456,12 @@ fn local(in_body: &Isometry3<f64>, p: &Vector3<f64>) -> Vector3<f64> {
 #[derive(Clone, Debug)]
 pub struct Revolved {
     in_body: Isometry3<f64>,
+    /// `in_body` is not the identity. Most solids of revolution are their
+    /// body's own axis (a lid, a peg, a sleeve); for those the two
+    /// transforms of every probe are skipped, which changes no bit of a
+    /// result (a rotation by the unit quaternion and a shift by zero
+    /// return their input).
+    placed: bool,
     /// Faces `a ρ + b z ≤ c` with `(a, b)` unit; edges on the axis left out.
     faces: Vec<[f64; 3]>,
     bound: (Vector3<f64>, f64),
@@ -486,13 +492,18 @@ impl Revolved {
             .fold(0.0, f64::max);
         Self {
             bound: ((in_body * Point3::new(0.0, 0.0, zc)).coords, radius),
+            placed: in_body != Isometry3::identity(),
             in_body,
             faces,
         }
     }
 
     fn probe(&self, p: &Vector3<f64>) -> Probe {
-        let q = local(&self.in_body, p);
+        let q = if self.placed {
+            local(&self.in_body, p)
+        } else {
+            *p
+        };
         let rho = (q.x * q.x + q.y * q.y).sqrt();
         let mut best = f64::NEG_INFINITY;
         let mut face = [0.0; 3];
@@ -513,9 +524,14 @@ impl Revolved {
         } else {
             Vector3::x()
         };
+        let normal = radial * face[0] + Vector3::z() * face[1];
         Ok(Penetration {
             depth: -best,
-            normal: self.in_body.rotation * (radial * face[0] + Vector3::z() * face[1]),
+            normal: if self.placed {
+                self.in_body.rotation * normal
+            } else {
+                normal
+            },
         })
     }
 }
@@ -623,6 +639,13 @@ impl Prism {
         })
     }
 
+    /// A lower bound on the distance from `p` (body frame) to the prism,
+    /// zero inside: the clearance of [`Prism::probe`], a few products where
+    /// [`Prism::closest`] measures every edge.
+    pub fn distance_bound(&self, p: &Vector3<f64>) -> f64 {
+        self.probe(p).err().unwrap_or(0.0)
+    }
+
     /// The point of the prism nearest to `p` (both in the body frame) and
     /// the distance to it (zero inside): sphere-against-prism contact.
     pub fn closest(&self, p: &Vector3<f64>) -> (Vector3<f64>, f64) {
@@ -635,16 +658,23 @@ impl Prism {
         let near = if inside {
             yz
         } else {
-            self.vertices
+            // The nearest point of the nearest edge (the first of equals),
+            // each edge's distance taken once.
+            let mut best = (yz, f64::INFINITY);
+            for (a, b) in self
+                .vertices
                 .iter()
                 .zip(self.vertices.iter().cycle().skip(1))
-                .map(|(a, b)| {
-                    let ab = b - a;
-                    let t = ((yz - a).dot(&ab) / ab.norm_squared()).clamp(0.0, 1.0);
-                    a + ab * t
-                })
-                .min_by(|u, v| (u - yz).norm().total_cmp(&(v - yz).norm()))
-                .unwrap_or(yz)
+            {
+                let ab = b - a;
+                let t = ((yz - a).dot(&ab) / ab.norm_squared()).clamp(0.0, 1.0);
+                let on_edge = a + ab * t;
+                let dist = (on_edge - yz).norm();
+                if dist.total_cmp(&best.1).is_lt() {
+                    best = (on_edge, dist);
+                }
+            }
+            best.0
         };
         let c = Vector3::new(
             q.x.clamp(-self.half_length, self.half_length),
@@ -887,6 +917,9 @@ impl PairSummary {
 struct Pair {
     side: Side,
     points: Range<usize>,
+    /// Its blocks of [`BLOCK`] consecutive points (the last may be short),
+    /// indices into [`Contacts::block_until`].
+    blocks: Range<usize>,
     shape: usize,
     /// Centre of the point set (its own body frame).
     point_centre: Vector3<f64>,
@@ -933,6 +966,11 @@ impl Pair {
 /// depth that matters.
 const CLEARANCE_SLACK_M: f64 = 1e-12;
 
+/// Points per block of the skip test: a pair's points are sampled along
+/// edges and rims, so its contacts come in runs of neighbours and most
+/// blocks are wholly clear; one comparison then passes over a block.
+const BLOCK: usize = 16;
+
 #[derive(Clone, Debug)]
 struct Slot {
     friction: StickSlip,
@@ -956,6 +994,9 @@ pub struct Contacts {
     /// the slots so the scan over skipped points stays in a few cache
     /// lines.
     outside_until: Vec<f64>,
+    /// Per block of a pair's points, the least of their `outside_until`:
+    /// below it every point of the block is skipped, so the block is.
+    block_until: Vec<f64>,
     summaries: Vec<PairSummary>,
     law: HuntCrossley,
     friction: StickSlipParams,
@@ -971,6 +1012,7 @@ impl Contacts {
             pairs: Vec::new(),
             slots: Vec::new(),
             outside_until: Vec::new(),
+            block_until: Vec::new(),
             summaries: Vec::new(),
             law: contact.normal_law(),
             friction: contact.friction(),
@@ -1011,10 +1053,16 @@ impl Contacts {
             self.outside_until.push(f64::NEG_INFINITY);
         }
         let point_extent = points.iter().map(|p| p.norm()).fold(0.0, f64::max);
+        let first_block = self.block_until.len();
+        self.block_until.extend(std::iter::repeat_n(
+            f64::NEG_INFINITY,
+            points.len().div_ceil(BLOCK),
+        ));
         self.points.extend(points);
         self.pairs.push(Pair {
             side,
             points: start..self.points.len(),
+            blocks: first_block..self.block_until.len(),
             shape,
             point_centre,
             shape_centre,
@@ -1055,6 +1103,7 @@ impl Contacts {
             pairs,
             slots,
             outside_until,
+            block_until,
             summaries,
             law,
             friction,
@@ -1087,55 +1136,65 @@ impl Contacts {
             // outside is skipped until the pair may have moved it by its
             // clearance.
             let odometer = pair.travel(to_shape);
-            for i in pair.points.clone() {
-                if odometer < outside_until[i] {
+            for (b, start) in pair.blocks.clone().zip(pair.points.clone().step_by(BLOCK)) {
+                if odometer < block_until[b] {
                     continue;
                 }
-                let slot = &mut slots[i];
-                let own = points[i];
-                let p = (to_shape * Point3::from(own)).coords;
-                let pen = match shape.probe(&p) {
-                    Ok(pen) => pen,
-                    Err(clearance) => {
-                        if slot.friction.state() != FrictionState::Free {
-                            slot.friction.reset();
-                        }
-                        slot.depth = 0.0;
-                        outside_until[i] = odometer + clearance - CLEARANCE_SLACK_M;
+                let mut until = f64::INFINITY;
+                for i in start..(start + BLOCK).min(pair.points.end) {
+                    if odometer < outside_until[i] {
+                        until = until.min(outside_until[i]);
                         continue;
                     }
-                };
-                pair.active = true;
-                let rate = (pen.depth - slot.depth) / h;
-                slot.depth = pen.depth;
-                let f_n = law.force(pen.depth, rate);
-                let f_t = slot
-                    .friction
-                    .update(p, Unit::new_unchecked(pen.normal), f_n, h);
-                let on_point = pen.normal * f_n + f_t;
-                let (f, r, n) = match pair.side {
-                    Side::HeldOnFixture => (to_held * on_point, own, to_held * pen.normal),
-                    Side::FixtureOnHeld => (-on_point, p, -pen.normal),
-                };
-                let kn = if law.p == 1.0 {
-                    law.k
-                } else {
-                    law.p * law.k * pen.depth.powf(law.p - 1.0)
-                };
-                let kt = match slot.friction.state() {
-                    FrictionState::Stick => friction.stiffness + friction.damping / h,
-                    _ => 0.0,
-                };
-                let nn = n * n.transpose();
-                let kp = nn * kn + (Matrix3::identity() - nn) * kt;
-                add_point(&mut load, &mut k, &r, &f, &kp);
-                summary.normal_n += f_n;
-                summary.normal_vec += n * f_n;
-                summary.friction += f - n * f_n;
-                summary.located += r * f_n;
-                summary.count += 1;
-                summary.slipping += usize::from(slot.friction.state() == FrictionState::Slip);
-                summary.max_depth = summary.max_depth.max(pen.depth);
+                    let slot = &mut slots[i];
+                    let own = points[i];
+                    let p = (to_shape * Point3::from(own)).coords;
+                    let pen = match shape.probe(&p) {
+                        Ok(pen) => pen,
+                        Err(clearance) => {
+                            if slot.friction.state() != FrictionState::Free {
+                                slot.friction.reset();
+                            }
+                            slot.depth = 0.0;
+                            outside_until[i] = odometer + clearance - CLEARANCE_SLACK_M;
+                            until = until.min(outside_until[i]);
+                            continue;
+                        }
+                    };
+                    until = f64::NEG_INFINITY;
+                    pair.active = true;
+                    let rate = (pen.depth - slot.depth) / h;
+                    slot.depth = pen.depth;
+                    let f_n = law.force(pen.depth, rate);
+                    let f_t = slot
+                        .friction
+                        .update(p, Unit::new_unchecked(pen.normal), f_n, h);
+                    let on_point = pen.normal * f_n + f_t;
+                    let (f, r, n) = match pair.side {
+                        Side::HeldOnFixture => (to_held * on_point, own, to_held * pen.normal),
+                        Side::FixtureOnHeld => (-on_point, p, -pen.normal),
+                    };
+                    let kn = if law.p == 1.0 {
+                        law.k
+                    } else {
+                        law.p * law.k * pen.depth.powf(law.p - 1.0)
+                    };
+                    let kt = match slot.friction.state() {
+                        FrictionState::Stick => friction.stiffness + friction.damping / h,
+                        _ => 0.0,
+                    };
+                    let nn = n * n.transpose();
+                    let kp = nn * kn + (Matrix3::identity() - nn) * kt;
+                    add_point(&mut load, &mut k, &r, &f, &kp);
+                    summary.normal_n += f_n;
+                    summary.normal_vec += n * f_n;
+                    summary.friction += f - n * f_n;
+                    summary.located += r * f_n;
+                    summary.count += 1;
+                    summary.slipping += usize::from(slot.friction.state() == FrictionState::Slip);
+                    summary.max_depth = summary.max_depth.max(pen.depth);
+                }
+                block_until[b] = until;
             }
         }
         (load, k)
@@ -1522,6 +1581,7 @@ mod tests {
         let h = 2.5e-4;
         let mut touching = 0;
         let mut clear = 0;
+        let mut clear_blocks = 0;
         for i in 0..6000 {
             let t = i as f64 * h;
             // Down over the peg from 2 mm above, rocking sideways past the
@@ -1534,6 +1594,7 @@ mod tests {
                 [0.004 * (3.0 * t).sin(), 0.003 * (7.0 * t).cos(), 0.0],
             );
             exhaustive.outside_until.fill(f64::NEG_INFINITY);
+            exhaustive.block_until.fill(f64::NEG_INFINITY);
             let a = skipping.evaluate(&held, &fixture, h);
             let b = exhaustive.evaluate(&held, &fixture, h);
             assert_eq!(a, b, "substep {i}");
@@ -1548,9 +1609,17 @@ mod tests {
                 .flat_map(|p| p.points.clone().map(|j| (p.odometer, j)))
                 .filter(|&(odometer, j)| odometer < skipping.outside_until[j])
                 .count();
+            clear_blocks += skipping
+                .pairs
+                .iter()
+                .flat_map(|p| p.blocks.clone().map(|b| (p.odometer, b)))
+                .filter(|&(odometer, b)| odometer < skipping.block_until[b])
+                .count();
         }
         assert!(touching > 1000, "in contact for only {touching} substeps");
         let share = clear as f64 / (6000 * skipping.points.len()) as f64;
         assert!(share > 0.8, "only {share} of the points were clear");
+        let share = clear_blocks as f64 / (6000 * skipping.block_until.len()) as f64;
+        assert!(share > 0.6, "only {share} of the blocks were clear");
     }
 }

@@ -196,30 +196,105 @@ pub struct Detent {
     pub rate: f64,
 }
 
+/// The walls the ball can meet at some depression in `0 ..= protrusion`
+/// with the shank at `in_socket`: a wall whose distance from the free
+/// ball's centre exceeds its radius by more than the protrusion stays out
+/// of reach of every depression (a distance to a convex solid moves no
+/// faster than the point), so the depression's root search looks at the
+/// one wall the ball faces rather than four. A lower bound on the distance
+/// serves: a wall it keeps that the ball does not meet adds nothing.
+fn walls_in_reach<'w>(
+    d: &Detent,
+    walls: &'w [Prism; 4],
+    in_socket: &Isometry3<f64>,
+) -> Vec<&'w Prism> {
+    let c_socket = (in_socket * nalgebra::Point3::from(d.centre)).coords;
+    walls
+        .iter()
+        .filter(|w| w.distance_bound(&c_socket) - d.protrusion < d.radius + REACH_SLACK_M)
+        .collect()
+}
+
+/// Rounding allowance of [`walls_in_reach`], m: far above the rounding of
+/// a distance here, far below any depth that matters.
+const REACH_SLACK_M: f64 = 1e-12;
+
+/// Depression resolution, m: a picometre, far below any clearance or
+/// depth of the model, and where the root search stops.
+const DEPRESSION_TOLERANCE_M: f64 = 1e-12;
+
+/// The root in `(0, hi)` of `g`, falling from `g(0) > 0` to `g(hi) < 0`,
+/// within [`DEPRESSION_TOLERANCE_M`]: regula falsi with the Illinois
+/// modification, which keeps the bracket of a bisection but converges in a
+/// handful of evaluations on the smooth contact law instead of forty; each
+/// evaluation is a contact search against the walls in reach.
+fn falling_root(g: impl Fn(f64) -> f64, hi: f64) -> f64 {
+    let (mut a, mut ga) = (0.0, g(0.0));
+    let (mut b, mut gb) = (hi, g(hi));
+    // Which end was kept last: the Illinois step halves its value when the
+    // same end is kept twice, so the bracket shrinks from both sides.
+    let mut kept = 0i8;
+    for _ in 0..100 {
+        if b - a <= DEPRESSION_TOLERANCE_M {
+            break;
+        }
+        let mut c = (a * gb - b * ga) / (gb - ga);
+        if !(c > a && c < b) {
+            c = 0.5 * (a + b);
+        }
+        let gc = g(c);
+        if gc == 0.0 {
+            return c;
+        }
+        if gc > 0.0 {
+            (a, ga) = (c, gc);
+            if kept == 1 {
+                gb *= 0.5;
+            }
+            kept = 1;
+        } else {
+            (b, gb) = (c, gc);
+            if kept == -1 {
+                ga *= 0.5;
+            }
+            kept = -1;
+        }
+    }
+    0.5 * (a + b)
+}
+
+/// Where the ball at depression `u` meets the walls: for each wall it
+/// enters, the normal on the ball (shank axes) and the depth.
+fn wall_touches<'a>(
+    d: &'a Detent,
+    walls: &'a [&Prism],
+    in_socket: &'a Isometry3<f64>,
+    u: f64,
+) -> impl Iterator<Item = (Vector3<f64>, f64)> + 'a {
+    let c = d.centre - Vector3::x() * u;
+    let c_socket = (in_socket * nalgebra::Point3::from(c)).coords;
+    let to_shank = in_socket.rotation.inverse();
+    walls.iter().filter_map(move |w| {
+        let (near, dist) = w.closest(&c_socket);
+        let depth = d.radius - dist;
+        (depth > 0.0 && dist > 1e-12).then(|| (to_shank * ((c_socket - near) / dist), depth))
+    })
+}
+
 /// The ball's contact with the socket for one depression `u`: total force
 /// on the ball (shank axes) and the stiffest normal it meets.
 fn ball_contact(
     d: &Detent,
-    walls: &[Prism; 4],
+    walls: &[&Prism],
     in_socket: &Isometry3<f64>,
     law: &HuntCrossley,
     u: f64,
 ) -> (Vector3<f64>, Vector3<f64>, f64) {
-    let c = d.centre - Vector3::x() * u;
-    let c_socket = (in_socket * nalgebra::Point3::from(c)).coords;
-    let to_shank = in_socket.rotation.inverse();
     let mut force = Vector3::zeros();
     let mut normal = Vector3::zeros();
     let mut k = 0.0;
-    for w in walls {
-        let (near, dist) = w.closest(&c_socket);
-        let depth = d.radius - dist;
-        if depth <= 0.0 || dist <= 1e-12 {
-            continue;
-        }
-        let n = to_shank * ((c_socket - near) / dist);
-        let f = law.force(depth, 0.0);
-        force += n * f;
+    for (n, depth) in wall_touches(d, walls, in_socket, u) {
+        force += n * law.force(depth, 0.0);
         let kn = law.p * law.k * depth.powf(law.p - 1.0);
         if kn > k {
             k = kn;
@@ -227,6 +302,18 @@ fn ball_contact(
         }
     }
     (force, normal, k)
+}
+
+/// The x part of [`ball_contact`]'s force, all the depression's bisection
+/// needs (without the stiffness, a power per wall less).
+fn ball_push_x(
+    d: &Detent,
+    walls: &[&Prism],
+    in_socket: &Isometry3<f64>,
+    law: &HuntCrossley,
+    u: f64,
+) -> f64 {
+    wall_touches(d, walls, in_socket, u).fold(0.0, |x, (n, depth)| x + n.x * law.force(depth, 0.0))
 }
 
 /// The socket-wrench model.
@@ -429,27 +516,23 @@ impl Scene for SocketWrench {
         let mut ball = (self.depression, self.ball_force);
         let w = self.sim.step(dt, &port.pose, |held, socket, load, k, _h| {
             let in_socket = socket.inv_mul(held);
+            let walls = walls_in_reach(&d, walls, &in_socket);
+            if walls.is_empty() {
+                ball = (0.0, 0.0);
+                return;
+            }
+            let walls = walls.as_slice();
             // Solve the depression: the inward (−x) part of the contact
-            // force on the ball against the spring, by bisection.
+            // force on the ball against the spring.
             let inward = |u: f64| -> f64 {
-                let (f, _, _) = ball_contact(&d, walls, &in_socket, &law, u);
-                -f.x - (d.preload + d.rate * u)
+                -ball_push_x(&d, walls, &in_socket, &law, u) - (d.preload + d.rate * u)
             };
             let u = if inward(0.0) <= 0.0 {
                 0.0
             } else if inward(d.protrusion) >= 0.0 {
                 d.protrusion
             } else {
-                let (mut lo, mut hi) = (0.0, d.protrusion);
-                for _ in 0..40 {
-                    let mid = 0.5 * (lo + hi);
-                    if inward(mid) > 0.0 {
-                        lo = mid
-                    } else {
-                        hi = mid
-                    }
-                }
-                0.5 * (lo + hi)
+                falling_root(inward, d.protrusion)
             };
             let (f, n, kn) = ball_contact(&d, walls, &in_socket, &law, u);
             ball = (u, f.norm());
@@ -504,5 +587,59 @@ impl Scene for SocketWrench {
             state: state.to_owned(),
             metrics,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::cell::Cell;
+
+    /// The root by sixty halvings, for comparison.
+    fn bisected(g: impl Fn(f64) -> f64, hi: f64) -> f64 {
+        let (mut lo, mut hi) = (0.0, hi);
+        for _ in 0..60 {
+            let mid = 0.5 * (lo + hi);
+            if g(mid) > 0.0 { lo = mid } else { hi = mid }
+        }
+        0.5 * (lo + hi)
+    }
+
+    #[test]
+    fn the_depression_root_is_found_within_its_tolerance_in_few_evaluations() {
+        let protrusion = 1.2e-3;
+        let mut solved = 0;
+        // The ball's balance: a contact force of the Hunt–Crossley form
+        // that begins at `start` against a preloaded spring; starts from
+        // the free ball to nearly bottomed.
+        for start in [-0.5e-3, 0.0, 0.3e-3, 0.9e-3, 1.15e-3] {
+            for (k, preload, rate) in [(5e7, 2.0, 4e3), (1e9, 15.0, 2e4), (2e6, 0.5, 1e3)] {
+                let calls = Cell::new(0);
+                let g = |u: f64| {
+                    calls.set(calls.get() + 1);
+                    let depth = protrusion - u - start;
+                    let push = if depth > 0.0 {
+                        k * depth.powf(1.5)
+                    } else {
+                        0.0
+                    };
+                    push - (preload + rate * u)
+                };
+                if g(0.0) <= 0.0 || g(protrusion) >= 0.0 {
+                    continue;
+                }
+                calls.set(0);
+                let root = falling_root(g, protrusion);
+                let n = calls.get();
+                let exact = bisected(g, protrusion);
+                assert!(
+                    (root - exact).abs() <= DEPRESSION_TOLERANCE_M,
+                    "start {start}, k {k}: {root} against {exact}"
+                );
+                assert!(n <= 30, "start {start}, k {k}: {n} evaluations");
+                solved += 1;
+            }
+        }
+        assert!(solved >= 8, "only {solved} cases had a root inside");
     }
 }
