@@ -46,9 +46,9 @@ use ptwl_common::spatial::{Base, Wrench};
 use serde::{Deserialize, Serialize};
 
 use super::insertion::{
-    ContactConfig, Contacts, Cuboid, GraspConfig, HeldBody, Insertion, Mounting, Prism, Shape,
-    Side, add_point, axis_angle_between, check_samples, facing_port, insertion_nominal,
-    place_fixture, segment, vary_insertion,
+    ContactConfig, Contacts, Cuboid, GraspConfig, HeldBody, Insertion, MAX_POINT_STEP_M, Mounting,
+    Prism, Shape, Side, add_point, axis_angle_between, check_samples, facing_port,
+    insertion_nominal, place_fixture, segment, vary_insertion,
 };
 use crate::contact::HuntCrossley;
 use crate::scene::{BuildContext, PortState, Scene, SceneStatus, Varied, Vary};
@@ -223,14 +223,60 @@ const REACH_SLACK_M: f64 = 1e-12;
 /// depth of the model, and where the root search stops.
 const DEPRESSION_TOLERANCE_M: f64 = 1e-12;
 
-/// The root in `(0, hi)` of `g`, falling from `g(0) > 0` to `g(hi) < 0`,
-/// within [`DEPRESSION_TOLERANCE_M`]: regula falsi with the Illinois
-/// modification, which keeps the bracket of a bisection but converges in a
-/// handful of evaluations on the smooth contact law instead of forty; each
-/// evaluation is a contact search against the walls in reach.
-fn falling_root(g: impl Fn(f64) -> f64, hi: f64) -> f64 {
-    let (mut a, mut ga) = (0.0, g(0.0));
-    let (mut b, mut gb) = (hi, g(hi));
+/// Half-width of the first bracket tried around the last substep's
+/// depression, m: twice the farthest any point of the held body moves in a
+/// substep ([`MAX_POINT_STEP_M`]), so the root is nearly always inside it.
+const DEPRESSION_SPAN_M: f64 = 2.0 * MAX_POINT_STEP_M;
+
+/// The depression in `[0, protrusion]` at which the ball's balance `g`
+/// (the inward push of the walls less the spring's, falling with the
+/// depression) is zero: 0 when the walls do not beat the preload,
+/// `protrusion` when the ball bottoms. The search starts in a narrow
+/// bracket about `last`, the previous substep's depression, and falls back
+/// to the whole range when the root is not in it.
+fn depression(g: impl Fn(f64) -> f64, protrusion: f64, last: f64) -> f64 {
+    let g0 = g(0.0);
+    if g0 <= 0.0 {
+        return 0.0;
+    }
+    let mut a = (0.0, g0);
+    let mut b = (protrusion, f64::NAN);
+    let lo = (last - DEPRESSION_SPAN_M).max(0.0);
+    let hi = (last + DEPRESSION_SPAN_M).min(protrusion);
+    for x in [lo, hi] {
+        if x > a.0 && x < b.0 {
+            let gx = g(x);
+            if gx > 0.0 {
+                a = (x, gx);
+            } else {
+                b = (x, gx);
+                break;
+            }
+        }
+    }
+    if b.1.is_nan() {
+        b.1 = g(protrusion);
+        if b.1 >= 0.0 {
+            return protrusion;
+        }
+    }
+    if b.1 == 0.0 {
+        return b.0;
+    }
+    falling_root(g, a, b)
+}
+
+/// The root of `g` between `a` and `b` (`g(a) > 0 > g(b)`, each given
+/// with its value), within [`DEPRESSION_TOLERANCE_M`]: regula falsi with
+/// the Illinois modification, which keeps the bracket of a bisection but
+/// converges in a handful of evaluations on the smooth contact law instead
+/// of forty; each evaluation is a contact search against the walls in
+/// reach.
+fn falling_root(
+    g: impl Fn(f64) -> f64,
+    (mut a, mut ga): (f64, f64),
+    (mut b, mut gb): (f64, f64),
+) -> f64 {
     // Which end was kept last: the Illinois step halves its value when the
     // same end is kept twice, so the bracket shrinks from both sides.
     let mut kept = 0i8;
@@ -527,13 +573,7 @@ impl Scene for SocketWrench {
             let inward = |u: f64| -> f64 {
                 -ball_push_x(&d, walls, &in_socket, &law, u) - (d.preload + d.rate * u)
             };
-            let u = if inward(0.0) <= 0.0 {
-                0.0
-            } else if inward(d.protrusion) >= 0.0 {
-                d.protrusion
-            } else {
-                falling_root(inward, d.protrusion)
-            };
+            let u = depression(inward, d.protrusion, ball.0);
             let (f, n, kn) = ball_contact(&d, walls, &in_socket, &law, u);
             ball = (u, f.norm());
             if kn == 0.0 {
@@ -628,18 +668,33 @@ mod tests {
                 if g(0.0) <= 0.0 || g(protrusion) >= 0.0 {
                     continue;
                 }
-                calls.set(0);
-                let root = falling_root(g, protrusion);
-                let n = calls.get();
                 let exact = bisected(g, protrusion);
-                assert!(
-                    (root - exact).abs() <= DEPRESSION_TOLERANCE_M,
-                    "start {start}, k {k}: {root} against {exact}"
-                );
-                assert!(n <= 30, "start {start}, k {k}: {n} evaluations");
+                // From a cold start, from the last substep's root a step
+                // away, and from far off.
+                for (last, most) in [
+                    (0.0, 30),
+                    (exact + 1e-6, 10),
+                    (exact - 1e-6, 10),
+                    (protrusion, 30),
+                ] {
+                    calls.set(0);
+                    let root = depression(g, protrusion, last);
+                    let n = calls.get();
+                    assert!(
+                        (root - exact).abs() <= DEPRESSION_TOLERANCE_M,
+                        "start {start}, k {k}, from {last}: {root} against {exact}"
+                    );
+                    assert!(
+                        n <= most,
+                        "start {start}, k {k}, from {last}: {n} evaluations"
+                    );
+                }
                 solved += 1;
             }
         }
         assert!(solved >= 8, "only {solved} cases had a root inside");
+        // No root inside: free, and bottomed.
+        assert_eq!(depression(|u| -1.0 - u, protrusion, 0.5e-3), 0.0);
+        assert_eq!(depression(|u| 1.0 - u, protrusion, 0.5e-3), protrusion);
     }
 }
