@@ -339,6 +339,16 @@ impl HeldBody {
     /// wrench `load` (object axes, about the object origin) with contact
     /// stiffness `stiffness` (`−∂load/∂(object motion)`, same axes).
     pub fn advance(&mut self, load: &Vector6<f64>, stiffness: &Matrix6<f64>, h: f64) {
+        // At rest and unloaded the step is zero; skipping the solve then
+        // changes nothing (out of contact the deflection reaches exactly
+        // zero, below).
+        if self.deflection == Vector6::zeros()
+            && load == &Vector6::zeros()
+            && stiffness == &Matrix6::zeros()
+        {
+            self.transmitted = Vector6::zeros();
+            return;
+        }
         let at = self.adjoint.transpose();
         let w = at * load;
         let mut a = at * stiffness * self.adjoint;
@@ -920,6 +930,9 @@ struct Pair {
     /// Its blocks of [`BLOCK`] consecutive points (the last may be short),
     /// indices into [`Contacts::block_until`].
     blocks: Range<usize>,
+    /// The least of its blocks' `block_until`: below it the whole pair is
+    /// skipped (a lid on its lip leaves most pairs clear for seconds).
+    until: f64,
     shape: usize,
     /// Centre of the point set (its own body frame).
     point_centre: Vector3<f64>,
@@ -1063,6 +1076,7 @@ impl Contacts {
             side,
             points: start..self.points.len(),
             blocks: first_block..self.block_until.len(),
+            until: f64::NEG_INFINITY,
             shape,
             point_centre,
             shape_centre,
@@ -1136,8 +1150,13 @@ impl Contacts {
             // outside is skipped until the pair may have moved it by its
             // clearance.
             let odometer = pair.travel(to_shape);
+            if odometer < pair.until {
+                continue;
+            }
+            let mut pair_until = f64::INFINITY;
             for (b, start) in pair.blocks.clone().zip(pair.points.clone().step_by(BLOCK)) {
                 if odometer < block_until[b] {
+                    pair_until = pair_until.min(block_until[b]);
                     continue;
                 }
                 let mut until = f64::INFINITY;
@@ -1195,7 +1214,9 @@ impl Contacts {
                     summary.max_depth = summary.max_depth.max(pen.depth);
                 }
                 block_until[b] = until;
+                pair_until = pair_until.min(until);
             }
+            pair.until = pair_until;
         }
         (load, k)
     }
@@ -1595,6 +1616,9 @@ mod tests {
             );
             exhaustive.outside_until.fill(f64::NEG_INFINITY);
             exhaustive.block_until.fill(f64::NEG_INFINITY);
+            for p in &mut exhaustive.pairs {
+                p.until = f64::NEG_INFINITY;
+            }
             let a = skipping.evaluate(&held, &fixture, h);
             let b = exhaustive.evaluate(&held, &fixture, h);
             assert_eq!(a, b, "substep {i}");
