@@ -35,15 +35,6 @@ fn lid_seats_on_every_seed() {
 }
 
 #[test]
-#[ignore = "issue 10: socket-wrench.ptwl leaves a shank turned 2.5-4° standing on the socket's face on 9 % of seeds (19 of 1..20): its torsional dither does not turn it square"]
 fn socket_wrench_seats_on_every_seed() {
     task_succeeds("socket-wrench", "socket-wrench", 1..=20);
-}
-
-/// The floor while the program does not seat every seed (183 of seeds
-/// 1..200 measured, 19 of 1..20): a change that loses more is a regression.
-#[test]
-fn socket_wrench_seats_at_least_eighteen_of_twenty() {
-    let results = run_task("socket-wrench", "socket-wrench", 1..=20);
-    assert_at_least("socket-wrench", &results, 18);
 }
