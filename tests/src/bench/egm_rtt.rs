@@ -62,10 +62,10 @@ pub struct RoundTrips {
     /// code, the rest being the kernel and the thread's wake-up that the
     /// echo pays too.
     pub server: Distribution,
-    /// The control step inside those, as the server times it: on the
-    /// caches a 4 ms sleep leaves, unlike the step section's hot loop.
+    /// Decode and control step inside those, as the server times them: on
+    /// the caches the wait between messages leaves, unlike the step
+    /// section's hot loop.
     pub step: Distribution,
-
     /// Replies from ours that did not come within the timeout.
     pub ours_missing: u64,
     /// The same for the echo.
@@ -237,7 +237,6 @@ pub fn measure(
         .unzip();
     Ok(RoundTrips {
         step: Distribution::of(steps).ok_or("our server timed no step")?,
-
         server: Distribution::of(turnarounds).ok_or("our server timed no cycle")?,
         recording_dropped,
         rate_hz,

@@ -159,7 +159,7 @@ fn run_section(section: &str, args: &Args, figures: &mut Vec<Figure>) -> Result<
                 ));
                 figures.push(Figure::new(
                     &g,
-                    "control step in the server p50",
+                    "decode + control step in the server p50",
                     r.step.p50_us,
                     "µs",
                 ));
