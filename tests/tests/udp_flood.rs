@@ -212,14 +212,12 @@ fn control_goes_on_through_a_flood_of_garbage_at_the_egm_and_net_ft_ports_and_it
     }
     let to_egm = sent[0].load(Ordering::Relaxed);
     let to_netft = sent[1].load(Ordering::Relaxed);
-    let egm_c = flight.runtime.egm_stats().counters();
-    let netft_c = flight
-        .runtime
-        .netft_stats()
-        .expect("Net F/T client")
-        .counters();
+    // The final counters, taken once the EGM thread has stopped: a live
+    // read may fall between a datagram's count and its classification.
     let report = flight.stop();
     assert!(report.runtime.controller.is_some());
+    let egm_c = report.runtime.egm;
+    let netft_c = report.runtime.netft.expect("Net F/T client");
 
     // Every garbage datagram that reached the EGM server was refused and
     // counted by kind (loopback may drop some under load, never invent
