@@ -122,6 +122,16 @@ fn link_section(
             "the command link listens on every interface in plain TCP: anyone who reaches the port can open a session (commands still need the key); name one interface, or use TLS ([link.transport.tls], `ptwl-flight certgen`) beyond a closed lab"
         );
     }
+    match (&section.transport.tls, &section.transport.consoles) {
+        (Some(_), Some(consoles)) => tracing::info!(
+            consoles = %consoles.join(", "),
+            "access control: each of these consoles hears only its own frames; any other peer hears nothing"
+        ),
+        (Some(_), None) => tracing::warn!(
+            "TLS without [link.transport] consoles: every console with a certificate of the authority may read every frame; list the consoles flight serves to grant each only its own"
+        ),
+        _ => {}
+    }
     Ok(section)
 }
 

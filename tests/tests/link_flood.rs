@@ -93,9 +93,7 @@ async fn a_third_session_flooding_the_links_keys_is_counted_and_summarised_while
         listen: vec![endpoint.clone()],
         connect: vec![endpoint.clone()],
         one_way_delay_s: 0.1,
-        multicast_scouting: false,
-        zenoh_config: None,
-        tls: None,
+        ..TransportConfig::default()
     };
     let limit = SecurityLimit {
         interval_s: 2.0,

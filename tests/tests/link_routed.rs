@@ -56,7 +56,7 @@ fn flight_via(dir: &ScratchDir, robot: &str, port: u16) -> TransportConfig {
         one_way_delay_s: 0.0,
         multicast_scouting: false,
         zenoh_config: Some(zenoh_file(dir, "flight-via-router.json5", &[(7447, port)])),
-        tls: None,
+        ..TransportConfig::default()
     }
 }
 
@@ -69,7 +69,7 @@ fn console_via(dir: &ScratchDir, robot: &str, port: u16) -> TransportConfig {
         one_way_delay_s: 0.0,
         multicast_scouting: false,
         zenoh_config: Some(zenoh_file(dir, "console-via-router.json5", &[(7447, port)])),
-        tls: None,
+        ..TransportConfig::default()
     }
 }
 

@@ -7,12 +7,17 @@
 //! - a console without a certificate, or with one of another authority,
 //!   never opens a session with flight: nothing reaches flight's queue;
 //! - a console dialling plain TCP at the TLS listener hears nothing, and
-//!   is told why (flight answers in TLS).
+//!   is told why (flight answers in TLS);
+//! - with `consoles` listed, a certified console hears only its own frames
+//!   (a wider subscription, or another console's, is served nothing) and a
+//!   certified console not on the list hears nothing.
 //!
 //! Real time on real sockets: every wait is a generous limit on a
 //! condition, never an assertion about speed.
 
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Duration;
 
 use ptwl_flight::app::CertPlan;
@@ -21,7 +26,8 @@ use ptwl_link::cop::Stage;
 use ptwl_link::ground::GroundNotice;
 use ptwl_link::profile::LinkProfile;
 use ptwl_link::settings::TlsFiles;
-use ptwl_link_zenoh::{GroundHandle, TransportConfig};
+use ptwl_link_zenoh::config::session_config;
+use ptwl_link_zenoh::{GroundHandle, Role, TransportConfig};
 use ptwl_tests::ScratchDir;
 use ptwl_tests::link_harness::{
     Collector, Flight, all_final, assert_no_body_twice, assert_started_in_order, eventually,
@@ -217,4 +223,125 @@ fn a_missing_certificate_file_is_named_before_any_session_opens() {
         e.contains("tls.private_key") && e.contains("ops-1.key"),
         "{e}"
     );
+}
+
+/// A zenoh session showing console `name`'s certificate, subscribed to
+/// each of `key_exprs`; counts what each subscription hears.
+struct Listener {
+    session: zenoh::Session,
+    heard: Vec<(String, Arc<AtomicUsize>)>,
+    _subscribers: Vec<zenoh::pubsub::Subscriber<()>>,
+}
+
+impl Listener {
+    async fn open(transport: &TransportConfig, key_exprs: &[String]) -> Listener {
+        let config = session_config(transport, Role::Ground).unwrap();
+        let session = zenoh::open(config).await.expect("listener session");
+        let mut heard = Vec::new();
+        let mut subscribers = Vec::new();
+        for k in key_exprs {
+            let n = Arc::new(AtomicUsize::new(0));
+            let count = n.clone();
+            subscribers.push(
+                session
+                    .declare_subscriber(k.clone())
+                    .callback(move |_| {
+                        count.fetch_add(1, Ordering::Relaxed);
+                    })
+                    .await
+                    .expect("subscriber"),
+            );
+            heard.push((k.clone(), n));
+        }
+        Listener {
+            session,
+            heard,
+            _subscribers: subscribers,
+        }
+    }
+
+    fn heard(&self, key_expr: &str) -> usize {
+        self.heard
+            .iter()
+            .find(|(k, _)| k == key_expr)
+            .map_or(0, |(_, n)| n.load(Ordering::Relaxed))
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_certified_console_hears_only_its_own_frames_and_an_unlisted_one_nothing() {
+    let dir = ScratchDir::new("tls-acl");
+    let certs = certificates(dir.path(), &["ops-1", "ops-2", "ops-3"]);
+    let port = free_tcp_port();
+    let robot = format!("acl-{}", std::process::id());
+    let profile = LinkProfile::fixed_delay(DELAY_S);
+    let (fcfg, gcfg) = link_configs(&profile, Some("ops-1"), |c| c.window = 8);
+    let flight = Flight::start(
+        &TransportConfig {
+            consoles: Some(vec!["ops-1".into(), "ops-2".into()]),
+            ..transport(&robot, port, Some(TlsFiles::in_dir(&certs, "flight")))
+        },
+        fcfg,
+    )
+    .await;
+    let as_console = |name: &str| transport(&robot, port, Some(TlsFiles::in_dir(&certs, name)));
+
+    // ops-2, listed, reaches for more than its own: every downlink frame,
+    // and the frames addressed to ops-1. ops-3 has a certificate of the
+    // authority but is not listed.
+    let all = format!("ptwl/{robot}/down/all/*");
+    let wide = format!("ptwl/{robot}/down/**");
+    let ops1 = format!("ptwl/{robot}/down/to/ops-1/*");
+    // (A subscription of its own session each for the wide one: zenoh
+    // hands a sample a session receives to every matching subscriber in
+    // it, so beside `all` the wide one would hear `all`'s frames.)
+    let ops2 = Listener::open(&as_console("ops-2"), &[all.clone(), ops1.clone()]).await;
+    let ops2_wide = Listener::open(&as_console("ops-2"), std::slice::from_ref(&wide)).await;
+    let ops3 = Listener::open(&as_console("ops-3"), std::slice::from_ref(&all)).await;
+    let ops3_wide = Listener::open(&as_console("ops-3"), std::slice::from_ref(&wide)).await;
+
+    // ops-1 commands as ever: the rules leave its own link whole.
+    let g = ground(&as_console("ops-1"), "ops-1", gcfg, &profile, 1).await;
+    let seen = Collector::spawn(&g);
+    eventually(60.0, "ops-1 meets flight", async || synced(&g).await).await;
+    let n = 6;
+    for i in 0..n {
+        g.enqueue_with_expiry(rwe(0.2, i), 3600.0).await.unwrap();
+    }
+    eventually(120.0, "every command reached a final stage", async || {
+        all_final(&g).await
+    })
+    .await;
+    for (i, s) in stages(&g).await.iter().enumerate() {
+        assert!(matches!(s, Stage::Completed(_)), "command {i}: {s}");
+    }
+    assert_started_in_order(&flight.rig.log().started, n, |i| rwe(0.2, i));
+
+    // ops-2 hears the frames for every console (so its session is up and
+    // served), never ops-1's own, and its wider subscription nothing at
+    // all: zenoh refuses a declaration no allowed expression includes.
+    eventually(
+        30.0,
+        "ops-2 hears the frames for every console",
+        async || ops2.heard(&all) > 0,
+    )
+    .await;
+    assert!(
+        !seen.seen().telemetry.is_empty(),
+        "ops-1 heard no telemetry"
+    );
+    assert_eq!(ops2.heard(&ops1), 0, "ops-2 heard frames for ops-1");
+    assert_eq!(
+        ops2_wide.heard(&wide),
+        0,
+        "ops-2's ptwl/<robot>/down/** was served"
+    );
+    assert_eq!(ops3.heard(&all), 0, "ops-3, not listed, heard {all}");
+    assert_eq!(ops3_wide.heard(&wide), 0, "ops-3, not listed, heard {wide}");
+
+    g.shutdown().await.unwrap();
+    for l in [ops2, ops2_wide, ops3, ops3_wide] {
+        let _ = l.session.close().await;
+    }
+    flight.stop().await;
 }

@@ -43,7 +43,7 @@ fn transport(test: &str, one_way_delay_s: f64) -> TransportConfig {
         one_way_delay_s,
         multicast_scouting: false,
         zenoh_config: None,
-        tls: None,
+        ..TransportConfig::default()
     }
 }
 

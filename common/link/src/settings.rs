@@ -36,6 +36,7 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 use crate::flight::FlightLinkConfig;
+use crate::ids::ConsoleId;
 use crate::policy::LinkLossConfig;
 use crate::profile::LinkPresets;
 
@@ -71,6 +72,14 @@ pub struct TransportConfig {
     /// every endpoint is `tls/…` and a peer must show a certificate signed
     /// by `ca`. In `flight.toml`, paths are relative to that file.
     pub tls: Option<TlsFiles>,
+    /// Flight only: the consoles it serves, by the common names of their
+    /// TLS certificates (`ptwl-flight certgen --console NAME`). Given, the
+    /// flight's zenoh session grants each of them exactly its own keys
+    /// (zenoh access control, [`TransportConfig::validate`] requires TLS):
+    /// a console may subscribe to `down/all/*` and `down/to/<itself>/*`
+    /// only, and any other peer, certified or not, hears nothing. Not
+    /// given, every certified console may read every frame.
+    pub consoles: Option<Vec<String>>,
 }
 
 /// The three PEM files of one end of a TLS link, as `ptwl-flight certgen`
@@ -186,6 +195,7 @@ impl Default for TransportConfig {
             multicast_scouting: false,
             zenoh_config: None,
             tls: None,
+            consoles: None,
         }
     }
 }
@@ -200,6 +210,35 @@ impl TransportConfig {
     pub fn check_dial_tls(&self) -> Result<(), Invalid> {
         check_tls_endpoints(self, "connect", &self.connect, false)
     }
+}
+
+/// `consoles`: console ids, none twice, at least one, and TLS on (the
+/// list is enforced on certificates' common names; without TLS a peer
+/// has none).
+fn check_consoles(consoles: &[String], tls: bool) -> Result<(), Invalid> {
+    if !tls {
+        return Err(Invalid::new(
+            "consoles",
+            "consoles are told apart by their TLS certificates: add [link.transport.tls] (or leave consoles out in the lab)",
+        ));
+    }
+    if consoles.is_empty() {
+        return Err(Invalid::new(
+            "consoles",
+            "an empty list would lock every console out: name at least one",
+        ));
+    }
+    for (i, c) in consoles.iter().enumerate() {
+        ConsoleId::new(c.clone())
+            .map_err(|e| Invalid::new(format!("consoles[{i}]"), e.to_string()))?;
+        if consoles[..i].contains(c) {
+            return Err(Invalid::new(
+                format!("consoles[{i}]"),
+                format!("{c:?} is listed twice"),
+            ));
+        }
+    }
+    Ok(())
 }
 
 /// Checks each endpoint's shape, `PROTOCOL/ADDRESS[?METADATA][#CONFIG]`
@@ -247,6 +286,9 @@ impl Validate for TransportConfig {
         // the lab default for `connect`, which it never dials.
         check_tls_endpoints(self, "listen", &self.listen, false)?;
         check_tls_endpoints(self, "connect", &self.connect, true)?;
+        if let Some(consoles) = &self.consoles {
+            check_consoles(consoles, self.tls.is_some())?;
+        }
         check_range("one_way_delay_s", self.one_way_delay_s, 0.0, 3600.0)
     }
 }
@@ -503,5 +545,33 @@ mod tests {
         );
         let e = parse(&text.replace("private_key", "key")).unwrap_err();
         assert!(e.message.contains("unknown field"), "{e}");
+    }
+
+    #[test]
+    fn the_consoles_flight_serves_are_ids_listed_once_and_need_tls() {
+        let tls = "[transport.tls]\nca = \"certs/ca.pem\"\ncertificate = \"certs/flight.pem\"\nprivate_key = \"certs/flight.key\"\n";
+        let with = |consoles: &str| {
+            format!(
+                "key_file = \"k\"\n[transport]\nlisten = [\"tls/127.0.0.1:7447\"]\nconsoles = {consoles}\n{tls}"
+            )
+        };
+        let s = parse(&with("[\"ops-1\", \"ops-2\"]")).unwrap();
+        assert_eq!(
+            s.transport.consoles.as_deref(),
+            Some(&["ops-1".to_string(), "ops-2".to_string()][..])
+        );
+        for (consoles, key, says) in [
+            ("[]", "transport.consoles", "at least one"),
+            ("[\"ops-1\", \"ops 2\"]", "transport.consoles[1]", "ops 2"),
+            ("[\"ops-1\", \"ops-1\"]", "transport.consoles[1]", "twice"),
+        ] {
+            let e = parse(&with(consoles)).unwrap_err();
+            assert_eq!(e.key.as_deref(), Some(key), "{consoles}: {e}");
+            assert_eq!(e.line, Some(4), "{consoles}: {e}");
+            assert!(e.message.contains(says), "{consoles}: {e}");
+        }
+        let e = parse("key_file = \"k\"\n[transport]\nconsoles = [\"ops-1\"]\n").unwrap_err();
+        assert_eq!(e.key.as_deref(), Some("transport.consoles"), "{e}");
+        assert!(e.message.contains("[link.transport.tls]"), "{e}");
     }
 }

@@ -32,7 +32,8 @@
 //! file's; left empty, the file's lists stand.
 //!
 //! TLS is ours to set (`tls`): always mutual, from the files `ptwl-flight
-//! certgen` writes (see [`mutual_tls`]).
+//! certgen` writes (see [`mutual_tls`]). So is flight's access control when
+//! `consoles` names the consoles it serves ([`crate::access`]).
 
 use std::path::Path;
 
@@ -40,7 +41,10 @@ use ptwl_common::config::Validate;
 use ptwl_link::settings::TlsFiles;
 use zenoh::Config;
 
+use crate::access::access_control;
 use crate::error::TransportError;
+use crate::keys::Keys;
+use ptwl_link::ids::ConsoleId;
 pub use ptwl_link::settings::TransportConfig;
 
 /// Which program opens the session.
@@ -157,6 +161,23 @@ pub fn session_config(cfg: &TransportConfig, role: Role) -> Result<Config, Trans
             if !cfg.listen.is_empty() {
                 set(&mut config, "listen/endpoints", &json_list(&cfg.listen))?;
             }
+            if let Some(consoles) = &cfg.consoles {
+                if client {
+                    return Err(TransportError::Config(
+                        "consoles: through a router, flight's session sees only the router, so access control belongs in the router's zenoh file (README, \"Access control\"); leave consoles out here".into(),
+                    ));
+                }
+                let robot = cfg
+                    .robot_id()
+                    .map_err(|e| TransportError::Config(e.to_string()))?;
+                let consoles = consoles
+                    .iter()
+                    .map(|c| ConsoleId::new(c.clone()))
+                    .collect::<Result<Vec<_>, _>>()
+                    .map_err(|e| TransportError::Config(format!("consoles: {e}")))?;
+                let acl = access_control(&Keys::new(&robot), &consoles);
+                set(&mut config, "access_control", &acl.to_string())?;
+            }
         }
         Role::Ground => {
             cfg.check_dial_tls()
@@ -267,6 +288,18 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("listen = []"), "{e}");
+        // Behind a router flight's session sees only the router, so a
+        // console list there would grant nothing: refused, pointing at the
+        // router's file.
+        let listed = TransportConfig {
+            consoles: Some(vec!["ops-1".into()]),
+            tls: Some(TlsFiles::in_dir(&dir, "flight")),
+            ..routed.clone()
+        };
+        let e = session_config(&listed, Role::Flight)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("router's zenoh file"), "{e}");
         let router = dir.join("router.json5");
         std::fs::write(&router, r#"{ mode: "router" }"#).unwrap();
         let e = session_config(

@@ -116,6 +116,7 @@
 //! - [`flight`]: flight's driver, handle and executor port.
 //! - [`probe`]: why a console hears nothing (nothing listens; TLS there).
 
+pub mod access;
 pub mod clock;
 pub mod config;
 pub mod emulation;
