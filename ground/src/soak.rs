@@ -106,6 +106,13 @@ pub struct SoakArgs {
     /// The console's key file (or the mission key), with --connect.
     #[arg(long, value_name = "FILE")]
     pub key: Option<PathBuf>,
+    /// TLS with mutual authentication, with --connect: the certgen
+    /// folder holding `ca.pem` and this console's `NAME.pem` / `NAME.key`
+    /// (`--console NAME`). The console dials `tls/…` through the soak's
+    /// loopback relay, so flight's certificate must name 127.0.0.1
+    /// (certgen's default hosts do).
+    #[arg(long, value_name = "DIR", requires = "connect")]
+    pub tls: Option<PathBuf>,
     /// Robot id, with --connect.
     #[arg(long, default_value = "irb120")]
     pub robot: String,
@@ -544,9 +551,12 @@ fn start_flight(args: &SoakArgs, scene: &str) -> Result<FlightSide, String> {
     Ok(FlightSide::Embedded(Box::new(demo)))
 }
 
-/// The socket address of a `tcp/HOST:PORT` endpoint.
+/// The socket address of a `tcp/HOST:PORT` or `tls/HOST:PORT` endpoint
+/// (TLS rides on TCP, so the relay carries it as it is).
 fn tcp_target(endpoint: &str) -> Option<SocketAddr> {
-    let rest = endpoint.strip_prefix("tcp/")?;
+    let rest = endpoint
+        .strip_prefix("tcp/")
+        .or_else(|| endpoint.strip_prefix("tls/"))?;
     rest.to_socket_addrs().ok()?.next()
 }
 
@@ -573,7 +583,7 @@ impl Soak<'_> {
     async fn start_console(&mut self) -> Result<(), String> {
         let (endpoint, robot, key) = self.flight.dial();
         let connect = match &self.relay {
-            Some(r) => r.endpoint(),
+            Some(r) => r.endpoint_for(&endpoint),
             None => endpoint,
         };
         let (mut settings, auth) = dial_settings(&Dial {
@@ -586,7 +596,7 @@ impl Soak<'_> {
             delay: 0.0,
             seed: self.args.seed.wrapping_add(u64::from(self.incarnations)),
             zenoh_config: None,
-            tls: None,
+            tls: self.args.tls.as_deref(),
         })?;
         // A soak restarts its console within a second: the session number
         // must still grow.
@@ -1706,6 +1716,10 @@ mod tests {
     fn only_tcp_endpoints_get_a_relay() {
         assert_eq!(
             tcp_target("tcp/127.0.0.1:7447"),
+            Some("127.0.0.1:7447".parse().unwrap())
+        );
+        assert_eq!(
+            tcp_target("tls/127.0.0.1:7447"),
             Some("127.0.0.1:7447".parse().unwrap())
         );
         assert_eq!(tcp_target("udp/127.0.0.1:7447"), None);

@@ -68,9 +68,12 @@ impl Relay {
         })
     }
 
-    /// The zenoh endpoint consoles dial.
-    pub fn endpoint(&self) -> String {
-        format!("tcp/{}", self.listen)
+    /// The zenoh endpoint a console dials instead of `dialled` (flight's):
+    /// the relay's address with `dialled`'s protocol, so a TLS session
+    /// stays TLS end to end through it.
+    pub fn endpoint_for(&self, dialled: &str) -> String {
+        let protocol = dialled.split_once('/').map_or("tcp", |(p, _)| p);
+        format!("{protocol}/{}", self.listen)
     }
 
     /// Changes the mode for every connection at once.
@@ -209,6 +212,20 @@ mod tests {
             }
         });
         addr
+    }
+
+    #[tokio::test]
+    async fn a_console_dials_the_relay_in_flights_protocol() {
+        let relay = Relay::start(echo_server().await).await.unwrap();
+        let port = relay.listen.port();
+        assert_eq!(
+            relay.endpoint_for("tls/flight.lab:7447"),
+            format!("tls/127.0.0.1:{port}")
+        );
+        assert_eq!(
+            relay.endpoint_for("tcp/127.0.0.1:7447"),
+            format!("tcp/127.0.0.1:{port}")
+        );
     }
 
     #[tokio::test]
