@@ -68,6 +68,14 @@ pub fn certgen(dir: &Path, plan: &CertPlan, out: &mut dyn Write) -> Result<(), A
         flight = FLIGHT_NAME,
         dir = dir.display(),
     )?;
+    if !plan.consoles.is_empty() {
+        let quoted: Vec<String> = plan.consoles.iter().map(|c| format!("{c:?}")).collect();
+        writeln!(
+            out,
+            "access: [link.transport] consoles = [{}] grants each of them only its own frames",
+            quoted.join(", ")
+        )?;
+    }
     Ok(())
 }
 
@@ -211,6 +219,7 @@ mod tests {
         );
         let text = String::from_utf8(out).unwrap();
         assert_eq!(text.matches("wrote ").count(), 8, "{text}");
+        assert!(text.contains(r#"consoles = ["ops-1", "ops-2"]"#), "{text}");
         let pem = std::fs::read_to_string(dir.join("ops-1.pem")).unwrap();
         assert!(pem.starts_with("-----BEGIN CERTIFICATE-----"), "{pem}");
         let key = std::fs::read_to_string(dir.join("ops-1.key")).unwrap();
