@@ -168,6 +168,15 @@ struct CertgenArgs {
     /// [default: ops].
     #[arg(long = "console", value_name = "NAME")]
     consoles: Vec<String>,
+    /// A flight to issue a certificate for instead of one `flight`: one
+    /// per robot, so a router's access rules can tell them apart (repeat
+    /// for more). Each names the --host names.
+    #[arg(long = "flight", value_name = "NAME")]
+    flights: Vec<String>,
+    /// A zenoh router to issue a certificate for (repeat for more); each
+    /// names the --host names.
+    #[arg(long = "router", value_name = "NAME")]
+    routers: Vec<String>,
     /// How long the certificates are valid, days.
     #[arg(long, default_value_t = 365)]
     days: u32,
@@ -352,6 +361,12 @@ pub fn run(cli: Cli, out: &mut dyn Write) -> Result<(), AppError> {
                 } else {
                     a.consoles
                 },
+                flights: if a.flights.is_empty() {
+                    default.flights
+                } else {
+                    a.flights
+                },
+                routers: a.routers,
                 days: a.days,
             };
             app::certgen(&a.dir, &plan, out)

@@ -8,6 +8,7 @@
 use std::path::{Path, PathBuf};
 
 use clap::{Args, Parser, Subcommand};
+use ptwl_link_zenoh::access::RobotGrant;
 
 /// The PTWL ground console.
 #[derive(Debug, Parser)]
@@ -197,6 +198,21 @@ pub struct RouterArgs {
     /// handshake and lease timeouts grow with it).
     #[arg(long, value_name = "S", default_value_t = 0.0)]
     pub delay: f64,
+    /// TLS with mutual authentication: the certgen folder with `ca.pem`
+    /// and the router's `NAME.pem` / `NAME.key` (`--name`).
+    #[arg(long, value_name = "DIR")]
+    pub tls: Option<PathBuf>,
+    /// The router's certificate name in the --tls folder
+    /// (`certgen --router NAME`).
+    #[arg(long, value_name = "NAME", default_value = "router", requires = "tls")]
+    pub name: String,
+    /// Access control by certificate name, one robot each (repeatable):
+    /// `ROBOT=FLIGHT:CONSOLE[,CONSOLE…]` (robot id, its flight's
+    /// certificate name, the consoles that may hear it). Each flight then
+    /// speaks and hears only its robot's keys, each console only its own
+    /// frames, and any other peer nothing. Needs --tls.
+    #[arg(long = "grant", value_name = "SPEC", requires = "tls", value_parser = RobotGrant::parse)]
+    pub grants: Vec<RobotGrant>,
 }
 
 /// Arguments of `ptwl-ground replay`.

@@ -8,6 +8,7 @@ use std::collections::{BTreeMap, BTreeSet};
 use std::io::{self, Write};
 use std::time::{Duration, Instant};
 
+use ptwl_link::settings::TlsFiles;
 use ptwl_link_zenoh::router::{Neighbours, Router, RouterSettings, Talker, Traffic};
 
 use crate::cli::RouterArgs;
@@ -26,6 +27,11 @@ pub fn run(args: &RouterArgs, out: &mut dyn Write, err: &mut dyn Write) -> io::R
         listen: args.listen.clone(),
         connect: args.connect.clone(),
         one_way_delay_s: args.delay,
+        tls: args
+            .tls
+            .as_deref()
+            .map(|dir| TlsFiles::in_dir(dir, &args.name)),
+        grants: args.grants.clone(),
     };
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
@@ -45,6 +51,16 @@ pub fn run(args: &RouterArgs, out: &mut dyn Write, err: &mut dyn Write) -> io::R
             router.zid(),
             router.listen()
         )?;
+        for g in &settings.grants {
+            let consoles: Vec<&str> = g.consoles.iter().map(|c| c.as_str()).collect();
+            writeln!(
+                out,
+                "access: {} to flight {} and consoles {}; nothing of it to anyone else",
+                g.keys.prefix(),
+                g.flight.as_deref().unwrap_or("-"),
+                consoles.join(", ")
+            )?;
+        }
         out.flush()?;
         let start = Instant::now();
         let mut known = Neighbours::default();

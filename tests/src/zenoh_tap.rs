@@ -10,6 +10,7 @@
 //! single dialler: console → flight, console → tap, tap → flight.
 
 use std::net::TcpListener;
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex, PoisonError};
 
 use zenoh::pubsub::Subscriber;
@@ -80,6 +81,58 @@ impl Tap {
             .put(key.to_string(), bytes)
             .await
             .expect("tap put");
+    }
+
+    /// Leaves the network.
+    pub async fn close(self) {
+        let _ = self.session.close().await;
+    }
+}
+
+/// A session of its own (a certified console's, a flight's: whatever
+/// `config` shows), subscribed to each of a few key expressions, counting
+/// what each hears: for access-control tests. Give a subscription that
+/// must hear nothing a listener of its own, since zenoh hands a sample a
+/// session receives to every matching subscriber in that session.
+pub struct Listener {
+    session: Session,
+    heard: Vec<(String, Arc<AtomicUsize>)>,
+    _subscribers: Vec<Subscriber<()>>,
+}
+
+impl Listener {
+    /// Opens the session and subscribes.
+    pub async fn open(config: Config, key_exprs: &[String]) -> Listener {
+        let session = zenoh::open(config).await.expect("listener session");
+        let mut heard = Vec::new();
+        let mut subscribers = Vec::new();
+        for k in key_exprs {
+            let n = Arc::new(AtomicUsize::new(0));
+            let count = n.clone();
+            subscribers.push(
+                session
+                    .declare_subscriber(k.clone())
+                    .callback(move |_| {
+                        count.fetch_add(1, Ordering::Relaxed);
+                    })
+                    .await
+                    .expect("subscriber"),
+            );
+            heard.push((k.clone(), n));
+        }
+        Listener {
+            session,
+            heard,
+            _subscribers: subscribers,
+        }
+    }
+
+    /// Samples heard on `key_expr` so far.
+    pub fn heard(&self, key_expr: &str) -> usize {
+        self.heard
+            .iter()
+            .find(|(k, _)| k == key_expr)
+            .map_or(0, |(_, n)| n.load(Ordering::Relaxed))
     }
 
     /// Leaves the network.

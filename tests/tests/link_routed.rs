@@ -4,7 +4,9 @@
 //! routers bridging a ground and a flight segment. Every session is built
 //! from the shipped files of `config/zenoh/`, with their example ports
 //! swapped for free ones so tests side by side never meet. One console
-//! session switches between two robots of one router (`robot NAME`).
+//! session switches between two robots of one router (`robot NAME`). A
+//! router over TLS with access control by certificate name lets each
+//! flight and console hear only its own robot's frames.
 //!
 //! Real time on real sockets: every wait is a generous limit on a
 //! condition, never an assertion about speed.
@@ -12,18 +14,23 @@
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
+use ptwl_flight::app::CertPlan;
+use ptwl_flight::app::certgen::issue;
 use ptwl_ground::cli::ConsoleArgs;
 use ptwl_ground::console::{App, Event, Session, Setup};
 use ptwl_link::cop::{RejectReason, Stage};
 use ptwl_link::ground::GroundNotice;
 use ptwl_link::profile::LinkProfile;
+use ptwl_link::settings::TlsFiles;
+use ptwl_link_zenoh::access::RobotGrant;
+use ptwl_link_zenoh::config::session_config;
 use ptwl_link_zenoh::router::Talker;
-use ptwl_link_zenoh::{GroundHandle, Router, RouterSettings, TransportConfig};
+use ptwl_link_zenoh::{GroundHandle, Role, Router, RouterSettings, TransportConfig};
 use ptwl_tests::link_harness::{
     Collector, Flight, all_final, assert_no_body_twice, assert_started_in_order, console,
     eventually, ground, link_configs, preset, rwe, synced,
 };
-use ptwl_tests::zenoh_tap::free_tcp_port;
+use ptwl_tests::zenoh_tap::{Listener, free_tcp_port};
 use ptwl_tests::{ScratchDir, workspace_root};
 use ratatui::crossterm::event::{KeyCode, KeyEvent, KeyModifiers};
 
@@ -396,6 +403,153 @@ async fn one_console_switches_between_two_robots_without_restarting() {
     command_line(&mut s, "robot Not/A/Robot").await;
     assert_eq!(s.app.cfg.robot, b_id);
     s.shutdown().await.unwrap();
+    flight_a.stop().await;
+    flight_b.stop().await;
+    r.close().await.unwrap();
+}
+
+/// `zenoh_file` with the example port replaced by a TLS endpoint.
+fn tls_zenoh_file(dir: &ScratchDir, name: &str, port: u16) -> PathBuf {
+    let path = zenoh_file(dir, name, &[(7447, port)]);
+    let text = std::fs::read_to_string(&path).unwrap();
+    let text = text.replace(
+        &format!("tcp/127.0.0.1:{port}"),
+        &format!("tls/127.0.0.1:{port}"),
+    );
+    // Beside the plain one, which `flight_via` and `console_via` rewrite.
+    let path = path.with_file_name(format!("tls-{name}"));
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_router_with_access_control_lets_each_flight_and_console_hear_only_its_own() {
+    let dir = ScratchDir::new("router-acl");
+    let certs = dir.path().join("certs");
+    let plan = CertPlan {
+        flights: vec!["flight-a".into(), "flight-b".into()],
+        routers: vec!["hub".into()],
+        consoles: vec!["ops-1".into(), "ops-2".into(), "ops-3".into()],
+        ..CertPlan::default()
+    };
+    issue(&certs, &plan).unwrap();
+    let port = free_tcp_port();
+    let (a_id, b_id) = (robot("acl-a"), robot("acl-b"));
+    let grant = |spec: String| RobotGrant::parse(&spec).unwrap();
+    let r = Router::start(&RouterSettings {
+        config_file: Some(zenoh_file(&dir, "router.json5", &[(7447, port)])),
+        listen: vec![format!("tls/127.0.0.1:{port}")],
+        tls: Some(TlsFiles::in_dir(&certs, "hub")),
+        grants: vec![
+            grant(format!("{a_id}=flight-a:ops-1")),
+            grant(format!("{b_id}=flight-b:ops-2")),
+        ],
+        ..RouterSettings::default()
+    })
+    .await
+    .unwrap_or_else(|e| panic!("router: {e}"));
+    let flight_file = tls_zenoh_file(&dir, "flight-via-router.json5", port);
+    let flight_of = |robot: &str, cert: &str| TransportConfig {
+        zenoh_config: Some(flight_file.clone()),
+        tls: Some(TlsFiles::in_dir(&certs, cert)),
+        ..flight_via(&dir, robot, port)
+    };
+    let console_of = |robot: &str, cert: &str| TransportConfig {
+        connect: vec![format!("tls/127.0.0.1:{port}")],
+        tls: Some(TlsFiles::in_dir(&certs, cert)),
+        ..console_via(&dir, robot, port)
+    };
+    let profile = LinkProfile::fixed_delay(DELAY_S);
+    let (fa, ga) = link_configs(&profile, Some("ops-1"), |_| {});
+    let (fb, _) = link_configs(&profile, Some("ops-2"), |_| {});
+    let flight_a = Flight::start(&flight_of(&a_id, "flight-a"), fa).await;
+    let flight_b = Flight::start(&flight_of(&b_id, "flight-b"), fb).await;
+
+    // Listeners reaching for what is not theirs, each a session of its own:
+    // ops-2 (granted B) for A's frames, ops-3 (granted nothing) for A's,
+    // B's flight for A's uplink and downlink; ops-2 on B's, its own, shows
+    // the router serves it at all.
+    let session = |t: TransportConfig| session_config(&t, Role::Ground).unwrap();
+    let a_all = format!("ptwl/{a_id}/down/all/*");
+    let b_all = format!("ptwl/{b_id}/down/all/*");
+    let a_up = format!("ptwl/{a_id}/up/**");
+    let ops2_on_a = Listener::open(
+        session(console_of(&a_id, "ops-2")),
+        std::slice::from_ref(&a_all),
+    )
+    .await;
+    let ops2_on_b = Listener::open(
+        session(console_of(&b_id, "ops-2")),
+        std::slice::from_ref(&b_all),
+    )
+    .await;
+    let ops3_on_a = Listener::open(
+        session(console_of(&a_id, "ops-3")),
+        std::slice::from_ref(&a_all),
+    )
+    .await;
+    let b_flight_on_a_up = Listener::open(
+        session(console_of(&a_id, "flight-b")),
+        std::slice::from_ref(&a_up),
+    )
+    .await;
+    let b_flight_on_a_down = Listener::open(
+        session(console_of(&a_id, "flight-b")),
+        std::slice::from_ref(&a_all),
+    )
+    .await;
+
+    // ops-1 commands A through the router as ever.
+    let g = ground(&console_of(&a_id, "ops-1"), "ops-1", ga, &profile, 7).await;
+    let seen = Collector::spawn(&g);
+    eventually(60.0, "ops-1 meets A through the TLS router", async || {
+        synced(&g).await
+    })
+    .await;
+    let n = 6;
+    for i in 0..n {
+        g.enqueue_with_expiry(rwe(0.2, i), 3600.0).await.unwrap();
+    }
+    eventually(120.0, "A's commands completed", async || {
+        all_final(&g).await
+    })
+    .await;
+    assert_exactly_once_in_order(&g, &flight_a, n).await;
+    eventually(30.0, "ops-2 hears B, its own robot", async || {
+        ops2_on_b.heard(&b_all) > 0
+    })
+    .await;
+    assert!(
+        !seen.seen().telemetry.is_empty(),
+        "ops-1 heard A's telemetry"
+    );
+    assert_eq!(ops2_on_a.heard(&a_all), 0, "ops-2 heard robot A");
+    assert_eq!(
+        ops3_on_a.heard(&a_all),
+        0,
+        "ops-3, granted nothing, heard A"
+    );
+    assert_eq!(
+        b_flight_on_a_up.heard(&a_up),
+        0,
+        "B's flight heard A's consoles"
+    );
+    assert_eq!(
+        b_flight_on_a_down.heard(&a_all),
+        0,
+        "B's flight heard A's flight"
+    );
+
+    g.shutdown().await.unwrap();
+    for l in [
+        ops2_on_a,
+        ops2_on_b,
+        ops3_on_a,
+        b_flight_on_a_up,
+        b_flight_on_a_down,
+    ] {
+        l.close().await;
+    }
     flight_a.stop().await;
     flight_b.stop().await;
     r.close().await.unwrap();

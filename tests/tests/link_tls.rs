@@ -16,8 +16,6 @@
 //! condition, never an assertion about speed.
 
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
-use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Duration;
 
 use ptwl_flight::app::CertPlan;
@@ -33,7 +31,7 @@ use ptwl_tests::link_harness::{
     Collector, Flight, all_final, assert_no_body_twice, assert_started_in_order, eventually,
     ground, link_configs, rwe, synced,
 };
-use ptwl_tests::zenoh_tap::free_tcp_port;
+use ptwl_tests::zenoh_tap::{Listener, free_tcp_port};
 
 /// The emulated one-way delay at the console.
 const DELAY_S: f64 = 0.2;
@@ -225,47 +223,8 @@ fn a_missing_certificate_file_is_named_before_any_session_opens() {
     );
 }
 
-/// A zenoh session showing console `name`'s certificate, subscribed to
-/// each of `key_exprs`; counts what each subscription hears.
-struct Listener {
-    session: zenoh::Session,
-    heard: Vec<(String, Arc<AtomicUsize>)>,
-    _subscribers: Vec<zenoh::pubsub::Subscriber<()>>,
-}
-
-impl Listener {
-    async fn open(transport: &TransportConfig, key_exprs: &[String]) -> Listener {
-        let config = session_config(transport, Role::Ground).unwrap();
-        let session = zenoh::open(config).await.expect("listener session");
-        let mut heard = Vec::new();
-        let mut subscribers = Vec::new();
-        for k in key_exprs {
-            let n = Arc::new(AtomicUsize::new(0));
-            let count = n.clone();
-            subscribers.push(
-                session
-                    .declare_subscriber(k.clone())
-                    .callback(move |_| {
-                        count.fetch_add(1, Ordering::Relaxed);
-                    })
-                    .await
-                    .expect("subscriber"),
-            );
-            heard.push((k.clone(), n));
-        }
-        Listener {
-            session,
-            heard,
-            _subscribers: subscribers,
-        }
-    }
-
-    fn heard(&self, key_expr: &str) -> usize {
-        self.heard
-            .iter()
-            .find(|(k, _)| k == key_expr)
-            .map_or(0, |(_, n)| n.load(Ordering::Relaxed))
-    }
+fn ground_session(t: &TransportConfig) -> zenoh::Config {
+    session_config(t, Role::Ground).unwrap()
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -295,10 +254,26 @@ async fn a_certified_console_hears_only_its_own_frames_and_an_unlisted_one_nothi
     // (A subscription of its own session each for the wide one: zenoh
     // hands a sample a session receives to every matching subscriber in
     // it, so beside `all` the wide one would hear `all`'s frames.)
-    let ops2 = Listener::open(&as_console("ops-2"), &[all.clone(), ops1.clone()]).await;
-    let ops2_wide = Listener::open(&as_console("ops-2"), std::slice::from_ref(&wide)).await;
-    let ops3 = Listener::open(&as_console("ops-3"), std::slice::from_ref(&all)).await;
-    let ops3_wide = Listener::open(&as_console("ops-3"), std::slice::from_ref(&wide)).await;
+    let ops2 = Listener::open(
+        ground_session(&as_console("ops-2")),
+        &[all.clone(), ops1.clone()],
+    )
+    .await;
+    let ops2_wide = Listener::open(
+        ground_session(&as_console("ops-2")),
+        std::slice::from_ref(&wide),
+    )
+    .await;
+    let ops3 = Listener::open(
+        ground_session(&as_console("ops-3")),
+        std::slice::from_ref(&all),
+    )
+    .await;
+    let ops3_wide = Listener::open(
+        ground_session(&as_console("ops-3")),
+        std::slice::from_ref(&wide),
+    )
+    .await;
 
     // ops-1 commands as ever: the rules leave its own link whole.
     let g = ground(&as_console("ops-1"), "ops-1", gcfg, &profile, 1).await;
@@ -341,7 +316,7 @@ async fn a_certified_console_hears_only_its_own_frames_and_an_unlisted_one_nothi
 
     g.shutdown().await.unwrap();
     for l in [ops2, ops2_wide, ops3, ops3_wide] {
-        let _ = l.session.close().await;
+        l.close().await;
     }
     flight.stop().await;
 }

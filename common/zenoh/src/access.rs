@@ -25,43 +25,128 @@
 //! subscription is not an event flight can report (zenoh logs it at trace
 //! level under `zenoh::net::routing::interceptor::access_control`).
 //!
-//! Through routers (`config/zenoh/`) flight's session sees only its router,
-//! so the same rules belong in the router's file; this module serves the
-//! direct peer, where flight is the only one that can enforce them.
+//! Through a router (`config/zenoh/`) flight's session sees only the
+//! router, so the router enforces the rules instead
+//! ([`access_control_for`], `ptwl-ground router --grant`): there each
+//! robot's flight is a subject too, by its own certificate's name
+//! (`certgen --flight NAME`), allowed to publish only its robot's
+//! `down/**` and to hear only its `up/**`.
 
 use ptwl_link::ids::ConsoleId;
 use serde_json::{Value, json};
 
-use crate::keys::Keys;
+use crate::keys::{Keys, RobotId};
 
-/// Zenoh's `access_control` section for `keys`' robot serving `consoles`.
+/// One robot's share of the rules: its keys, the common name of its
+/// flight's certificate when the rules are a router's (flight's own
+/// session needs no rule for itself), and the consoles that serve it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RobotGrant {
+    /// The robot's key expressions.
+    pub keys: Keys,
+    /// Its flight's certificate name, for a router's rules.
+    pub flight: Option<String>,
+    /// The consoles that may hear it, by certificate name.
+    pub consoles: Vec<ConsoleId>,
+}
+
+impl RobotGrant {
+    /// Parses `ROBOT=FLIGHT:CONSOLE[,CONSOLE…]` (`ptwl-ground router
+    /// --grant`): the robot id, its flight's certificate name and the
+    /// consoles that serve it.
+    pub fn parse(spec: &str) -> Result<RobotGrant, String> {
+        let shape = || {
+            format!(
+                "{spec:?}: write ROBOT=FLIGHT:CONSOLE[,CONSOLE…], e.g. irb120=flight-irb120:ops-1,ops-2"
+            )
+        };
+        let (robot, rest) = spec.split_once('=').ok_or_else(shape)?;
+        let (flight, consoles) = rest.split_once(':').ok_or_else(shape)?;
+        let robot = RobotId::new(robot).map_err(|e| format!("{spec:?}: {e}"))?;
+        ConsoleId::new(flight).map_err(|_| {
+            format!("{spec:?}: {flight:?} is no certificate name (letters, digits, '-', '_')")
+        })?;
+        let mut list = Vec::new();
+        for c in consoles.split(',') {
+            let id = ConsoleId::new(c).map_err(|e| format!("{spec:?}: {e}"))?;
+            if list.contains(&id) {
+                return Err(format!("{spec:?}: console {c} is listed twice"));
+            }
+            list.push(id);
+        }
+        Ok(RobotGrant {
+            keys: Keys::new(&robot),
+            flight: Some(flight.to_owned()),
+            consoles: list,
+        })
+    }
+}
+
+/// Zenoh's `access_control` section for flight's own session: `keys`'
+/// robot serving `consoles`.
 pub fn access_control(keys: &Keys, consoles: &[ConsoleId]) -> Value {
-    let p = keys.prefix();
-    let up = format!("{p}/up/**");
-    let mut rules = vec![
-        rule("uplink-in", "ingress", "put", std::slice::from_ref(&up)),
-        rule(
-            "uplink-subscription-out",
-            "egress",
-            "declare_subscriber",
-            &[up],
-        ),
-    ];
+    access_control_for(&[RobotGrant {
+        keys: keys.clone(),
+        flight: None,
+        consoles: consoles.to_vec(),
+    }])
+}
+
+/// Zenoh's `access_control` section for the robots of `grants` (several,
+/// on a router): each flight speaks and hears only its own robot's keys,
+/// each console as on flight's session (module documentation).
+pub fn access_control_for(grants: &[RobotGrant]) -> Value {
+    let mut rules = Vec::new();
     let mut subjects = Vec::new();
     let mut policies = Vec::new();
-    for c in consoles {
-        let heard = keys.downlink_subscriptions(c);
-        let subscribe = format!("downlink-subscription-in-{c}");
-        let deliver = format!("downlink-out-{c}");
-        rules.push(rule(&subscribe, "ingress", "declare_subscriber", &heard));
-        rules.push(rule(&deliver, "egress", "put", &heard));
-        let subject = format!("console-{c}");
-        subjects.push(json!({ "id": subject, "cert_common_names": [c.as_str()] }));
-        policies.push(json!({
-            "id": format!("console-{c}"),
-            "rules": ["uplink-in", "uplink-subscription-out", subscribe, deliver],
-            "subjects": [subject],
-        }));
+    for g in grants {
+        let p = g.keys.prefix();
+        let up = vec![format!("{p}/up/**")];
+        let down = vec![format!("{p}/down/**")];
+        let uplink_in = format!("{p}: uplink in");
+        let uplink_subscription_out = format!("{p}: uplink subscriptions out");
+        rules.push(rule(&uplink_in, "ingress", "put", &up));
+        rules.push(rule(
+            &uplink_subscription_out,
+            "egress",
+            "declare_subscriber",
+            &up,
+        ));
+        if let Some(flight) = &g.flight {
+            let id = |what: &str| format!("{p}: flight {what}");
+            let own = [
+                rule(&id("downlink in"), "ingress", "put", &down),
+                rule(&id("subscribes"), "ingress", "declare_subscriber", &up),
+                rule(&id("uplink out"), "egress", "put", &up),
+                rule(
+                    &id("downlink subscriptions out"),
+                    "egress",
+                    "declare_subscriber",
+                    &down,
+                ),
+            ];
+            policies.push(json!({
+                "id": format!("{p}: flight"),
+                "rules": own.iter().map(|r| r["id"].clone()).collect::<Vec<_>>(),
+                "subjects": [id("certificate")],
+            }));
+            subjects.push(json!({ "id": id("certificate"), "cert_common_names": [flight] }));
+            rules.extend(own);
+        }
+        for c in &g.consoles {
+            let heard = g.keys.downlink_subscriptions(c).to_vec();
+            let id = |what: &str| format!("{p}: console {c} {what}");
+            let subscribe = id("subscribes");
+            let deliver = id("downlink out");
+            rules.push(rule(&subscribe, "ingress", "declare_subscriber", &heard));
+            rules.push(rule(&deliver, "egress", "put", &heard));
+            subjects.push(json!({ "id": id("certificate"), "cert_common_names": [c.as_str()] }));
+            policies.push(json!({
+                "id": format!("{p}: console {c}"),
+                "rules": [uplink_in, uplink_subscription_out, subscribe, deliver],
+                "subjects": [id("certificate")],
+            }));
+        }
     }
     json!({
         "enabled": true,
@@ -85,7 +170,34 @@ fn rule(id: &str, flow: &str, message: &str, key_exprs: &[String]) -> Value {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::keys::RobotId;
+
+    #[test]
+    fn a_grant_names_robot_flight_and_consoles_and_a_bad_one_says_why() {
+        let g = RobotGrant::parse("arm-a=flight-a:ops-1,ops-2").unwrap();
+        assert_eq!(g.keys.prefix(), "ptwl/arm-a");
+        assert_eq!(g.flight.as_deref(), Some("flight-a"));
+        assert_eq!(g.consoles.len(), 2);
+        for (bad, says) in [
+            ("arm-a", "ROBOT=FLIGHT:CONSOLE"),
+            ("arm-a=flight-a", "ROBOT=FLIGHT:CONSOLE"),
+            ("a/b=flight-a:ops-1", "a/b"),
+            ("arm-a=flight a:ops-1", "no certificate name"),
+            ("arm-a=flight-a:ops-1,", "\"\""),
+            ("arm-a=flight-a:ops-1,ops-1", "twice"),
+        ] {
+            let e = RobotGrant::parse(bad).unwrap_err();
+            assert!(e.contains(says), "{bad}: {e}");
+        }
+        // A router's rules let each flight publish only its own downlink.
+        let acl = access_control_for(&[g]);
+        let flight_in = acl["rules"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|r| r["id"] == "ptwl/arm-a: flight downlink in")
+            .unwrap();
+        assert_eq!(flight_in["key_exprs"], json!(["ptwl/arm-a/down/**"]));
+    }
 
     #[test]
     fn each_console_hears_only_its_own_keys_and_zenoh_takes_the_section() {
@@ -106,15 +218,18 @@ mod tests {
                 .clone()
         };
         assert_eq!(
-            rule_keys("downlink-subscription-in-ops-1"),
+            rule_keys("ptwl/irb120: console ops-1 subscribes"),
             json!(["ptwl/irb120/down/all/*", "ptwl/irb120/down/to/ops-1/*"])
         );
         assert_eq!(
-            rule_keys("downlink-out-ops-2"),
+            rule_keys("ptwl/irb120: console ops-2 downlink out"),
             json!(["ptwl/irb120/down/all/*", "ptwl/irb120/down/to/ops-2/*"])
         );
         let policy = &acl["policies"][1];
-        assert_eq!(policy["subjects"], json!(["console-ops-2"]));
+        assert_eq!(
+            policy["subjects"],
+            json!(["ptwl/irb120: console ops-2 certificate"])
+        );
         assert!(!policy["rules"].to_string().contains("ops-1"), "{policy}");
         assert_eq!(acl["subjects"][0]["cert_common_names"], json!(["ops-1"]));
         // Zenoh's own schema accepts it as it is.

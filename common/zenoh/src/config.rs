@@ -164,7 +164,7 @@ pub fn session_config(cfg: &TransportConfig, role: Role) -> Result<Config, Trans
             if let Some(consoles) = &cfg.consoles {
                 if client {
                     return Err(TransportError::Config(
-                        "consoles: through a router, flight's session sees only the router, so access control belongs in the router's zenoh file (README, \"Access control\"); leave consoles out here".into(),
+                        "consoles: through a router, flight's session sees only the router, so the router enforces access (`ptwl-ground router --tls DIR --grant ROBOT=FLIGHT:CONSOLE,…`); leave consoles out here".into(),
                     ));
                 }
                 let robot = cfg
@@ -211,7 +211,7 @@ pub fn session_config(cfg: &TransportConfig, role: Role) -> Result<Config, Trans
 /// Each file is opened here, so a missing or unreadable one is reported
 /// with its key before zenoh tries (zenoh would only say that a listener
 /// or dialler could not be made).
-fn mutual_tls(config: &mut Config, tls: &TlsFiles) -> Result<(), TransportError> {
+pub(crate) fn mutual_tls(config: &mut Config, tls: &TlsFiles) -> Result<(), TransportError> {
     let path_of = |key: &str, path: &Path| -> Result<String, TransportError> {
         std::fs::File::open(path)
             .map_err(|e| TransportError::Config(format!("tls.{key} {}: {e}", path.display())))?;
@@ -299,7 +299,7 @@ mod tests {
         let e = session_config(&listed, Role::Flight)
             .unwrap_err()
             .to_string();
-        assert!(e.contains("router's zenoh file"), "{e}");
+        assert!(e.contains("--grant"), "{e}");
         let router = dir.join("router.json5");
         std::fs::write(&router, r#"{ mode: "router" }"#).unwrap();
         let e = session_config(

@@ -29,7 +29,10 @@ use std::sync::{Arc, Mutex, PoisonError};
 use zenoh::pubsub::Subscriber;
 use zenoh::{Config, Session};
 
-use crate::config::{json_list, raise_timeouts, set, zerr};
+use ptwl_link::settings::TlsFiles;
+
+use crate::access::{RobotGrant, access_control_for};
+use crate::config::{json_list, mutual_tls, raise_timeouts, set, zerr};
 use crate::error::TransportError;
 
 /// How a router is opened.
@@ -45,6 +48,14 @@ pub struct RouterSettings {
     pub connect: Vec<String>,
     /// The one-way delay of the slowest link this router is on, seconds.
     pub one_way_delay_s: f64,
+    /// TLS with mutual authentication: the router shows this certificate
+    /// (`certgen --router NAME`) and admits only peers the authority
+    /// signed; every listen endpoint must then be `tls/…`.
+    pub tls: Option<TlsFiles>,
+    /// Access control by certificate name ([`crate::access`]): each robot's
+    /// flight and consoles. Empty, every certified peer hears everything.
+    /// Needs `tls`.
+    pub grants: Vec<RobotGrant>,
 }
 
 /// The zenoh configuration of a router: the file, then our endpoints,
@@ -68,6 +79,28 @@ pub fn router_config(s: &RouterSettings) -> Result<Config, TransportError> {
         set(&mut config, "connect/endpoints", &json_list(&s.connect))?;
     }
     set(&mut config, "scouting/multicast/enabled", "false")?;
+    if let Some(tls) = &s.tls {
+        let listen = config.get_json("listen/endpoints").unwrap_or_default();
+        let endpoints: Vec<String> = serde_json::from_str(&listen).unwrap_or_default();
+        if let Some(plain) = endpoints.iter().find(|e| !e.starts_with("tls/")) {
+            return Err(TransportError::Config(format!(
+                "router listen {plain:?}: with TLS every endpoint is tls/… (a plain one beside it would let a peer in without a certificate)"
+            )));
+        }
+        mutual_tls(&mut config, tls)?;
+    }
+    if !s.grants.is_empty() {
+        if s.tls.is_none() {
+            return Err(TransportError::Config(
+                "router access control: peers are told apart by their TLS certificates; give the router's TLS files too".into(),
+            ));
+        }
+        set(
+            &mut config,
+            "access_control",
+            &access_control_for(&s.grants).to_string(),
+        )?;
+    }
     raise_timeouts(&mut config, s.one_way_delay_s)?;
     Ok(config)
 }
@@ -339,5 +372,28 @@ mod tests {
         .unwrap_err()
         .to_string();
         assert!(e.contains("one_way_delay_s"), "{e}");
+    }
+
+    #[test]
+    fn a_tls_router_listens_only_in_tls_and_access_control_needs_it() {
+        let tls = TlsFiles::in_dir(std::path::Path::new("/nonexistent"), "hub");
+        let e = router_config(&RouterSettings {
+            listen: vec!["tcp/127.0.0.1:17448".into()],
+            tls: Some(tls),
+            ..RouterSettings::default()
+        })
+        .unwrap_err()
+        .to_string();
+        assert!(
+            e.contains("tcp/127.0.0.1:17448") && e.contains("tls/"),
+            "{e}"
+        );
+        let e = router_config(&RouterSettings {
+            grants: vec![RobotGrant::parse("arm-a=flight-a:ops-1").unwrap()],
+            ..RouterSettings::default()
+        })
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("TLS"), "{e}");
     }
 }

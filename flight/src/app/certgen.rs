@@ -5,7 +5,12 @@
 //! - `ca.pem` and `ca.key`: the authority. `ca.pem` goes to every end;
 //!   `ca.key` signs, and belongs offline once the certificates are made;
 //! - `flight.pem` and `flight.key`: flight's certificate, naming every host
-//!   a console may dial it by (a console checks the name it dialled);
+//!   a console may dial it by (a console checks the name it dialled). With
+//!   `--flight NAME` (one per robot, for a router's access rules, which
+//!   tell flights apart by their certificates' names) `NAME.pem` and
+//!   `NAME.key` instead;
+//! - `NAME.pem` and `NAME.key` for each `--router NAME`, naming the same
+//!   hosts;
 //! - `NAME.pem` and `NAME.key` for each console, its common name the
 //!   console's id.
 //!
@@ -32,8 +37,14 @@ use super::AppError;
 /// What to issue.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct CertPlan {
-    /// Names consoles dial flight by (DNS names or IP addresses).
+    /// Names consoles dial flight (and the routers) by (DNS names or IP
+    /// addresses).
     pub flight_hosts: Vec<String>,
+    /// Flights, one certificate each, its common name the name given
+    /// ([`FLIGHT_NAME`] by default).
+    pub flights: Vec<String>,
+    /// Zenoh routers, one certificate each.
+    pub routers: Vec<String>,
     /// Console ids, one certificate each.
     pub consoles: Vec<String>,
     /// Validity, days.
@@ -44,6 +55,8 @@ impl Default for CertPlan {
     fn default() -> Self {
         Self {
             flight_hosts: vec!["localhost".into(), "127.0.0.1".into()],
+            flights: vec![FLIGHT_NAME.into()],
+            routers: Vec::new(),
             consoles: vec!["ops".into()],
             days: 365,
         }
@@ -65,7 +78,7 @@ pub fn certgen(dir: &Path, plan: &CertPlan, out: &mut dyn Write) -> Result<(), A
         out,
         "flight: [link.transport.tls] ca = \"{ca}\", certificate = \"{flight}.pem\", private_key = \"{flight}.key\" (paths relative to flight.toml), listen = [\"tls/…\"]; a console: --tls {dir} --console NAME; keep ca.key offline",
         ca = TlsFiles::CA_FILE,
-        flight = FLIGHT_NAME,
+        flight = plan.flights.first().map_or(FLIGHT_NAME, String::as_str),
         dir = dir.display(),
     )?;
     if !plan.consoles.is_empty() {
@@ -84,7 +97,8 @@ pub fn issue(dir: &Path, plan: &CertPlan) -> Result<Vec<PathBuf>, AppError> {
     check_plan(plan)?;
     std::fs::create_dir_all(dir)
         .map_err(|e| AppError::Invalid(format!("{}: {e}", dir.display())))?;
-    let names = std::iter::once(FLIGHT_NAME).chain(plan.consoles.iter().map(String::as_str));
+    let listeners = plan.flights.iter().chain(&plan.routers);
+    let names = listeners.clone().chain(&plan.consoles);
     let mut planned = vec![dir.join(TlsFiles::CA_FILE), dir.join("ca.key")];
     for name in names {
         let f = TlsFiles::in_dir(dir, name);
@@ -136,7 +150,8 @@ pub fn issue(dir: &Path, plan: &CertPlan) -> Result<Vec<PathBuf>, AppError> {
     write(dir.join(TlsFiles::CA_FILE), &ca_cert.pem(), false)?;
     write(dir.join("ca.key"), &issuer.key().serialize_pem(), true)?;
 
-    let ends = std::iter::once((FLIGHT_NAME, plan.flight_hosts.clone()))
+    let ends = listeners
+        .map(|l| (l.as_str(), plan.flight_hosts.clone()))
         .chain(plan.consoles.iter().map(|c| (c.as_str(), Vec::new())));
     for (name, hosts) in ends {
         let key = KeyPair::generate().map_err(|e| failed(name, e))?;
@@ -169,16 +184,29 @@ fn check_plan(plan: &CertPlan) -> Result<(), AppError> {
             plan.days
         )));
     }
+    if plan.flights.is_empty() {
+        return Err(AppError::Invalid(
+            "--flight: give at least one flight's name".into(),
+        ));
+    }
     let mut seen = std::collections::BTreeSet::new();
-    for c in &plan.consoles {
-        ConsoleId::new(c.clone()).map_err(|e| AppError::Invalid(format!("--console {c}: {e}")))?;
-        if c == FLIGHT_NAME || c == "ca" {
+    let named = plan
+        .flights
+        .iter()
+        .map(|n| ("--flight", n))
+        .chain(plan.routers.iter().map(|n| ("--router", n)))
+        .chain(plan.consoles.iter().map(|n| ("--console", n)));
+    for (arg, c) in named {
+        ConsoleId::new(c.clone()).map_err(|e| AppError::Invalid(format!("{arg} {c}: {e}")))?;
+        if c == "ca" {
             return Err(AppError::Invalid(format!(
-                "--console {c}: the name is taken by the folder's own files"
+                "{arg} {c}: the name is taken by the authority's files"
             )));
         }
         if !seen.insert(c) {
-            return Err(AppError::Invalid(format!("--console {c}: given twice")));
+            return Err(AppError::Invalid(format!(
+                "{arg} {c}: the name is taken by another certificate of the folder"
+            )));
         }
     }
     Ok(())
@@ -250,6 +278,34 @@ mod tests {
     }
 
     #[test]
+    fn a_flight_per_robot_and_each_router_get_a_certificate_of_their_own() {
+        let dir = scratch("routed");
+        let plan = CertPlan {
+            flights: vec!["flight-a".into(), "flight-b".into()],
+            routers: vec!["hub".into()],
+            consoles: vec!["ops-1".into()],
+            ..CertPlan::default()
+        };
+        issue(&dir, &plan).unwrap();
+        assert_eq!(
+            issue_names(&dir),
+            [
+                "ca.key",
+                "ca.pem",
+                "flight-a.key",
+                "flight-a.pem",
+                "flight-b.key",
+                "flight-b.pem",
+                "hub.key",
+                "hub.pem",
+                "ops-1.key",
+                "ops-1.pem"
+            ]
+        );
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
     fn a_bad_plan_is_refused_naming_the_argument_before_anything_is_written() {
         let dir = scratch("bad");
         for (plan, want) in [
@@ -265,14 +321,36 @@ mod tests {
                     consoles: vec!["flight".into()],
                     ..CertPlan::default()
                 },
-                "taken",
+                "taken by another certificate",
+            ),
+            (
+                CertPlan {
+                    consoles: vec!["ca".into()],
+                    ..CertPlan::default()
+                },
+                "taken by the authority",
+            ),
+            (
+                CertPlan {
+                    routers: vec!["hub".into()],
+                    consoles: vec!["hub".into()],
+                    ..CertPlan::default()
+                },
+                "--console hub",
+            ),
+            (
+                CertPlan {
+                    flights: Vec::new(),
+                    ..CertPlan::default()
+                },
+                "--flight",
             ),
             (
                 CertPlan {
                     consoles: vec!["a".into(), "a".into()],
                     ..CertPlan::default()
                 },
-                "given twice",
+                "taken by another certificate",
             ),
             (
                 CertPlan {
