@@ -127,6 +127,14 @@ impl Listener {
         }
     }
 
+    /// Publishes `bytes` on `key` from this session (a forgery attempt).
+    pub async fn put(&self, key: &str, bytes: Vec<u8>) {
+        self.session
+            .put(key.to_string(), bytes)
+            .await
+            .expect("listener put");
+    }
+
     /// Samples heard on `key_expr` so far.
     pub fn heard(&self, key_expr: &str) -> usize {
         self.heard

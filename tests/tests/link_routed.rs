@@ -499,6 +499,15 @@ async fn a_router_with_access_control_lets_each_flight_and_console_hear_only_its
     )
     .await;
 
+    // ops-1 listens where only a forgery would arrive: a downlink key of
+    // its own that flight never uses.
+    let forged = format!("ptwl/{a_id}/down/to/ops-1/forged");
+    let ops1_forged = Listener::open(
+        session(console_of(&a_id, "ops-1")),
+        std::slice::from_ref(&forged),
+    )
+    .await;
+
     // ops-1 commands A through the router as ever.
     let g = ground(&console_of(&a_id, "ops-1"), "ops-1", ga, &profile, 7).await;
     let seen = Collector::spawn(&g);
@@ -523,6 +532,15 @@ async fn a_router_with_access_control_lets_each_flight_and_console_hear_only_its
         !seen.seen().telemetry.is_empty(),
         "ops-1 heard A's telemetry"
     );
+    // Consoles and other robots' flights may not publish on A's downlink:
+    // a frame put there as if from A's flight never reaches ops-1.
+    for _ in 0..5 {
+        for l in [&ops2_on_a, &ops3_on_a, &b_flight_on_a_down] {
+            l.put(&forged, b"not from flight A".to_vec()).await;
+        }
+    }
+    tokio::time::sleep(Duration::from_secs(2)).await;
+    assert_eq!(ops1_forged.heard(&forged), 0, "a forgery reached ops-1");
     assert_eq!(ops2_on_a.heard(&a_all), 0, "ops-2 heard robot A");
     assert_eq!(
         ops3_on_a.heard(&a_all),
@@ -547,6 +565,7 @@ async fn a_router_with_access_control_lets_each_flight_and_console_hear_only_its
         ops3_on_a,
         b_flight_on_a_up,
         b_flight_on_a_down,
+        ops1_forged,
     ] {
         l.close().await;
     }
