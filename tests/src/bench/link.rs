@@ -128,11 +128,19 @@ pub enum Topology {
     Router,
     /// Console dials flight over TLS with mutual authentication.
     Tls,
+    /// The same, with flight's access control granting the console its
+    /// own keys (`[link.transport] consoles`).
+    TlsAccess,
 }
 
 impl Topology {
     /// Every topology, the direct one first (the reference).
-    pub const ALL: [Topology; 3] = [Topology::Direct, Topology::Router, Topology::Tls];
+    pub const ALL: [Topology; 4] = [
+        Topology::Direct,
+        Topology::Router,
+        Topology::Tls,
+        Topology::TlsAccess,
+    ];
 
     /// A name for figures.
     pub fn label(self) -> &'static str {
@@ -140,6 +148,7 @@ impl Topology {
             Topology::Direct => "direct",
             Topology::Router => "via a router",
             Topology::Tls => "over TLS",
+            Topology::TlsAccess => "over TLS, access control",
         }
     }
 }
@@ -209,7 +218,7 @@ async fn transports(
             let (f, c) = pair(format!("tcp/127.0.0.1:{port}"), None, None);
             Ok((f, c, None))
         }
-        Topology::Tls => {
+        Topology::Tls | Topology::TlsAccess => {
             let plan = CertPlan {
                 consoles: vec!["bench".into()],
                 ..CertPlan::default()
@@ -220,6 +229,10 @@ async fn transports(
                 Some(TlsFiles::in_dir(dir, "flight")),
                 Some(TlsFiles::in_dir(dir, "bench")),
             );
+            let f = TransportConfig {
+                consoles: (topology == Topology::TlsAccess).then(|| vec!["bench".into()]),
+                ..f
+            };
             Ok((f, c, None))
         }
         Topology::Router => {
