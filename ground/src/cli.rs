@@ -213,6 +213,11 @@ pub struct RouterArgs {
     /// frames, and any other peer nothing. Needs --tls.
     #[arg(long = "grant", value_name = "SPEC", requires = "tls", value_parser = RobotGrant::parse)]
     pub grants: Vec<RobotGrant>,
+    /// With --grant: a router this one is bridged to (the other segment's),
+    /// by its certificate name, trusted with every robot's keys
+    /// (repeatable; give each router the same grants).
+    #[arg(long = "bridge", value_name = "NAME", requires = "grants")]
+    pub bridges: Vec<String>,
 }
 
 /// Arguments of `ptwl-ground replay`.

@@ -32,6 +32,7 @@ pub fn run(args: &RouterArgs, out: &mut dyn Write, err: &mut dyn Write) -> io::R
             .as_deref()
             .map(|dir| TlsFiles::in_dir(dir, &args.name)),
         grants: args.grants.clone(),
+        bridges: args.bridges.clone(),
     };
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)

@@ -408,14 +408,16 @@ async fn one_console_switches_between_two_robots_without_restarting() {
     r.close().await.unwrap();
 }
 
-/// `zenoh_file` with the example port replaced by a TLS endpoint.
-fn tls_zenoh_file(dir: &ScratchDir, name: &str, port: u16) -> PathBuf {
-    let path = zenoh_file(dir, name, &[(7447, port)]);
-    let text = std::fs::read_to_string(&path).unwrap();
-    let text = text.replace(
-        &format!("tcp/127.0.0.1:{port}"),
-        &format!("tls/127.0.0.1:{port}"),
-    );
+/// `zenoh_file` with the example ports replaced by TLS endpoints.
+fn tls_zenoh_file(dir: &ScratchDir, name: &str, ports: &[(u16, u16)]) -> PathBuf {
+    let path = zenoh_file(dir, name, ports);
+    let mut text = std::fs::read_to_string(&path).unwrap();
+    for (_, port) in ports {
+        text = text.replace(
+            &format!("tcp/127.0.0.1:{port}"),
+            &format!("tls/127.0.0.1:{port}"),
+        );
+    }
     // Beside the plain one, which `flight_via` and `console_via` rewrite.
     let path = path.with_file_name(format!("tls-{name}"));
     std::fs::write(&path, text).unwrap();
@@ -448,7 +450,7 @@ async fn a_router_with_access_control_lets_each_flight_and_console_hear_only_its
     })
     .await
     .unwrap_or_else(|e| panic!("router: {e}"));
-    let flight_file = tls_zenoh_file(&dir, "flight-via-router.json5", port);
+    let flight_file = tls_zenoh_file(&dir, "flight-via-router.json5", &[(7447, port)]);
     let flight_of = |robot: &str, cert: &str| TransportConfig {
         zenoh_config: Some(flight_file.clone()),
         tls: Some(TlsFiles::in_dir(&certs, cert)),
@@ -572,4 +574,102 @@ async fn a_router_with_access_control_lets_each_flight_and_console_hear_only_its
     flight_a.stop().await;
     flight_b.stop().await;
     r.close().await.unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn two_tls_routers_with_grants_bridge_the_segments_and_keep_a_robot_to_its_consoles() {
+    let dir = ScratchDir::new("bridge-acl");
+    let certs = dir.path().join("certs");
+    let plan = CertPlan {
+        flights: vec!["flight-a".into()],
+        routers: vec!["ground-hub".into(), "flight-hub".into()],
+        consoles: vec!["ops-1".into(), "ops-2".into()],
+        ..CertPlan::default()
+    };
+    issue(&certs, &plan).unwrap();
+    let (consoles, bridge, on_board) = (free_tcp_port(), free_tcp_port(), free_tcp_port());
+    let id = robot("bridged-acl");
+    let segment = |file: PathBuf, name: &str, other: &str| RouterSettings {
+        config_file: Some(file),
+        tls: Some(TlsFiles::in_dir(&certs, name)),
+        grants: vec![RobotGrant::parse(&format!("{id}=flight-a:ops-1")).unwrap()],
+        bridges: vec![other.into()],
+        ..RouterSettings::default()
+    };
+    let ground_router = Router::start(&segment(
+        tls_zenoh_file(
+            &dir,
+            "ground-segment-router.json5",
+            &[(7447, consoles), (7450, bridge)],
+        ),
+        "ground-hub",
+        "flight-hub",
+    ))
+    .await
+    .unwrap_or_else(|e| panic!("ground router: {e}"));
+    let flight_router = Router::start(&segment(
+        tls_zenoh_file(
+            &dir,
+            "flight-segment-router.json5",
+            &[(7449, on_board), (7450, bridge)],
+        ),
+        "flight-hub",
+        "ground-hub",
+    ))
+    .await
+    .unwrap_or_else(|e| panic!("flight router: {e}"));
+    let flight_file = tls_zenoh_file(&dir, "flight-via-router.json5", &[(7447, on_board)]);
+    let flight_transport = TransportConfig {
+        zenoh_config: Some(flight_file),
+        tls: Some(TlsFiles::in_dir(&certs, "flight-a")),
+        ..flight_via(&dir, &id, on_board)
+    };
+    let console_of = |cert: &str| TransportConfig {
+        connect: vec![format!("tls/127.0.0.1:{consoles}")],
+        tls: Some(TlsFiles::in_dir(&certs, cert)),
+        ..console_via(&dir, &id, consoles)
+    };
+    let a_all = format!("ptwl/{id}/down/all/*");
+    let ops2 = Listener::open(
+        session_config(&console_of("ops-2"), Role::Ground).unwrap(),
+        std::slice::from_ref(&a_all),
+    )
+    .await;
+    let profile = LinkProfile::fixed_delay(DELAY_S);
+    let (fcfg, gcfg) = link_configs(&profile, Some("ops-1"), |_| {});
+    let flight = Flight::start(&flight_transport, fcfg).await;
+    let g = ground(&console_of("ops-1"), "ops-1", gcfg, &profile, 8).await;
+    let seen = Collector::spawn(&g);
+    eventually(
+        60.0,
+        "the TLS segments bridged and the console in sync",
+        async || synced(&g).await && ground_router.neighbours().await.routers.len() == 1,
+    )
+    .await;
+    let n = 8;
+    for i in 0..n {
+        g.enqueue_with_expiry(rwe(0.2, i), 3600.0).await.unwrap();
+    }
+    eventually(120.0, "every command reached a final stage", async || {
+        all_final(&g).await
+    })
+    .await;
+    assert_exactly_once_in_order(&g, &flight, n).await;
+    assert_heard(&ground_router, &id, "ops-1");
+    assert_heard(&flight_router, &id, "ops-1");
+    tokio::time::sleep(Duration::from_secs(2)).await;
+    assert!(
+        !seen.seen().telemetry.is_empty(),
+        "ops-1 heard the telemetry"
+    );
+    assert_eq!(
+        ops2.heard(&a_all),
+        0,
+        "ops-2, granted nothing, heard the robot"
+    );
+    g.shutdown().await.unwrap();
+    ops2.close().await;
+    flight.stop().await;
+    flight_router.close().await.unwrap();
+    ground_router.close().await.unwrap();
 }

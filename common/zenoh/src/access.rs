@@ -85,20 +85,44 @@ impl RobotGrant {
 /// Zenoh's `access_control` section for flight's own session: `keys`'
 /// robot serving `consoles`.
 pub fn access_control(keys: &Keys, consoles: &[ConsoleId]) -> Value {
-    access_control_for(&[RobotGrant {
-        keys: keys.clone(),
-        flight: None,
-        consoles: consoles.to_vec(),
-    }])
+    access_control_for(
+        &[RobotGrant {
+            keys: keys.clone(),
+            flight: None,
+            consoles: consoles.to_vec(),
+        }],
+        &[],
+    )
 }
 
 /// Zenoh's `access_control` section for the robots of `grants` (several,
 /// on a router): each flight speaks and hears only its own robot's keys,
-/// each console as on flight's session (module documentation).
-pub fn access_control_for(grants: &[RobotGrant]) -> Value {
+/// each console as on flight's session (module documentation). `bridges`
+/// are the certificate names of the routers this one is bridged to (the
+/// other segment's): trusted with the whole `ptwl/**` both ways, since
+/// each router enforces the grants of its own clients.
+pub fn access_control_for(grants: &[RobotGrant], bridges: &[String]) -> Value {
     let mut rules = Vec::new();
     let mut subjects = Vec::new();
     let mut policies = Vec::new();
+    if !bridges.is_empty() {
+        let all = vec!["ptwl/**".to_string()];
+        let ids: Vec<String> = ["put", "declare_subscriber"]
+            .iter()
+            .flat_map(|m| ["ingress", "egress"].map(|f| (f, *m)))
+            .map(|(f, m)| {
+                let id = format!("bridge: {m} {f}");
+                rules.push(rule(&id, f, m, &all));
+                id
+            })
+            .collect();
+        subjects.push(json!({ "id": "bridged routers", "cert_common_names": bridges }));
+        policies.push(json!({
+            "id": "bridged routers",
+            "rules": ids,
+            "subjects": ["bridged routers"],
+        }));
+    }
     for g in grants {
         let p = g.keys.prefix();
         let up = vec![format!("{p}/up/**")];
@@ -189,7 +213,7 @@ mod tests {
             assert!(e.contains(says), "{bad}: {e}");
         }
         // A router's rules let each flight publish only its own downlink.
-        let acl = access_control_for(&[g]);
+        let acl = access_control_for(&[g], &["hub-2".into()]);
         let flight_in = acl["rules"]
             .as_array()
             .unwrap()
@@ -197,6 +221,12 @@ mod tests {
             .find(|r| r["id"] == "ptwl/arm-a: flight downlink in")
             .unwrap();
         assert_eq!(flight_in["key_exprs"], json!(["ptwl/arm-a/down/**"]));
+        // The bridged router is trusted with the whole key space.
+        assert_eq!(
+            acl["subjects"][0],
+            json!({ "id": "bridged routers", "cert_common_names": ["hub-2"] })
+        );
+        assert_eq!(acl["policies"][0]["rules"].as_array().unwrap().len(), 4);
     }
 
     #[test]

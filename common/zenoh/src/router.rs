@@ -56,6 +56,10 @@ pub struct RouterSettings {
     /// flight and consoles. Empty, every certified peer hears everything.
     /// Needs `tls`.
     pub grants: Vec<RobotGrant>,
+    /// With `grants`: the certificate names of the routers this one is
+    /// bridged to, trusted with every robot's keys (each enforces its own
+    /// clients' grants).
+    pub bridges: Vec<String>,
 }
 
 /// The zenoh configuration of a router: the file, then our endpoints,
@@ -98,7 +102,7 @@ pub fn router_config(s: &RouterSettings) -> Result<Config, TransportError> {
         set(
             &mut config,
             "access_control",
-            &access_control_for(&s.grants).to_string(),
+            &access_control_for(&s.grants, &s.bridges).to_string(),
         )?;
     }
     raise_timeouts(&mut config, s.one_way_delay_s)?;
