@@ -90,13 +90,23 @@ pub struct Flight {
 }
 
 impl Flight {
-    /// Opens flight's session on `transport` and starts the rig.
+    /// Opens flight's session on `transport` and starts the rig, with the
+    /// tests' mission key ([`auth`]).
     pub async fn start(transport: &TransportConfig, link: FlightLinkConfig) -> Flight {
+        Self::start_keyed(transport, link, auth()).await
+    }
+
+    /// The same with a mission key of its own (a robot of another mission).
+    pub async fn start_keyed(
+        transport: &TransportConfig,
+        link: FlightLinkConfig,
+        auth: Authenticator,
+    ) -> Flight {
         let settings = FlightSettings {
             link,
             ..FlightSettings::new(transport.clone())
         };
-        let (handle, port) = FlightHandle::start(settings, auth())
+        let (handle, port) = FlightHandle::start(settings, auth)
             .await
             .unwrap_or_else(|e| panic!("flight: {e}"));
         let rig = ArmRig::spawn(port, handle.clock(), ExecutorConfig::default());

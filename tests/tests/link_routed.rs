@@ -18,6 +18,7 @@ use ptwl_flight::app::CertPlan;
 use ptwl_flight::app::certgen::issue;
 use ptwl_ground::cli::ConsoleArgs;
 use ptwl_ground::console::{App, Event, Session, Setup};
+use ptwl_link::auth::{Authenticator, LinkKey};
 use ptwl_link::cop::{RejectReason, Stage};
 use ptwl_link::ground::GroundNotice;
 use ptwl_link::profile::LinkProfile;
@@ -350,9 +351,17 @@ async fn one_console_switches_between_two_robots_without_restarting() {
     let (fa, _) = link_configs(&lan, Some("ops-1"), |_| {});
     let (fb, _) = link_configs(&lan, Some("ops-1"), |_| {});
     let flight_a = Flight::start(&flight_via(&dir, &a_id, port), fa).await;
-    let flight_b = Flight::start(&flight_via(&dir, &b_id, port), fb).await;
+    // B belongs to another mission: a key of its own.
+    let flight_b = Flight::start_keyed(
+        &flight_via(&dir, &b_id, port),
+        fb,
+        Authenticator::keyed(LinkKey::from_bytes([0x43; 32])),
+    )
+    .await;
     let key = dir.path().join("link.key");
     std::fs::write(&key, format!("{}\n", "42".repeat(32))).unwrap();
+    let b_key = dir.path().join("b.key");
+    std::fs::write(&b_key, format!("{}\n", "43".repeat(32))).unwrap();
     let endpoint = format!("tcp/127.0.0.1:{port}");
     let config = workspace_root().join("config");
     let args = ConsoleArgs {
@@ -377,8 +386,11 @@ async fn one_console_switches_between_two_robots_without_restarting() {
     let done = |a: &App| a.queue().first().is_some_and(|q| q.stage.is_final());
     assert!(s.run_until(soon(), done).await, "A's command ended");
 
-    // The same console, now on B: a fresh view, authority there, A left alone.
-    command_line(&mut s, &format!("robot {b_id}")).await;
+    // The same console, now on B with B's key: a fresh view, authority
+    // there, A left alone. A key file that does not load leaves it on A.
+    command_line(&mut s, &format!("robot {b_id} key=/nonexistent/b.key")).await;
+    assert_eq!(s.app.cfg.robot, a_id, "still on A");
+    command_line(&mut s, &format!("robot {b_id} key={}", b_key.display())).await;
     let on_b = |a: &App| a.cfg.robot == b_id && a.holds_authority();
     let reached = s.run_until(soon(), on_b).await;
     let log: Vec<&str> = s.app.log.iter().map(|l| l.text.as_str()).collect();
@@ -402,6 +414,22 @@ async fn one_console_switches_between_two_robots_without_restarting() {
     // A name that is no robot id is refused on the console, nothing sent.
     command_line(&mut s, "robot Not/A/Robot").await;
     assert_eq!(s.app.cfg.robot, b_id);
+    // Back on A without naming a key: the one A was reached with.
+    command_line(&mut s, &format!("robot {a_id}")).await;
+    let on_a = |a: &App| a.cfg.robot == a_id && a.holds_authority();
+    assert!(s.run_until(soon(), on_a).await, "authority on A again");
+    command_line(&mut s, "rwe for=0.5s").await;
+    let last_done = |a: &App| a.queue().last().is_some_and(|q| q.stage.is_final());
+    assert!(
+        s.run_until(soon(), last_done).await,
+        "A's second command ended"
+    );
+    assert!(
+        matches!(s.app.queue().last().unwrap().stage, Stage::Completed(_)),
+        "{:?}",
+        s.app.queue().last().unwrap().stage
+    );
+    assert_eq!((ran(&flight_a), ran(&flight_b)), (2, 1), "A ran its second");
     s.shutdown().await.unwrap();
     flight_a.stop().await;
     flight_b.stop().await;

@@ -322,9 +322,17 @@ pub enum Effect {
     SetLinkPreset(String),
     /// Start (`true`) or end an emulated blackout.
     SetBlackout(bool),
-    /// Leave this robot's link for the named robot's (same endpoint, key
-    /// and console name): `robot NAME` on the command line.
-    SwitchRobot(String),
+    /// Leave this robot's link for the named robot's (same endpoint and
+    /// console name): `robot NAME [key=FILE]` on the command line. The key
+    /// file, when given, is that robot's (its own mission key, or this
+    /// console's file made from it); without one, the key last used on
+    /// that robot, or the one the console started with.
+    SwitchRobot {
+        /// The robot id.
+        robot: String,
+        /// Its key file, if named.
+        key: Option<std::path::PathBuf>,
+    },
     /// Leave.
     Quit,
 }
@@ -1422,17 +1430,25 @@ impl App {
     /// command language's), with what it does.
     fn robot_line(&mut self, text: &str) -> Option<Vec<Effect>> {
         let mut words = text.split_whitespace();
-        (words.next() == Some(ROBOT_WORD))
-            .then(|| self.switch_robot(words.next(), words.next().is_some()))
+        (words.next() == Some(ROBOT_WORD)).then(|| {
+            let name = words.next();
+            let key = words.next();
+            self.switch_robot(name, key, words.next().is_some())
+        })
     }
 
-    /// `robot NAME`: checked here, carried out by the session.
-    fn switch_robot(&mut self, name: Option<&str>, extra: bool) -> Vec<Effect> {
-        let name = match (name, extra) {
-            (Some(n), false) => n,
+    /// `robot NAME [key=FILE]`: checked here, carried out by the session.
+    fn switch_robot(&mut self, name: Option<&str>, key: Option<&str>, extra: bool) -> Vec<Effect> {
+        let key = key.map(|k| k.strip_prefix("key=").filter(|f| !f.is_empty()));
+        let (name, key) = match (name, key, extra) {
+            (Some(n), None, false) => (n, None),
+            (Some(n), Some(Some(file)), false) => (n, Some(std::path::PathBuf::from(file))),
             _ => {
                 self.say(
-                    format!("usage: {ROBOT_WORD} NAME (now on {})", self.cfg.robot),
+                    format!(
+                        "usage: {ROBOT_WORD} NAME [key=FILE] (now on {})",
+                        self.cfg.robot
+                    ),
                     Severity::Error,
                 );
                 return Vec::new();
@@ -1461,7 +1477,10 @@ impl App {
                 Severity::Warn,
             );
         }
-        vec![Effect::SwitchRobot(name.to_owned())]
+        vec![Effect::SwitchRobot {
+            robot: name.to_owned(),
+            key,
+        }]
     }
 
     /// The console as it starts on another robot: this one's settings with

@@ -265,7 +265,7 @@ pub const BINDINGS: &[Binding] = &[
     b(C::Log, &[K(KeyCode::PageDown)], "PgDn", Action::PageDown, "page down", "A page down.", false),
     b(C::Log, &[Ch('G'), K(KeyCode::End)], "G", Action::Follow, "follow", "Follow the newest lines.", true),
     // Everywhere
-    b(C::Global, &[Ch(':')], ":", Action::OpenCommand, "command", "Open the command line (ptwl, rwe, dither, profile, enable, hold, freeze, abort, tare, clear-safety; `robot NAME` switches robots).", true),
+    b(C::Global, &[Ch(':')], ":", Action::OpenCommand, "command", "Open the command line (ptwl, rwe, dither, profile, enable, hold, freeze, abort, tare, clear-safety; `robot NAME [key=FILE]` switches robots).", true),
     b(C::Global, &[Ch('1'), Ch('2'), Ch('3'), Ch('4'), Ch('5'), Ch('6')], "1-6", Action::Tab(0), "tabs", "Show a tab: 1 PTWL, 2 RWE, 3 Dither, 4 Queue, 5 Log, 6 Help.", true),
     b(C::Global, &[K(KeyCode::Tab)], "Tab", Action::NextTab, "next tab", "The next tab (Shift-Tab the previous).", false),
     b(C::Global, &[K(KeyCode::BackTab)], "S-Tab", Action::PrevTab, "prev tab", "The previous tab.", false),

@@ -7,11 +7,11 @@
 //! every effect or stage change, so queue and authority on screen are never
 //! older than that.
 
-use std::collections::HashSet;
+use std::collections::{HashMap, HashSet};
 use std::path::Path;
 use std::time::{Duration, Instant};
 
-use ptwl_link::auth::Authenticator;
+use ptwl_link::auth::{Authenticator, ConsoleKey};
 use ptwl_link::profile::{Blackout, LinkPresets, LinkProfile};
 use ptwl_link::sender::Ticket;
 use ptwl_link::{LinkTime, Stage};
@@ -174,6 +174,9 @@ pub struct Session {
     /// What the link was started with, for starting it on another robot.
     settings: GroundSettings,
     auth: Authenticator,
+    /// The key each robot was last reached with (`robot NAME key=FILE`),
+    /// the start's for the first robot.
+    keys: HashMap<String, Authenticator>,
 }
 
 impl Session {
@@ -201,6 +204,7 @@ impl Session {
             started,
             hidden: HashSet::new(),
             recording: None,
+            keys: HashMap::from([(setup.settings.transport.robot.clone(), setup.auth.clone())]),
             settings: setup.settings,
             auth: setup.auth,
         };
@@ -420,23 +424,44 @@ impl Session {
                         self.done(Done::Blackout(on));
                     }
                 }
-                Effect::SwitchRobot(robot) => self.switch_robot(&robot).await?,
+                Effect::SwitchRobot { robot, key } => {
+                    self.switch_robot(&robot, key.as_deref()).await?
+                }
                 Effect::Quit => {}
             }
         }
         Ok(())
     }
 
-    /// Opens the link to `robot` (same endpoint, key and console), then
-    /// closes this one: the view starts afresh, the log goes on, authority
-    /// is asked for as at the start, and the emulated link stays as it is.
+    /// Opens the link to `robot` (same endpoint and console; the key of
+    /// `key`, or the one last used there, or the start's), then closes
+    /// this one: the view starts afresh, the log goes on, authority is
+    /// asked for as at the start, and the emulated link stays as it is.
     /// Commands left open on the old robot run on there; coming back
-    /// resynchronises and shows them again.
-    async fn switch_robot(&mut self, robot: &str) -> Result<(), TransportError> {
+    /// resynchronises and shows them again. A key file that does not load
+    /// leaves the console where it is.
+    async fn switch_robot(
+        &mut self,
+        robot: &str,
+        key: Option<&Path>,
+    ) -> Result<(), TransportError> {
+        let auth = match key {
+            Some(path) => match ConsoleKey::load_for(path, &self.settings.console) {
+                Ok(k) => Authenticator::console(k),
+                Err(e) => {
+                    self.done(Done::Failed {
+                        what: format!("switching to robot {robot}"),
+                        error: format!("key={}: {e}", path.display()),
+                    });
+                    return Ok(());
+                }
+            },
+            None => self.keys.get(robot).unwrap_or(&self.auth).clone(),
+        };
         let mut settings = self.settings.clone();
         settings.transport.robot = robot.to_owned();
         settings.session = None;
-        let handle = match GroundHandle::start(settings.clone(), self.auth.clone()).await {
+        let handle = match GroundHandle::start(settings.clone(), auth.clone()).await {
             Ok(h) => h,
             Err(e) => {
                 self.done(Done::Failed {
@@ -450,6 +475,7 @@ impl Session {
         self.updates = self.handle.subscribe();
         let closed = old.shutdown().await;
         let left = std::mem::replace(&mut self.settings, settings);
+        self.keys.insert(robot.to_owned(), auth);
         self.hidden.clear();
         self.app = self.app.on_robot(robot, self.now());
         if let Some(rec) = &self.recording {
