@@ -118,6 +118,19 @@ async fn started(f: &Flight) -> usize {
 
 /// Every command of `g` completed and flight started exactly `n`, in
 /// order, each with its own body.
+/// Queues `n` RWEs at `g`, waits for every one to end, and checks that
+/// `f` ran each exactly once and in order.
+async fn command_exactly_once(g: &GroundHandle, f: &Flight, n: usize) {
+    for i in 0..n {
+        g.enqueue_with_expiry(rwe(0.2, i), 3600.0).await.unwrap();
+    }
+    eventually(120.0, "every command reached a final stage", async || {
+        all_final(g).await
+    })
+    .await;
+    assert_exactly_once_in_order(g, f, n).await;
+}
+
 async fn assert_exactly_once_in_order(g: &GroundHandle, f: &Flight, n: usize) {
     let stages = g
         .with(|l, _| {
@@ -314,14 +327,7 @@ async fn two_routers_bridge_a_ground_and_a_flight_segment() {
     )
     .await;
     let n = 20;
-    for i in 0..n {
-        g.enqueue_with_expiry(rwe(0.2, i), 3600.0).await.unwrap();
-    }
-    eventually(120.0, "every command reached a final stage", async || {
-        all_final(&g).await
-    })
-    .await;
-    assert_exactly_once_in_order(&g, &flight, n).await;
+    command_exactly_once(&g, &flight, n).await;
     // Every frame crossed both routers.
     assert_heard(&ground_router, &id, "ops-1");
     assert_heard(&flight_router, &id, "ops-1");
@@ -546,14 +552,7 @@ async fn a_router_with_access_control_lets_each_flight_and_console_hear_only_its
     })
     .await;
     let n = 6;
-    for i in 0..n {
-        g.enqueue_with_expiry(rwe(0.2, i), 3600.0).await.unwrap();
-    }
-    eventually(120.0, "A's commands completed", async || {
-        all_final(&g).await
-    })
-    .await;
-    assert_exactly_once_in_order(&g, &flight_a, n).await;
+    command_exactly_once(&g, &flight_a, n).await;
     eventually(30.0, "ops-2 hears B, its own robot", async || {
         ops2_on_b.heard(&b_all) > 0
     })
@@ -675,14 +674,7 @@ async fn two_tls_routers_with_grants_bridge_the_segments_and_keep_a_robot_to_its
     )
     .await;
     let n = 8;
-    for i in 0..n {
-        g.enqueue_with_expiry(rwe(0.2, i), 3600.0).await.unwrap();
-    }
-    eventually(120.0, "every command reached a final stage", async || {
-        all_final(&g).await
-    })
-    .await;
-    assert_exactly_once_in_order(&g, &flight, n).await;
+    command_exactly_once(&g, &flight, n).await;
     assert_heard(&ground_router, &id, "ops-1");
     assert_heard(&flight_router, &id, "ops-1");
     tokio::time::sleep(Duration::from_secs(2)).await;

@@ -67,6 +67,22 @@ async fn stages(g: &GroundHandle) -> Vec<Stage> {
         .unwrap()
 }
 
+/// Queues `n` RWEs at `g`: every one completes, and flight started them
+/// in order.
+async fn complete_in_order(g: &GroundHandle, flight: &Flight, n: usize) {
+    for i in 0..n {
+        g.enqueue_with_expiry(rwe(0.2, i), 3600.0).await.unwrap();
+    }
+    eventually(120.0, "every command reached a final stage", async || {
+        all_final(g).await
+    })
+    .await;
+    for (i, s) in stages(g).await.iter().enumerate() {
+        assert!(matches!(s, Stage::Completed(_)), "command {i}: {s}");
+    }
+    assert_started_in_order(&flight.rig.log().started, n, |i| rwe(0.2, i));
+}
+
 /// `g` never gets in: not in sync with flight within [`LOCKED_OUT_S`],
 /// its command still only queued at ground, and flight started nothing.
 async fn assert_locked_out(g: &GroundHandle, flight: &Flight, what: &str) {
@@ -116,18 +132,8 @@ async fn only_a_console_with_a_certificate_of_flights_authority_commands_over_tl
     })
     .await;
     let n = 12;
-    for i in 0..n {
-        g.enqueue_with_expiry(rwe(0.2, i), 3600.0).await.unwrap();
-    }
-    eventually(120.0, "every command reached a final stage", async || {
-        all_final(&g).await
-    })
-    .await;
-    for (i, s) in stages(&g).await.iter().enumerate() {
-        assert!(matches!(s, Stage::Completed(_)), "command {i}: {s}");
-    }
+    complete_in_order(&g, &flight, n).await;
     let log = flight.rig.log();
-    assert_started_in_order(&log.started, n, |i| rwe(0.2, i));
     assert_no_body_twice(&log.started);
     g.shutdown().await.unwrap();
 
@@ -279,18 +285,7 @@ async fn a_certified_console_hears_only_its_own_frames_and_an_unlisted_one_nothi
     let g = ground(&as_console("ops-1"), "ops-1", gcfg, &profile, 1).await;
     let seen = Collector::spawn(&g);
     eventually(60.0, "ops-1 meets flight", async || synced(&g).await).await;
-    let n = 6;
-    for i in 0..n {
-        g.enqueue_with_expiry(rwe(0.2, i), 3600.0).await.unwrap();
-    }
-    eventually(120.0, "every command reached a final stage", async || {
-        all_final(&g).await
-    })
-    .await;
-    for (i, s) in stages(&g).await.iter().enumerate() {
-        assert!(matches!(s, Stage::Completed(_)), "command {i}: {s}");
-    }
-    assert_started_in_order(&flight.rig.log().started, n, |i| rwe(0.2, i));
+    complete_in_order(&g, &flight, 6).await;
 
     // ops-2 hears the frames for every console (so its session is up and
     // served), never ops-1's own, and its wider subscription nothing at
