@@ -1,5 +1,5 @@
-//! Zenoh access control on flight's own session: which certified console
-//! may hear which of the robot's frames.
+//! Zenoh access control by certificate name: which certified console (and,
+//! on a router, which robot's flight) may hear which frames.
 //!
 //! The link's MACs already decide who may *speak* (a frame on another
 //! console's keys is refused and reported by our code, which sees it). What

@@ -38,13 +38,13 @@
 use std::path::Path;
 
 use ptwl_common::config::Validate;
+use ptwl_link::ids::ConsoleId;
 use ptwl_link::settings::TlsFiles;
 use zenoh::Config;
 
 use crate::access::access_control;
 use crate::error::TransportError;
 use crate::keys::Keys;
-use ptwl_link::ids::ConsoleId;
 pub use ptwl_link::settings::TransportConfig;
 
 /// Which program opens the session.
