@@ -42,6 +42,11 @@ impl HuntCrossley {
         Self { k, p: 1.0, alpha }
     }
 
+    /// The depth, m, at which a point at rest carries `force_n`.
+    pub fn depth_for(&self, force_n: f64) -> f64 {
+        (force_n / self.k).powf(1.0 / self.p)
+    }
+
     /// The normal force (N, ≥ 0) at penetration `depth` (m, > 0 in contact)
     /// growing at `depth_rate` (m/s, > 0 while pressing in).
     pub fn force(&self, depth: f64, depth_rate: f64) -> f64 {
@@ -228,6 +233,20 @@ mod tests {
         assert!((g - f * (1.0 + 1.5 * 0.5 * 0.1)).abs() < 1e-9, "{g}");
         let lin = HuntCrossley::linear(2e4, 0.0);
         assert!((lin.force(2e-3, 0.0) - 40.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn depth_for_a_load_is_where_the_point_at_rest_carries_it() {
+        let hertz = HuntCrossley {
+            k: 1e10,
+            p: 1.5,
+            alpha: 0.5,
+        };
+        let d = hertz.depth_for(300.0);
+        assert!((hertz.force(d, 0.0) - 300.0).abs() < 1e-9, "{d}");
+        assert!((d - 9.65e-6).abs() < 0.01e-6, "{d}");
+        let lin = HuntCrossley::linear(2e4, 0.0);
+        assert!((lin.depth_for(40.0) - 2e-3).abs() < 1e-15);
     }
 
     /// Pushes a point tangentially at constant speed under a fixed normal

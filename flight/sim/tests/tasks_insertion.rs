@@ -24,6 +24,18 @@ fn quick_connect_latches_on_every_seed() {
     task_succeeds("quick-connect", "quick-connect", 1..=20);
 }
 
+/// The seeds of 1..200 on which the seated nose once sank into its stop
+/// in the simulator (its step limit held the body back while the port
+/// drove it on) and the torque climbed past the hard limit.
+#[test]
+fn quick_connect_latches_where_the_nose_once_sank_into_its_stop() {
+    task_succeeds(
+        "quick-connect",
+        "quick-connect",
+        [101, 102, 127, 146, 180, 188],
+    );
+}
+
 #[test]
 fn plug_goes_home_on_every_seed() {
     task_succeeds("plug", "plug", 1..=20);

@@ -28,6 +28,19 @@
 //! Newton step): equilibria are unchanged, a snap takes a few substeps
 //! instead of one, and any newly touched wall is met at most that deep.
 //!
+//! The limit grows to the deepest penetration of the substep when that is
+//! beyond any loaded contact's depth ([`DEEP_PENETRATION_LOAD_N`]). A
+//! fixed limit let a body that the port drove into a wall faster than the
+//! limit allowed it back out (a coupler's nose seated on its stop while
+//! the grasp rotated: the step's rotation used most of the budget) sink
+//! deeper every substep — half a millimetre, meganewtons inside the
+//! contact, the grasp deflecting at the limit's rate and the sensor
+//! reading a torque ramp that no real part shows, even with the arm in
+//! hold. A step as large as the deepest penetration resolves it at once,
+//! and can put no point deeper into any wall than the deepest one already
+//! is. Below that depth nothing changes, so loaded contacts keep the
+//! fixed limit's behaviour.
+//!
 //! # Contacts
 //! Shapes are convex and exact: solids of revolution whose meridian section
 //! is a convex polygon (a peg with its chamfer, a bore wall, a lid), boxes,
@@ -74,8 +87,18 @@ pub const INCH_M: f64 = 0.0254;
 /// substep, m: 2 µm per 0.25 ms is 8 mm/s, above the speeds at which the
 /// admittance pushes the port into contact (the PTWL default cap is
 /// 7 mm/s) and small against the tightest clearance here (44 µm radial in
-/// the sleeve), so a snapping body meets a wall at most this deep.
+/// the sleeve), so a snapping body meets a wall at most this deep. A
+/// substep with a point deeper than a loaded contact goes
+/// ([`DEEP_PENETRATION_LOAD_N`]) may move as far as that point is deep.
 pub const MAX_POINT_STEP_M: f64 = 2e-6;
+
+/// The load, N, that one contact point would carry at the depth past
+/// which a body counts as sinking into a wall rather than resting on it:
+/// five times the 60 N hard force limit, on a single point (9.7 µm at the
+/// scenes' Hertz stiffness of 10¹⁰ N/m^1.5). No contact of a task reaches
+/// it under load; past it a substep may move as far as the point is deep
+/// (module documentation).
+pub const DEEP_PENETRATION_LOAD_N: f64 = 300.0;
 
 /// A grasp deflection component (m or rad) below which it is taken as
 /// zero: squares and products of it stay far from the subnormal range
@@ -337,8 +360,15 @@ impl HeldBody {
 
     /// One linearly implicit substep of `h` seconds under the contact
     /// wrench `load` (object axes, about the object origin) with contact
-    /// stiffness `stiffness` (`−∂load/∂(object motion)`, same axes).
-    pub fn advance(&mut self, load: &Vector6<f64>, stiffness: &Matrix6<f64>, h: f64) {
+    /// stiffness `stiffness` (`−∂load/∂(object motion)`, same axes), no
+    /// point of the body moving more than `max_point_step` metres.
+    pub fn advance(
+        &mut self,
+        load: &Vector6<f64>,
+        stiffness: &Matrix6<f64>,
+        h: f64,
+        max_point_step: f64,
+    ) {
         // At rest and unloaded the step is zero; skipping the solve then
         // changes nothing (out of contact the deflection reaches exactly
         // zero, below).
@@ -364,8 +394,8 @@ impl HeldBody {
                 .unwrap_or_else(|| rhs.component_div(&(self.d / h + self.k))),
         };
         let motion = self.point_motion(&step);
-        if motion > MAX_POINT_STEP_M {
-            step *= MAX_POINT_STEP_M / motion;
+        if motion > max_point_step {
+            step *= max_point_step / motion;
         }
         self.deflection += step;
         // Out of contact the deflection decays geometrically (by
@@ -1095,6 +1125,14 @@ impl Contacts {
         &self.summaries[i]
     }
 
+    /// The deepest penetration of any point in the last substep, m.
+    pub fn deepest(&self) -> f64 {
+        self.summaries
+            .iter()
+            .map(|s| s.max_depth)
+            .fold(0.0, f64::max)
+    }
+
     /// Sum of all normal forces in the last substep, N.
     pub fn total_normal(&self) -> f64 {
         self.summaries.iter().map(|s| s.normal_n).sum()
@@ -1361,6 +1399,9 @@ pub struct Insertion {
     pub fixture: Isometry3<f64>,
     track: PortTrack,
     max_h: f64,
+    /// Penetration past which a substep's step limit is the penetration,
+    /// m ([`DEEP_PENETRATION_LOAD_N`]).
+    deep: f64,
     peak_force: f64,
     last: Wrench<Base>,
 }
@@ -1369,8 +1410,10 @@ impl Insertion {
     /// Assembles the pieces; `max_h` is the largest substep, seconds.
     pub fn new(body: HeldBody, contacts: Contacts, fixture: Isometry3<f64>, max_h: f64) -> Self {
         let extent: Vec<_> = contacts.held_shapes.iter().map(Shape::bound).collect();
+        let deep = contacts.law.depth_for(DEEP_PENETRATION_LOAD_N);
         Self {
             body: body.with_extent(extent),
+            deep,
             contacts,
             fixture,
             track: PortTrack::default(),
@@ -1406,7 +1449,11 @@ impl Insertion {
             let held = self.body.pose(&p);
             let (mut load, mut k) = self.contacts.evaluate(&held, &self.fixture, h);
             extra(&held, &self.fixture, &mut load, &mut k, h);
-            self.body.advance(&load, &k, h);
+            let limit = match self.contacts.deepest() {
+                d if d > self.deep => d,
+                _ => MAX_POINT_STEP_M,
+            };
+            self.body.advance(&load, &k, h, limit);
             let t = self.body.transmitted();
             self.peak_force = self.peak_force.max(Vector3::new(t[0], t[1], t[2]).norm());
         }

@@ -225,7 +225,8 @@ const DEPRESSION_TOLERANCE_M: f64 = 1e-12;
 
 /// Half-width of the first bracket tried around the last substep's
 /// depression, m: twice the farthest any point of the held body moves in a
-/// substep ([`MAX_POINT_STEP_M`]), so the root is nearly always inside it.
+/// substep while nothing is deep in a wall ([`MAX_POINT_STEP_M`]), so the
+/// root is nearly always inside it.
 const DEPRESSION_SPAN_M: f64 = 2.0 * MAX_POINT_STEP_M;
 
 /// The depression in `[0, protrusion]` at which the ball's balance `g`
