@@ -15,7 +15,7 @@ use ptwl_common::command::{BehaviourCommand, Command, RweParams};
 use ptwl_control::executor::ExecutorConfig;
 use ptwl_link::LinkTime;
 use ptwl_link::auth::{Authenticator, LinkKey};
-use ptwl_link::cop::CopConfig;
+use ptwl_link::cop::{CopConfig, Stage};
 use ptwl_link::envelope::ConsoleId;
 use ptwl_link::events::{Event, EventKind};
 use ptwl_link::flight::FlightLinkConfig;
@@ -185,6 +185,39 @@ pub async fn all_final(g: &GroundHandle) -> bool {
     g.with(|l, _| l.sender().entries().all(|e| e.stage.is_final()))
         .await
         .unwrap()
+}
+
+/// The stage of each of the console's commands, in queue order.
+pub async fn stages(g: &GroundHandle) -> Vec<Stage> {
+    g.with(|l, _| l.sender().entries().map(|e| e.stage.clone()).collect())
+        .await
+        .unwrap()
+}
+
+/// Queues `n` RWEs at `g`, waits for every one to end, and checks them
+/// ([`assert_exactly_once_in_order`]).
+pub async fn command_exactly_once(g: &GroundHandle, f: &Flight, n: usize) {
+    for i in 0..n {
+        g.enqueue_with_expiry(rwe(0.2, i), 3600.0).await.unwrap();
+    }
+    eventually(120.0, "every command reached a final stage", async || {
+        all_final(g).await
+    })
+    .await;
+    assert_exactly_once_in_order(g, f, n).await;
+}
+
+/// Each of the console's `n` commands completed, and flight `f` started
+/// each exactly once, in order, with its own body.
+pub async fn assert_exactly_once_in_order(g: &GroundHandle, f: &Flight, n: usize) {
+    let stages = stages(g).await;
+    assert_eq!(stages.len(), n);
+    for (i, s) in stages.iter().enumerate() {
+        assert!(matches!(s, Stage::Completed(_)), "command {i}: {s}");
+    }
+    let log = f.rig.log();
+    assert_started_in_order(&log.started, n, |i| rwe(0.2, i));
+    assert_no_body_twice(&log.started);
 }
 
 /// Everything one console's subscribers were told, with ground's clock.

@@ -26,9 +26,9 @@ use ptwl_link::settings::TlsFiles;
 use ptwl_link_zenoh::access::RobotGrant;
 use ptwl_link_zenoh::config::session_config;
 use ptwl_link_zenoh::router::Talker;
-use ptwl_link_zenoh::{GroundHandle, Role, Router, RouterSettings, TransportConfig};
+use ptwl_link_zenoh::{Role, Router, RouterSettings, TransportConfig};
 use ptwl_tests::link_harness::{
-    Collector, Flight, all_final, assert_no_body_twice, assert_started_in_order, console,
+    Collector, Flight, all_final, assert_exactly_once_in_order, command_exactly_once, console,
     eventually, ground, link_configs, preset, rwe, synced,
 };
 use ptwl_tests::zenoh_tap::{Listener, free_tcp_port};
@@ -114,40 +114,6 @@ fn assert_heard(r: &Router, robot: &str, console: &str) {
 
 async fn started(f: &Flight) -> usize {
     f.rig.log().started.len()
-}
-
-/// Every command of `g` completed and flight started exactly `n`, in
-/// order, each with its own body.
-/// Queues `n` RWEs at `g`, waits for every one to end, and checks that
-/// `f` ran each exactly once and in order.
-async fn command_exactly_once(g: &GroundHandle, f: &Flight, n: usize) {
-    for i in 0..n {
-        g.enqueue_with_expiry(rwe(0.2, i), 3600.0).await.unwrap();
-    }
-    eventually(120.0, "every command reached a final stage", async || {
-        all_final(g).await
-    })
-    .await;
-    assert_exactly_once_in_order(g, f, n).await;
-}
-
-async fn assert_exactly_once_in_order(g: &GroundHandle, f: &Flight, n: usize) {
-    let stages = g
-        .with(|l, _| {
-            l.sender()
-                .entries()
-                .map(|e| e.stage.clone())
-                .collect::<Vec<_>>()
-        })
-        .await
-        .unwrap();
-    assert_eq!(stages.len(), n);
-    for (i, s) in stages.iter().enumerate() {
-        assert!(matches!(s, Stage::Completed(_)), "command {i}: {s}");
-    }
-    let log = f.rig.log();
-    assert_started_in_order(&log.started, n, |i| rwe(0.2, i));
-    assert_no_body_twice(&log.started);
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

@@ -28,8 +28,7 @@ use ptwl_link_zenoh::config::session_config;
 use ptwl_link_zenoh::{GroundHandle, Role, TransportConfig};
 use ptwl_tests::ScratchDir;
 use ptwl_tests::link_harness::{
-    Collector, Flight, all_final, assert_no_body_twice, assert_started_in_order, eventually,
-    ground, link_configs, rwe, synced,
+    Collector, Flight, command_exactly_once, eventually, ground, link_configs, rwe, stages, synced,
 };
 use ptwl_tests::zenoh_tap::{Listener, free_tcp_port};
 
@@ -59,28 +58,6 @@ fn transport(robot: &str, port: u16, tls: Option<TlsFiles>) -> TransportConfig {
         tls,
         ..TransportConfig::default()
     }
-}
-
-async fn stages(g: &GroundHandle) -> Vec<Stage> {
-    g.with(|l, _| l.sender().entries().map(|e| e.stage.clone()).collect())
-        .await
-        .unwrap()
-}
-
-/// Queues `n` RWEs at `g`: every one completes, and flight started them
-/// in order.
-async fn complete_in_order(g: &GroundHandle, flight: &Flight, n: usize) {
-    for i in 0..n {
-        g.enqueue_with_expiry(rwe(0.2, i), 3600.0).await.unwrap();
-    }
-    eventually(120.0, "every command reached a final stage", async || {
-        all_final(g).await
-    })
-    .await;
-    for (i, s) in stages(g).await.iter().enumerate() {
-        assert!(matches!(s, Stage::Completed(_)), "command {i}: {s}");
-    }
-    assert_started_in_order(&flight.rig.log().started, n, |i| rwe(0.2, i));
 }
 
 /// `g` never gets in: not in sync with flight within [`LOCKED_OUT_S`],
@@ -132,9 +109,7 @@ async fn only_a_console_with_a_certificate_of_flights_authority_commands_over_tl
     })
     .await;
     let n = 12;
-    complete_in_order(&g, &flight, n).await;
-    let log = flight.rig.log();
-    assert_no_body_twice(&log.started);
+    command_exactly_once(&g, &flight, n).await;
     g.shutdown().await.unwrap();
 
     // A certificate of another authority.
@@ -285,7 +260,7 @@ async fn a_certified_console_hears_only_its_own_frames_and_an_unlisted_one_nothi
     let g = ground(&as_console("ops-1"), "ops-1", gcfg, &profile, 1).await;
     let seen = Collector::spawn(&g);
     eventually(60.0, "ops-1 meets flight", async || synced(&g).await).await;
-    complete_in_order(&g, &flight, 6).await;
+    command_exactly_once(&g, &flight, 6).await;
 
     // ops-2 hears the frames for every console (so its session is up and
     // served), never ops-1's own, and its wider subscription nothing at
