@@ -134,7 +134,36 @@ pub enum GainSpec {
         stiffness: [f64; 6],
         /// `[B_x, B_y, B_z]` N·s/m then `[B_φx, B_φy, B_φz]` N·m·s/rad.
         damping: [f64; 6],
+        /// The compliance centre: the point the springs and dampers act
+        /// about, in port axes from the port's origin, metres. Zero is the
+        /// port itself. A centre at the tip of a held part (a sleeve's
+        /// mouth) makes the gains those of a remote centre compliance: a
+        /// side force there translates the part, a moment about it turns
+        /// the part about it, so a contact couple at the tip aligns the part
+        /// instead of swinging it about the wrist.
+        centre_m: [f64; 3],
     },
+}
+
+/// Farthest a compliance centre may be from the port, metres: beyond the
+/// IRB120's whole reach (0.58 m), so only a slip of a unit is refused.
+pub const MAX_COMPLIANCE_CENTRE_M: f64 = 1.0;
+
+/// Checks a compliance centre (port axes, metres): finite and within
+/// [`MAX_COMPLIANCE_CENTRE_M`] of the port.
+pub fn check_compliance_centre(c: &[f64; 3]) -> Result<(), String> {
+    let norm = c.iter().map(|x| x * x).sum::<f64>().sqrt();
+    if !norm.is_finite() {
+        return Err(format!("compliance centre must be finite, got {c:?}"));
+    }
+    if norm > MAX_COMPLIANCE_CENTRE_M {
+        return Err(format!(
+            "compliance centre is {:.0} mm from the port, beyond the {:.0} mm allowed",
+            norm * 1e3,
+            MAX_COMPLIANCE_CENTRE_M * 1e3
+        ));
+    }
+    Ok(())
 }
 
 /// A task-frame axis for dithers.
@@ -539,11 +568,17 @@ fn validate_gains(field: &str, g: &Option<GainSpec>) -> Result<(), CommandError>
     match g {
         None => Ok(()),
         Some(GainSpec::Profile { name }) => validate_name(field, name),
-        Some(GainSpec::Diagonal { stiffness, damping }) => {
+        Some(GainSpec::Diagonal {
+            stiffness,
+            damping,
+            centre_m,
+        }) => {
             SpdMatrix6::diagonal(GainKind::Stiffness, *stiffness)
                 .map_err(|e| CommandError::new(format!("{field}.stiffness"), e.to_string()))?;
             SpdMatrix6::diagonal(GainKind::Damping, *damping)
                 .map_err(|e| CommandError::new(format!("{field}.damping"), e.to_string()))?;
+            check_compliance_centre(centre_m)
+                .map_err(|e| CommandError::new(format!("{field}.centre_m"), e))?;
             Ok(())
         }
     }

@@ -59,6 +59,9 @@
 //!             stiffness=K,K      translational, rotational (N/m, Nm/rad)
 //!             stiffness=K×6      x, y, z, rx, ry, rz; with damping= likewise
 //!                                (Ns/m, Nms/rad): both or neither
+//!             centre=L,L,L       with explicit gains: the compliance centre,
+//!                                port axes (default 0,0,0: the port); at a
+//!                                held part's tip the gains act as an RCC
 //! frame       frame=port|base|fixed          default port (captured at start)
 //!             frame-origin=L,L,L             fixed frame origin in base (required)
 //!             frame-rotation=A,A,A           its orientation, rotation vector

@@ -157,6 +157,7 @@ pub fn gain_table() -> GainTable {
             [4000.0, 4000.0, 4000.0, 200.0, 200.0, 200.0],
         )
         .expect("diagonal damping"),
+        centre_m: nalgebra::Vector3::zeros(),
     };
     t.insert(
         ControlConfig::default().initial_profile,

@@ -65,8 +65,9 @@ pub use crate::telemetry::{TelemetryBatch, TelemetryFrame};
 pub const MAGIC: [u8; 2] = *b"PL";
 /// The wire version this build speaks. Bump on any incompatible change.
 /// Version 2: telemetry travels in batches ([`TelemetryBatch`]) instead of
-/// one sample per frame.
-pub const WIRE_VERSION: u8 = 2;
+/// one sample per frame. Version 3: explicit gains carry a compliance
+/// centre.
+pub const WIRE_VERSION: u8 = 3;
 /// Largest frame accepted or produced, bytes.
 pub const MAX_FRAME_BYTES: usize = 64 * 1024;
 

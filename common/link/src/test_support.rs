@@ -47,6 +47,7 @@ pub fn sample_commands() -> Vec<Command> {
             gains: Some(GainSpec::Diagonal {
                 stiffness: [500.0, 500.0, 500.0, 20.0, 20.0, 20.0],
                 damping: [900.0, 900.0, 900.0, 30.0, 30.0, 30.0],
+                centre_m: [0.0, 0.0, 0.1],
             }),
             task_frame: TaskFrameSpec::Port,
         })),

@@ -13,7 +13,7 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
-use nalgebra::Matrix6;
+use nalgebra::{Matrix6, Vector3};
 use serde::Deserialize;
 
 use super::Invalid;
@@ -30,6 +30,9 @@ pub struct GainProfile {
     pub stiffness: SpdMatrix6,
     /// Damping `B` in the task frame, `[N·s/m; N·m·s/rad]`.
     pub damping: SpdMatrix6,
+    /// The compliance centre the gains act about, port axes from the port's
+    /// origin, metres (zero: the port; see [`GainSpec::Diagonal`]).
+    pub centre_m: Vector3<f64>,
     /// PTWL wrench limits used when a command gives none.
     pub thresholds: WrenchThresholds,
 }
@@ -60,6 +63,12 @@ pub enum GainResolveError {
         name: String,
         /// The names that exist, comma-separated, for the message.
         known: String,
+    },
+    /// An explicit compliance centre is not finite or too far out.
+    #[error("centre_m: {message}")]
+    Centre {
+        /// What is wrong with it.
+        message: String,
     },
     /// An explicit diagonal is not positive definite or not finite.
     #[error("{field}: {source}")]
@@ -184,7 +193,11 @@ impl ProfileSet {
                         known: self.names().join(", "),
                     })
             }
-            GainSpec::Diagonal { stiffness, damping } => Ok(GainProfile {
+            GainSpec::Diagonal {
+                stiffness,
+                damping,
+                centre_m,
+            } => Ok(GainProfile {
                 name: GainProfile::DIAGONAL_NAME.into(),
                 stiffness: SpdMatrix6::diagonal(GainKind::Stiffness, *stiffness).map_err(
                     |source| GainResolveError::Invalid {
@@ -198,6 +211,11 @@ impl ProfileSet {
                         source,
                     }
                 })?,
+                centre_m: {
+                    crate::command::check_compliance_centre(centre_m)
+                        .map_err(|message| GainResolveError::Centre { message })?;
+                    Vector3::from(*centre_m)
+                },
                 thresholds: active.thresholds,
             }),
         }
@@ -255,6 +273,8 @@ struct ProfileEntry {
     stiffness_matrix: Option<[[f64; 6]; 6]>,
     damping: Option<[f64; 6]>,
     damping_matrix: Option<[[f64; 6]; 6]>,
+    /// Compliance centre, port axes, millimetres; the port when absent.
+    centre_mm: Option<[f64; 3]>,
     thresholds: WrenchThresholds,
 }
 
@@ -266,10 +286,14 @@ impl ProfilesFile {
             let stiffness = gain(&key, GainKind::Stiffness, e.stiffness, e.stiffness_matrix)?;
             let damping = gain(&key, GainKind::Damping, e.damping, e.damping_matrix)?;
             check_thresholds(&format!("{key}.thresholds"), &e.thresholds)?;
+            let centre_m = e.centre_mm.unwrap_or_default().map(|x| x * 1e-3);
+            crate::command::check_compliance_centre(&centre_m)
+                .map_err(|m| Invalid::new(format!("{key}.centre_mm"), m))?;
             profiles.push(GainProfile {
                 name,
                 stiffness,
                 damping,
+                centre_m: Vector3::from(centre_m),
                 thresholds: e.thresholds,
             });
         }
@@ -514,14 +538,17 @@ thresholds = { force_n = [20, 20, 25], torque_nm = [2, 2, 2] }
         let spec = GainSpec::Diagonal {
             stiffness: [10.0, 10.0, 10.0, 40.0, 40.0, 40.0],
             damping: [4000.0, 4000.0, 4000.0, 200.0, 200.0, 200.0],
+            centre_m: [0.0, 0.0, 0.12],
         };
         let d = set.resolve(&spec, active).unwrap();
         assert_eq!(d.name, GainProfile::DIAGONAL_NAME);
         assert_eq!(d.thresholds, active.thresholds);
         assert_eq!(d.stiffness.matrix()[(2, 2)], 10.0);
+        assert_eq!(d.centre_m, Vector3::new(0.0, 0.0, 0.12));
         let bad = GainSpec::Diagonal {
             stiffness: [10.0; 6],
             damping: [4000.0, 4000.0, 4000.0, 200.0, -1.0, 200.0],
+            centre_m: [0.0; 3],
         };
         assert!(matches!(
             set.resolve(&bad, active),
@@ -530,5 +557,36 @@ thresholds = { force_n = [20, 20, 25], torque_nm = [2, 2, 2] }
                 ..
             })
         ));
+        let far = GainSpec::Diagonal {
+            stiffness: [10.0; 6],
+            damping: [4000.0; 6],
+            centre_m: [0.0, 0.0, 1.5],
+        };
+        let e = set.resolve(&far, active).unwrap_err();
+        assert!(e.to_string().contains("1500 mm from the port"), "{e}");
+    }
+
+    #[test]
+    fn a_profile_may_name_its_compliance_centre() {
+        let set = ProfileSet::parse(TEXT, origin()).unwrap();
+        assert_eq!(set.get("default").unwrap().centre_m, Vector3::zeros());
+        let text = TEXT.replacen(
+            "[profiles.default]\n",
+            "[profiles.default]\ncentre_mm = [0.0, 0.0, 120.0]\n",
+            1,
+        );
+        let set = ProfileSet::parse(&text, origin()).unwrap();
+        assert_eq!(
+            set.get("default").unwrap().centre_m,
+            Vector3::new(0.0, 0.0, 0.12)
+        );
+        let text = TEXT.replacen(
+            "[profiles.default]\n",
+            "[profiles.default]\ncentre_mm = [0.0, 2000.0, 0.0]\n",
+            1,
+        );
+        let e = ProfileSet::parse(&text, origin()).unwrap_err();
+        assert_eq!(e.key.as_deref(), Some("profiles.default.centre_mm"), "{e}");
+        assert!(e.message.contains("2000 mm from the port"), "{e}");
     }
 }

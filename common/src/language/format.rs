@@ -158,7 +158,11 @@ fn gains(out: &mut Vec<String>, g: &Option<GainSpec>) {
     match g {
         None => {}
         Some(GainSpec::Profile { name }) => out.push(format!("profile={name}")),
-        Some(GainSpec::Diagonal { stiffness, damping }) => {
+        Some(GainSpec::Diagonal {
+            stiffness,
+            damping,
+            centre_m,
+        }) => {
             out.push(format!(
                 "stiffness={}",
                 six(
@@ -171,6 +175,11 @@ fn gains(out: &mut Vec<String>, g: &Option<GainSpec>) {
                 "damping={}",
                 six(damping, Dimension::LinearDamping, Dimension::AngularDamping)
             ));
+            if centre_m.iter().any(|x| *x != 0.0) {
+                let items: Vec<String> =
+                    centre_m.iter().map(|x| q(*x, Dimension::Length)).collect();
+                out.push(format!("centre={}", items.join(",")));
+            }
         }
     }
 }

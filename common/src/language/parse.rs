@@ -47,6 +47,7 @@ pub const PTWL_KEYS: &[&str] = &[
     "profile",
     "stiffness",
     "damping",
+    "centre",
     "frame",
     "frame-origin",
     "frame-rotation",
@@ -85,6 +86,7 @@ pub const DITHER_KEYS: &[&str] = &[
     "profile",
     "stiffness",
     "damping",
+    "centre",
     "frame",
     "frame-origin",
     "frame-rotation",
@@ -381,6 +383,7 @@ impl<'a, 'c> Line<'a, 'c> {
             "progress_m" => vec!["progress"],
             "gains.stiffness" => vec!["stiffness"],
             "gains.damping" => vec!["damping"],
+            "gains.centre_m" => vec!["centre"],
             s if s.starts_with("thresholds.") => {
                 let axis = &s["thresholds.".len()..];
                 let all = if FORCE_AXES.contains(&axis) {
@@ -753,14 +756,15 @@ impl<'a, 'c> Line<'a, 'c> {
         Ok(at.text.to_owned())
     }
 
-    /// `profile=NAME`, or explicit `stiffness=` and `damping=`; `None` when
-    /// none is given.
+    /// `profile=NAME`, or explicit `stiffness=` and `damping=` with an
+    /// optional `centre=`; `None` when none is given.
     fn gains(&mut self) -> Option<GainSpec> {
         let profile = self.get("profile");
         let stiffness = self.get("stiffness");
         let damping = self.get("damping");
+        let centre = self.get("centre");
         if let Some(p) = profile {
-            for g in [stiffness, damping].into_iter().flatten() {
+            for g in [stiffness, damping, centre].into_iter().flatten() {
                 self.push(
                     ErrorKind::Conflict,
                     &g.key,
@@ -776,13 +780,28 @@ impl<'a, 'c> Line<'a, 'c> {
                 .map(|name| GainSpec::Profile { name });
         }
         match (stiffness, damping) {
-            (None, None) => None,
+            (None, None) => {
+                if let Some(c) = centre {
+                    self.push(
+                        ErrorKind::Missing,
+                        &c.key,
+                        "`centre=` goes with explicit gains: give `stiffness=` and `damping=` too"
+                            .to_owned(),
+                    );
+                }
+                None
+            }
             (Some(s), Some(d)) => {
                 let k = self.six(s, Dimension::LinearStiffness, Dimension::AngularStiffness);
                 let b = self.six(d, Dimension::LinearDamping, Dimension::AngularDamping);
+                let c = match centre {
+                    Some(c) => self.vector3(c, Dimension::Length).map(|v| v.into()),
+                    None => Ok([0.0; 3]),
+                };
                 Some(GainSpec::Diagonal {
                     stiffness: k.ok()?,
                     damping: b.ok()?,
+                    centre_m: c.ok()?,
                 })
             }
             (Some(given), None) | (None, Some(given)) => {

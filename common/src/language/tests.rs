@@ -198,8 +198,41 @@ fn explicit_gains_take_two_or_six_values_with_their_units() {
         Some(GainSpec::Diagonal {
             stiffness: [1000.0, 1000.0, 1000.0, 40.0, 40.0, 40.0],
             damping: [4000.0, 4000.0, 4000.0, 100.0, 100.0, 100.0],
+            centre_m: [0.0; 3],
         })
     );
+    // A compliance centre goes with explicit gains, as a length triple.
+    let p = ptwl("ptwl stiffness=1000N/m,4Nm/rad damping=4000Ns/m,100Nms/rad centre=0mm,0mm,120mm");
+    assert!(matches!(
+        p.gains,
+        Some(GainSpec::Diagonal { centre_m, .. }) if centre_m == [0.0, 0.0, 0.12]
+    ));
+    err("ptwl centre=0mm,0mm,120mm", ErrorKind::Missing, 6, "centre");
+    err(
+        "ptwl profile=peg centre=0mm,0mm,120mm",
+        ErrorKind::Conflict,
+        18,
+        "centre",
+    );
+    err(
+        "ptwl stiffness=1000N/m,4Nm/rad damping=4000Ns/m,100Nms/rad centre=0mm,120mm",
+        ErrorKind::BadValue,
+        67,
+        "0mm,120mm",
+    );
+    err(
+        "ptwl stiffness=1000N/m,4Nm/rad damping=4000Ns/m,100Nms/rad centre=0mm,0mm,1Nm",
+        ErrorKind::WrongUnit,
+        75,
+        "1Nm",
+    );
+    let e = err(
+        "ptwl stiffness=1000N/m,4Nm/rad damping=4000Ns/m,100Nms/rad centre=0mm,0mm,2m",
+        ErrorKind::OutOfRange,
+        60,
+        "centre=0mm,0mm,2m",
+    );
+    assert!(e.message.contains("ptwl.gains.centre_m"), "{e}");
     let p = ptwl(
         "ptwl stiffness=1500N/m,1500N/m,1000N/m,40Nm/rad,40Nm/rad,30Nm/rad \
          damping=4000Ns/m,4000Ns/m,4000Ns/m,200Nms/rad,200Nms/rad,200Nms/rad",
@@ -887,9 +920,14 @@ fn gains() -> BoxedStrategy<Option<GainSpec>> {
         "[a-z][a-z0-9_-]{0,15}".prop_map(|name| Some(GainSpec::Profile { name })),
         (
             six((1.0, 5000.0), (0.1, 100.0)),
-            six((10.0, 8000.0), (1.0, 400.0))
+            six((10.0, 8000.0), (1.0, 400.0)),
+            prop_oneof![Just([0.0; 3]), [-0.3..0.3f64, -0.3..0.3f64, -0.3..0.3f64],]
         )
-            .prop_map(|(stiffness, damping)| Some(GainSpec::Diagonal { stiffness, damping })),
+            .prop_map(|(stiffness, damping, centre_m)| Some(GainSpec::Diagonal {
+                stiffness,
+                damping,
+                centre_m
+            })),
     ]
     .boxed()
 }

@@ -32,6 +32,7 @@ fn controller() -> Controller {
                     [4000.0, 4000.0, 4000.0, 200.0, 200.0, 200.0],
                 )
                 .expect("valid damping"),
+                centre_m: nalgebra::Vector3::zeros(),
             },
             thresholds: WrenchThresholds::uniform(30.0, 4.0),
         },

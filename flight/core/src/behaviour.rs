@@ -54,8 +54,8 @@ pub enum Active {
     Ptwl(ptwl::Ptwl),
     /// An RWE.
     Rwe(rwe::Rwe),
-    /// A dither.
-    Dither(dither::Dither),
+    /// A dither (boxed: its parameters, kept whole, are the largest).
+    Dither(Box<dither::Dither>),
 }
 
 impl Active {

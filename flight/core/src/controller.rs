@@ -94,6 +94,7 @@ impl From<&ptwl_common::config::ProfileSet> for GainTable {
             gains: Gains {
                 stiffness: p.stiffness,
                 damping: p.damping,
+                centre_m: p.centre_m,
             },
             thresholds: p.thresholds,
         };
@@ -643,8 +644,13 @@ impl Controller {
         sensed: Sensed,
     ) -> Option<JointCommand> {
         let port = &arm.port;
-        let e = admittance::offset(port, &self.attractor, &self.task);
-        let twist_task = admittance::desired_twist(&self.active.gains, &e, &sensed.task);
+        let twist_task = admittance::port_twist(
+            &self.active.gains,
+            port,
+            &self.attractor,
+            &self.task,
+            &sensed.task,
+        );
         let twist = self
             .safety
             .limit_twist(&port.position(), &self.task.twist_to_base(&twist_task));
@@ -885,7 +891,11 @@ impl Controller {
                 .get(name)
                 .map(|p| (*p, name.clone()))
                 .ok_or_else(|| Refusal::UnknownProfile(name.clone())),
-            Some(GainSpec::Diagonal { stiffness, damping }) => {
+            Some(GainSpec::Diagonal {
+                stiffness,
+                damping,
+                centre_m,
+            }) => {
                 if let Some((index, value)) = damping
                     .iter()
                     .copied()
@@ -903,6 +913,7 @@ impl Controller {
                         .map_err(Refusal::Gains)?,
                     damping: SpdMatrix6::diagonal(GainKind::Damping, *damping)
                         .map_err(Refusal::Gains)?,
+                    centre_m: nalgebra::Vector3::from(*centre_m),
                 };
                 Ok((
                     Profile {
@@ -965,7 +976,9 @@ impl Controller {
                 &task.wrench_in_task(&port, &w_port),
                 task,
             )),
-            BehaviourCommand::Dither(p) => Active::Dither(Dither::start(p, now, &port, task)),
+            BehaviourCommand::Dither(p) => {
+                Active::Dither(Box::new(Dither::start(p, now, &port, task)))
+            }
         };
         self.behaviour = Some(behaviour);
         self.progress = 0.0;

@@ -37,6 +37,7 @@ fn profile(k: [f64; 6], b: [f64; 6], f: f64, m: f64) -> Profile {
         gains: Gains {
             stiffness: SpdMatrix6::diagonal(GainKind::Stiffness, k).unwrap(),
             damping: SpdMatrix6::diagonal(GainKind::Damping, b).unwrap(),
+            centre_m: nalgebra::Vector3::zeros(),
         },
         thresholds: WrenchThresholds::uniform(f, m),
     }
@@ -235,7 +236,12 @@ fn contact_equilibrium_against_a_stiff_wall_balances_the_spring() {
     rig.start(BehaviourCommand::Ptwl(cmd));
     rig.run(8.0);
     let s = rig.ctl.snapshot().unwrap().clone();
-    let e = ptwl_control::admittance::offset(&s.port, &s.attractor, rig.ctl.task());
+    let e = ptwl_control::admittance::offset(
+        &s.port,
+        &s.attractor,
+        rig.ctl.task(),
+        &rig.ctl.gains().centre_m,
+    );
     let spring = rig.ctl.gains().stiffness.matrix() * e;
     // K (x_a − x) = −w_ft, per axis; the contact force is about 19.5 N.
     assert!(s.wrench.force.z > 15.0, "{:?}", s.wrench);
@@ -504,6 +510,7 @@ fn a_task_frame_rotated_90_degrees_gives_the_same_behaviour_in_that_frame() {
         cmd.gains = Some(GainSpec::Diagonal {
             stiffness: k,
             damping: [4000.0, 4000.0, 4000.0, 200.0, 200.0, 200.0],
+            centre_m: [0.0; 3],
         });
         rig.start(BehaviourCommand::Ptwl(cmd));
         rig.run_to_exit(20.0)
@@ -676,6 +683,7 @@ fn explicit_damping_below_the_floor_is_refused() {
     cmd.gains = Some(GainSpec::Diagonal {
         stiffness: [1500.0, 1500.0, 1500.0, 40.0, 40.0, 40.0],
         damping: [4000.0, 50.0, 4000.0, 200.0, 200.0, 200.0],
+        centre_m: [0.0; 3],
     });
     let err = rig
         .ctl

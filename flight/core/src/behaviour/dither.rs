@@ -151,6 +151,7 @@ mod tests {
                 [4000.0, 4000.0, 4000.0, 200.0, 200.0, 200.0],
             )
             .unwrap(),
+            centre_m: nalgebra::Vector3::zeros(),
         }
     }
 

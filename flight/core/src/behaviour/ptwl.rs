@@ -44,12 +44,16 @@ pub fn frozen_attractor(
     task: &TaskFrame,
     w: &Wrench<Task>,
 ) -> Pose<Base, Attractor> {
-    let mut e = admittance::offset(port, attractor, task);
-    let balance = -(gains.stiffness.inverse() * w.to_vector());
+    // Balance the torque the law sees: the measured one taken about the
+    // compliance centre (the centre's offset is what the spring acts on).
+    let c = &gains.centre_m;
+    let mut e = admittance::offset(port, attractor, task, c);
+    let balance =
+        -(gains.stiffness.inverse() * admittance::about_centre(port, task, c, &w.to_vector()));
     for i in 3..6 {
         e[i] = balance[i];
     }
-    admittance::place(port, &e, task)
+    admittance::place(port, &e, task, c)
 }
 
 /// A running PTWL move.
@@ -178,6 +182,7 @@ mod tests {
                 [4000.0, 4000.0, 4000.0, 200.0, 200.0, 200.0],
             )
             .unwrap(),
+            centre_m: Vector3::zeros(),
         }
     }
 
@@ -228,17 +233,27 @@ mod tests {
             &port,
             &nalgebra::Vector6::new(0.0, 0.0, 0.005, 0.0, 0.0, 20f64.to_radians()),
             &task,
+            &g.centre_m,
         );
         let w = Wrench::<Task>::new(Vector3::new(0.0, 0.0, -7.5), Vector3::new(0.0, 0.0, -2.0));
         let frozen = frozen_attractor(&port, &ahead, &g, &task, &w);
-        let e = admittance::offset(&port, &frozen, &task);
+        let e = admittance::offset(&port, &frozen, &task, &g.centre_m);
         // The spring torque equals the contact's: 2 N·m / 40 N·m/rad.
         assert!((e[5] - 0.05).abs() < 1e-9, "{e}");
         assert!(e[3].abs() < 1e-12 && e[4].abs() < 1e-12);
         // The translation is untouched.
         assert!((e[2] - 0.005).abs() < 1e-12);
         // The port is at rest in rotation: the admittance's twist is zero.
-        let twist = admittance::desired_twist(&g, &e, &w).to_vector();
+        let twist = admittance::port_twist(&g, &port, &frozen, &task, &w).to_vector();
+        assert!(twist.fixed_rows::<3>(3).norm() < 1e-12, "{twist}");
+        // About a centre 120 mm out, the port comes to rest in rotation too.
+        let tip = Gains {
+            centre_m: Vector3::new(0.0, 0.0, 0.12),
+            ..g
+        };
+        let w = Wrench::<Task>::new(Vector3::new(1.0, 0.0, -7.5), Vector3::new(0.0, 0.3, -2.0));
+        let frozen = frozen_attractor(&port, &ahead, &tip, &task, &w);
+        let twist = admittance::port_twist(&tip, &port, &frozen, &task, &w).to_vector();
         assert!(twist.fixed_rows::<3>(3).norm() < 1e-12, "{twist}");
     }
 

@@ -43,6 +43,7 @@ fn table() -> GainTable {
                     [4000.0, 4000.0, 4000.0, 200.0, 200.0, 200.0],
                 )
                 .unwrap(),
+                centre_m: nalgebra::Vector3::zeros(),
             },
             thresholds: WrenchThresholds::uniform(30.0, 4.0),
         },
