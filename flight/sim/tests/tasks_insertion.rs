@@ -6,13 +6,13 @@ mod task_support;
 use task_support::{assert_at_least, run_task, task_succeeds};
 
 #[test]
-#[ignore = "issue 10: sleeve-on-peg.ptwl stays wedged on seed 12 of 1..20 (tilt 2.7° against a wedging angle of 0.4°, squeeze ≈ 540 N: the 3 mm back-off cannot pull out)"]
+#[ignore = "issue 10: sleeve-on-peg.ptwl stays wedged on seed 12 of 1..20 after ten recoveries (tilt 1.7° against a wedging angle of 0.4°, squeeze ≈ 125 N: the 3 mm back-off cannot pull out)"]
 fn sleeve_on_peg_seats_on_every_seed() {
     task_succeeds("sleeve-on-peg", "sleeve-on-peg", 1..=20);
 }
 
 /// The floor the program must keep while it does not seat every seed
-/// (198 of seeds 1..200 measured): a change that loses more is a
+/// (199 of seeds 1..200 measured): a change that loses more is a
 /// regression.
 #[test]
 fn sleeve_on_peg_seats_at_least_nineteen_of_twenty() {
@@ -20,17 +20,17 @@ fn sleeve_on_peg_seats_at_least_nineteen_of_twenty() {
     assert_at_least("sleeve-on-peg", &results, 19);
 }
 
-/// The seeds of 1..200 that stayed wedged while the re-insert's compliance
-/// centre was the port, 120 mm behind the sleeve's mouth: there every
-/// contact moment swung the mouth sideways and the wedge held. With the
-/// centre at the mouth (`centre=0mm,0mm,120mm`) the moment turns the
-/// sleeve about the mouth into line with the peg.
+/// Seeds of 1..600 that stay wedged through all ten recoveries when the
+/// re-insert's compliance centre is the port, 120 mm behind the sleeve's
+/// mouth: there every contact moment swings the mouth sideways and the
+/// wedge holds. With the centre at the mouth (`centre=0mm,0mm,120mm`) the
+/// moment turns the sleeve about the mouth into line with the peg.
 #[test]
-fn sleeve_on_peg_frees_the_wedges_a_wrist_centred_reinsert_left() {
+fn sleeve_on_peg_frees_the_wedges_a_wrist_centred_reinsert_leaves() {
     task_succeeds(
         "sleeve-on-peg",
         "sleeve-on-peg",
-        [21, 75, 84, 92, 104, 122, 141, 196],
+        [92, 196, 211, 316, 459, 464],
     );
 }
 
