@@ -188,10 +188,11 @@ pub fn port_twist(
     wrench_task: &Wrench<Task>,
 ) -> Twist<Task> {
     let c = &gains.centre_m;
+    let r = lever(port, task, c);
     let e = offset(port, attractor, task, c);
-    let w = Wrench::from_vector(&about_centre(port, task, c, &wrench_task.to_vector()));
+    let w = Wrench::from_vector(&moved_about(&wrench_task.to_vector(), &r));
     let t = desired_twist(gains, &e, &w);
-    Twist::new(t.linear - t.angular.cross(&lever(port, task, c)), t.angular)
+    Twist::new(t.linear - t.angular.cross(&r), t.angular)
 }
 
 /// The spring wrench the attractor now gives, taken about the port (task
