@@ -61,7 +61,25 @@ fn lid_seats_on_every_seed() {
     task_succeeds("lid", "lid", 1..=20);
 }
 
+/// Seeds of 1..200 on which the lid's rim gets pinched at the lip's inner
+/// edge where the two circles cross (≈ 130 N of squeeze under a 4 N
+/// push, offset 22–23 mm): without the hop every later step stalls and
+/// the program runs out of steps. With it the lid is lifted clear,
+/// carried on toward the centre and set down past the pinch.
+#[test]
+fn lid_hops_over_a_pinch_on_the_lip() {
+    task_succeeds("lid", "lid", [128, 136, 173]);
+}
+
 #[test]
 fn socket_wrench_seats_on_every_seed() {
     task_succeeds("socket-wrench", "socket-wrench", 1..=20);
+}
+
+/// The seed of 1..200 whose shank the square holds wound up after the
+/// flats dither (≈ 3 N·m on the stiffer profile): with no RWE between the
+/// dither and the push, every push met its torque limit at once.
+#[test]
+fn socket_wrench_lets_go_of_the_turn_before_it_pushes() {
+    task_succeeds("socket-wrench", "socket-wrench", [160]);
 }
