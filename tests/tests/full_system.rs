@@ -7,25 +7,14 @@
 //!   paper's 2 s supervisory delay emulated at the console.
 //! - Flight as its own process (`ptwl-flight --sim SCENE --link`) with a
 //!   key file, and a console process dialling it.
+//!
+//! The task programs across the link are in `task_library_link.rs`.
 
-use std::process::{Command, Output, Stdio};
+use std::process::{Command, Stdio};
 use std::time::Duration;
 
 use ptwl_tests::zenoh_tap::free_tcp_port;
-use ptwl_tests::{ScratchDir, binary, workspace_root};
-
-fn text(b: &[u8]) -> String {
-    String::from_utf8_lossy(b).into_owned()
-}
-
-fn show(out: &Output) -> String {
-    format!(
-        "status {:?}\nstdout:\n{}\nstderr:\n{}",
-        out.status,
-        text(&out.stdout),
-        text(&out.stderr)
-    )
-}
+use ptwl_tests::{ScratchDir, binary, show, text, workspace_root};
 
 /// The ground time (first column) of the first log line containing all
 /// of `needles`.
@@ -172,56 +161,6 @@ fn flight_as_its_own_process_serves_a_console_with_the_shared_key() {
         "{}",
         show(&flight)
     );
-}
-
-#[test]
-fn a_task_program_runs_on_board_across_the_2s_link_and_reports_every_transition_in_json() {
-    let out = Command::new(binary("ptwl-ground"))
-        .current_dir(workspace_root())
-        .args([
-            "run",
-            "config/tasks/sleeve-on-peg.ptwl",
-            "--demo",
-            "sleeve-on-peg",
-            "--scene-seed",
-            "11",
-            "--link",
-            "lab-2s",
-            "--json",
-            "--timeout",
-            "180",
-        ])
-        .output()
-        .expect("run ptwl-ground");
-    let stdout = text(&out.stdout);
-    assert_eq!(out.status.code(), Some(0), "{}", show(&out));
-    let lines: Vec<serde_json::Value> = stdout
-        .lines()
-        .map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("not JSON ({e}): {l}")))
-        .collect();
-    let last = lines.last().expect("a result line");
-    assert_eq!(last["result"], "success", "{stdout}");
-    assert_eq!(last["program"]["success"], true, "{stdout}");
-    assert_eq!(last["scene"]["name"], "sleeve-on-peg", "{stdout}");
-    assert_eq!(last["scene"]["success"], true, "{stdout}");
-    assert_eq!(last["scene"]["verdict"], "seated", "{stdout}");
-    // One command crossed the link: the whole program, checked and run on
-    // board; its states came back as transitions, in order, from the start
-    // state to success.
-    let kinds = |k: &str| lines.iter().filter(|l| l["kind"] == k).count();
-    assert_eq!(last["commands"], 1, "{stdout}");
-    assert!(kinds("stage") >= 3, "{stdout}");
-    let to: Vec<&str> = lines
-        .iter()
-        .filter(|l| l["kind"] == "transition")
-        .filter_map(|l| l["event"]["ProgramTransition"]["to"].as_str())
-        .collect();
-    assert_eq!(to.first(), Some(&"tare"), "{stdout}");
-    assert_eq!(to.last(), Some(&"success"), "{stdout}");
-    assert!(to.contains(&"approach"), "{to:?}");
-    // Every line carries ground's time, and time only moves forward.
-    let times: Vec<f64> = lines.iter().filter_map(|l| l["t"].as_f64()).collect();
-    assert!(times.windows(2).all(|w| w[0] <= w[1]), "{times:?}");
 }
 
 #[test]

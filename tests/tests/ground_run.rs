@@ -16,7 +16,7 @@ use ptwl_link::flight::FlightLinkConfig;
 use ptwl_link_zenoh::{FlightHandle, FlightSettings, TransportConfig};
 use ptwl_tests::link_rig::{ArmRig, RigLog};
 use ptwl_tests::zenoh_tap::free_tcp_port;
-use ptwl_tests::{ScratchDir, binary, workspace_root};
+use ptwl_tests::{ScratchDir, binary, text, workspace_root};
 
 struct Flight {
     handle: FlightHandle,
@@ -81,10 +81,6 @@ async fn ground_run(flight: &Flight, script: &Path, key: &Path, extra: &[&str]) 
     tokio::task::spawn_blocking(move || cmd.output().expect("run ptwl-ground"))
         .await
         .unwrap()
-}
-
-fn text(b: &[u8]) -> String {
-    String::from_utf8_lossy(b).into_owned()
 }
 
 const SCRIPT: &str = "# a short session\n\
