@@ -93,7 +93,7 @@ fn a_task_program_runs_on_board_across_the_2s_link_and_reports_every_transition_
 }
 
 /// The tasks `PTWL_E2E_TASKS` names (`all` for every one), or the
-/// default half.
+/// short ones the suite runs by default.
 fn selected() -> Vec<(&'static str, &'static str)> {
     let pick = std::env::var("PTWL_E2E_TASKS").unwrap_or_default();
     let names: Vec<&str> = pick
