@@ -3,21 +3,25 @@
 
 mod task_support;
 
-use task_support::{assert_at_least, run_task, task_succeeds};
+use task_support::task_succeeds;
 
 #[test]
-#[ignore = "issue 10: sleeve-on-peg.ptwl stays wedged on seed 12 of 1..20 after ten recoveries (tilt 1.7° against a wedging angle of 0.4°, squeeze ≈ 125 N: the 3 mm back-off cannot pull out)"]
 fn sleeve_on_peg_seats_on_every_seed() {
     task_succeeds("sleeve-on-peg", "sleeve-on-peg", 1..=20);
 }
 
-/// The floor the program must keep while it does not seat every seed
-/// (199 of seeds 1..200 measured): a change that loses more is a
-/// regression.
+/// Seeds of 1..1000 that a straight back-off leaves wedged through all
+/// ten recoveries (1.7–7.3° of tilt against a wedging angle of 0.4–0.8°,
+/// 80–900 N of squeeze; seed 12 is the one in 1..20): turning the first
+/// back-off 0.5° with the first jam's moment draws each of them out
+/// toward the peg's line.
 #[test]
-fn sleeve_on_peg_seats_at_least_nineteen_of_twenty() {
-    let results = run_task("sleeve-on-peg", "sleeve-on-peg", 1..=20);
-    assert_at_least("sleeve-on-peg", &results, 19);
+fn sleeve_on_peg_turns_out_of_the_first_wedge_with_its_moment() {
+    task_succeeds(
+        "sleeve-on-peg",
+        "sleeve-on-peg",
+        [12, 218, 233, 365, 490, 500, 725, 782, 873, 918],
+    );
 }
 
 /// Seeds of 1..600 that stay wedged through all ten recoveries when the

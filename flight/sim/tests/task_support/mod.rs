@@ -31,15 +31,9 @@ pub fn run_task(task: &str, scene: &str, seeds: impl IntoIterator<Item = u64>) -
     sweep(&spec, &seeds, 2)
 }
 
-/// Fails unless every seed succeeded, listing each failure with its path.
+/// Fails unless every seed succeeded, listing each failure with its
+/// verdict and path.
 pub fn assert_all_succeed(task: &str, results: &[SeedResult]) {
-    assert_at_least(task, results, results.len());
-}
-
-/// Fails unless at least `min` seeds succeeded, listing each failure with
-/// its path: the regression floor of a task that does not yet succeed on
-/// every seed (its success rate measured over more seeds in the issue).
-pub fn assert_at_least(task: &str, results: &[SeedResult], min: usize) {
     let failed: Vec<String> = results
         .iter()
         .filter(|r| !r.success)
@@ -52,11 +46,10 @@ pub fn assert_at_least(task: &str, results: &[SeedResult], min: usize) {
         })
         .collect();
     assert!(
-        results.len() - failed.len() >= min,
-        "{task}: {} of {} seeds failed (at most {} may):\n{}",
+        failed.is_empty(),
+        "{task}: {} of {} seeds failed:\n{}",
         failed.len(),
         results.len(),
-        results.len().saturating_sub(min),
         failed.join("\n")
     );
 }
