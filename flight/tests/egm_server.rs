@@ -489,7 +489,7 @@ fn kind_of(bytes: &[u8]) -> Kind {
     match decode_robot(bytes) {
         Err(E::Oversized { .. }) => Kind::Oversized,
         Err(E::Truncated { .. }) => Kind::Truncated,
-        Err(E::Malformed { .. } | E::Protobuf(_)) => Kind::Malformed,
+        Err(E::Malformed { .. } | E::WrongWireType { .. } | E::Protobuf(_)) => Kind::Malformed,
         Err(E::NonFinite(_)) => Kind::NonFinite,
         Err(_) => Kind::Invalid,
         Ok(m) => {

@@ -20,11 +20,17 @@
 //! - A datagram longer than [`MAX_DATAGRAM`] is refused before any parsing.
 //! - A datagram is decoded completely or not at all: every error returns
 //!   before a value is produced, so nothing is ever half-applied.
-//! - Truncation inside any top-level field is detected by a framing pass
-//!   before the protobuf decoder runs. A cut that falls exactly between two
-//!   top-level fields leaves a shorter but valid message, which protobuf
-//!   cannot tell apart; drivers must therefore receive into a buffer larger
-//!   than [`MAX_DATAGRAM`] so the kernel never cuts a datagram silently.
+//! - `EgmRobot`, the message the receive path decodes every cycle, is read
+//!   by hand without allocating (`robot`); tests hold it to prost's
+//!   generated decoder on valid, edited and random datagrams. A cut inside
+//!   any field, at any depth, is reported as truncation with the message
+//!   and offset; a field of the schema with the wrong wire type is named.
+//!   `EgmSensor` (the simulator's side) goes through a framing pass that
+//!   detects truncation inside any top-level field, then prost. A cut that
+//!   falls exactly between two top-level fields leaves a shorter but valid
+//!   message, which protobuf cannot tell apart; drivers must therefore
+//!   receive into a buffer larger than [`MAX_DATAGRAM`] so the kernel never
+//!   cuts a datagram silently.
 //! - Fields that RobotWare marks `required`, enum values, joint counts,
 //!   finiteness and quaternion norms are all checked; the error names the
 //!   field ([`FieldPath`]).
@@ -38,8 +44,9 @@
 //!
 //! # Layout
 //! - `wire`: the structs prost generates from `proto/egm.proto` (private).
-//! - `raw`: protobuf wire primitives written by hand: the framing check and
-//!   the allocation-free encoder.
+//! - `raw`: protobuf wire primitives written by hand: the reader, the
+//!   framing check and the allocation-free encoder.
+//! - `robot`: `EgmRobot` read by hand into fixed-size parts.
 //! - `types`: the typed messages ([`RobotMessage`], [`SensorMessage`], …).
 //! - `force`: the `measuredForce` (field 9) reader and writer.
 //! - `decode`, `encode`: the four codec functions.
@@ -50,6 +57,7 @@ mod encode;
 mod error;
 mod force;
 mod raw;
+mod robot;
 mod types;
 mod wire;
 

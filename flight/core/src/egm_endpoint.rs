@@ -164,9 +164,9 @@ impl BadDatagram {
         match e {
             EgmDecodeError::Oversized { .. } => BadDatagram::Oversized,
             EgmDecodeError::Truncated { .. } => BadDatagram::Truncated,
-            EgmDecodeError::Malformed { .. } | EgmDecodeError::Protobuf(_) => {
-                BadDatagram::Malformed
-            }
+            EgmDecodeError::Malformed { .. }
+            | EgmDecodeError::WrongWireType { .. }
+            | EgmDecodeError::Protobuf(_) => BadDatagram::Malformed,
             EgmDecodeError::NonFinite(_) => BadDatagram::NonFinite,
             EgmDecodeError::MissingField(_)
             | EgmDecodeError::BadEnum { .. }

@@ -1,11 +1,14 @@
-//! Datagram → typed message: size check, framing pass, prost decode, then
-//! validation and unit conversion into SI types.
+//! Datagram → typed message: size check, then the hand reader (`EgmRobot`)
+//! or a framing pass and prost (`EgmSensor`), then validation and unit
+//! conversion into SI types, one path for both.
 
 use nalgebra::{Quaternion, UnitQuaternion, Vector3, Vector6};
 use prost::Message;
 use ptwl_common::spatial::{Base, JointRates, Joints, Pose, Tool0};
 
 use super::error::{EgmDecodeError, FieldPath};
+use super::raw::Six;
+use super::robot::{self, PoseParts};
 use super::types::{
     ControllerClock, Feedback, MciState, MessageType, MotorState, RapidState, RobotMessage,
     SensorMessage, SensorTarget,
@@ -26,37 +29,25 @@ const JOINTS: usize = 6;
 /// Test signals, collision info and RAPID data are skipped.
 pub fn decode_robot(datagram: &[u8]) -> Result<RobotMessage> {
     const WITHIN: &str = "EgmRobot";
-    let m: wire::EgmRobot = decode_checked(datagram, WITHIN)?;
+    check_size(datagram)?;
+    let m = robot::read_robot(datagram)?;
 
     let header = m.header.ok_or(EgmDecodeError::MissingField(FieldPath::new(
         WITHIN, "header",
     )))?;
-    let (seqno, tm_ms, mtype) = header_fields(&header, "EgmRobot.header")?;
+    let (seqno, tm_ms, mtype) =
+        header_fields(header.seqno, header.tm, header.mtype, "EgmRobot.header")?;
     let mtype = mtype.unwrap_or_default();
 
     let feedback = m
         .feed_back
         .as_ref()
-        .map(|f| {
-            read_feedback(
-                "EgmRobot.feedBack",
-                f.joints.as_ref(),
-                f.cartesian.as_ref(),
-                f.time.as_ref(),
-            )
-        })
+        .map(|f| read_feedback("EgmRobot.feedBack", f))
         .transpose()?;
     let planned = m
         .planned
         .as_ref()
-        .map(|p| {
-            read_feedback(
-                "EgmRobot.planned",
-                p.joints.as_ref(),
-                p.cartesian.as_ref(),
-                p.time.as_ref(),
-            )
-        })
+        .map(|p| read_feedback("EgmRobot.planned", p))
         .transpose()?;
 
     let motor = match m.motor_state {
@@ -78,7 +69,7 @@ pub fn decode_robot(datagram: &[u8]) -> Result<RobotMessage> {
         )?)?,
     };
 
-    let measured_force = m.measured_force.as_deref().map(force::decode).transpose()?;
+    let measured_force = m.measured_force.map(force::decode).transpose()?;
     let utilization_rate = m
         .utilization_rate
         .map(|u| finite(u, FieldPath::new(WITHIN, "utilizationRate")))
@@ -113,7 +104,8 @@ pub fn decode_sensor(datagram: &[u8]) -> Result<SensorMessage> {
     let header = m.header.ok_or(EgmDecodeError::MissingField(FieldPath::new(
         WITHIN, "header",
     )))?;
-    let (seqno, tm_ms, mtype) = header_fields(&header, "EgmSensor.header")?;
+    let (seqno, tm_ms, mtype) =
+        header_fields(header.seqno, header.tm, header.mtype, "EgmSensor.header")?;
     let mtype = mtype.ok_or(EgmDecodeError::MissingField(FieldPath::new(
         "EgmSensor.header",
         "mtype",
@@ -141,19 +133,26 @@ pub fn decode_sensor(datagram: &[u8]) -> Result<SensorMessage> {
             )));
         }
         (Some(j), None) => {
-            let position = Joints(degrees6(j, FieldPath::new("EgmSensor.planned", "joints"))?);
+            let position = Joints(degrees6(
+                &Six::of(&j.joints),
+                FieldPath::new("EgmSensor.planned", "joints"),
+            )?);
             let speed = m
                 .speed_ref
                 .as_ref()
                 .and_then(|s| s.joints.as_ref())
                 .map(|s| {
-                    degrees6(s, FieldPath::new("EgmSensor.speedRef", "joints")).map(JointRates)
+                    degrees6(
+                        &Six::of(&s.joints),
+                        FieldPath::new("EgmSensor.speedRef", "joints"),
+                    )
+                    .map(JointRates)
                 })
                 .transpose()?;
             SensorTarget::Joints { position, speed }
         }
         (None, Some(c)) => SensorTarget::Pose {
-            pose: pose(c, "EgmSensor.planned")?,
+            pose: pose(&PoseParts::of(c), "EgmSensor.planned")?,
         },
     };
     Ok(SensorMessage {
@@ -163,27 +162,35 @@ pub fn decode_sensor(datagram: &[u8]) -> Result<SensorMessage> {
     })
 }
 
-/// The steps every datagram goes through before its fields are read.
-fn decode_checked<M: Message + Default>(datagram: &[u8], within: &'static str) -> Result<M> {
+/// A datagram longer than EGM allows is refused before any parsing.
+fn check_size(datagram: &[u8]) -> Result<()> {
     if datagram.len() > MAX_DATAGRAM {
         return Err(EgmDecodeError::Oversized {
             len: datagram.len(),
             max: MAX_DATAGRAM,
         });
     }
+    Ok(())
+}
+
+/// The steps an `EgmSensor` datagram goes through before its fields are
+/// read: size, framing, prost.
+fn decode_checked<M: Message + Default>(datagram: &[u8], within: &'static str) -> Result<M> {
+    check_size(datagram)?;
     raw::check_framing(datagram).map_err(|e| e.within(within))?;
     Ok(M::decode(datagram)?)
 }
 
 /// `seqno` and `tm` (required) and `mtype` (validated when present).
 fn header_fields(
-    h: &wire::EgmHeader,
+    seqno: Option<u32>,
+    tm: Option<u32>,
+    mtype: Option<i32>,
     within: &'static str,
 ) -> Result<(u32, u32, Option<MessageType>)> {
-    let seqno = required(h.seqno, FieldPath::new(within, "seqno"))?;
-    let tm = required(h.tm, FieldPath::new(within, "tm"))?;
-    let mtype = h
-        .mtype
+    let seqno = required(seqno, FieldPath::new(within, "seqno"))?;
+    let tm = required(tm, FieldPath::new(within, "tm"))?;
+    let mtype = mtype
         .map(|v| message_type(v, FieldPath::new(within, "mtype")))
         .transpose()?;
     Ok((seqno, tm, mtype))
@@ -206,34 +213,37 @@ fn required_finite(v: Option<f64>, at: FieldPath) -> Result<f64> {
 }
 
 /// Six finite values in degrees (or deg/s) as radians (or rad/s).
-fn degrees6(j: &wire::EgmJoints, at: FieldPath) -> Result<Vector6<f64>> {
-    if j.joints.len() != JOINTS {
+fn degrees6(j: &Six, at: FieldPath) -> Result<Vector6<f64>> {
+    if j.count != JOINTS {
         return Err(EgmDecodeError::WrongCount {
             at,
             expected: JOINTS,
-            found: j.joints.len(),
+            found: j.count,
         });
     }
     let mut out = Vector6::zeros();
-    for (o, d) in out.iter_mut().zip(&j.joints) {
+    for (o, d) in out.iter_mut().zip(&j.v) {
         *o = finite(*d, at)?.to_radians();
     }
     Ok(out)
 }
 
 /// A feedBack or planned part; `joints` is required.
-fn read_feedback(
-    within: &'static str,
-    joints: Option<&wire::EgmJoints>,
-    cartesian: Option<&wire::EgmPose>,
-    time: Option<&wire::EgmClock>,
-) -> Result<Feedback> {
-    let joints = joints.ok_or(EgmDecodeError::MissingField(FieldPath::new(
-        within, "joints",
-    )))?;
+fn read_feedback(within: &'static str, part: &robot::Part) -> Result<Feedback> {
+    let joints = part
+        .joints
+        .as_ref()
+        .ok_or(EgmDecodeError::MissingField(FieldPath::new(
+            within, "joints",
+        )))?;
     let joints = Joints(degrees6(joints, FieldPath::new(within, "joints"))?);
-    let pose = cartesian.map(|c| pose(c, within)).transpose()?;
-    let clock = time
+    let pose = part
+        .cartesian
+        .as_ref()
+        .map(|c| pose(c, within))
+        .transpose()?;
+    let clock = part
+        .time
         .map(|t| -> Result<ControllerClock> {
             Ok(ControllerClock {
                 sec: required(t.sec, FieldPath::new(within, "time.sec"))?,
@@ -249,21 +259,21 @@ fn read_feedback(
 }
 
 /// `cartesian` (mm, quaternion w first) as `tool0` in base (m).
-fn pose(c: &wire::EgmPose, within: &'static str) -> Result<Pose<Base, Tool0>> {
-    let pos = c.pos.ok_or(EgmDecodeError::MissingField(FieldPath::new(
+fn pose(c: &PoseParts, within: &'static str) -> Result<Pose<Base, Tool0>> {
+    let [x, y, z] = c.pos.ok_or(EgmDecodeError::MissingField(FieldPath::new(
         within,
         "cartesian.pos",
     )))?;
-    let x = required_finite(pos.x, FieldPath::new(within, "cartesian.pos.x"))?;
-    let y = required_finite(pos.y, FieldPath::new(within, "cartesian.pos.y"))?;
-    let z = required_finite(pos.z, FieldPath::new(within, "cartesian.pos.z"))?;
+    let x = required_finite(x, FieldPath::new(within, "cartesian.pos.x"))?;
+    let y = required_finite(y, FieldPath::new(within, "cartesian.pos.y"))?;
+    let z = required_finite(z, FieldPath::new(within, "cartesian.pos.z"))?;
 
     let at = FieldPath::new(within, "cartesian.orient");
-    let q = c.orient.ok_or(EgmDecodeError::MissingField(at))?;
-    let w = required_finite(q.u0, FieldPath::new(within, "cartesian.orient.u0"))?;
-    let i = required_finite(q.u1, FieldPath::new(within, "cartesian.orient.u1"))?;
-    let j = required_finite(q.u2, FieldPath::new(within, "cartesian.orient.u2"))?;
-    let k = required_finite(q.u3, FieldPath::new(within, "cartesian.orient.u3"))?;
+    let [w, i, j, k] = c.orient.ok_or(EgmDecodeError::MissingField(at))?;
+    let w = required_finite(w, FieldPath::new(within, "cartesian.orient.u0"))?;
+    let i = required_finite(i, FieldPath::new(within, "cartesian.orient.u1"))?;
+    let j = required_finite(j, FieldPath::new(within, "cartesian.orient.u2"))?;
+    let k = required_finite(k, FieldPath::new(within, "cartesian.orient.u3"))?;
     let q = Quaternion::new(w, i, j, k);
     let norm = q.norm();
     if (norm - 1.0).abs() > QUATERNION_NORM_TOLERANCE {

@@ -69,6 +69,19 @@ pub enum EgmDecodeError {
         /// What is wrong.
         reason: &'static str,
     },
+    /// A field the schema declares arrives with another wire type (a
+    /// sub-message sent as a varint, a double as a varint, …).
+    #[error("{at} at byte {offset} has wire type {found}; the schema's is {expected}")]
+    WrongWireType {
+        /// The field.
+        at: FieldPath,
+        /// Byte offset of its key from the start of its message.
+        offset: usize,
+        /// The schema's wire type.
+        expected: &'static str,
+        /// The wire type received.
+        found: &'static str,
+    },
     /// The protobuf decoder refused the message (a wire type that does not
     /// match the schema, a nested message cut short, …).
     #[error("malformed EGM protobuf: {0}")]

@@ -27,7 +27,7 @@ use nalgebra::Vector3;
 use ptwl_common::spatial::Wrench;
 
 use super::error::{EgmDecodeError, FieldPath};
-use super::raw::{self, Reader, WireType};
+use super::raw::{self, Reader, Six, WireType};
 use super::types::{ControllerFt, MeasuredForce};
 
 /// Name of the field-9 contents in errors.
@@ -38,66 +38,12 @@ const FIELD_1: u32 = 1;
 /// Field 2: force values in newer RobotWare.
 const FIELD_FORCE_NEWER: u32 = 2;
 
-/// Up to six force values with a count of how many were seen in all.
-#[derive(Default)]
-struct Values {
-    v: [f64; 6],
-    count: usize,
-}
-
-impl Values {
-    fn push(&mut self, x: f64) {
-        if let Some(slot) = self.v.get_mut(self.count) {
-            *slot = x;
-        }
-        self.count += 1;
-    }
-
-    /// Adds the doubles of one occurrence of a repeated double field.
-    /// `start` is the offset of the field's key, for errors.
-    fn read(
-        &mut self,
-        r: &mut Reader<'_>,
-        start: usize,
-        wire: WireType,
-    ) -> Result<(), EgmDecodeError> {
-        let cut = |e: raw::RawError| e.at_field(start).within(WITHIN);
-        match wire {
-            WireType::Fixed64 => {
-                self.push(r.double().map_err(cut)?);
-                Ok(())
-            }
-            WireType::Len => {
-                let packed = r.len_delimited().map_err(cut)?;
-                if packed.len() % 8 != 0 {
-                    return Err(EgmDecodeError::Malformed {
-                        within: WITHIN,
-                        offset: start,
-                        reason: "packed doubles not a multiple of 8 bytes",
-                    });
-                }
-                for chunk in packed.chunks_exact(8) {
-                    let mut a = [0u8; 8];
-                    a.copy_from_slice(chunk);
-                    self.push(f64::from_le_bytes(a));
-                }
-                Ok(())
-            }
-            _ => Err(EgmDecodeError::Malformed {
-                within: WITHIN,
-                offset: start,
-                reason: "force values with a wire type other than fixed64 or packed",
-            }),
-        }
-    }
-}
-
 /// Decodes the contents of field 9.
 pub(crate) fn decode(contents: &[u8]) -> Result<MeasuredForce, EgmDecodeError> {
     let mut r = Reader::new(contents);
     let mut fc_active = None;
-    let mut old = Values::default();
-    let mut newer = Values::default();
+    let mut old = Six::default();
+    let mut newer = Six::default();
     while !r.at_end() {
         let start = r.offset();
         let (field, wire) = r.key().map_err(|e| e.within(WITHIN))?;
@@ -106,8 +52,8 @@ pub(crate) fn decode(contents: &[u8]) -> Result<MeasuredForce, EgmDecodeError> {
                 let v = r.varint().map_err(|e| e.at_field(start).within(WITHIN))?;
                 fc_active = Some(v != 0);
             }
-            (FIELD_1, _) => old.read(&mut r, start, wire)?,
-            (FIELD_FORCE_NEWER, _) => newer.read(&mut r, start, wire)?,
+            (FIELD_1, _) => old.read(&mut r, start, wire, WITHIN)?,
+            (FIELD_FORCE_NEWER, _) => newer.read(&mut r, start, wire, WITHIN)?,
             _ => r
                 .skip(field, wire)
                 .map_err(|e| e.at_field(start).within(WITHIN))?,

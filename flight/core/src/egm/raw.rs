@@ -1,10 +1,11 @@
-//! Protobuf wire primitives written by hand, for the three jobs prost's
+//! Protobuf wire primitives written by hand, for the jobs prost's
 //! generated code cannot do for us:
 //!
 //! - the framing pass that tells a truncated datagram from a malformed one
 //!   before decoding ([`check_framing`]);
 //! - walking the contents of `measuredForce`, whose field 1 changes type
-//!   between RobotWare versions ([`Reader`]);
+//!   between RobotWare versions, and the whole `EgmRobot` on the receive
+//!   path without allocating ([`Reader`], [`Six`]);
 //! - encoding without building intermediate structs, so the reply path
 //!   allocates nothing ([`put_key`], [`put_double`], …).
 //!
@@ -31,6 +32,18 @@ pub(crate) enum WireType {
 }
 
 impl WireType {
+    /// The name errors use.
+    pub(crate) fn name(self) -> &'static str {
+        match self {
+            WireType::Varint => "varint",
+            WireType::Fixed64 => "fixed64",
+            WireType::Len => "length-delimited",
+            WireType::StartGroup => "start-group",
+            WireType::EndGroup => "end-group",
+            WireType::Fixed32 => "fixed32",
+        }
+    }
+
     fn code(self) -> u64 {
         match self {
             WireType::Varint => 0,
@@ -453,5 +466,73 @@ mod tests {
         out.clear();
         put_len_prefix(&mut out, 2, 200);
         assert_eq!(out.len() + 200, len_field_len(2, 200));
+    }
+}
+
+/// Up to six values of a repeated double field, with a count of how many
+/// were seen in all: the joints of an IRB120 and the six force components
+/// fit without allocating, and a count other than six is still reported as
+/// found.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub(crate) struct Six {
+    pub(crate) v: [f64; 6],
+    pub(crate) count: usize,
+}
+
+impl Six {
+    /// The values of `xs` (the first six kept, all counted).
+    pub(crate) fn of(xs: &[f64]) -> Self {
+        let mut s = Self::default();
+        for &x in xs {
+            s.push(x);
+        }
+        s
+    }
+
+    fn push(&mut self, x: f64) {
+        if let Some(slot) = self.v.get_mut(self.count) {
+            *slot = x;
+        }
+        self.count += 1;
+    }
+
+    /// Adds the doubles of one occurrence of the field, unpacked (fixed64)
+    /// or packed (length-delimited), as protobuf allows either. `start` is
+    /// the offset of the field's key and `within` the message, for errors.
+    pub(crate) fn read(
+        &mut self,
+        r: &mut Reader<'_>,
+        start: usize,
+        wire: WireType,
+        within: &'static str,
+    ) -> Result<(), EgmDecodeError> {
+        let cut = |e: RawError| e.at_field(start).within(within);
+        match wire {
+            WireType::Fixed64 => {
+                self.push(r.double().map_err(cut)?);
+                Ok(())
+            }
+            WireType::Len => {
+                let packed = r.len_delimited().map_err(cut)?;
+                if packed.len() % 8 != 0 {
+                    return Err(EgmDecodeError::Malformed {
+                        within,
+                        offset: start,
+                        reason: "packed doubles not a multiple of 8 bytes",
+                    });
+                }
+                for chunk in packed.chunks_exact(8) {
+                    let mut a = [0u8; 8];
+                    a.copy_from_slice(chunk);
+                    self.push(f64::from_le_bytes(a));
+                }
+                Ok(())
+            }
+            _ => Err(EgmDecodeError::Malformed {
+                within,
+                offset: start,
+                reason: "doubles with a wire type other than fixed64 or packed",
+            }),
+        }
     }
 }

@@ -461,7 +461,13 @@ fn robot_decode_errors_name_the_field() {
     // A field whose wire type contradicts the schema (header as a varint).
     assert!(matches!(
         decode_robot(&[0x08, 0x01]),
-        Err(EgmDecodeError::Protobuf(_))
+        Err(EgmDecodeError::WrongWireType {
+            at: FieldPath {
+                within: "EgmRobot",
+                field: "header"
+            },
+            ..
+        })
     ));
     assert!(matches!(
         decode_robot(&vec![0u8; MAX_DATAGRAM + 1]),
